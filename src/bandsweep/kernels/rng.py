@@ -1,0 +1,192 @@
+"""Counter-based Gaussian noise: every draw is a pure function of (seed, step, row, cell, term).
+
+Why counter-based: a run's noise must not depend on which worker ran it, on the order in which
+cells are visited, or on how many threads split a lattice. Each draw is
+
+    bits = mix64(row_key(seed_key, step, row) + (term * nx + j + 1) * GOLDEN)
+    eta  = ziggurat(bits)
+
+``mix64`` is the SplitMix64 finaliser (Steele, Lea and Flood 2014): SplitMix64 is exactly
+``mix64(state + n * GOLDEN)``, so within a row the draws are a SplitMix64 stream, which passes
+BigCrush. The row key is itself two mixing rounds of (seed, step, row), so different rows, steps
+and seeds start at unrelated points of that stream.
+
+The normal variate uses the 256-layer ziggurat of Marsaglia and Tsang (2000) in the layout NumPy
+uses (8 bits for the layer, 1 for the sign, 52 for the abscissa). The rare slow path (wedges and
+tail, about 1.2 percent of draws) takes further bits from ``mix64`` of the previous ones, so it
+stays a function of the same counter.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from bandsweep._config import JIT_OPTIONS
+
+# Draws per interior cell and step: four edge forces (eqs 2-5 / 7-10) and two transport
+# directions (eq 6 / 11).
+NDRAW = 6
+TERM_XP, TERM_XM, TERM_YP, TERM_YM, TERM_PSI_X, TERM_PSI_Y = range(NDRAW)
+
+GOLDEN = np.uint64(0x9E3779B97F4A7C15)
+_GAMMA_ROW = np.uint64(0xD1B54A32D192ED03)
+_GAMMA_RETRY = np.uint64(0xDA942042E4DD58B5)
+_SEED_SALT = np.uint64(0x5851F42D4C957F2D)
+_M1 = np.uint64(0xBF58476D1CE4E5B9)
+_M2 = np.uint64(0x94D049BB133111EB)
+_S30, _S27, _S31 = np.uint64(30), np.uint64(27), np.uint64(31)
+_BYTE = np.uint64(0xFF)
+_MASK52 = np.uint64((1 << 52) - 1)
+_S8, _S9, _S11, _ONE = np.uint64(8), np.uint64(9), np.uint64(11), np.uint64(1)
+_TO_UNIT = 1.0 / 9007199254740992.0  # 2**-53
+
+
+def _ziggurat_tables(n: int = 256, r: float = 3.6541528853610088, v: float = 4.92867323399e-3):
+    """Layer tables for a 52-bit abscissa (Marsaglia and Tsang 2000, ``zigset``)."""
+    m1 = 2.0**52
+    k = np.zeros(n)
+    w = np.zeros(n)
+    f = np.zeros(n)
+    x = r
+    q = v / np.exp(-0.5 * x * x)
+    k[0] = (x / q) * m1
+    w[0] = q / m1
+    w[n - 1] = x / m1
+    f[0] = 1.0
+    f[n - 1] = np.exp(-0.5 * x * x)
+    t = x
+    for i in range(n - 2, 0, -1):
+        x = np.sqrt(-2.0 * np.log(v / x + np.exp(-0.5 * x * x)))
+        k[i + 1] = (x / t) * m1
+        t = x
+        f[i] = np.exp(-0.5 * x * x)
+        w[i] = x / m1
+    return np.floor(k).astype(np.uint64), w, f, r
+
+
+_KI, _WI, _FI, _ZIG_R = _ziggurat_tables()
+_ZIG_INV_R = 1.0 / _ZIG_R
+
+
+@njit(inline="always", **JIT_OPTIONS)
+def mix64(z):
+    """SplitMix64 finaliser: a bijection of uint64 with full avalanche."""
+    z = (z ^ (z >> _S30)) * _M1
+    z = (z ^ (z >> _S27)) * _M2
+    return z ^ (z >> _S31)
+
+
+@njit(**JIT_OPTIONS)
+def _seed_key(seed):
+    return mix64(seed ^ _SEED_SALT)
+
+
+def seed_key(seed: int) -> np.uint64:
+    """The 64-bit key of a run's noise, from its integer seed in [0, 2**64).
+
+    Returned as ``np.uint64``: a plain Python int below 2**63 would reach a kernel typed as
+    int64, and Numba would then do the key arithmetic in float64.
+    """
+    return np.uint64(_seed_key(np.uint64(seed)))
+
+
+@njit(inline="always", **JIT_OPTIONS)
+def row_key(key, step, row):
+    """Key of the draws of one lattice row at one time step."""
+    h = mix64(key + np.uint64(step + 1) * GOLDEN)
+    return mix64(h ^ (np.uint64(row + 1) * _GAMMA_ROW))
+
+
+@njit(inline="always", **JIT_OPTIONS)
+def _unit(bits):
+    """A double in [0, 1) from the top 53 bits."""
+    return np.float64(bits >> _S11) * _TO_UNIT
+
+
+@njit(**JIT_OPTIONS)
+def _normal_slow(bits):
+    # Wedge or tail of the ziggurat: retry with bits derived from the previous ones.
+    while True:
+        idx = bits & _BYTE
+        sign = (bits >> _S8) & _ONE
+        rabs = (bits >> _S9) & _MASK52
+        x = np.float64(rabs) * _WI[idx]
+        if sign:
+            x = -x
+        if rabs < _KI[idx]:
+            return x
+        if idx == 0:
+            extra = bits
+            while True:
+                extra = mix64(extra + _GAMMA_RETRY)
+                xx = -_ZIG_INV_R * np.log1p(-_unit(extra))
+                extra = mix64(extra + _GAMMA_RETRY)
+                yy = -np.log1p(-_unit(extra))
+                if yy + yy > xx * xx:
+                    return -(_ZIG_R + xx) if sign else _ZIG_R + xx
+        bits = mix64(bits + _GAMMA_RETRY)
+        if (_FI[idx - 1] - _FI[idx]) * _unit(bits) + _FI[idx] < np.exp(-0.5 * x * x):
+            return x
+        bits = mix64(bits + _GAMMA_RETRY)
+
+
+@njit(inline="always", **JIT_OPTIONS)
+def normal(bits):
+    """Standard normal variate from 64 random bits (ziggurat fast path inline)."""
+    idx = bits & _BYTE
+    rabs = (bits >> _S9) & _MASK52
+    if rabs < _KI[idx]:
+        x = np.float64(rabs) * _WI[idx]
+        return -x if (bits >> _S8) & _ONE else x
+    return _normal_slow(bits)
+
+
+@njit(**JIT_OPTIONS)
+def fill_row_noise(rkey, bits, out):
+    """Fill ``out[term * nx + j]`` with the draws of one row, ``out.size = NDRAW * nx``.
+
+    Draw k of the row is ``normal(mix64(rkey + (k + 1) * GOLDEN))``. Done in two loops so that
+    both the hashing and the ziggurat's fast path vectorise; the rare slow-path draws are
+    redone one by one afterwards. ``bits`` is scratch space of the same length.
+    """
+    n = out.size
+    for k in range(n):
+        bits[k] = mix64(rkey + np.uint64(k + 1) * GOLDEN)
+    slow = 0
+    for k in range(n):
+        b = bits[k]
+        idx = b & _BYTE
+        rabs = (b >> _S9) & _MASK52
+        x = np.float64(rabs) * _WI[idx]
+        out[k] = -x if (b >> _S8) & _ONE else x
+        slow += rabs >= _KI[idx]
+    if slow:
+        for k in range(n):
+            b = bits[k]
+            if (b >> _S9) & _MASK52 >= _KI[b & _BYTE]:
+                out[k] = _normal_slow(b)
+
+
+@njit(**JIT_OPTIONS)
+def fill_step_noise(key, step, out):
+    """Fill ``out[term, i, j]`` with the draws the model kernel makes at ``step``.
+
+    The reference implementation (``tests/naive.py``) consumes these so that it sees exactly
+    the noise the fused kernel generates inline.
+    """
+    _, ny, nx = out.shape
+    row = np.empty(NDRAW * nx)
+    bits = np.empty(NDRAW * nx, dtype=np.uint64)
+    for i in range(ny):
+        fill_row_noise(row_key(np.uint64(key), step, i), bits, row)
+        for term in range(NDRAW):
+            out[term, i, :] = row[term * nx : (term + 1) * nx]
+
+
+@njit(**JIT_OPTIONS)
+def fill_normals(key, out):
+    """Fill a flat array with a stream of standard normals (for statistical tests)."""
+    rkey = row_key(np.uint64(key), 0, 0)
+    for n in range(out.size):
+        out[n] = normal(mix64(rkey + np.uint64(n + 1) * GOLDEN))

@@ -1,0 +1,183 @@
+"""Model parameters: one frozen, validated record per simulation.
+
+Every field keeps the paper's symbol where it has one (``F1``, ``k_f``, ``c1`` ...). The
+model presets and the readings of ambiguous equations are described in ``docs/model.md``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import numbers
+from dataclasses import dataclass
+from typing import Any
+
+MODELS = ("complete", "complete-literal", "simple")
+PENALTIES = ("gradient", "printed")
+TRANSPORTS = ("log1p", "threshold")
+
+# Coefficients a preset supplies when the user leaves them unset. The simple model (eqs 2-6)
+# has no friction and no density term; the complete model (eqs 7-11) uses the paper's values.
+PRESET_DEFAULTS: dict[str, dict[str, float]] = {
+    "simple": {"c1": 0.0, "c2": 0.0},
+    "complete": {"c1": 0.03, "c2": 0.1},
+    "complete-literal": {"c1": 0.03, "c2": 0.1},
+}
+
+MIN_NX = 3  # j-1 and j+1 must be distinct cells on the periodic axis
+MIN_NY = 8  # two glued wall rows plus enough interior rows to fit a band profile
+MAX_CELLS = 1 << 26
+MAX_SEED = (1 << 64) - 1
+
+
+@dataclass(frozen=True)
+class Params:
+    """Parameters of one run of the arch model.
+
+    Lattice and run length
+        nx : cells along the walls (periodic axis, index j).
+        ny : cells across the gap (index i, row 0 glued to the top wall, row ny-1 to the bottom
+            wall), walls included.
+        steps : total time steps tau.  warmup : steps discarded before averaging profiles.
+    Model
+        model : ``"complete"`` (eqs 7-11, stabilised), ``"complete-literal"`` (eqs 7-11 as
+            printed) or ``"simple"`` (eqs 2-6).
+        penalty : c2 density term, ``"gradient"`` (push away from the denser neighbour) or
+            ``"printed"`` (both neighbour terms with the same sign, as printed).
+        transport : ``"log1p"`` (eq 6, K ln(1 + k_f|F_R|)) or ``"threshold"`` (eq 1,
+            K ln(k_f|F_R|) above f0 = 1/k_f, zero below).
+    Physics (force unit: the one F1, F2, F0 and sigma are given in)
+        F1 : wall force on the top wall, +x.  F2 : wall force on the bottom wall, -x.
+        F0 : static-friction threshold at a wall with zero force.
+        sigma : std of the edge-force noise eta.  sigma_psi : std of the transport noise.
+        K : transport time scale (mass per step).  k_f : force scale (1 / f0).
+        c1 : kinetic friction.  c2 : density penalty.  alpha, beta : weights of the
+            along-line average and of the opposite edge.  epsilon : regulariser of the penalty.
+        seed : seed of the run's noise (a 64-bit unsigned integer).
+
+    ``c1`` and ``c2`` default to the preset's values (0 for ``simple``, 0.03 and 0.1 for the
+    complete presets); an explicit value overrides the preset.
+    """
+
+    nx: int = 32
+    ny: int = 32
+    steps: int = 6000
+    warmup: int = 3000
+    model: str = "complete"
+    penalty: str = "gradient"
+    transport: str = "log1p"
+    F1: float = 1.0
+    F2: float = 1.0
+    F0: float = 0.1
+    sigma: float = 0.01
+    sigma_psi: float = 0.01
+    K: float = 0.1
+    k_f: float = 20.0
+    c1: float | None = None
+    c2: float | None = None
+    alpha: float = 1.0
+    beta: float = 1.0
+    epsilon: float = 1.0
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        self._check_choices()
+        for name, value in PRESET_DEFAULTS[self.model].items():
+            if getattr(self, name) is None:
+                object.__setattr__(self, name, value)
+        self._coerce_and_check()
+
+    # -- validation -------------------------------------------------------------------------
+    def _check_choices(self) -> None:
+        for name, allowed in (
+            ("model", MODELS),
+            ("penalty", PENALTIES),
+            ("transport", TRANSPORTS),
+        ):
+            value = getattr(self, name)
+            if value not in allowed:
+                raise ValueError(
+                    f"{name}={value!r} is not valid: choose one of {', '.join(allowed)}"
+                )
+
+    def _coerce_and_check(self) -> None:
+        for f in fields():
+            value = getattr(self, f.name)
+            if f.type == "int":
+                object.__setattr__(self, f.name, _as_int(f.name, value))
+            elif f.type in ("float", "float | None"):
+                object.__setattr__(self, f.name, _as_float(f.name, value))
+        _at_least("nx", self.nx, MIN_NX)
+        _at_least("ny", self.ny, MIN_NY)
+        if self.nx * self.ny > MAX_CELLS:
+            raise ValueError(f"nx*ny={self.nx * self.ny} is too large (at most {MAX_CELLS} cells)")
+        _at_least("steps", self.steps, 1)
+        _at_least("warmup", self.warmup, 0)
+        if self.warmup >= self.steps:
+            raise ValueError(
+                f"warmup={self.warmup} must be smaller than steps={self.steps}: "
+                "no step would be left to average"
+            )
+        for name in ("F1", "F2", "F0", "sigma", "sigma_psi", "K", "c1", "c2"):
+            _non_negative(name, getattr(self, name))
+        for name in ("k_f", "alpha", "beta", "epsilon"):
+            _positive(name, getattr(self, name))
+        if self.F1 == 0 and self.F2 == 0:
+            raise ValueError("F1=0 and F2=0: at least one wall must be driven")
+        if not 0 <= self.seed <= MAX_SEED:
+            raise ValueError(f"seed={self.seed} must be an integer in [0, 2**64 - 1]")
+
+    # -- conversions ------------------------------------------------------------------------
+    def to_dict(self) -> dict[str, Any]:
+        """The resolved parameters as a plain dict, in field order."""
+        return {f.name: getattr(self, f.name) for f in fields()}
+
+    def replace(self, **changes: Any) -> Params:
+        """A copy with some fields changed (validated again)."""
+        return dataclasses.replace(self, **changes)
+
+    @property
+    def averaging_steps(self) -> int:
+        return self.steps - self.warmup
+
+
+def fields() -> tuple[dataclasses.Field, ...]:
+    """The user-facing fields of :class:`Params`, in order."""
+    return tuple(f for f in dataclasses.fields(Params) if f.init)
+
+
+def field_names() -> tuple[str, ...]:
+    return tuple(f.name for f in fields())
+
+
+def _as_int(name: str, value: Any) -> int:
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise ValueError(f"{name}={value!r} must be an integer")
+    integral = isinstance(value, numbers.Integral)
+    if not integral and not (math.isfinite(value) and float(value).is_integer()):
+        raise ValueError(f"{name}={value!r} must be an integer")
+    return int(value)
+
+
+def _as_float(name: str, value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise ValueError(f"{name}={value!r} must be a number")
+    value = float(value)
+    if not math.isfinite(value):
+        raise ValueError(f"{name}={value!r} must be finite")
+    return value
+
+
+def _at_least(name: str, value: int, low: int) -> None:
+    if value < low:
+        raise ValueError(f"{name}={value} must be at least {low}")
+
+
+def _non_negative(name: str, value: float) -> None:
+    if value < 0:
+        raise ValueError(f"{name}={value!r} must be >= 0")
+
+
+def _positive(name: str, value: float) -> None:
+    if value <= 0:
+        raise ValueError(f"{name}={value!r} must be > 0")

@@ -1,0 +1,389 @@
+"""Run one simulation of the arch model: :func:`simulate` and its :class:`Result`."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from bandsweep.kernels import arch
+from bandsweep.kernels.rng import NDRAW, seed_key
+from bandsweep.params import Params
+
+#: A run is declared diverged when any edge force exceeds this multiple of the largest of the
+#: wall forces, F0 and the force scale 1/k_f. Stable presets stay within a few wall forces.
+FORCE_LIMIT_FACTOR = 100.0
+#: Time blocks of the averaging window (bootstrap errors, stationarity check).
+MAX_BLOCKS = 20
+#: Steps per kernel call during warm-up: a compromise between progress updates and overhead.
+WARMUP_CHUNK = 2000
+#: Lattices with at least this many cells run the row-parallel kernel when threads > 1.
+PARALLEL_MIN_CELLS = 256 * 256
+
+STATUS_OK = "ok"
+STATUS_DIVERGED = "diverged"
+
+
+def force_weights(params: Params) -> tuple[float, float, float, float]:
+    """Weights (a_line, a_opp, a_touch, a_self) of the generalized force update.
+
+    ``simple`` (eqs 2-5): the plain average of five edges, 1/5 each (the along-line pair counts
+    two). ``complete-literal`` (eqs 7-10 as printed): alpha times the along-line mean plus beta
+    times the opposite edge, over alpha + beta. ``complete``: the same with the edge itself in
+    the along-line mean, (L1 + S + L2)/3, which damps the period-2 mode the printed form leaves
+    undamped (docs/model.md).
+    """
+    if params.model == "simple":
+        return 0.2, 0.2, 0.2, 0.2
+    total = params.alpha + params.beta
+    if params.model == "complete-literal":
+        return params.alpha / (2 * total), params.beta / total, 0.0, 0.0
+    third = params.alpha / (3 * total)
+    return third, params.beta / total, 0.0, third
+
+
+def kernel_inputs(params: Params) -> tuple[np.ndarray, np.ndarray]:
+    """The coefficient and switch vectors the kernels read."""
+    coef = np.zeros(arch.N_COEF)
+    coef[[arch.A_LINE, arch.A_OPP, arch.A_TOUCH, arch.A_SELF]] = force_weights(params)
+    coef[arch.C1] = params.c1
+    coef[arch.C2] = params.c2
+    coef[arch.EPS] = params.epsilon
+    coef[arch.K] = params.K
+    coef[arch.KF] = params.k_f
+    coef[arch.SIGMA] = params.sigma
+    coef[arch.SIGMA_PSI] = params.sigma_psi
+    coef[arch.F0] = params.F0
+    flags = np.zeros(arch.N_FLAGS, dtype=np.int64)
+    flags[arch.PENALTY_GRADIENT] = params.penalty == "gradient"
+    flags[arch.TRANSPORT_THRESHOLD] = params.transport == "threshold"
+    flags[arch.STATIC_TOP] = params.F1 == 0
+    flags[arch.STATIC_BOTTOM] = params.F2 == 0
+    return coef, flags
+
+
+def wall_velocity(params: Params, wall_force: float) -> float:
+    """Transport rate of a glued wall row whose x edges both carry ``wall_force``."""
+    return float(
+        arch.signed_rate.py_func(
+            2.0 * wall_force, params.K, params.k_f, params.transport == "threshold"
+        )
+    )
+
+
+def force_limit(params: Params) -> float:
+    return FORCE_LIMIT_FACTOR * max(params.F1, params.F2, params.F0, 1.0 / params.k_f)
+
+
+def row_positions(ny: int) -> np.ndarray:
+    """y of each row centre, ascending: 0 at the bottom (F2) wall row, 1 at the top (F1) row."""
+    return np.linspace(0.0, 1.0, ny)
+
+
+@dataclass
+class State:
+    """The lattice state and the work buffers of one run (lattice order: row 0 at the top)."""
+
+    force: np.ndarray  # (4, ny, nx): x+, x-, y+, y-
+    spare: np.ndarray
+    psi: np.ndarray  # (ny, nx)
+    rate: np.ndarray  # (2, ny, nx): signed x and y transport rates
+    flux: np.ndarray  # (2, ny, nx): out-limited face fluxes
+    limiter: np.ndarray  # (ny, nx)
+    moved: np.ndarray  # (ny, nx): realised x flux
+    bond_x: np.ndarray  # (ny, nx): penalty factor of the bond to the right neighbour
+    bond_y: np.ndarray  # (ny, nx): ... and to the neighbour above
+    noise: np.ndarray  # (rows, NDRAW * nx): one scratch row per thread-owned lattice row
+    bits: np.ndarray
+    row_stats: np.ndarray  # (ny, N_ROW_STATS)
+    step: int = 0
+
+    def scratch_rows(self, rows: int) -> None:
+        """Make sure the noise scratch has ``rows`` rows (1 serial, ny for row-parallel)."""
+        if self.noise.shape[0] < rows:
+            width = self.noise.shape[1]
+            self.noise = np.zeros((rows, width))
+            self.bits = np.zeros((rows, width), dtype=np.uint64)
+
+
+def initial_state(params: Params) -> State:
+    """Uniform half-full lattice, zero interior forces, walls glued (sections 4a and 5)."""
+    ny, nx = params.ny, params.nx
+    force = np.zeros((4, ny, nx))
+    force[arch.XP : arch.XM + 1, 0, :] = params.F1
+    force[arch.XP : arch.XM + 1, ny - 1, :] = -params.F2
+    rate = np.zeros((2, ny, nx))
+    rate[0, 0, :] = wall_velocity(params, params.F1)
+    rate[0, ny - 1, :] = wall_velocity(params, -params.F2)
+    return State(
+        force=force,
+        spare=force.copy(),
+        psi=np.full((ny, nx), 0.5),
+        rate=rate,
+        flux=np.zeros((2, ny, nx)),
+        limiter=np.ones((ny, nx)),
+        moved=np.zeros((ny, nx)),
+        bond_x=np.zeros((ny, nx)),
+        bond_y=np.zeros((ny, nx)),
+        noise=np.zeros((1, NDRAW * nx)),
+        bits=np.zeros((1, NDRAW * nx), dtype=np.uint64),
+        row_stats=np.zeros((ny, arch.N_ROW_STATS)),
+    )
+
+
+def advance(
+    state: State,
+    params: Params,
+    n_steps: int,
+    *,
+    prof: np.ndarray | None = None,
+    threads: int = 1,
+    force_parallel: bool = False,
+) -> tuple[np.ndarray, bool]:
+    """Advance ``state`` in place by ``n_steps``; returns (series, diverged).
+
+    ``prof`` (shape (N_PROF, ny)), when given, accumulates row sums of the steps.
+    """
+    coef, flags = kernel_inputs(params)
+    accumulate = prof is not None
+    if prof is None:
+        prof = np.zeros((arch.N_PROF, params.ny))
+    series = np.zeros((arch.N_SERIES, n_steps))
+    use_parallel = threads > 1 and (force_parallel or params.nx * params.ny >= PARALLEL_MIN_CELLS)
+    kernel = arch.advance_parallel if use_parallel else arch.advance
+    if use_parallel:
+        state.scratch_rows(params.ny)
+    done, diverged = kernel(
+        state.force, state.spare, state.psi, state.rate, state.flux, state.limiter, state.moved,
+        state.bond_x, state.bond_y, state.noise, state.bits, state.row_stats, coef, flags,
+        seed_key(params.seed), state.step, n_steps, accumulate, prof, series,
+        force_limit(params),
+    )  # fmt: skip
+    state.step += done
+    return series[:, :done], diverged
+
+
+@dataclass
+class Result:
+    """Outcome of one run. Profiles are ordered by ascending ``y`` (bottom wall first); fields
+    are in lattice order (row 0 is the top wall row)."""
+
+    params: Params
+    status: str
+    message: str
+    steps_done: int
+    y: np.ndarray
+    velocity_profile: np.ndarray
+    speed_profile: np.ndarray
+    density_profile: np.ndarray
+    flux_profile: np.ndarray
+    block_velocity: np.ndarray
+    block_speed: np.ndarray
+    block_density: np.ndarray
+    series: dict[str, np.ndarray]
+    fields: dict[str, np.ndarray]
+    metrics: dict[str, Any]
+    wall_speed: float
+    runtime: float
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def ok(self) -> bool:
+        return self.status == STATUS_OK
+
+    def profiles_frame(self):
+        """The profiles as a pandas DataFrame, one row per lattice row."""
+        import pandas as pd
+
+        return pd.DataFrame(
+            {
+                "y": self.y,
+                "velocity": self.velocity_profile,
+                "speed": self.speed_profile,
+                "density": self.density_profile,
+                "flux": self.flux_profile,
+            }
+        )
+
+    def series_frame(self):
+        import pandas as pd
+
+        return pd.DataFrame(self.series)
+
+
+def _block_sizes(n: int, n_blocks: int) -> list[int]:
+    base, rest = divmod(n, n_blocks)
+    return [base + (1 if b < rest else 0) for b in range(n_blocks)]
+
+
+def simulate(
+    params: Params | None = None,
+    *,
+    progress: Callable[[int, int], None] | None = None,
+    threads: int = 1,
+    **overrides: Any,
+) -> Result:
+    """Run the arch model with ``params`` and measure its shear band.
+
+    Parameters
+    ----------
+    params
+        The run's parameters; ``None`` means the defaults. Keyword ``overrides`` replace
+        fields (``simulate(sigma=0.02)``).
+    progress
+        Called as ``progress(steps_done, steps_total)`` after each chunk of steps.
+    threads
+        Numba threads for one large lattice (>= 256 x 256 cells); results are bit-identical
+        for any value.
+
+    Returns
+    -------
+    Result
+        Profiles averaged along the walls and over the steps after ``warmup``, in
+        ``MAX_BLOCKS`` time blocks; final fields; per-step series; metrics; ``status`` is
+        ``"ok"`` or ``"diverged"`` (forces blew up; profiles and metrics are then NaN).
+    """
+    params = Params() if params is None else params
+    if overrides:
+        params = params.replace(**overrides)
+    t0 = time.perf_counter()
+    state = initial_state(params)
+    series_chunks: list[np.ndarray] = []
+    diverged = False
+
+    def run(n: int, prof: np.ndarray | None = None) -> bool:
+        chunk, div = advance(state, params, n, prof=prof, threads=threads)
+        series_chunks.append(chunk)
+        if progress is not None:
+            progress(state.step, params.steps)
+        return div
+
+    for n in _block_sizes(params.warmup, max(1, -(-params.warmup // WARMUP_CHUNK))):
+        if n and not diverged:
+            diverged = run(n)
+    n_blocks = min(MAX_BLOCKS, params.averaging_steps)
+    sizes = _block_sizes(params.averaging_steps, n_blocks)
+    block_prof = np.full((n_blocks, arch.N_PROF, params.ny), np.nan)
+    for b, n in enumerate(sizes):
+        if diverged:
+            break
+        prof = np.zeros((arch.N_PROF, params.ny))
+        diverged = run(n, prof)
+        block_prof[b] = prof / (n * params.nx)
+    return _result(params, state, block_prof, sizes, series_chunks, diverged, t0)
+
+
+def run_metrics(
+    *, y, velocity_profile, block_velocity, psi, block_series, wall_speed, valid, seed
+) -> dict[str, Any]:
+    """Band, density and window metrics of one run (NaN band metrics when not ``valid``)."""
+    from bandsweep import metrics
+
+    out: dict[str, Any] = {}
+    if valid:
+        out.update(metrics.band_metrics(y, velocity_profile, wall_speed=wall_speed))
+        out.update(metrics.bootstrap_band(y, block_velocity, seed=seed % (2**32)))
+        out.update(metrics.stationarity(block_series))
+    else:
+        nan_band = metrics.band_metrics(y, np.tanh((y - 0.5) * 8), wall_speed=1.0)
+        out.update(dict.fromkeys(nan_band, np.nan))
+        out.update({"band_center_err": np.nan, "band_width_err": np.nan})
+        out.update({"stationary": False, "drift_z": np.nan})
+        out["fit_converged"] = False
+    out.update(metrics.density_metrics(psi[1:-1]))
+    return out
+
+
+def _result(params, state, block_prof, sizes, series_chunks, diverged, t0) -> Result:
+    ny = params.ny
+    # lattice row i sits at y = 1 - i/(ny-1): flip rows so that profiles ascend in y
+    blocks = block_prof[:, :, ::-1]
+    weights = np.asarray(sizes, dtype=float) / params.averaging_steps
+    mean = (
+        np.tensordot(weights, blocks, axes=1)
+        if not diverged
+        else np.full(blocks.shape[1:], np.nan)
+    )
+    series = np.concatenate(series_chunks, axis=1) if series_chunks else np.zeros((3, 0))
+    wall_speed = max(abs(wall_velocity(params, params.F1)), abs(wall_velocity(params, params.F2)))
+    y = row_positions(ny)
+    if diverged:
+        status = STATUS_DIVERGED
+        message = (
+            f"edge forces exceeded {force_limit(params):g} (or became non-finite) at step "
+            f"{state.step}; the model '{params.model}' is unstable for these parameters"
+        )
+    else:
+        status, message = STATUS_OK, ""
+    metrics = run_metrics(
+        y=y,
+        velocity_profile=mean[arch.PROF_V],
+        block_velocity=blocks[:, arch.PROF_V],
+        psi=state.psi,
+        block_series=_block_series(series, params, sizes),
+        wall_speed=wall_speed,
+        valid=not diverged,
+        seed=params.seed,
+    )
+    return Result(
+        params=params,
+        status=status,
+        message=message,
+        steps_done=state.step,
+        y=y,
+        velocity_profile=mean[arch.PROF_V],
+        speed_profile=mean[arch.PROF_SPEED],
+        density_profile=mean[arch.PROF_PSI],
+        flux_profile=mean[arch.PROF_FLUX],
+        block_velocity=blocks[:, arch.PROF_V],
+        block_speed=blocks[:, arch.PROF_SPEED],
+        block_density=blocks[:, arch.PROF_PSI],
+        series={
+            "step": np.arange(1, series.shape[1] + 1),
+            "mean_speed": series[arch.SERIES_SPEED],
+            "psi_spread": series[arch.SERIES_PSI_SPREAD],
+            "total_mass": series[arch.SERIES_MASS],
+        },
+        fields={
+            "psi": state.psi.copy(),
+            "force_xp": state.force[arch.XP].copy(),
+            "force_xm": state.force[arch.XM].copy(),
+            "force_yp": state.force[arch.YP].copy(),
+            "force_ym": state.force[arch.YM].copy(),
+            "vx": state.rate[0].copy(),
+            "vy": state.rate[1].copy(),
+        },
+        metrics=metrics,
+        wall_speed=wall_speed,
+        runtime=time.perf_counter() - t0,
+    )
+
+
+def _block_series(series: np.ndarray, params: Params, sizes: list[int]) -> np.ndarray:
+    """Means of (mean speed, psi spread) over each time block of the averaging window."""
+    window = series[:, params.warmup :]
+    out = np.full((len(sizes), 2), np.nan)
+    start = 0
+    for b, n in enumerate(sizes):
+        part = window[:, start : start + n]
+        if part.shape[1] == n:
+            out[b] = part[arch.SERIES_SPEED].mean(), part[arch.SERIES_PSI_SPREAD].mean()
+        start += n
+    return out
+
+
+def warm_up(*, parallel: bool = False) -> float:
+    """Compile (or load from Numba's cache) every kernel once; returns the seconds it took.
+
+    Sweeps call this in the parent before starting workers, so that workers only ever load the
+    cache and concurrent compiles cannot race on it, and once in each worker.
+    """
+    t0 = time.perf_counter()
+    simulate(Params(nx=4, ny=8, steps=3, warmup=1, seed=0))
+    if parallel:
+        params = Params(nx=4, ny=8, steps=2, warmup=1)
+        advance(initial_state(params), params, 1, threads=2, force_parallel=True)
+    return time.perf_counter() - t0
