@@ -10,11 +10,11 @@ Lattice order: row 0 is glued to the top wall, row ny-1 to the bottom wall, +y p
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
 
+from bandsweep.kernels.mathfn import exp_unit_ufunc, log_ge1_array
 from bandsweep.kernels.rng import NDRAW, fill_step_noise, seed_key
 from bandsweep.params import Params
 from bandsweep.simulate import force_weights, initial_state
@@ -22,19 +22,10 @@ from bandsweep.simulate import force_weights, initial_state
 INTERIOR = slice(1, -1)
 
 
-def _libm(fn):
-    """``fn`` of the C library applied elementwise.
-
-    The kernels' exp/log/log1p are the C library's, while NumPy's SIMD versions may differ in
-    the last bit. The complete model amplifies such a bit (the penalty's slope is c2/epsilon),
-    so the reference uses the same functions to stay within 1e-12 of the kernel.
-    """
-    ufunc = np.frompyfunc(fn, 1, 1)
-    return lambda x: ufunc(np.asarray(x, dtype=float)).astype(float)
-
-
-exp = _libm(math.exp)
-log = _libm(math.log)
+# The kernels compute exp and log with bandsweep's vectorisable versions (within 1 ulp of
+# NumPy's). The complete model amplifies a last-bit difference (the penalty's slope is
+# c2/epsilon), so the reference calls the very same functions to stay within 1e-12.
+log = log_ge1_array
 
 
 def left(a):
@@ -92,7 +83,7 @@ def heaviside(x):
 
 def s_exp(d, eps):
     """One neighbour's penalty factor of eqs 7-10: d / (|d| + eps) * exp(|d|)."""
-    return d / (np.abs(d) + eps) * exp(np.abs(d))
+    return d / (np.abs(d) + eps) * exp_unit_ufunc(np.abs(d))
 
 
 def penalty_x(psi, c: Coefficients):
@@ -218,12 +209,19 @@ def kernel_noise(params: Params, step_index: int) -> np.ndarray:
 
 def run(params: Params, n_steps: int, noise=kernel_noise):
     """Run ``n_steps`` from the initial state; returns the final state and the row sums of
-    velocity, speed, psi and realised flux accumulated over all steps."""
+    velocity, speed, psi, realised flux and resultant x force accumulated over all steps."""
     state = initial_state(params)
     force, psi, rate = state.force, state.psi, state.rate
     c = Coefficients.from_params(params)
-    prof = np.zeros((4, params.ny))
+    prof = np.zeros((5, params.ny))
     for t in range(n_steps):
         force, psi, realised = step(force, psi, rate, c, noise(params, t))
-        prof += [rate[0].sum(1), np.abs(rate[0]).sum(1), psi.sum(1), realised.sum(1)]
+        resultant = force[0] + force[1]
+        prof += [
+            rate[0].sum(1),
+            np.abs(rate[0]).sum(1),
+            psi.sum(1),
+            realised.sum(1),
+            resultant.sum(1),
+        ]
     return force, psi, rate, prof

@@ -67,11 +67,8 @@ def kernel_inputs(params: Params) -> tuple[np.ndarray, np.ndarray]:
 
 def wall_velocity(params: Params, wall_force: float) -> float:
     """Transport rate of a glued wall row whose x edges both carry ``wall_force``."""
-    return float(
-        arch.signed_rate.py_func(
-            2.0 * wall_force, params.K, params.k_f, params.transport == "threshold"
-        )
-    )
+    threshold = params.transport == "threshold"
+    return arch.signed_rate(2.0 * wall_force, params.K, params.k_f, threshold)
 
 
 def force_limit(params: Params) -> float:
@@ -97,16 +94,17 @@ class State:
     bond_x: np.ndarray  # (ny, nx): penalty factor of the bond to the right neighbour
     bond_y: np.ndarray  # (ny, nx): ... and to the neighbour above
     noise: np.ndarray  # (rows, NDRAW * nx): one scratch row per thread-owned lattice row
-    bits: np.ndarray
+    bits: np.ndarray  # (rows, NDRAW * nx) uint64
+    work: np.ndarray  # (rows, 4 * nx)
     row_stats: np.ndarray  # (ny, N_ROW_STATS)
     step: int = 0
 
     def scratch_rows(self, rows: int) -> None:
         """Make sure the noise scratch has ``rows`` rows (1 serial, ny for row-parallel)."""
         if self.noise.shape[0] < rows:
-            width = self.noise.shape[1]
-            self.noise = np.zeros((rows, width))
-            self.bits = np.zeros((rows, width), dtype=np.uint64)
+            self.noise = np.zeros((rows, self.noise.shape[1]))
+            self.bits = np.zeros((rows, self.bits.shape[1]), dtype=np.uint64)
+            self.work = np.zeros((rows, self.work.shape[1]))
 
 
 def initial_state(params: Params) -> State:
@@ -130,6 +128,7 @@ def initial_state(params: Params) -> State:
         bond_y=np.zeros((ny, nx)),
         noise=np.zeros((1, NDRAW * nx)),
         bits=np.zeros((1, NDRAW * nx), dtype=np.uint64),
+        work=np.zeros((1, 4 * nx)),
         row_stats=np.zeros((ny, arch.N_ROW_STATS)),
     )
 
@@ -158,7 +157,8 @@ def advance(
         state.scratch_rows(params.ny)
     done, diverged = kernel(
         state.force, state.spare, state.psi, state.rate, state.flux, state.limiter, state.moved,
-        state.bond_x, state.bond_y, state.noise, state.bits, state.row_stats, coef, flags,
+        state.bond_x, state.bond_y, state.noise, state.bits, state.work, state.row_stats,
+        coef, flags,
         seed_key(params.seed), state.step, n_steps, accumulate, prof, series,
         force_limit(params),
     )  # fmt: skip
@@ -180,6 +180,7 @@ class Result:
     speed_profile: np.ndarray
     density_profile: np.ndarray
     flux_profile: np.ndarray
+    force_profile: np.ndarray
     block_velocity: np.ndarray
     block_speed: np.ndarray
     block_density: np.ndarray
@@ -205,6 +206,7 @@ class Result:
                 "speed": self.speed_profile,
                 "density": self.density_profile,
                 "flux": self.flux_profile,
+                "force": self.force_profile,
             }
         )
 
@@ -288,11 +290,7 @@ def run_metrics(
         out.update(metrics.bootstrap_band(y, block_velocity, seed=seed % (2**32)))
         out.update(metrics.stationarity(block_series))
     else:
-        nan_band = metrics.band_metrics(y, np.tanh((y - 0.5) * 8), wall_speed=1.0)
-        out.update(dict.fromkeys(nan_band, np.nan))
-        out.update({"band_center_err": np.nan, "band_width_err": np.nan})
-        out.update({"stationary": False, "drift_z": np.nan})
-        out["fit_converged"] = False
+        out.update(metrics.undefined_metrics())
     out.update(metrics.density_metrics(psi[1:-1]))
     return out
 
@@ -338,6 +336,7 @@ def _result(params, state, block_prof, sizes, series_chunks, diverged, t0) -> Re
         speed_profile=mean[arch.PROF_SPEED],
         density_profile=mean[arch.PROF_PSI],
         flux_profile=mean[arch.PROF_FLUX],
+        force_profile=mean[arch.PROF_FORCE],
         block_velocity=blocks[:, arch.PROF_V],
         block_speed=blocks[:, arch.PROF_SPEED],
         block_density=blocks[:, arch.PROF_PSI],

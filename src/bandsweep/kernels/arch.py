@@ -36,6 +36,7 @@ import numpy as np
 from numba import njit, prange
 
 from bandsweep._config import JIT_OPTIONS, PARALLEL_JIT_OPTIONS
+from bandsweep.kernels.mathfn import exp_unit, log_ge1, log_ge1_array
 from bandsweep.kernels.rng import (
     TERM_PSI_X,
     TERM_PSI_Y,
@@ -57,12 +58,12 @@ N_FLAGS = 4
 
 # Per-row sums written by the passes and reduced serially (fixed order: bit-identical results
 # with any number of threads).
-ROW_V, ROW_SPEED, ROW_PSI, ROW_PSI2, ROW_FLUX = range(5)
-N_ROW_STATS = 5
+ROW_V, ROW_SPEED, ROW_PSI, ROW_PSI2, ROW_FLUX, ROW_FORCE = range(6)
+N_ROW_STATS = 6
 
 # Accumulated profiles ``prof[k, i]`` and per-step series ``series[k, s]``.
-PROF_V, PROF_SPEED, PROF_PSI, PROF_FLUX = range(4)
-N_PROF = 4
+PROF_V, PROF_SPEED, PROF_PSI, PROF_FLUX, PROF_FORCE = range(5)
+N_PROF = 5
 SERIES_SPEED, SERIES_PSI_SPREAD, SERIES_MASS = range(3)
 N_SERIES = 3
 
@@ -81,9 +82,10 @@ def friction(touching, itself):
 def bond_penalty(d, eps):
     """One neighbour's factor of the c2 term of eqs 7-10, s(d) e^|d| with s(d) = d/(|d| + eps).
 
-    It is odd in d, so a bond between two cells is evaluated once and used by both.
+    It is odd in d, so a bond between two cells is evaluated once and used by both. |d| <= 1,
+    the domain of the vectorisable ``exp_unit``.
     """
-    return d / (abs(d) + eps) * np.exp(abs(d))
+    return d / (abs(d) + eps) * exp_unit(abs(d))
 
 
 @njit(**JIT_OPTIONS)
@@ -98,23 +100,27 @@ def _bond_row(i, psi, eps, bond_x, bond_y):
     -bond[the - side neighbour], exactly, since d and the factor are odd.
     """
     nx = psi.shape[1]
+    for j in range(nx - 1):
+        bond_x[i, j] = bond_penalty(psi[i, j + 1] - psi[i, j], eps)
+    bond_x[i, nx - 1] = bond_penalty(psi[i, 0] - psi[i, nx - 1], eps)
     for j in range(nx):
-        jp = j + 1 if j < nx - 1 else 0
-        bond_x[i, j] = bond_penalty(psi[i, jp] - psi[i, j], eps)
         bond_y[i, j] = bond_penalty(psi[i - 1, j] - psi[i, j], eps)
 
 
 @njit(inline="always", **JIT_OPTIONS)
-def signed_rate(f, k_scale, k_f, threshold):
-    """Transport rate of eq 6/11, sign(F) K ln(1 + k_f |F|), or of eq 1, K ln(k_f |F|)^+."""
-    a = abs(f)
+def transport_argument(f, k_f, threshold):
+    """y in the transport rate K ln(y): 1 + k_f |F| (eq 6/11), or max(k_f |F|, 1) for the
+    threshold law of eq 1 (no transport below f0 = 1/k_f)."""
+    a = k_f * abs(f)
     if threshold:
-        r = k_scale * np.log(max(k_f * a, 1.0))
-    else:
-        # log(1 + x) rather than log1p: glibc's log1p costs 2.5 times its log, and the absolute
-        # error of the rate stays at rounding level (K * 1e-16) for small x
-        r = k_scale * np.log(1.0 + k_f * a)
-    return math.copysign(r, f)
+        return a if a > 1.0 else 1.0
+    return 1.0 + a
+
+
+def signed_rate(f: float, k_scale: float, k_f: float, threshold: bool) -> float:
+    """Transport rate sign(F) K ln(y) of one resultant force (Python, for the glued rows)."""
+    y = np.array([transport_argument.py_func(f, k_f, threshold)])
+    return math.copysign(k_scale * float(log_ge1_array(y)[0]), f)
 
 
 @njit(inline="always", **JIT_OPTIONS)
@@ -245,18 +251,38 @@ def _force_row(i, force, new, bond_x, bond_y, noise, coef, flags, force_limit):
 
 
 @njit(**JIT_OPTIONS)
-def _rate_row(i, new, psi, rate, flux, noise, coef, flags):
-    """Steps 3-4a for interior row ``i``: transport rates and out-limited face fluxes."""
+def _rate_row(i, new, psi, rate, flux, noise, work, bits, row_stats, coef, flags):
+    """Steps 3-4a for interior row ``i``: transport rates and out-limited face fluxes (and the
+    row sum of the resultant x force F_R, the stress profile).
+
+    The rates are sign(F_R) K ln(y) with y = 1 + k_f |F_R| (eq 6/11) or max(k_f |F_R|, 1)
+    (eq 1); ``work`` (4 nx floats) and ``bits`` (2 nx words) are scratch for the vectorised
+    logarithm. F_R waits in ``rate`` until the rate replaces it.
+    """
     ny, nx = psi.shape
     k_scale, k_f, sigma_psi = coef[K], coef[KF], coef[SIGMA_PSI]
     threshold = flags[TRANSPORT_THRESHOLD] != 0
+    arg = work[: 2 * nx]
+    log_arg = work[2 * nx : 4 * nx]
+    for j in range(nx):
+        fx = new[XP, i, j] + new[XM, i, j]
+        fy = new[YP, i, j] + new[YM, i, j]
+        rate[0, i, j] = fx
+        rate[1, i, j] = fy
+        arg[j] = transport_argument(fx, k_f, threshold)
+        arg[nx + j] = transport_argument(fy, k_f, threshold)
+    log_ge1(arg, bits[: 2 * nx], log_arg)
+    s_force = 0.0
+    for j in range(nx):
+        s_force += rate[0, i, j]
+    row_stats[i, ROW_FORCE] = s_force
     # Glued wall rows take no mass across the gap: the walls are impermeable.
     up_blocked = i == 1
     down_blocked = i == ny - 2
     for j in range(nx):
-        vx = signed_rate(new[XP, i, j] + new[XM, i, j], k_scale, k_f, threshold)
+        vx = math.copysign(k_scale * log_arg[j], rate[0, i, j])
         vx += sigma_psi * noise[TERM_PSI_X * nx + j]
-        vy = signed_rate(new[YP, i, j] + new[YM, i, j], k_scale, k_f, threshold)
+        vy = math.copysign(k_scale * log_arg[nx + j], rate[1, i, j])
         vy += sigma_psi * noise[TERM_PSI_Y * nx + j]
         rate[0, i, j] = vx
         rate[1, i, j] = vy
@@ -349,8 +375,12 @@ def _psi_row(i, psi, rate, flux, limiter, moved, row_stats):
 
 
 @njit(**JIT_OPTIONS)
-def _wall_row_stats(i, psi, rate, row_stats):
+def _wall_row_stats(i, force, psi, rate, row_stats):
     nx = psi.shape[1]
+    s_force = 0.0
+    for j in range(nx):
+        s_force += force[XP, i, j] + force[XM, i, j]
+    row_stats[i, ROW_FORCE] = s_force
     s_v = 0.0
     s_speed = 0.0
     s_psi = 0.0
@@ -387,6 +417,7 @@ def _record(s, row_stats, accumulate, prof, series, nx):
             prof[PROF_SPEED, i] += row_stats[i, ROW_SPEED]
             prof[PROF_PSI, i] += row_stats[i, ROW_PSI]
             prof[PROF_FLUX, i] += row_stats[i, ROW_FLUX]
+            prof[PROF_FORCE, i] += row_stats[i, ROW_FORCE]
     n = (ny - 2) * nx
     mean = mass_interior / n
     series[SERIES_SPEED, s] = speed / n
@@ -396,17 +427,18 @@ def _record(s, row_stats, accumulate, prof, series, nx):
 
 @njit(**JIT_OPTIONS)
 def advance(
-    force, spare, psi, rate, flux, limiter, moved, bond_x, bond_y, noise, bits, row_stats,
-    coef, flags, key, step0, n_steps, accumulate, prof, series, force_limit,
+    force, spare, psi, rate, flux, limiter, moved, bond_x, bond_y, noise, bits, work,
+    row_stats, coef, flags, key, step0, n_steps, accumulate, prof, series, force_limit,
 ):  # fmt: skip
     """Advance the lattice by ``n_steps`` steps, serially. See the module docstring.
 
     ``force`` holds F(step0) on entry and the latest forces on return; ``spare`` is a buffer of
-    the same shape whose glued rows hold the wall forces. ``bond_x``, ``bond_y`` (ny, nx),
-    ``noise``, ``bits`` (rows, NDRAW * nx) and ``row_stats`` are scratch; only row 0 of
-    ``noise`` and ``bits`` is used here. ``prof`` accumulates row sums when ``accumulate``;
-    ``series[:, s]`` receives per-step means. Returns the number of steps done and whether the
-    forces blew up (any |F| > ``force_limit`` or not finite), which ends the call early.
+    the same shape whose glued rows hold the wall forces. ``moved``, ``bond_x``, ``bond_y``
+    (ny, nx), ``noise``, ``bits`` (rows, NDRAW * nx), ``work`` (rows, 4 nx) and ``row_stats``
+    are scratch; only row 0 of ``noise``, ``bits`` and ``work`` is used here. ``prof``
+    accumulates row sums when ``accumulate``; ``series[:, s]`` receives per-step means.
+    Returns the number of steps done and whether the forces blew up (any |F| >
+    ``force_limit`` or not finite), which ends the call early.
     """
     ny, nx = psi.shape
     key = np.uint64(key)
@@ -425,13 +457,13 @@ def advance(
         for i in range(1, ny - 1):
             fill_row_noise(row_key(key, step, i), bits[0], noise[0])
             bad += _force_row(i, cur, nxt, bond_x, bond_y, noise[0], coef, flags, force_limit)
-            _rate_row(i, nxt, psi, rate, flux, noise[0], coef, flags)
+            _rate_row(i, nxt, psi, rate, flux, noise[0], work[0], bits[0], row_stats, coef, flags)
         for i in range(1, ny - 1):
             _limiter_row(i, psi, flux, limiter)
         for i in range(1, ny - 1):
             _psi_row(i, psi, rate, flux, limiter, moved, row_stats)
-        _wall_row_stats(0, psi, rate, row_stats)
-        _wall_row_stats(ny - 1, psi, rate, row_stats)
+        _wall_row_stats(0, cur, psi, rate, row_stats)
+        _wall_row_stats(ny - 1, cur, psi, rate, row_stats)
         _record(s, row_stats, accumulate, prof, series, nx)
         cur, nxt = nxt, cur
         done = s + 1
@@ -445,14 +477,14 @@ def advance(
 
 @njit(**PARALLEL_JIT_OPTIONS)
 def advance_parallel(
-    force, spare, psi, rate, flux, limiter, moved, bond_x, bond_y, noise, bits, row_stats,
-    coef, flags, key, step0, n_steps, accumulate, prof, series, force_limit,
+    force, spare, psi, rate, flux, limiter, moved, bond_x, bond_y, noise, bits, work,
+    row_stats, coef, flags, key, step0, n_steps, accumulate, prof, series, force_limit,
 ):  # fmt: skip
     """:func:`advance` with each pass split over rows on Numba's threads.
 
     The noise is a function of (seed, step, row, cell), every row writes only its own cells and
     scratch row, and the row sums are reduced in a fixed order, so the result is bit-identical
-    to ``advance``. ``noise`` and ``bits`` need one row per lattice row.
+    to ``advance``. ``noise``, ``bits`` and ``work`` need one row per lattice row.
     """
     ny, nx = psi.shape
     key = np.uint64(key)
@@ -471,13 +503,13 @@ def advance_parallel(
             fill_row_noise(row_key(key, step, i), bits[i], noise[i])
             row_bad[i] = _force_row(i, cur, nxt, bond_x, bond_y, noise[i], coef, flags,
                                     force_limit)  # fmt: skip
-            _rate_row(i, nxt, psi, rate, flux, noise[i], coef, flags)
+            _rate_row(i, nxt, psi, rate, flux, noise[i], work[i], bits[i], row_stats, coef, flags)
         for i in prange(1, ny - 1):
             _limiter_row(i, psi, flux, limiter)
         for i in prange(1, ny - 1):
             _psi_row(i, psi, rate, flux, limiter, moved, row_stats)
-        _wall_row_stats(0, psi, rate, row_stats)
-        _wall_row_stats(ny - 1, psi, rate, row_stats)
+        _wall_row_stats(0, cur, psi, rate, row_stats)
+        _wall_row_stats(ny - 1, cur, psi, rate, row_stats)
         _record(s, row_stats, accumulate, prof, series, nx)
         cur, nxt = nxt, cur
         done = s + 1

@@ -1,0 +1,78 @@
+"""The linear part of the force update: which modes the presets leave undamped.
+
+With c1 = c2 = 0 and no noise the update F -> F' is linear in the interior edge forces (the
+glued wall rows held at zero). Its matrix is built column by column from the reference update
+(tests/naive.py, which the kernels match bit for bit) and its spectrum inspected.
+"""
+
+import numpy as np
+import pytest
+
+from bandsweep.params import Params
+
+import naive
+
+NX, NY = 6, 8
+
+
+def update_matrix(model):
+    params = Params(nx=NX, ny=NY, model=model, c1=0.0, c2=0.0, sigma=0.0, F1=1.0, F2=1.0)
+    c = naive.Coefficients.from_params(params)
+    c.static_top = c.static_bottom = False
+    psi = np.full((NY, NX), 0.5)
+    noise = np.zeros((6, NY, NX))
+    n = 4 * (NY - 2) * NX
+    columns = []
+    for k in range(n):
+        interior = np.zeros(n)
+        interior[k] = 1.0
+        force = np.zeros((4, NY, NX))
+        force[:, 1:-1] = interior.reshape(4, NY - 2, NX)
+        columns.append(naive.force_update(force, psi, c, noise)[:, 1:-1].reshape(-1))
+    return np.array(columns).T
+
+
+def row_uniform_x_modes():
+    """Basis of the modes constant along each row with x+ = x- (one per interior row)."""
+    basis = []
+    for i in range(NY - 2):
+        mode = np.zeros((4, NY - 2, NX))
+        mode[0, i] = mode[1, i] = 1.0
+        basis.append(mode.reshape(-1))
+    return np.array(basis).T
+
+
+def undamped(model, tol=1e-9):
+    values, vectors = np.linalg.eig(update_matrix(model))
+    keep = np.abs(values) > 1 - tol
+    return values[keep], vectors[:, keep]
+
+
+def test_complete_preset_damps_every_mode_but_the_uniform_ones():
+    values, vectors = undamped("complete")
+    # eqs 7-10 couple rows only through c1, so each interior row's uniform x force is neutral
+    assert len(values) == NY - 2
+    np.testing.assert_allclose(values, 1.0, atol=1e-9)
+    basis = row_uniform_x_modes()
+    projection = basis @ np.linalg.lstsq(basis, vectors.real, rcond=None)[0]
+    np.testing.assert_allclose(projection, vectors.real, atol=1e-9)
+    # and the spectral radius of the rest is safely below one
+    rest = np.sort(np.abs(np.linalg.eigvals(update_matrix("complete"))))[: -(NY - 2)]
+    assert rest.max() < 0.999
+
+
+def test_literal_preset_has_the_undamped_period_two_mode():
+    values, _ = undamped("complete-literal")
+    assert np.any(np.isclose(values, -1.0, atol=1e-9))
+    # the mode alternates along the row and is opposite on the two edges of a cell
+    mode = np.zeros((4, NY - 2, NX))
+    mode[0, 0] = (-1.0) ** np.arange(NX)
+    mode[1, 0] = -mode[0, 0]
+    m = update_matrix("complete-literal")
+    np.testing.assert_allclose(m @ mode.reshape(-1), -mode.reshape(-1), atol=1e-12)
+
+
+@pytest.mark.parametrize("model", ["simple"])
+def test_simple_model_damps_everything(model):
+    # the touching-edge term couples the rows to the walls: nothing survives
+    assert np.abs(np.linalg.eigvals(update_matrix(model))).max() < 1 - 1e-6

@@ -1,0 +1,379 @@
+"""Tests of the shear-band and density measures on profiles whose answers are known."""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+import pytest
+from scipy.special import erf, erfinv
+
+from bandsweep.metrics import (
+    ERF_10_90,
+    band_metrics,
+    bootstrap_band,
+    density_metrics,
+    stationarity,
+)
+
+# Noise-free fits: the optimiser stops at a relative step of 1e-10, far below this.
+EXACT_TOL = 1e-6
+# Noisy fits and bootstrap errors are compared with the linearised standard error of the fit:
+# 5 standard errors, so the fixed-seed checks would hold for almost any seed.
+N_SE = 5.0
+
+
+def erf_band(y, center, width, offset=0.0, amplitude=1.0):
+    return offset + amplitude * erf((np.asarray(y) - center) / width)
+
+
+def erf_standard_errors(y, center, width, amplitude, sigma):
+    """Standard errors of (a, b, y_c, w) for white noise sigma, from the fit's Jacobian."""
+    s = (y - center) / width
+    slope = 2 / np.sqrt(np.pi) * np.exp(-s * s) * amplitude / width
+    jac = np.column_stack([np.ones_like(y), erf(s), -slope, -slope * s])
+    return sigma * np.sqrt(np.diag(np.linalg.inv(jac.T @ jac)))
+
+
+# -- erf fit ----------------------------------------------------------------------------------
+@pytest.mark.parametrize(
+    ("ny", "center", "width", "offset", "amplitude"),
+    [
+        (64, 0.5, 0.08, 0.0, 1.0),  # symmetric walls, F1 = F2
+        (64, 0.4, 0.07, 0.1, 0.9),  # offset: top wall faster
+        (32, 0.15, 0.05, 0.45, 0.55),  # band near the bottom wall
+        (512, 0.7, 0.02, 0.0, 2.0),  # fine lattice, narrow band
+        (64, 0.5, 0.08, 0.0, -1.0),  # reversed profile
+    ],
+)
+def test_exact_erf_profile_is_recovered(ny, center, width, offset, amplitude):
+    y = np.linspace(0, 1, ny)
+    m = band_metrics(y, erf_band(y, center, width, offset, amplitude))
+    assert m["fit_converged"] is True
+    assert m["band_resolved"] is True
+    assert m["band_center"] == pytest.approx(center, abs=EXACT_TOL)
+    assert m["band_width"] == pytest.approx(width, rel=EXACT_TOL)
+    assert m["erf_offset"] == pytest.approx(offset, abs=EXACT_TOL)
+    assert m["erf_amplitude"] == pytest.approx(amplitude, rel=EXACT_TOL)
+    assert m["fit_r2"] == pytest.approx(1.0, abs=1e-12)
+    assert m["fit_rmse"] < 1e-8
+
+
+def test_noisy_erf_is_recovered_within_standard_errors():
+    y = np.linspace(0, 1, 64)
+    center, width, offset, amplitude, sigma = 0.4, 0.07, 0.1, 0.9, 0.02
+    rng = np.random.default_rng(7)
+    v = erf_band(y, center, width, offset, amplitude) + sigma * rng.standard_normal(y.size)
+    m = band_metrics(y, v)
+    se = erf_standard_errors(y, center, width, amplitude, sigma)
+    assert m["fit_converged"]
+    assert abs(m["band_center"] - center) < N_SE * se[2]
+    assert abs(m["band_width"] - width) < N_SE * se[3]
+    assert m["fit_rmse"] == pytest.approx(sigma, rel=0.3)  # 64 residuals: ~10% scatter
+    assert m["fit_r2"] > 0.99
+
+
+def test_sharp_step_fits_between_the_two_rows_and_is_flagged_unresolved():
+    y = np.linspace(0, 1, 33)  # the step falls between rows 16 (y=0.5) and 17
+    v = np.where(y <= 0.5, -1.0, 1.0)
+    dy = y[1] - y[0]
+    m = band_metrics(y, v)
+    assert m["fit_converged"] is True
+    assert m["band_resolved"] is False
+    assert 0.5 < m["band_center"] < 0.5 + dy
+    assert 0 < m["band_width"] < 0.5 * dy
+    assert m["fit_r2"] == pytest.approx(1.0, abs=1e-9)
+    assert m["width_10_90"] == pytest.approx(0.8 * dy)  # linear between the two rows
+    assert m["zero_crossing"] == pytest.approx(0.5 + 0.5 * dy)
+
+
+def test_noisy_sharp_step_converges_on_a_fine_lattice():
+    # Here the width creeps towards 0 along a flat valley of the cost: the fit must still
+    # report a, b and y_c instead of running out of steps.
+    y = np.linspace(0, 1, 290)
+    rng = np.random.default_rng(0)
+    v = np.where(y < 0.6871, 0.0, 1.0) + 0.01 * rng.standard_normal(y.size)
+    m = band_metrics(y, v)
+    k = np.searchsorted(y, 0.6871)
+    assert m["fit_converged"] and not m["band_resolved"]
+    assert y[k - 1] - 0.5 * (y[1] - y[0]) < m["band_center"] < y[k]
+    assert m["erf_amplitude"] == pytest.approx(0.5, abs=0.01)
+
+
+def test_linear_profile_has_no_localised_band():
+    y = np.linspace(0, 1, 41)
+    m = band_metrics(y, 2 * y - 1)
+    assert m["fit_converged"]
+    assert m["band_center"] == pytest.approx(0.5, abs=1e-6)
+    assert m["band_width"] > 5  # at the upper bound: much wider than the gap
+    assert m["width_10_90"] == pytest.approx(0.8, abs=1e-12)
+    n_mid, dy = y.size - 1, y[1] - y[0]
+    assert m["width_moment"] == pytest.approx(dy * math.sqrt((n_mid**2 - 1) / 12))
+    assert m["center_moment"] == pytest.approx(0.5)
+    assert m["zero_crossing"] == pytest.approx(0.5)
+
+
+def test_flat_profile_reports_a_failed_fit_without_raising():
+    y = np.linspace(0, 1, 16)
+    m = band_metrics(y, np.full(16, 0.3))
+    assert m["fit_converged"] is False
+    for key in ("band_center", "band_width", "fit_r2", "width_10_90", "center_moment"):
+        assert math.isnan(m[key])
+    assert math.isnan(m["zero_crossing"])
+    assert m["stagnant_fraction"] == 0.0
+
+
+def test_pure_noise_never_raises():
+    rng = np.random.default_rng(11)
+    for ny in (5, 17, 200):
+        m = band_metrics(np.linspace(0, 1, ny), rng.standard_normal(ny))
+        assert isinstance(m["fit_converged"], bool)
+        assert m["width_10_90"] >= 0
+
+
+# -- model-free measures ----------------------------------------------------------------------
+def test_moments_of_a_hand_built_profile():
+    y = np.arange(5.0)
+    v = np.array([0.0, 0.0, 1.0, 3.0, 3.0])  # |dv| = 1 at y=1.5, 2 at y=2.5
+    m = band_metrics(y, v)
+    center = (1.5 * 1 + 2.5 * 2) / 3
+    assert m["center_moment"] == pytest.approx(center)
+    assert m["width_moment"] == pytest.approx(
+        math.sqrt((1 * (1.5 - center) ** 2 + 2 * (2.5 - center) ** 2) / 3)
+    )
+
+
+def test_moments_of_an_erf_profile_are_those_of_its_gaussian_shear_rate():
+    y = np.linspace(0, 1, 201)
+    dy, center, width = y[1] - y[0], 0.45, 0.06
+    m = band_metrics(y, erf_band(y, center, width))
+    assert m["center_moment"] == pytest.approx(center, abs=1e-9)
+    # |dv| between rows is the Gaussian binned at dy: Sheppard's correction adds dy^2 / 12.
+    assert m["width_moment"] == pytest.approx(math.sqrt(width**2 / 2 + dy**2 / 12), rel=1e-3)
+
+
+def test_10_90_width_of_an_erf_is_1_8124_w():
+    assert pytest.approx(2 * erfinv(0.8)) == ERF_10_90
+    assert pytest.approx(1.8124, abs=1e-4) == ERF_10_90
+    y = np.linspace(0, 1, 201)
+    dy, width = y[1] - y[0], 0.1
+    m = band_metrics(y, erf_band(y, 0.5, width))
+    # Linear interpolation misplaces a crossing by at most dy^2/8 |u''/u'|, with
+    # |u''/u'| = 2 s / w at s = erfinv(0.8); doubled for two crossings and for the slack of
+    # evaluating the ratio over a whole row interval.
+    tol = 2 * 2 * dy**2 / 8 * 2 * erfinv(0.8) / width
+    assert m["width_10_90"] == pytest.approx(ERF_10_90 * width, abs=tol)
+
+
+def test_10_90_width_uses_the_outermost_crossings_of_a_noisy_profile():
+    y = np.arange(7.0)
+    v = np.array([0.0, 0.2, 0.05, 0.5, 0.95, 0.85, 1.0])
+    # 10%: first reached between y=0 and y=1 (at 0.5); 90%: last left between y=5 and y=6.
+    assert band_metrics(y, v)["width_10_90"] == pytest.approx((6 - 0.1 / 0.15) - 0.5)
+
+
+def test_zero_crossing():
+    y = np.arange(6.0)
+    assert band_metrics(y, [-1, -0.5, 0.5, 1, 1, 1])["zero_crossing"] == pytest.approx(1.5)
+    # exact zeros are passed through, and touching zero is no crossing
+    assert band_metrics(y, [-1, 0, 0, 1, 1, 1])["zero_crossing"] == pytest.approx(1.5)
+    assert math.isnan(band_metrics(y, [-1, 0, 0, -1, -1, -1])["zero_crossing"])
+    # several crossings (3.5, ~6, 6.5): the one nearest the shear-rate centre (~4.2)
+    v = [-1, -1, -1, -1, 1, 1, -0.01, 0.01]
+    assert band_metrics(np.arange(8.0), v)["zero_crossing"] == pytest.approx(3.5)
+
+
+def test_stagnant_fraction():
+    y = np.arange(7.0)
+    v = [-1.0, -0.5, -0.04, 0.0, 0.03, 0.5, 1.0]
+    assert band_metrics(y, v)["stagnant_fraction"] == pytest.approx(3 / 7)
+    assert band_metrics(y, v, wall_speed=2.0)["stagnant_fraction"] == pytest.approx(3 / 7)
+    assert band_metrics(y, v, wall_speed=20.0)["stagnant_fraction"] == pytest.approx(5 / 7)
+    # both wall rows at rest: no speed scale
+    assert math.isnan(band_metrics(y[:5], [0, -0.1, 0.2, 0.1, 0])["stagnant_fraction"])
+
+
+# -- density ----------------------------------------------------------------------------------
+def test_density_metrics_of_a_hand_built_field():
+    psi = np.array([[0.5, 0.7], [0.6, 0.2]])  # 0.6 itself is not above the agglomeration level
+    d = density_metrics(psi)
+    assert d["density_mean"] == pytest.approx(0.5)
+    assert d["density_spread"] == pytest.approx(math.sqrt((0 + 0.04 + 0.01 + 0.09) / 4))
+    assert d["density_min"] == pytest.approx(0.2)
+    assert d["density_max"] == pytest.approx(0.7)
+    assert d["agglomerated_fraction"] == pytest.approx(0.25)
+    assert density_metrics(np.full((2, 3, 4), 0.5))["agglomerated_fraction"] == 0.0
+
+
+@pytest.mark.parametrize("psi", [[], [[0.5, np.nan]], np.array([np.inf])])
+def test_density_metrics_rejects_empty_or_non_finite(psi):
+    with pytest.raises(ValueError, match="psi"):
+        density_metrics(psi)
+
+
+# -- bootstrap --------------------------------------------------------------------------------
+def noisy_blocks(y, n_blocks, sigma, seed, center=0.4, width=0.07):
+    rng = np.random.default_rng(seed)
+    return erf_band(y, center, width) + sigma * rng.standard_normal((n_blocks, y.size))
+
+
+def test_bootstrap_matches_the_standard_error_of_the_mean_profile():
+    y = np.linspace(0, 1, 64)
+    n_blocks, sigma = 32, 0.05
+    boot = bootstrap_band(y, noisy_blocks(y, n_blocks, sigma, seed=1))
+    se = erf_standard_errors(y, 0.4, 0.07, 1.0, sigma / math.sqrt(n_blocks))
+    assert boot["n_boot_converged"] == 200
+    # With 32 blocks and 200 resamples the bootstrap std itself scatters by ~14%: 3 of those.
+    assert 0.6 < boot["band_center_err"] / se[2] < 1.5
+    assert 0.6 < boot["band_width_err"] / se[3] < 1.5
+
+
+def test_bootstrap_error_shrinks_with_less_noise_and_more_blocks():
+    y = np.linspace(0, 1, 64)
+    noisy = bootstrap_band(y, noisy_blocks(y, 16, 0.05, seed=2))
+    quiet = bootstrap_band(y, noisy_blocks(y, 16, 0.01, seed=2))
+    many = bootstrap_band(y, noisy_blocks(y, 128, 0.05, seed=2))
+    for key in ("band_center_err", "band_width_err"):
+        # expected ratios 5 and sqrt(8) ~ 2.8; each error estimate from 16 blocks scatters ~18%
+        assert quiet[key] < noisy[key] / 3
+        assert many[key] < noisy[key] / 1.5
+
+
+def test_bootstrap_is_reproducible_with_a_fixed_seed():
+    y = np.linspace(0, 1, 32)
+    blocks = noisy_blocks(y, 10, 0.05, seed=3)
+    first = bootstrap_band(y, blocks, n_boot=50, seed=5)
+    assert bootstrap_band(y, blocks, n_boot=50, seed=5) == first
+    assert bootstrap_band(y, blocks, n_boot=50, seed=6) != first
+
+
+def test_bootstrap_with_one_block_is_nan():
+    y = np.linspace(0, 1, 32)
+    boot = bootstrap_band(y, noisy_blocks(y, 1, 0.05, seed=4))
+    assert math.isnan(boot["band_center_err"]) and math.isnan(boot["band_width_err"])
+
+
+def test_bootstrap_is_fast():
+    # 200 fits on 512 rows take ~0.2 s; the bound guards against an order-of-magnitude slip.
+    y = np.linspace(0, 1, 512)
+    blocks = noisy_blocks(y, 20, 0.05, seed=5)
+    start = time.perf_counter()
+    bootstrap_band(y, blocks, n_boot=200)
+    assert time.perf_counter() - start < 1.0
+
+
+def test_bootstrap_of_an_unresolved_step_has_no_width_error():
+    y = np.linspace(0, 1, 32)
+    rng = np.random.default_rng(6)
+    blocks = np.where(y < 0.5013, -1.0, 1.0) + 0.01 * rng.standard_normal((12, y.size))
+    boot = bootstrap_band(y, blocks, n_boot=50)
+    assert math.isnan(boot["band_width_err"])
+    assert boot["band_center_err"] < y[1] - y[0]  # y_c only moves within the row gap
+
+
+@pytest.mark.parametrize(
+    ("block_v", "n_boot", "match"),
+    [
+        (np.zeros((4, 31)), 200, "block_v"),
+        (np.zeros(32), 200, "block_v"),
+        (np.full((4, 32), np.nan), 200, "block_v"),
+        (np.zeros((4, 32)), 1, "n_boot"),
+    ],
+)
+def test_bootstrap_rejects_bad_input(block_v, n_boot, match):
+    with pytest.raises(ValueError, match=match):
+        bootstrap_band(np.linspace(0, 1, 32), block_v, n_boot=n_boot)
+
+
+def test_bootstrap_needs_an_explicit_seed():
+    with pytest.raises(ValueError, match="seed"):
+        bootstrap_band(np.linspace(0, 1, 32), np.zeros((4, 32)), seed=None)
+
+
+# -- stationarity -----------------------------------------------------------------------------
+def test_stationary_blocks_pass():
+    rng = np.random.default_rng(8)
+    result = stationarity(rng.standard_normal((20, 3)))
+    assert result["stationary"] is True
+    assert result["drift_z"] < 3
+
+
+def test_linear_drift_is_flagged():
+    rng = np.random.default_rng(9)
+    blocks = rng.standard_normal(20) + np.linspace(0, 4, 20)  # 4 sigma over the window
+    result = stationarity(blocks)
+    assert result["stationary"] is False
+    assert result["trend_z"] > 3
+
+
+def test_step_between_halves_is_flagged():
+    rng = np.random.default_rng(10)
+    quantities = rng.standard_normal((20, 2))
+    quantities[10:, 1] += 3.0  # the second quantity jumps halfway
+    result = stationarity(quantities)
+    assert result["stationary"] is False
+    assert result["half_z"] > 3
+
+
+def test_false_alarm_rate_matches_three_sigma():
+    # Two tests at a two-sided 0.27% each: about 0.5% of 500 stationary series, i.e. ~2.7.
+    rng = np.random.default_rng(12)
+    alarms = sum(not stationarity(rng.standard_normal(8))["stationary"] for _ in range(500))
+    assert alarms <= 10  # Poisson(2.7) exceeds 10 with probability < 1e-3
+
+
+def test_too_few_blocks_is_not_stationary():
+    result = stationarity([1.0, 1.1, 0.9])
+    assert result["stationary"] is False
+    assert math.isnan(result["drift_z"])
+    # NaN blocks (e.g. failed per-block fits) are dropped before counting
+    assert stationarity([1.0, np.nan, 1.1, np.nan, 0.9])["stationary"] is False
+    assert stationarity([1.0, np.nan, 1.1, np.nan, 0.9, 1.0])["stationary"] is True
+
+
+def test_constant_and_exact_ramp():
+    assert stationarity(np.ones(6)) == {
+        "stationary": True,
+        "drift_z": 0.0,
+        "half_z": 0.0,
+        "trend_z": 0.0,
+    }
+    ramp = stationarity(np.arange(6.0))
+    assert ramp["stationary"] is False and ramp["trend_z"] == math.inf
+
+
+def test_stationarity_rejects_bad_shapes():
+    with pytest.raises(ValueError, match="block_values"):
+        stationarity(np.zeros((4, 2, 2)))
+    with pytest.raises(ValueError, match="block_values"):
+        stationarity([1.0, np.inf, 1.0, 1.0])
+
+
+# -- validation -------------------------------------------------------------------------------
+Y = np.linspace(0, 1, 8)
+
+
+@pytest.mark.parametrize(
+    ("y", "v", "match"),
+    [
+        (Y.reshape(2, 4), Y.reshape(2, 4), "y must be 1-D"),
+        (Y, Y.reshape(2, 4), "v must be 1-D"),
+        (Y, Y[:-1], "v has 7 values"),
+        (Y[:4], Y[:4], "y has 4 values"),
+        (np.r_[Y[:-1], np.nan], Y, "y must be finite"),
+        (Y, np.r_[Y[:-1], np.inf], "v must be finite"),
+        (Y[::-1], Y, "y must be strictly increasing"),
+        (np.r_[0.0, 0.0, Y[2:]], Y, "y must be strictly increasing"),
+        (Y, ["a"] * 8, "v must be"),
+    ],
+)
+def test_band_metrics_rejects_bad_input(y, v, match):
+    with pytest.raises(ValueError, match=match):
+        band_metrics(y, v)
+
+
+@pytest.mark.parametrize("wall_speed", [0.0, -1.0, np.nan])
+def test_band_metrics_rejects_bad_wall_speed(wall_speed):
+    with pytest.raises(ValueError, match="wall_speed"):
+        band_metrics(Y, 2 * Y - 1, wall_speed=wall_speed)

@@ -1,0 +1,78 @@
+"""Params: defaults, presets, and one clear error per invalid field."""
+
+import dataclasses
+
+import pytest
+
+from bandsweep.params import Params, field_names
+
+
+def test_defaults_are_the_papers_complete_model():
+    p = Params()
+    assert (p.model, p.K, p.k_f, p.c1, p.c2, p.alpha, p.beta) == (
+        "complete", 0.1, 20.0, 0.03, 0.1, 1.0, 1.0,
+    )  # fmt: skip
+
+
+def test_presets_fill_c1_c2_unless_given():
+    assert (Params(model="simple").c1, Params(model="simple").c2) == (0.0, 0.0)
+    assert Params(model="simple", c1=0.05).c1 == 0.05
+    assert Params(model="simple") == Params(model="simple", c1=0.0, c2=0.0)
+
+
+def test_frozen_and_replace_revalidates():
+    p = Params()
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        p.sigma = 1.0  # type: ignore[misc]
+    assert p.replace(sigma=0.5).sigma == 0.5
+    with pytest.raises(ValueError, match="sigma=-1"):
+        p.replace(sigma=-1)
+
+
+def test_integers_and_floats_are_coerced():
+    p = Params(nx=16.0, F1=2, seed=3.0)
+    assert type(p.nx) is int and type(p.F1) is float and type(p.seed) is int
+
+
+BAD = [
+    ("nx", 2, "nx=2"),
+    ("nx", 3.5, "nx=3.5"),
+    ("nx", "32", "nx='32'"),
+    ("ny", 4, "ny=4"),
+    ("steps", 0, "steps=0"),
+    ("warmup", -1, "warmup=-1"),
+    ("warmup", 6000, "warmup=6000"),
+    ("model", "complet", "model='complet'"),
+    ("penalty", "sign", "penalty='sign'"),
+    ("transport", "linear", "transport='linear'"),
+    ("F1", -1.0, "F1=-1.0"),
+    ("F2", float("nan"), "F2=nan"),
+    ("F0", -0.1, "F0=-0.1"),
+    ("sigma", -0.01, "sigma=-0.01"),
+    ("sigma_psi", float("inf"), "sigma_psi=inf"),
+    ("K", -0.1, "K=-0.1"),
+    ("k_f", 0.0, "k_f=0.0"),
+    ("c1", -0.03, "c1=-0.03"),
+    ("c2", True, "c2=True"),
+    ("alpha", 0.0, "alpha=0.0"),
+    ("beta", -1.0, "beta=-1.0"),
+    ("epsilon", 0.0, "epsilon=0.0"),
+    ("seed", -1, "seed=-1"),
+    ("seed", 2**64, "seed=18446744073709551616"),
+]
+
+
+@pytest.mark.parametrize(("field", "value", "message"), BAD, ids=[f"{f}={v!r}" for f, v, _ in BAD])
+def test_each_invalid_field_names_itself(field, value, message):
+    with pytest.raises(ValueError) as info:
+        Params(**{field: value})
+    assert str(info.value).startswith(message)
+
+
+def test_every_field_has_a_bad_value_case():
+    assert {f for f, _, _ in BAD} == set(field_names())
+
+
+def test_both_walls_at_rest_is_rejected():
+    with pytest.raises(ValueError, match="F1=0 and F2=0"):
+        Params(F1=0, F2=0)
