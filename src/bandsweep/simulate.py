@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -22,6 +23,9 @@ MAX_BLOCKS = 20
 WARMUP_CHUNK = 2000
 #: Lattices with at least this many cells run the row-parallel kernel when threads > 1.
 PARALLEL_MIN_CELLS = 256 * 256
+#: Bootstrap resamples of the band centre and width: a 7 percent relative error on the errors,
+#: at a quarter of the cost of a 32 x 32 run of 6000 steps.
+BOOTSTRAP_SAMPLES = 100
 
 STATUS_OK = "ok"
 STATUS_DIVERGED = "diverged"
@@ -93,14 +97,14 @@ class State:
     moved: np.ndarray  # (ny, nx): realised x flux
     bond_x: np.ndarray  # (ny, nx): penalty factor of the bond to the right neighbour
     bond_y: np.ndarray  # (ny, nx): ... and to the neighbour above
-    noise: np.ndarray  # (rows, NDRAW * nx): one scratch row per thread-owned lattice row
+    noise: np.ndarray  # (rows, NDRAW * nx): one scratch row per thread
     bits: np.ndarray  # (rows, NDRAW * nx) uint64
     work: np.ndarray  # (rows, 4 * nx)
     row_stats: np.ndarray  # (ny, N_ROW_STATS)
     step: int = 0
 
     def scratch_rows(self, rows: int) -> None:
-        """Make sure the noise scratch has ``rows`` rows (1 serial, ny for row-parallel)."""
+        """Make sure the noise scratch has ``rows`` rows (1 serial, one per Numba thread)."""
         if self.noise.shape[0] < rows:
             self.noise = np.zeros((rows, self.noise.shape[1]))
             self.bits = np.zeros((rows, self.bits.shape[1]), dtype=np.uint64)
@@ -151,19 +155,38 @@ def advance(
     if prof is None:
         prof = np.zeros((arch.N_PROF, params.ny))
     series = np.zeros((arch.N_SERIES, n_steps))
-    use_parallel = threads > 1 and (force_parallel or params.nx * params.ny >= PARALLEL_MIN_CELLS)
+    large = params.nx * params.ny >= PARALLEL_MIN_CELLS
+    use_parallel = threads > 1 and (force_parallel or large)
     kernel = arch.advance_parallel if use_parallel else arch.advance
     if use_parallel:
-        state.scratch_rows(params.ny)
-    done, diverged = kernel(
-        state.force, state.spare, state.psi, state.rate, state.flux, state.limiter, state.moved,
-        state.bond_x, state.bond_y, state.noise, state.bits, state.work, state.row_stats,
-        coef, flags,
-        seed_key(params.seed), state.step, n_steps, accumulate, prof, series,
-        force_limit(params),
-    )  # fmt: skip
+        import numba
+
+        state.scratch_rows(numba.config.NUMBA_NUM_THREADS)
+    with _numba_threads(threads if use_parallel else None):
+        done, diverged = kernel(
+            state.force, state.spare, state.psi, state.rate, state.flux, state.limiter,
+            state.moved, state.bond_x, state.bond_y, state.noise, state.bits, state.work,
+            state.row_stats, coef, flags, seed_key(params.seed), state.step, n_steps,
+            accumulate, prof, series, force_limit(params),
+        )  # fmt: skip
     state.step += done
     return series[:, :done], diverged
+
+
+@contextlib.contextmanager
+def _numba_threads(threads: int | None):
+    """Run the row-parallel kernel on ``threads`` threads (at most Numba's pool size)."""
+    if threads is None:
+        yield
+        return
+    import numba
+
+    before = numba.get_num_threads()
+    numba.set_num_threads(max(1, min(threads, numba.config.NUMBA_NUM_THREADS)))
+    try:
+        yield
+    finally:
+        numba.set_num_threads(before)
 
 
 @dataclass
@@ -287,7 +310,9 @@ def run_metrics(
     out: dict[str, Any] = {}
     if valid:
         out.update(metrics.band_metrics(y, velocity_profile, wall_speed=wall_speed))
-        out.update(metrics.bootstrap_band(y, block_velocity, seed=seed % (2**32)))
+        out.update(
+            metrics.bootstrap_band(y, block_velocity, n_boot=BOOTSTRAP_SAMPLES, seed=seed % 2**32)
+        )
         out.update(metrics.stationarity(block_series))
     else:
         out.update(metrics.undefined_metrics())

@@ -33,7 +33,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit, prange
+from numba import get_thread_id, njit, prange
 
 from bandsweep._config import JIT_OPTIONS, PARALLEL_JIT_OPTIONS
 from bandsweep.kernels.mathfn import exp_unit, log_ge1, log_ge1_array
@@ -484,7 +484,9 @@ def advance_parallel(
 
     The noise is a function of (seed, step, row, cell), every row writes only its own cells and
     scratch row, and the row sums are reduced in a fixed order, so the result is bit-identical
-    to ``advance``. ``noise``, ``bits`` and ``work`` need one row per lattice row.
+    to ``advance``. ``noise``, ``bits`` and ``work`` need one row per Numba thread (the
+    scratch is private to the thread that works on a lattice row; its content is a function
+    of that row alone).
     """
     ny, nx = psi.shape
     key = np.uint64(key)
@@ -500,10 +502,11 @@ def advance_parallel(
             for i in prange(1, ny):
                 _bond_row(i, psi, coef[EPS], bond_x, bond_y)
         for i in prange(1, ny - 1):
-            fill_row_noise(row_key(key, step, i), bits[i], noise[i])
-            row_bad[i] = _force_row(i, cur, nxt, bond_x, bond_y, noise[i], coef, flags,
+            t = get_thread_id()
+            fill_row_noise(row_key(key, step, i), bits[t], noise[t])
+            row_bad[i] = _force_row(i, cur, nxt, bond_x, bond_y, noise[t], coef, flags,
                                     force_limit)  # fmt: skip
-            _rate_row(i, nxt, psi, rate, flux, noise[i], work[i], bits[i], row_stats, coef, flags)
+            _rate_row(i, nxt, psi, rate, flux, noise[t], work[t], bits[t], row_stats, coef, flags)
         for i in prange(1, ny - 1):
             _limiter_row(i, psi, flux, limiter)
         for i in prange(1, ny - 1):

@@ -1,0 +1,99 @@
+"""Throughput of the fused kernels against a vectorised NumPy implementation of the model.
+
+Figures: cell updates per second (``extra_info["cell_updates_per_s"]``); the targets are in
+docs/performance.md. Each round starts from a lattice that has been advanced past its
+transient, so that the timed steps see a developed, noisy state.
+"""
+
+import importlib
+
+import numpy as np
+import pytest
+
+from bandsweep.params import Params
+
+import naive
+
+sim = importlib.import_module("bandsweep.simulate")
+
+SIZES = {32: 1200, 64: 300, 256: 20, 512: 5}
+SPINUP = 200
+
+
+def developed_state(params, spinup=SPINUP):
+    state = sim.initial_state(params)
+    sim.advance(state, params, spinup)
+    return state
+
+
+def record(benchmark, cells, steps):
+    benchmark.extra_info["cells"] = cells
+    benchmark.extra_info["steps"] = steps
+    benchmark.extra_info["cell_updates_per_s"] = cells * steps / benchmark.stats.stats.min
+
+
+@pytest.mark.parametrize("model", ["complete", "simple"])
+@pytest.mark.parametrize("n", list(SIZES))
+def test_kernel(benchmark, n, model):
+    benchmark.group = f"kernel-{model}"
+    params = Params(nx=n, ny=n, model=model, steps=10, warmup=1)
+    state = developed_state(params, spinup=min(SPINUP, SIZES[n]))
+    steps = SIZES[n]
+    benchmark.pedantic(sim.advance, args=(state, params, steps), rounds=5, warmup_rounds=1)
+    record(benchmark, n * n, steps)
+
+
+def numpy_step_noise(params, generator):
+    # a NumPy user draws the six normals per cell with the fastest generator NumPy offers
+    return lambda p, t: generator.standard_normal((6, params.ny, params.nx))
+
+
+@pytest.fixture
+def numpy_math():
+    """The reference with NumPy's own exp and log (as a user without Numba would write it)."""
+    saved = naive.log, naive.exp_unit_ufunc
+    naive.log, naive.exp_unit_ufunc = np.log, np.exp
+    yield
+    naive.log, naive.exp_unit_ufunc = saved
+
+
+@pytest.mark.parametrize("n", [64, 512])
+def test_numpy_reference(benchmark, n, numpy_math):
+    benchmark.group = "numpy-vs-kernel"
+    params = Params(nx=n, ny=n, steps=10, warmup=1)
+    state = developed_state(params, spinup=20)
+    c = naive.Coefficients.from_params(params)
+    noise = numpy_step_noise(params, np.random.default_rng(0))
+    steps = max(2, SIZES[n] // 10)
+
+    def run():
+        force, psi = state.force.copy(), state.psi.copy()
+        rate = state.rate.copy()
+        for t in range(steps):
+            force, psi, _ = naive.step(force, psi, rate, c, noise(params, t))
+
+    benchmark.pedantic(run, rounds=3, warmup_rounds=1)
+    record(benchmark, n * n, steps)
+
+
+@pytest.mark.parametrize("n", [64, 512])
+def test_kernel_same_model(benchmark, n):
+    benchmark.group = "numpy-vs-kernel"
+    params = Params(nx=n, ny=n, steps=10, warmup=1)
+    state = developed_state(params, spinup=20)
+    steps = max(2, SIZES[n] // 10) * 10
+    benchmark.pedantic(sim.advance, args=(state, params, steps), rounds=3, warmup_rounds=1)
+    record(benchmark, n * n, steps)
+
+
+@pytest.mark.parametrize("threads", [1, 2])
+def test_row_parallel_1024(benchmark, threads):
+    benchmark.group = "threads-1024"
+    params = Params(nx=1024, ny=1024, steps=10, warmup=1)
+    state = developed_state(params, spinup=2)
+    steps = 4
+    benchmark.pedantic(
+        sim.advance, args=(state, params, steps), kwargs={"threads": threads}, rounds=3,
+        warmup_rounds=1,
+    )  # fmt: skip
+    record(benchmark, 1024 * 1024, steps)

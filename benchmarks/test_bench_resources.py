@@ -1,0 +1,76 @@
+"""Compile time (cold and warm Numba cache) and memory of a 512 x 512 run.
+
+Both run in fresh subprocesses, so that nothing this process has compiled or allocated counts.
+"""
+
+import json
+import os
+import subprocess
+import sys
+import tempfile
+
+import pytest
+
+COMPILE = """
+import json, time
+t0 = time.perf_counter()
+from bandsweep.simulate import warm_up
+t1 = time.perf_counter()
+seconds = warm_up(parallel=True)
+print(json.dumps({"import_s": t1 - t0, "compile_s": seconds}))
+"""
+
+MEMORY = """
+import json, resource, tracemalloc
+from bandsweep import Params, simulate
+from bandsweep.simulate import warm_up
+warm_up()
+baseline_rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+tracemalloc.start()
+params = Params(nx=512, ny=512, steps=40, warmup=20)
+simulate(params)
+_, peak = tracemalloc.get_traced_memory()
+print(json.dumps({
+    "cells": params.nx * params.ny,
+    "traced_peak_bytes": peak,
+    "peak_rss_bytes": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024,
+    "baseline_rss_bytes": baseline_rss,
+}))
+"""
+
+
+def run_python(code, env=None):
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, check=True,
+        env={**os.environ, **(env or {})},
+    )  # fmt: skip
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+@pytest.mark.parametrize("cache", ["cold", "warm"])
+def test_compile(benchmark, cache):
+    benchmark.group = "compile"
+    with tempfile.TemporaryDirectory() as cache_dir:
+        env = {"NUMBA_CACHE_DIR": cache_dir}
+        if cache == "warm":
+            run_python(COMPILE, env)  # fill the cache once
+        info = {}
+
+        def fresh_dir():
+            if cache == "cold":
+                for name in os.listdir(cache_dir):
+                    subprocess.run(["rm", "-rf", os.path.join(cache_dir, name)], check=True)
+
+        def once():
+            info.update(run_python(COMPILE, env))
+
+        benchmark.pedantic(once, setup=fresh_dir, rounds=2 if cache == "cold" else 3)
+        benchmark.extra_info.update(info)
+
+
+def test_memory_512(benchmark):
+    benchmark.group = "memory"
+    info = {}
+    benchmark.pedantic(lambda: info.update(run_python(MEMORY)), rounds=1)
+    info["bytes_per_cell"] = info["traced_peak_bytes"] / info["cells"]
+    benchmark.extra_info.update(info)
