@@ -1,0 +1,389 @@
+"""The ``bandsweep`` command: ``simulate`` one run, run a ``sweep`` file, ``summarize`` a sweep.
+
+Exit codes: 0 success, 1 some run of a sweep failed, 2 a usage error (bad option, bad sweep
+file: reported in one line, nothing written), 130 interrupted (completed runs are saved).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import textwrap
+from collections.abc import Sequence
+from pathlib import Path
+
+from bandsweep import params as params_module
+
+EXIT_OK, EXIT_FAILED_RUNS, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
+
+#: Choices of the Params fields that take one of a few strings.
+CHOICES = {
+    "model": params_module.MODELS,
+    "penalty": params_module.PENALTIES,
+    "transport": params_module.TRANSPORTS,
+}
+FIELD_HELP = {
+    "nx": "cells along the walls (periodic axis)",
+    "ny": "cells across the gap, wall rows included (at least 8)",
+    "steps": "total time steps",
+    "warmup": "steps discarded before the profiles are averaged",
+    "model": "complete: eqs 7-11 stabilised; complete-literal: as printed; simple: eqs 2-6",
+    "penalty": "c2 density term: gradient (away from the denser cell) or printed (as printed)",
+    "transport": "log1p: K ln(1 + k_f|F_R|) (eq 6); threshold: K ln(k_f|F_R|) above 1/k_f",
+    "F1": "wall force on the top wall (+x)",
+    "F2": "wall force on the bottom wall (-x)",
+    "F0": "static-friction threshold at a wall with zero force",
+    "sigma": "standard deviation of the edge-force noise",
+    "sigma_psi": "standard deviation of the transport noise",
+    "K": "transport time scale",
+    "k_f": "force scale (1/f0)",
+    "c1": "kinetic friction",
+    "c2": "density penalty",
+    "alpha": "weight of the along-line average of forces",
+    "beta": "weight of the opposite edge's force",
+    "epsilon": "regulariser of the density penalty",
+    "seed": "seed of the run's noise, an integer in [0, 2**64)",
+}
+GROUPS = (
+    ("lattice and run length", ("nx", "ny", "steps", "warmup")),
+    ("model", ("model", "penalty", "transport")),
+)
+
+DESCRIPTION = """\
+Simulate shear bands in the arch lattice model of dense granular matter (a granular layer
+sheared between two walls driven by forces F1 and F2 in opposite directions), and map how the
+band moves and widens across parameters."""
+
+EPILOG = """\
+examples:
+  bandsweep simulate --F1 1 --F2 0.5 --out run.parquet --plot run.png
+  bandsweep sweep sweeps/quickstart.toml            # results in results/quickstart/
+  bandsweep summarize results/quickstart            # table + plots/band_vs_*.png
+  bandsweep <command> --help                        # the options of one command
+
+exit codes: 0 ok, 1 some run failed, 2 usage error (nothing written), 130 interrupted."""
+
+SWEEP_EPILOG = """\
+A sweep file is TOML: a top-level seed and replicates, a [base] table of fixed parameters, a
+[grid] table of lists that are crossed, [[zip]] tables of lists that vary together, and ratio
+keys such as F2_over_F1 = [0, 0.5, 1] (F2 = ratio * F1). See docs/sweeps.md.
+
+Runs already in DIR are skipped, so re-running after an interruption (Ctrl-C, kill, a crash)
+resumes where it stopped; failed runs are retried. --force recomputes everything.
+
+examples:
+  bandsweep sweep sweeps/quickstart.toml --jobs 2
+  bandsweep sweep sweeps/sigma.toml --out results/sigma-long --quiet
+  bandsweep sweep sweeps/c1.toml --scheduler tcp://scheduler-host:8786"""
+
+
+class _Parser(argparse.ArgumentParser):
+    """Reports a usage error in one line (no usage dump), exit code 2."""
+
+    def error(self, message: str):
+        self.exit(EXIT_USAGE, f"bandsweep: error: {message} (see '{self.prog} --help')\n")
+
+
+def _paragraph(text: str) -> str:
+    return textwrap.fill(text, width=88)
+
+
+class _Formatter(argparse.RawDescriptionHelpFormatter):
+    def __init__(self, prog: str) -> None:
+        super().__init__(prog, max_help_position=30)
+
+
+def _field_option(group, f) -> None:
+    from bandsweep.sweep.spec import _kind
+
+    kind = _kind(f)
+    help_text = FIELD_HELP.get(f.name, "")
+    if f.default is None:
+        help_text += " (default: from the model preset)"
+    else:
+        help_text += f" (default: {f.default})"
+    group.add_argument(
+        f"--{f.name}",
+        type={"int": int, "float": float}.get(kind, str),
+        choices=CHOICES.get(f.name),
+        default=f.default,
+        metavar=None if f.name in CHOICES else kind.upper(),
+        help=help_text,
+    )
+
+
+def _add_simulate(subparsers) -> None:
+    parser = subparsers.add_parser(
+        "simulate",
+        help="run one simulation and print its band",
+        description=_paragraph(
+            "Run one simulation of the arch model and print its shear band: centre "
+            "and width of an erf fit to the velocity profile (y = 0 at the F2 wall, 1 at the F1 "
+            "wall), and the spread of the density."
+        ),
+        epilog="examples:\n  bandsweep simulate\n"
+        "  bandsweep simulate --model complete --F1 1 --F2 0 --steps 20000 --warmup 10000\n"
+        "  bandsweep simulate --sigma 0.02 --out run.parquet --plot run.png",
+        formatter_class=_Formatter,
+    )
+    grouped = {name for _, names in GROUPS for name in names}
+    by_name = {f.name: f for f in params_module.fields()}
+    for title, names in GROUPS:
+        group = parser.add_argument_group(title)
+        for name in names:
+            if name in by_name:
+                _field_option(group, by_name[name])
+    physics = parser.add_argument_group("physics and noise")
+    for f in params_module.fields():
+        if f.name not in grouped:
+            _field_option(physics, f)
+    output = parser.add_argument_group("output")
+    output.add_argument(
+        "--out",
+        type=Path,
+        metavar="RUN.parquet",
+        help="write the run's row (and RUN.profiles.parquet) like a sweep does",
+    )
+    output.add_argument("--plot", type=Path, metavar="RUN.png", help="write a plot of the run")
+    output.add_argument(
+        "--threads",
+        type=int,
+        default=1,
+        metavar="N",
+        help="Numba threads, for lattices of 256 x 256 cells and more (default: 1)",
+    )
+    parser.set_defaults(handler=_simulate)
+
+
+def _add_sweep(subparsers) -> None:
+    from bandsweep.sweep.runner import DEFAULT_JOBS, SCHEDULER_ENV
+
+    parser = subparsers.add_parser(
+        "sweep",
+        help="run a sweep file (resumable)",
+        description=_paragraph(
+            "Run every run of a sweep file, in parallel, saving results as they complete."
+        ),
+        epilog=SWEEP_EPILOG,
+        formatter_class=_Formatter,
+    )
+    parser.add_argument("file", type=Path, metavar="FILE.toml", help="the sweep file")
+    parser.add_argument(
+        "--out",
+        type=Path,
+        metavar="DIR",
+        help="results directory (default: results/<file name without .toml>)",
+    )
+    parser.add_argument(
+        "--jobs",
+        type=_positive_int,
+        default=DEFAULT_JOBS,
+        metavar="N",
+        help=f"local worker processes; 1 runs serially (default: {DEFAULT_JOBS})",
+    )
+    parser.add_argument(
+        "--scheduler",
+        metavar="ADDRESS",
+        help=f"run on a Dask cluster, e.g. tcp://host:8786 (default: "
+        f"${SCHEDULER_ENV} if set, else local)",
+    )
+    parser.add_argument(
+        "--force",
+        action="store_true",
+        help="recompute runs already done (old results are replaced at the end)",
+    )
+    parser.add_argument("--quiet", action="store_true", help="no progress bar or progress lines")
+    parser.set_defaults(handler=_sweep)
+
+
+def _add_summarize(subparsers) -> None:
+    parser = subparsers.add_parser(
+        "summarize",
+        help="table and plots of a sweep's results",
+        description=_paragraph(
+            "Print the metrics of a sweep averaged over replicates (mean ± standard "
+            "error) for each value of the swept parameters, and plot band centre and width "
+            "against each swept parameter."
+        ),
+        epilog="example:\n  bandsweep summarize results/quickstart --out figures/",
+        formatter_class=_Formatter,
+    )
+    parser.add_argument("directory", type=Path, metavar="DIR", help="a sweep's results directory")
+    parser.add_argument(
+        "--out", type=Path, metavar="PLOTDIR", help="where the PNG plots go (default: DIR/plots)"
+    )
+    parser.set_defaults(handler=_summarize)
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"invalid integer {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"{value} must be at least 1")
+    return value
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The ``bandsweep`` argument parser with its three commands."""
+    import bandsweep
+
+    parser = _Parser(
+        prog="bandsweep", description=DESCRIPTION, epilog=EPILOG, formatter_class=_Formatter
+    )
+    parser.add_argument(
+        "--version", action="version", version=f"bandsweep {bandsweep.__version__}"
+    )
+    subparsers = parser.add_subparsers(title="commands", metavar="COMMAND", required=True)
+    _add_simulate(subparsers)
+    _add_sweep(subparsers)
+    _add_summarize(subparsers)
+    return parser
+
+
+# -- commands -------------------------------------------------------------------------------------
+class UsageError(Exception):
+    """A mistake of the user, reported in one line with exit code 2."""
+
+
+def _simulate(args: argparse.Namespace) -> int:
+    from bandsweep.params import Params
+    from bandsweep.simulate import simulate
+
+    values = {name: getattr(args, name) for name in params_module.field_names()}
+    try:
+        params = Params(**values)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    for path in (args.out, args.plot):
+        if path is not None and not path.parent.is_dir():
+            raise UsageError(f"--out/--plot {path}: directory {path.parent} does not exist")
+    result = simulate(params, threads=args.threads)
+    _write_simulate_outputs(result, args.out, args.plot)
+    print(_describe_result(result))
+    return EXIT_OK
+
+
+def _write_simulate_outputs(result, out: Path | None, plot: Path | None) -> None:
+    """Plot first (the likeliest to fail), then the tables: no output is left half-made."""
+    import uuid
+
+    from bandsweep.sweep import runner, spec, store
+
+    if plot is not None:
+        from bandsweep.plots import plot_run
+
+        tmp = plot.with_name(f"{store.TMP_PREFIX}{uuid.uuid4().hex[:8]}-{plot.name}")
+        try:
+            plot_run(result, tmp)
+            os.replace(tmp, plot)
+        finally:
+            tmp.unlink(missing_ok=True)
+    if out is not None:
+        rid = spec.run_id(result.params, 0)
+        row = {
+            **spec.Run(rid, 0, result.params.seed, result.params).record(),
+            **runner.outcome_record(rid, result, result.runtime),
+            "completed_at": store.utc_now(),
+        }
+        provenance = {"command": sys.argv, "versions": store.versions()}
+        store.write_single_run(out, row, provenance)
+
+
+def _describe_result(result) -> str:
+    p, m = result.params, result.metrics
+    status = f"{result.status}: {result.message}" if result.message else result.status
+    lines = [f"status          {status}"]
+    if "band_center" in m:
+        lines.append(
+            f"band centre     {_value(m, 'band_center', 'band_center_err')}"
+            "   (y: 0 at the F2 wall, 1 at the F1 wall)"
+        )
+    if "band_width" in m:
+        lines.append(f"band width      {_value(m, 'band_width', 'band_width_err')}")
+    if "density_spread" in m:
+        lines.append(f"density spread  {m['density_spread']:.4g}")
+    lines.append(
+        f"runtime         {result.runtime:.2f} s  ({result.steps_done} of {p.steps} steps on "
+        f"{p.nx} x {p.ny} cells, model {p.model})"
+    )
+    return "\n".join(lines)
+
+
+def _value(metrics: dict, key: str, err_key: str) -> str:
+    err = metrics.get(err_key)
+    text = f"{metrics[key]:.4g}"
+    return text if err is None or err != err else f"{text} ± {err:.2g}"
+
+
+def _sweep(args: argparse.Namespace) -> int:
+    from bandsweep.sweep import runner, spec, store
+
+    sweep = _checked(spec.load_sweep, args.file)
+    out = args.out or Path("results") / args.file.stem
+    scheduler = args.scheduler or os.environ.get(runner.SCHEDULER_ENV) or None
+    try:
+        outcome = runner.run_sweep(
+            sweep, out, jobs=args.jobs, scheduler=scheduler, force=args.force, quiet=args.quiet
+        )
+    except (spec.SweepError, store.StoreError, runner.SchedulerError) as exc:
+        raise UsageError(str(exc)) from None
+    except KeyboardInterrupt:
+        print(
+            f"bandsweep: interrupted: the completed runs are saved in {out}; run the same "
+            "command again to resume",
+            file=sys.stderr,
+        )
+        return EXIT_INTERRUPTED
+    for run_id, error in list(outcome.errors.items())[:5]:
+        print(f"bandsweep: run {run_id} failed: {error}", file=sys.stderr)
+    if len(outcome.errors) > 5:
+        print(f"bandsweep: ... and {len(outcome.errors) - 5} more failed runs", file=sys.stderr)
+    print(outcome.summary())
+    return outcome.exit_code
+
+
+def _checked(function, *args):
+    from bandsweep.sweep.spec import SweepError
+
+    try:
+        return function(*args)
+    except SweepError as exc:
+        raise UsageError(str(exc)) from None
+
+
+def _summarize(args: argparse.Namespace) -> int:
+    from bandsweep.sweep.summarize import summarize
+
+    if not (args.directory / "runs").is_dir():
+        raise UsageError(f"{args.directory} is not a sweep directory (no runs/ inside)")
+    text, _, plots = summarize(args.directory, args.out)
+    print(text)
+    for path in plots:
+        print(f"wrote {path}")
+    return EXIT_OK
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``bandsweep`` command; returns the exit code.
+
+    Parameters
+    ----------
+    argv
+        The arguments after the program name (default ``sys.argv[1:]``).
+    """
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # --help, --version, or a usage error already printed
+        return int(exc.code or 0)
+    try:
+        return args.handler(args)
+    except UsageError as exc:
+        print(f"bandsweep: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        print("bandsweep: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED

@@ -1,0 +1,196 @@
+"""Summaries of a sweep: metrics averaged over replicates per grid point, and band plots."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from pathlib import Path
+
+from bandsweep.params import field_names
+from bandsweep.sweep.spec import RATIO_SEPARATOR
+from bandsweep.sweep.store import STATUS_DIVERGED, STATUS_FAILED, STATUS_OK, load
+
+#: Metrics shown by ``bandsweep summarize``, in this order, when the runs table has them.
+SUMMARY_METRICS = (
+    "band_center",
+    "band_width",
+    "width_10_90",
+    "zero_crossing",
+    "stagnant_fraction",
+    "density_spread",
+    "agglomerated_fraction",
+)
+#: (metric, axis label) of the panels of each plot.
+PLOT_PANELS = (("band_center", "band centre $y_c$"), ("band_width", "band width $w$"))
+#: Beyond this many lines a plot would be unreadable: the extra groups are left out.
+MAX_LINES = 10
+
+
+def swept_parameters(runs) -> list[str]:
+    """The parameters a sweep varies: Params columns with more than one value.
+
+    A parameter set through a ratio key (``F2`` from ``F2_over_F1``) is replaced by the ratio
+    column, the quantity the sweep file was written in.
+    """
+    names = [n for n in field_names() if n != "seed" and n in runs and runs[n].nunique() > 1]
+    for column in runs.columns:
+        target = column.partition(RATIO_SEPARATOR)[0]
+        if RATIO_SEPARATOR in column and target in names and runs[column].nunique() > 1:
+            names[names.index(target)] = column
+    return names
+
+
+def independent_parameters(table, by: Sequence[str]) -> list[str]:
+    """``by`` without the parameters tied one-to-one to an earlier one (a ``[[zip]]`` of
+    sigma and sigma_psi): a plot against each of them would be the same plot."""
+    kept: list[str] = []
+    for q in by:
+        if not any(_tied(table, p, q) for p in kept):
+            kept.append(q)
+    return kept
+
+
+def _tied(table, p: str, q: str) -> bool:
+    pairs = table[[p, q]].drop_duplicates()
+    return pairs[p].nunique() == len(pairs) == pairs[q].nunique()
+
+
+def _sem(values) -> float:
+    values = values.dropna()
+    return float(values.std(ddof=1) / math.sqrt(len(values))) if len(values) > 1 else math.nan
+
+
+def summary_table(runs, by: Sequence[str] | None = None):
+    """Mean and standard error over replicates of each metric, per grid point.
+
+    Parameters
+    ----------
+    runs : pandas.DataFrame
+        A runs table (:func:`bandsweep.sweep.store.load`).
+    by : sequence of str, optional
+        Grouping columns (default :func:`swept_parameters`).
+
+    Returns
+    -------
+    pandas.DataFrame
+        One row per group: ``n_runs``, ``n_ok``, ``n_diverged``, ``n_failed`` and, for each
+        metric of :data:`SUMMARY_METRICS` present, ``<metric>_mean`` and ``<metric>_sem``
+        over the ok runs (standard error ``std / sqrt(n)``; NaN with one replicate).
+    """
+    import pandas as pd
+
+    by = list(swept_parameters(runs) if by is None else by)
+    runs = runs.assign(_all="all") if not by else runs
+    keys = by or ["_all"]
+    status = runs["status"].astype(str)
+    counts = runs.assign(
+        n_ok=status == STATUS_OK,
+        n_diverged=status == STATUS_DIVERGED,
+        n_failed=status == STATUS_FAILED,
+    ).groupby(keys, observed=True, sort=True)
+    table = pd.DataFrame({"n_runs": counts.size()})
+    for column in ("n_ok", "n_diverged", "n_failed"):
+        table[column] = counts[column].sum().astype(int)
+    ok = runs[status == STATUS_OK].groupby(keys, observed=True, sort=True)
+    for metric in (m for m in SUMMARY_METRICS if m in runs):
+        table[f"{metric}_mean"] = ok[metric].mean()
+        table[f"{metric}_sem"] = ok[metric].agg(_sem)
+    return table.reset_index(drop=not by).drop(columns="_all", errors="ignore")
+
+
+def format_table(table, by: Sequence[str]) -> str:
+    """The summary as text: ``mean ± sem`` per metric, one line per grid point."""
+    import pandas as pd
+
+    shown = pd.DataFrame({name: table[name] for name in by})
+    shown["runs (ok/all)"] = [f"{ok}/{n}" for ok, n in zip(table.n_ok, table.n_runs, strict=True)]
+    for metric in (m for m in SUMMARY_METRICS if f"{m}_mean" in table):
+        pairs = zip(table[f"{metric}_mean"], table[f"{metric}_sem"], strict=True)
+        shown[metric] = [_plus_minus(mean, sem) for mean, sem in pairs]
+    return shown.to_string(index=False)
+
+
+def _plus_minus(mean: float, sem: float) -> str:
+    if math.isnan(mean):
+        return "nan"
+    return f"{mean:.4g}" if math.isnan(sem) else f"{mean:.4g} ± {sem:.2g}"
+
+
+def _lines(table, x: str, by: Sequence[str]) -> list[tuple[str, object]]:
+    """(label, rows) of each line of a plot against ``x``: one per combination of the other
+    swept parameters that vary at a fixed ``x`` (those fixed by ``x`` add no line)."""
+    others = [q for q in by if q != x and table.groupby(x, observed=True)[q].nunique().max() > 1]
+    if not others:
+        return [("", table)]
+    lines = []
+    for values, rows in table.groupby(others, observed=True, sort=True):
+        values = values if isinstance(values, tuple) else (values,)
+        label = ", ".join(f"{q}={v}" for q, v in zip(others, values, strict=True))
+        lines.append((label, rows))
+    return lines[:MAX_LINES]
+
+
+def plot_against(table, x: str, by: Sequence[str], path: Path) -> Path:
+    """Band centre and width (error bars: standard error) against one swept parameter."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(9, 3.6), layout="constrained")
+    FigureCanvasAgg(fig)  # no pyplot: no global backend state, safe in any process
+    numeric = table[x].dtype.kind in "iuf"
+    categories = list(dict.fromkeys(table[x].astype(str)))
+    for k, (metric, label) in enumerate(PLOT_PANELS):
+        ax = fig.add_subplot(1, len(PLOT_PANELS), k + 1)
+        for line_label, rows in _lines(table, x, by):
+            rows = rows.sort_values(x)
+            xs = rows[x] if numeric else [categories.index(str(v)) for v in rows[x]]
+            if f"{metric}_mean" in rows:
+                yerr = rows[f"{metric}_sem"].fillna(0.0)
+                ax.errorbar(xs, rows[f"{metric}_mean"], yerr=yerr, marker="o", capsize=3,
+                            label=line_label or None)  # fmt: skip
+        if not numeric:
+            ax.set_xticks(range(len(categories)), categories)
+        ax.set_xlabel(_axis_label(x))
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3)
+        if ax.get_legend_handles_labels()[0] and k == 0:
+            ax.legend(fontsize="small")
+    fig.suptitle(f"shear band against {_axis_label(x)}  (mean ± standard error over replicates)")
+    fig.savefig(path, dpi=120)
+    return path
+
+
+def summarize(path: str | Path, out: str | Path | None = None):
+    """Summary table of a sweep directory, and one PNG per swept parameter.
+
+    Parameters
+    ----------
+    path
+        A sweep directory.
+    out
+        Directory of the plots (default ``<path>/plots``); created if needed.
+
+    Returns
+    -------
+    text : str
+        The formatted summary table.
+    table : pandas.DataFrame
+        :func:`summary_table` of the runs.
+    plots : list of Path
+        The PNG files written, ``band_vs_<parameter>.png`` for each swept parameter (one of
+        a set of parameters that vary in lock-step).
+    """
+    runs = load(path)
+    by = swept_parameters(runs)
+    table = summary_table(runs, by)
+    plots = []
+    if by and len(runs):
+        out = Path(path) / "plots" if out is None else Path(out)
+        out.mkdir(parents=True, exist_ok=True)
+        axes = independent_parameters(table, by)
+        plots = [plot_against(table, x, by, out / f"band_vs_{x}.png") for x in axes]
+    return format_table(table, by), table, plots
+
+
+def _axis_label(x: str) -> str:
+    return x.replace(RATIO_SEPARATOR, " / ")

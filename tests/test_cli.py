@@ -1,0 +1,139 @@
+"""The ``bandsweep`` command line: options from Params, one-line errors, outputs, exit codes."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import pytest
+
+import bandsweep
+from bandsweep import cli
+from bandsweep.params import field_names
+
+SMALL = ["--nx", "8", "--ny", "8", "--steps", "60", "--warmup", "30"]
+
+
+def run(capsys, *argv: str) -> tuple[int, str, str]:
+    code = cli.main(list(argv))
+    captured = capsys.readouterr()
+    return code, captured.out, captured.err
+
+
+def test_help_lists_every_params_field_with_defaults_and_examples(capsys):
+    code, out, _ = run(capsys, "simulate", "--help")
+    assert code == 0
+    for name in field_names():
+        assert f"--{name}" in out
+    assert "{complete,complete-literal,simple}" in out and "(default: 6000)" in out
+    assert "examples:" in out
+    code, out, _ = run(capsys, "--help")
+    assert code == 0 and "bandsweep sweep sweeps/quickstart.toml" in out
+
+
+@pytest.mark.parametrize(
+    ("argv", "expected"),
+    [
+        (["--nx", "x"], "invalid int value: 'x'"),
+        (["--ny", "4"], "ny=4 must be at least 8"),  # a Params ValueError
+        (["--sigma", "-1"], "sigma=-1.0 must be >= 0"),
+        (["--model", "compete"], "invalid choice: 'compete'"),
+        (["--sigmaa", "0.1"], "unrecognized arguments: --sigmaa"),
+        (["--steps", "10", "--warmup", "10"], "warmup=10 must be smaller than steps=10"),
+    ],
+)
+def test_simulate_bad_option_is_one_line_exit_2_and_writes_nothing(
+    capsys, tmp_path, argv, expected
+):
+    out, plot = tmp_path / "run.parquet", tmp_path / "run.png"
+    code, stdout, err = run(capsys, "simulate", *argv, "--out", str(out), "--plot", str(plot))
+    assert code == 2
+    assert len(err.strip().splitlines()) == 1 and err.startswith("bandsweep: error: ")
+    assert expected in err and "Traceback" not in err and stdout == ""
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_simulate_prints_a_summary_and_writes_a_sweep_shaped_row(capsys, tmp_path):
+    out = tmp_path / "run.parquet"
+    code, stdout, _ = run(capsys, "simulate", *SMALL, "--F2", "0.5", "--out", str(out))
+    assert code == 0
+    assert "status          ok" in stdout and "band centre" in stdout and "runtime" in stdout
+    runs = bandsweep.load(out)
+    assert len(runs) == 1 and runs.loc[0, "F2"] == 0.5 and runs.loc[0, "status"] == "ok"
+    assert {"run_id", "replicate", "seed", "band_center", "completed_at"} <= set(runs.columns)
+    profiles = bandsweep.load_profiles(out)
+    assert len(profiles) == 8 and list(profiles.columns) == [
+        "run_id", "row", "y", "velocity", "speed", "density", "flux"
+    ]  # fmt: skip
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run.parquet", "run.profiles.parquet"]
+
+
+SWEEP_OK = "seed = 1\n[base]\nnx = 8\nny = 8\nsteps = 60\nwarmup = 30\n"
+BAD_SWEEPS = {
+    "unknown key": (SWEEP_OK + "[grid]\nsigmaa = [0.1]\n", ["sigmaa", "'sigma'"]),
+    "wrong type": (SWEEP_OK + '[grid]\nk_f = ["20"]\n', ["[grid] k_f", "'20'"]),
+    "out of range": (SWEEP_OK + "[grid]\nsigma = [0.01, -2.0]\n", ["[grid] sigma", "-2.0"]),
+    "empty grid list": (SWEEP_OK + "[grid]\nc1 = []\n", ["[grid] c1", "empty"]),
+    "lattice too small": (SWEEP_OK.replace("ny = 8", "ny = 6"), ["[base] ny", "6", "at least 8"]),
+    "malformed": (SWEEP_OK + "[grid\n", ["malformed TOML", "line"]),
+    "seed in base": (SWEEP_OK + "seed = 4\n", ["[base] seed"]),
+}
+
+
+@pytest.mark.parametrize("case", sorted(BAD_SWEEPS))
+def test_bad_sweep_file_exit_2_names_file_key_value_and_writes_nothing(capsys, tmp_path, case):
+    text, expected = BAD_SWEEPS[case]
+    path = tmp_path / "bad.toml"
+    path.write_text(text)
+    out = tmp_path / "results"
+    code, _, err = run(capsys, "sweep", str(path), "--out", str(out), "--quiet")
+    assert code == 2
+    assert err.startswith(f"bandsweep: error: {path}: ")
+    assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
+    for part in expected:
+        assert part in err, f"{part!r} not in {err!r}"
+    assert not out.exists() and sorted(p.name for p in tmp_path.iterdir()) == ["bad.toml"]
+
+
+def test_missing_sweep_file_and_bad_jobs(capsys, tmp_path):
+    code, _, err = run(capsys, "sweep", str(tmp_path / "none.toml"))
+    assert code == 2 and "cannot read the sweep file" in err
+    code, _, err = run(capsys, "sweep", str(tmp_path / "none.toml"), "--jobs", "0")
+    assert code == 2 and "--jobs" in err and len(err.strip().splitlines()) == 1
+
+
+def test_sweep_default_out_dir_summary_line_and_summarize(capsys, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "mini.toml").write_text(SWEEP_OK + "[grid]\nF2 = [0.5, 1.0]\n")
+    code, stdout, _ = run(capsys, "sweep", "mini.toml", "--jobs", "1", "--quiet")
+    assert code == 0
+    assert "2 runs (2 ok, 0 diverged, 0 failed)" in stdout and "wall time" in stdout
+    assert (tmp_path / "results" / "mini" / "manifest.json").exists()
+    code, stdout, _ = run(capsys, "summarize", "results/mini", "--out", "figs")
+    assert (
+        code == 0 and "band_center" in stdout and (tmp_path / "figs" / "band_vs_F2.png").exists()
+    )
+
+
+def test_summarize_of_a_non_sweep_directory(capsys, tmp_path):
+    code, _, err = run(capsys, "summarize", str(tmp_path))
+    assert code == 2 and "not a sweep directory" in err
+
+
+def test_keyboard_interrupt_exits_130_and_says_how_to_resume(capsys, tmp_path, monkeypatch):
+    from bandsweep.sweep import runner
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(runner, "run_sweep", interrupted)
+    (tmp_path / "s.toml").write_text(SWEEP_OK)
+    code, _, err = run(capsys, "sweep", str(tmp_path / "s.toml"), "--out", str(tmp_path / "o"))
+    assert code == 130 and "saved" in err and "again to resume" in err
+
+
+def test_python_dash_m_bandsweep():
+    done = subprocess.run(
+        [sys.executable, "-m", "bandsweep", "--version"], capture_output=True, text=True
+    )
+    assert done.returncode == 0 and done.stdout.startswith("bandsweep ")

@@ -1,0 +1,182 @@
+"""The Parquet store: schemas, atomic parts, loaders, deduplication (synthetic runs, no model)."""
+
+from __future__ import annotations
+
+import datetime as dt
+import json
+
+import numpy as np
+import pandas as pd
+import pyarrow as pa
+import pyarrow.parquet as pq
+import pytest
+
+from bandsweep.params import Params, field_names
+from bandsweep.sweep import store
+from bandsweep.sweep.spec import Run, run_id
+
+NY = 8
+METRIC_TYPES = {"band_center": pa.float64(), "fit_converged": pa.bool_(), "n_boot": pa.int64()}
+T0 = dt.datetime(2026, 1, 1, tzinfo=dt.UTC)
+
+
+def row(replicate: int, status: str = "ok", minutes: int = 0, center: float = 0.5) -> dict:
+    """A completed run as the runner hands it to the store."""
+    params = Params(nx=8, ny=NY, steps=20, warmup=10, seed=replicate)
+    rid = run_id(params, replicate)
+    y = np.linspace(0, 1, NY)
+    failed = status == store.STATUS_FAILED
+    return {
+        **Run(rid, replicate, params.seed, params).record(),
+        "status": status,
+        "error": "boom" if failed else None,
+        "runtime": 0.1,
+        "steps_done": None if failed else 20,
+        "completed_at": T0 + dt.timedelta(minutes=minutes),
+        "metrics": {} if failed else {"band_center": center, "fit_converged": True, "n_boot": 200},
+        "profiles": None
+        if failed
+        else {"y": y, "velocity": y - 0.5, "speed": abs(y - 0.5), "density": y * 0, "flux": y},
+    }
+
+
+def write(out, rows) -> str:
+    return store.write_chunk(out, rows, METRIC_TYPES, provenance={"sweep_name": "t"})
+
+
+def test_runs_table_schema_and_plain_readers(tmp_path):
+    write(tmp_path, [row(0), row(1)])
+    write(tmp_path, [row(2, status="failed")])
+    table = pq.read_table(tmp_path / "runs")  # pyarrow's own dataset discovery
+    fields = [n for n in field_names() if n != "seed"]
+    assert table.column_names[: 3 + len(fields)] == ["run_id", "replicate", "seed", *fields]
+    assert table.schema.field("seed").type == pa.uint64()
+    assert table.schema.field("completed_at").type == pa.timestamp("us", tz="UTC")
+    assert table.schema.metadata.keys() == {store.METADATA_KEY}  # no pandas metadata
+    plain = pd.read_parquet(tmp_path / "runs")
+    assert len(plain) == 3 and set(METRIC_TYPES) <= set(plain.columns)
+    assert len(pd.read_parquet(tmp_path / "profiles")) == 2 * NY
+
+
+def test_failed_only_part_keeps_every_metric_column(tmp_path):
+    write(tmp_path, [row(0, status="failed")])
+    (part,) = store.part_files(tmp_path / "runs")
+    assert set(METRIC_TYPES) <= set(pq.read_schema(part).names)
+
+
+def test_nan_in_a_bool_metric_becomes_null(tmp_path):
+    diverged = row(0, status="diverged")
+    diverged["metrics"] = {"band_center": float("nan"), "fit_converged": float("nan")}
+    write(tmp_path, [diverged])
+    frame = store.load(tmp_path)
+    assert frame["fit_converged"].isna().all() and frame["band_center"].isna().all()
+
+
+def test_load_dtypes_and_order(tmp_path):
+    write(tmp_path, [row(2), row(0)])
+    write(tmp_path, [row(1, status="failed")])
+    frame = store.load(tmp_path)
+    assert list(frame["run_id"]) == sorted(frame["run_id"])
+    for name in ("model", "penalty", "transport", "status"):
+        assert isinstance(frame[name].dtype, pd.CategoricalDtype)
+    assert frame["seed"].dtype == np.uint64
+    assert frame["steps_done"].dtype == "Int64"  # the failed run has none
+    assert frame["fit_converged"].dtype == "boolean"
+    assert frame.groupby("status", observed=True).size().to_dict() == {"ok": 2, "failed": 1}
+
+
+def test_latest_done_row_wins_and_failures_do_not_shadow_results(tmp_path):
+    write(tmp_path, [row(0, "failed", minutes=0), row(1, "ok", minutes=0, center=0.1)])
+    write(tmp_path, [row(0, "ok", minutes=1, center=0.2), row(1, "failed", minutes=1)])
+    write(tmp_path, [row(0, "ok", minutes=2, center=0.3)])
+    frame = store.load(tmp_path).set_index("replicate")
+    assert frame.loc[0, "band_center"] == 0.3
+    assert frame.loc[1, "band_center"] == 0.1 and frame.loc[1, "status"] == "ok"
+    assert store.done_runs(tmp_path).keys() == set(frame["run_id"])
+    profiles = store.load_profiles(tmp_path)
+    assert len(profiles) == 2 * NY and not profiles.duplicated(["run_id", "row"]).any()
+
+
+def test_hidden_files_and_orphan_profiles_are_ignored(tmp_path):
+    write(tmp_path, [row(0)])
+    (tmp_path / "runs" / ".tmp-part-x.parquet").write_bytes(b"partial garbage")
+    (tmp_path / "runs" / "_SUCCESS").write_bytes(b"")
+    # a crash between the profiles part and its runs part leaves an orphan profiles part
+    orphan = store.part_name(["ffff"])
+    store.write_table_atomic(store.profiles_table([row(5)]), tmp_path / "profiles" / orphan)
+    assert len(pd.read_parquet(tmp_path / "runs")) == 1
+    assert len(store.load(tmp_path)) == 1
+    assert set(store.load_profiles(tmp_path)["run_id"]) == set(store.load(tmp_path)["run_id"])
+
+
+def test_parts_with_different_metric_sets_load_together(tmp_path):
+    write(tmp_path, [row(0)])
+    newer = row(1)
+    newer["metrics"]["new_metric"] = 1.5
+    write(tmp_path, [newer])
+    frame = store.load(tmp_path).set_index("replicate")
+    assert frame.loc[1, "new_metric"] == 1.5 and np.isnan(frame.loc[0, "new_metric"])
+
+
+def test_atomic_write_leaves_no_temporary(tmp_path, monkeypatch):
+    target = tmp_path / "x.parquet"
+    store.write_table_atomic(pa.table({"a": [1]}), target)
+    assert [p.name for p in tmp_path.iterdir()] == ["x.parquet"]
+
+    def half_write(table, fh):
+        fh.write(b"PAR1 half a file")
+        raise OSError("disk full")
+
+    monkeypatch.setattr(store.pq, "write_table", half_write)
+    with pytest.raises(OSError, match="disk full"):
+        store.write_table_atomic(pa.table({"a": [2]}), tmp_path / "y.parquet")
+    assert [p.name for p in tmp_path.iterdir()] == ["x.parquet"]
+
+
+def test_provenance_in_metadata_and_manifest_round_trip(tmp_path):
+    write(tmp_path, [row(0)])
+    (part,) = store.part_files(tmp_path / "runs")
+    assert store.provenance_of(part) == {"sweep_name": "t"}
+    manifest = store.read_manifest(tmp_path)
+    manifest["sessions"].append({"n": 1})
+    store.write_manifest(tmp_path, manifest)
+    assert json.loads((tmp_path / "manifest.json").read_text())["sessions"] == [{"n": 1}]
+
+
+def test_lock_refuses_a_second_session(tmp_path):
+    second = store.locked(tmp_path)
+    with store.locked(tmp_path), pytest.raises(store.StoreError, match="in use"):
+        second.__enter__()
+
+
+def test_load_of_a_directory_without_runs(tmp_path):
+    with pytest.raises(FileNotFoundError, match="not a sweep directory"):
+        store.load(tmp_path)
+
+
+def retried_directory(out):
+    """A directory where run 0 failed, then succeeded: plain readers see both rows."""
+    write(out, [row(0, "failed", minutes=0), row(1)])
+    write(out, [row(0, "ok", minutes=1, center=0.2)])
+    return store.load(out)
+
+
+def test_duckdb_reads_and_deduplicates_as_documented(tmp_path):
+    duckdb = pytest.importorskip("duckdb")
+    expected = retried_directory(tmp_path)
+    query = f"""
+        SELECT * FROM read_parquet('{tmp_path}/runs/*.parquet', union_by_name = true)
+        QUALIFY row_number() OVER (
+            PARTITION BY run_id ORDER BY (status <> 'failed') DESC, completed_at DESC) = 1
+        ORDER BY run_id
+    """  # the query of docs/sweeps.md
+    frame = duckdb.sql(query).df()
+    assert list(frame["run_id"]) == list(expected["run_id"])
+    assert list(frame["status"]) == ["ok", "ok"]
+
+
+def test_polars_reads_the_parts_as_documented(tmp_path):
+    pl = pytest.importorskip("polars")
+    retried_directory(tmp_path)
+    frame = pl.read_parquet(f"{tmp_path}/runs/*.parquet", allow_missing_columns=True)
+    assert frame.height == 3 and frame.schema["seed"] == pl.UInt64

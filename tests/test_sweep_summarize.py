@@ -1,0 +1,70 @@
+"""Summaries over replicates and band plots (synthetic runs tables, no model)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from bandsweep.params import Params
+from bandsweep.sweep import summarize
+
+
+def runs_table(**swept) -> pd.DataFrame:
+    """Three replicates per point of the given parameter lists (zipped), band centre known."""
+    rows = []
+    n_points = len(next(iter(swept.values())))
+    for k in range(n_points):
+        for replicate, noise in enumerate((-0.01, 0.0, 0.01)):
+            values = {name: swept[name][k] for name in swept if "_over_" not in name}
+            params = Params(nx=8, ny=8, steps=20, warmup=10).replace(**values).to_dict()
+            ratios = {name: swept[name][k] for name in swept if "_over_" in name}
+            rows.append({**params, **ratios, "replicate": replicate, "status": "ok",
+                         "band_center": 0.1 * k + noise, "band_width": 0.2})  # fmt: skip
+    return pd.DataFrame(rows)
+
+
+def test_summary_is_mean_and_standard_error_per_point():
+    runs = runs_table(sigma=[0.01, 0.02])
+    table = summarize.summary_table(runs)
+    assert list(table["sigma"]) == [0.01, 0.02]
+    assert table["band_center_mean"].tolist() == pytest.approx([0.0, 0.1])
+    assert table["band_center_sem"].tolist() == pytest.approx([0.01 / math.sqrt(3)] * 2)
+    assert table[["n_runs", "n_ok", "n_failed"]].values.tolist() == [[3, 3, 0], [3, 3, 0]]
+
+
+def test_failed_and_diverged_runs_are_counted_not_averaged():
+    runs = runs_table(sigma=[0.01])
+    runs.loc[0, ["status", "band_center"]] = ["failed", np.nan]
+    runs.loc[1, ["status", "band_center"]] = ["diverged", 99.0]
+    (row,) = summarize.summary_table(runs).to_dict("records")
+    assert (row["n_ok"], row["n_diverged"], row["n_failed"]) == (1, 1, 1)
+    assert row["band_center_mean"] == pytest.approx(0.01) and math.isnan(row["band_center_sem"])
+
+
+def test_swept_parameters_prefer_the_ratio_and_skip_tied_plots():
+    runs = runs_table(F2=[0.0, 0.5], F2_over_F1=[0.0, 0.5])
+    assert summarize.swept_parameters(runs) == ["F2_over_F1"]
+    tied = runs_table(sigma=[0.01, 0.02], sigma_psi=[0.001, 0.002])
+    by = summarize.swept_parameters(tied)
+    assert by == ["sigma", "sigma_psi"]
+    assert summarize.independent_parameters(summarize.summary_table(tied), by) == ["sigma"]
+
+
+def test_summarize_prints_a_table_and_writes_plots(tmp_path, monkeypatch):
+    runs = runs_table(F1=[1.0, 1.0, 2.0, 2.0], F2=[0.5, 1.0, 1.0, 2.0])
+    monkeypatch.setattr(summarize, "load", lambda path: runs)
+    text, table, plots = summarize.summarize(tmp_path, tmp_path / "plots")
+    assert "band_center" in text and "±" in text and "3/3" in text
+    assert len(table) == 4
+    assert [p.name for p in plots] == ["band_vs_F1.png", "band_vs_F2.png"]
+    assert all(p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" for p in plots)
+
+
+def test_single_point_sweep_has_a_row_and_no_plots(tmp_path, monkeypatch):
+    runs = runs_table(sigma=[0.01])
+    monkeypatch.setattr(summarize, "load", lambda path: runs)
+    text, table, plots = summarize.summarize(tmp_path)
+    assert len(table) == 1 and plots == [] and "band_center" in text
