@@ -348,7 +348,8 @@ def undefined_metrics() -> dict[str, float | bool]:
         **bootstrap_band(y, np.vstack([y - 0.5, y - 0.5]), n_boot=2),
         **stationarity(np.zeros(MIN_STATIONARITY_BLOCKS)),
     }
-    return {k: (False if isinstance(v, bool | np.bool_) else math.nan) for k, v in keys.items()}
+    flags = ("fit_converged", "band_resolved", "stationary")
+    return {k: (False if k in flags else math.nan) for k in keys}
 
 
 def density_metrics(psi) -> dict[str, float]:
