@@ -32,6 +32,7 @@ WIDTH_BOUNDS = (1e-4, 10.0)  # w > 0, and wide enough to fit a linear (band-free
 CENTER_MARGIN = 0.5  # y_c may lie this far outside the rows (band at or beyond a wall)
 DRIFT_Z_MAX = 3.0  # stationarity threshold on the drift z-scores
 MIN_STATIONARITY_BLOCKS = 4  # two blocks per half at least
+BOOTSTRAP_TOL = 1e-6  # optimiser tolerance of the bootstrap refits
 
 _TWO_OVER_SQRT_PI = 2.0 / math.sqrt(math.pi)
 _FIT_KEYS = (
@@ -201,7 +202,9 @@ def _erf_start(y: np.ndarray, v: np.ndarray) -> np.ndarray:
     return np.clip([offset, amplitude, center, width], low, high)
 
 
-def _fit_erf(y: np.ndarray, v: np.ndarray, start: np.ndarray | None = None) -> dict:
+def _fit_erf(
+    y: np.ndarray, v: np.ndarray, start: np.ndarray | None = None, tol: float = 1e-10
+) -> dict:
     """Least-squares fit of ``v(y) = a + b erf((y - y_c) / w)``; never raises on a valid profile.
 
     Parameters
@@ -210,6 +213,8 @@ def _fit_erf(y: np.ndarray, v: np.ndarray, start: np.ndarray | None = None) -> d
         Checked profile (see :func:`band_metrics`).
     start : ndarray, shape (4,), optional
         Starting ``(a, b, y_c, w)``, e.g. a previous fit (warm start). Default :func:`_erf_start`.
+    tol : float
+        ``xtol``, ``ftol`` and ``gtol`` of the optimiser.
 
     Returns
     -------
@@ -232,9 +237,9 @@ def _fit_erf(y: np.ndarray, v: np.ndarray, start: np.ndarray | None = None) -> d
             bounds=_fit_bounds(y),
             args=(y, v),
             x_scale="jac",
-            xtol=1e-10,
-            ftol=1e-10,
-            gtol=1e-10,
+            xtol=tol,
+            ftol=tol,
+            gtol=tol,
             max_nfev=200,
         )
     except (ValueError, np.linalg.LinAlgError):
@@ -431,7 +436,9 @@ def bootstrap_band(y, block_v, n_boot: int = 200, seed: int = 0) -> dict[str, fl
     # Resamples are close to the full data: starting from its fit cuts the steps by half or more.
     start = _fit_params(full) if full["fit_converged"] else None
     picks = np.random.default_rng(seed).integers(0, n_blocks, size=(n_boot, n_blocks))
-    params = np.array([_fit_params(_fit_erf(y, block_v[p].mean(axis=0), start)) for p in picks])
+    # an error bar needs two digits, not ten: a looser tolerance halves the cost of the refits
+    fits = (_fit_erf(y, block_v[p].mean(axis=0), start, tol=BOOTSTRAP_TOL) for p in picks)
+    params = np.array([_fit_params(fit) for fit in fits])
     kept = params[np.all(np.isfinite(params), axis=1)]
     if len(kept) < 2:
         return nan | {"n_boot_converged": len(kept)}
