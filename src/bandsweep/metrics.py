@@ -29,7 +29,9 @@ STAGNANT_LEVEL = 0.05  # a row is stagnant below this fraction of the wall speed
 AGGLOMERATION_LEVEL = 0.6  # the paper's agglomeration: a cell filled above 60% of capacity
 MIN_ROWS = 5  # four parameters of the erf fit, plus one degree of freedom
 WIDTH_BOUNDS = (1e-4, 10.0)  # w > 0, and wide enough to fit a linear (band-free) profile
-CENTER_MARGIN = 0.5  # y_c may lie this far outside the rows (band at or beyond a wall)
+# y_c stays in the gap: a fit that would put it beyond a wall (an asymmetric profile whose
+# short plateau the erf cannot follow) reports the band at that wall, not at y = -0.5
+CENTER_MARGIN = 0.0
 DRIFT_Z_MAX = 3.0  # stationarity threshold on the drift z-scores
 MIN_STATIONARITY_BLOCKS = 4  # two blocks per half at least
 BOOTSTRAP_TOL = 1e-6  # optimiser tolerance of the bootstrap refits
@@ -329,6 +331,11 @@ def band_metrics(y, v, wall_speed: float | None = None) -> dict[str, float | boo
 
     A linear profile (no localised band) fits with ``band_width`` at its upper bound, 10: a
     width much larger than the gap means "no band".
+
+    ``y_c`` is bounded to the gap. The erf has equal plateaus on both sides of the band; when
+    one wall is driven much less than the other (F2/F1 below about 0.2) the profile's short
+    side cannot be followed and the fit puts the band at that wall (``band_center`` 0 or 1)
+    while ``zero_crossing`` still locates the sign change inside the gap.
     """
     y, v = _check_profile(y, v)
     speed = _wall_speed(v, wall_speed)
