@@ -36,7 +36,14 @@ def row(replicate: int, status: str = "ok", minutes: int = 0, center: float = 0.
         "metrics": {} if failed else {"band_center": center, "fit_converged": True, "n_boot": 200},
         "profiles": None
         if failed
-        else {"y": y, "velocity": y - 0.5, "speed": abs(y - 0.5), "density": y * 0, "flux": y},
+        else {
+            "y": y,
+            "velocity": y - 0.5,
+            "speed": abs(y - 0.5),
+            "density": y * 0,
+            "flux": y,
+            "force": y,
+        },
     }
 
 

@@ -49,7 +49,7 @@ STATUS_FAILED = "failed"
 STATUSES = (STATUS_OK, STATUS_DIVERGED, STATUS_FAILED)
 #: A run with one of these statuses is not run again (failed runs are retried).
 DONE_STATUSES = (STATUS_OK, STATUS_DIVERGED)
-PROFILE_COLUMNS = ("y", "velocity", "speed", "density", "flux")
+PROFILE_COLUMNS = ("y", "velocity", "speed", "density", "flux", "force")
 CATEGORIES = {
     "model": params_module.MODELS,
     "penalty": params_module.PENALTIES,
