@@ -185,5 +185,5 @@ def test_duckdb_reads_and_deduplicates_as_documented(tmp_path):
 def test_polars_reads_the_parts_as_documented(tmp_path):
     pl = pytest.importorskip("polars")
     retried_directory(tmp_path)
-    frame = pl.read_parquet(f"{tmp_path}/runs/*.parquet", allow_missing_columns=True)
+    frame = pl.read_parquet(f"{tmp_path}/runs/*.parquet")
     assert frame.height == 3 and frame.schema["seed"] == pl.UInt64
