@@ -25,7 +25,7 @@ def test_help_lists_every_params_field_with_defaults_and_examples(capsys):
     assert code == 0
     for name in field_names():
         assert f"--{name}" in out
-    assert "{complete,complete-literal,simple}" in out and "(default: 6000)" in out
+    assert "{complete,complete-literal,simple}" in out and "(default: 20000)" in out
     assert "examples:" in out
     code, out, _ = run(capsys, "--help")
     assert code == 0 and "bandsweep sweep sweeps/quickstart.toml" in out

@@ -61,8 +61,8 @@ class Params:
 
     nx: int = 32
     ny: int = 32
-    steps: int = 6000
-    warmup: int = 3000
+    steps: int = 20000
+    warmup: int = 10000
     model: str = "complete"
     penalty: str = "gradient"
     transport: str = "log1p"

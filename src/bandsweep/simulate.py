@@ -24,7 +24,7 @@ WARMUP_CHUNK = 2000
 #: Lattices with at least this many cells run the row-parallel kernel when threads > 1.
 PARALLEL_MIN_CELLS = 256 * 256
 #: Bootstrap resamples of the band centre and width: a 7 percent relative error on the errors,
-#: at a quarter of the cost of a 32 x 32 run of 6000 steps.
+#: at a tenth of the cost of a default run (32 x 32, 20000 steps).
 BOOTSTRAP_SAMPLES = 100
 
 STATUS_OK = "ok"
