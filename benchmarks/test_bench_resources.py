@@ -21,11 +21,19 @@ print(json.dumps({"import_s": t1 - t0, "compile_s": seconds}))
 """
 
 MEMORY = """
-import json, resource, tracemalloc
+import json, tracemalloc
 from bandsweep import Params, simulate
 from bandsweep.simulate import warm_up
+
+def status(key):  # kB figures of /proc/self/status, in bytes
+    for line in open("/proc/self/status"):
+        if line.startswith(key + ":"):
+            return int(line.split()[1]) * 1024
+
 warm_up()
-baseline_rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+baseline_rss = status("VmRSS")
+with open("/proc/self/clear_refs", "w") as fh:  # reset the peak (VmHWM) to the current RSS
+    fh.write("5")
 tracemalloc.start()
 params = Params(nx=512, ny=512, steps=40, warmup=20)
 simulate(params)
@@ -33,7 +41,7 @@ _, peak = tracemalloc.get_traced_memory()
 print(json.dumps({
     "cells": params.nx * params.ny,
     "traced_peak_bytes": peak,
-    "peak_rss_bytes": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024,
+    "peak_rss_bytes": status("VmHWM"),
     "baseline_rss_bytes": baseline_rss,
 }))
 """
@@ -73,4 +81,7 @@ def test_memory_512(benchmark):
     info = {}
     benchmark.pedantic(lambda: info.update(run_python(MEMORY)), rounds=1)
     info["bytes_per_cell"] = info["traced_peak_bytes"] / info["cells"]
+    info["rss_bytes_per_cell"] = (info["peak_rss_bytes"] - info["baseline_rss_bytes"]) / info[
+        "cells"
+    ]
     benchmark.extra_info.update(info)

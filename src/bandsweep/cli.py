@@ -10,6 +10,7 @@ import argparse
 import os
 import sys
 import textwrap
+import time
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -153,6 +154,7 @@ def _add_simulate(subparsers) -> None:
         metavar="N",
         help="Numba threads, for lattices of 256 x 256 cells and more (default: 1)",
     )
+    parser.add_argument("--quiet", action="store_true", help="no progress bar or progress lines")
     parser.set_defaults(handler=_simulate)
 
 
@@ -260,10 +262,51 @@ def _simulate(args: argparse.Namespace) -> int:
     for path in (args.out, args.plot):
         if path is not None and not path.parent.is_dir():
             raise UsageError(f"--out/--plot {path}: directory {path.parent} does not exist")
-    result = simulate(params, threads=args.threads)
+    progress = _StepProgress(params.steps, quiet=args.quiet)
+    try:
+        result = simulate(params, threads=args.threads, progress=progress.update)
+    finally:
+        progress.close()
     _write_simulate_outputs(result, args.out, args.plot)
     print(_describe_result(result))
     return EXIT_OK
+
+
+#: Seconds between progress lines of ``bandsweep simulate`` when stderr is not a terminal.
+PROGRESS_SECONDS = 10.0
+
+
+class _StepProgress:
+    """Steps of one run: a tqdm bar on a terminal, a line every 10 s on stderr otherwise."""
+
+    def __init__(self, total: int, *, quiet: bool = False, stream=None) -> None:
+        self.stream = sys.stderr if stream is None else stream
+        self.total, self.quiet = total, quiet
+        self.t0 = self.last = time.monotonic()
+        self.bar = None
+        if not quiet and getattr(self.stream, "isatty", lambda: False)():
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=total, file=self.stream, unit="step", dynamic_ncols=True)
+
+    def update(self, done: int, total: int) -> None:
+        if self.bar is not None:
+            self.bar.update(done - self.bar.n)
+            return
+        now = time.monotonic()
+        if not self.quiet and now - self.last >= PROGRESS_SECONDS and done < total:
+            self.last = now
+            rate = done / (now - self.t0)
+            print(
+                f"bandsweep: step {done}/{total}, {rate:.0f} steps/s, "
+                f"eta {(total - done) / rate:.0f} s",
+                file=self.stream,
+                flush=True,
+            )
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
 
 
 def _write_simulate_outputs(result, out: Path | None, plot: Path | None) -> None:
