@@ -139,12 +139,10 @@ def test_python_dash_m_bandsweep():
     assert done.returncode == 0 and done.stdout.startswith("bandsweep ")
 
 
-def test_simulate_shows_progress_lines_off_a_terminal_and_quiet_silences_them(
-    capsys, monkeypatch
-):
+def test_simulate_shows_progress_lines_off_a_terminal_and_quiet_silences_them(capsys, monkeypatch):
     monkeypatch.setattr(cli, "PROGRESS_SECONDS", 0.0)
     long_run = ["--nx", "8", "--ny", "8", "--steps", "6000", "--warmup", "4500"]
     code, _, err = run(capsys, "simulate", *long_run)
-    assert code == 0 and "bandsweep: step 2000/6000" in err and "eta" in err
+    assert code == 0 and "bandsweep: step 1500/6000" in err and "eta" in err
     code, _, err = run(capsys, "simulate", *long_run, "--quiet")
     assert code == 0 and err == ""
