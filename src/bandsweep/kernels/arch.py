@@ -124,9 +124,10 @@ def signed_rate(f: float, k_scale: float, k_f: float, threshold: bool) -> float:
 
 
 @njit(inline="always", **JIT_OPTIONS)
-def _edge(line_sum, opposite, touching, itself, pen, eta, a_line, a_opp, a_touch, a_self, c1,
-          sigma):  # fmt: skip
-    """The generalized update of one edge force (eqs 2-5 and 7-10, module docstring)."""
+def _edge(line_sum, opposite, touching, itself, pen, eta, weights):
+    """The generalized update of one edge force (eqs 2-5 and 7-10, module docstring);
+    ``weights`` is (a_line, a_opp, a_touch, a_self, c1, sigma)."""
+    a_line, a_opp, a_touch, a_self, c1, sigma = weights
     return (
         a_line * line_sum
         + a_opp * opposite
@@ -139,14 +140,14 @@ def _edge(line_sum, opposite, touching, itself, pen, eta, a_line, a_opp, a_touch
 
 
 @njit(inline="always", **JIT_OPTIONS)
-def _cell_forces(i, j, jm, jp, force, new, bond_x, bond_y, noise, nx, a_line, a_opp, a_touch,
-                 a_self, c1, c2, side, sigma, force_limit):  # fmt: skip
+def _cell_forces(i, j, jm, jp, force, new, bond_x, bond_y, noise, weights, c2, side, limit):
     """New edge forces of cell (i, j); returns 1 if one of them blew up, else 0.
 
     The x+ edge touches the x- edge of the cell above (i - 1), the x- edge the x+ edge of the
     cell below; the y+ (right) edge touches the y- edge of (i, j + 1), the y- edge the y+ edge
     of (i, j - 1). Horizontal edges line up along j, vertical edges along i.
     """
+    nx = force.shape[2]
     xp = force[XP, i, j]
     xm = force[XM, i, j]
     yp = force[YP, i, j]
@@ -156,50 +157,18 @@ def _cell_forces(i, j, jm, jp, force, new, bond_x, bond_y, noise, nx, a_line, a_
     # (gradient). Both forms are exact rewrites of the naive expressions (IEEE + commutes).
     pen_x = c2 * ((-bond_x[i, jm]) + side * bond_x[i, j])
     pen_y = c2 * ((-bond_y[i + 1, j]) + side * bond_y[i, j])
-    new_xp = _edge(
-        force[XP, i, jm] + force[XP, i, jp],
-        xm,
-        force[XM, i - 1, j],
-        xp,
-        pen_x,
-        noise[TERM_XP * nx + j],
-        a_line,
-        a_opp,
-        a_touch,
-        a_self,
-        c1,
-        sigma,
-    )
-    new_xm = _edge(
-        force[XM, i, jm] + force[XM, i, jp],
-        xp,
-        force[XP, i + 1, j],
-        xm,
-        pen_x,
-        noise[TERM_XM * nx + j],
-        a_line,
-        a_opp,
-        a_touch,
-        a_self,
-        c1,
-        sigma,
-    )
-    new_yp = _edge(
-        force[YP, i - 1, j] + force[YP, i + 1, j],
-        ym,
-        force[YM, i, jp],
-        yp,
-        pen_y,
-        noise[TERM_YP * nx + j],
-        a_line,
-        a_opp,
-        a_touch,
-        a_self,
-        c1,
-        sigma,
-    )
-    new_ym = _edge(force[YM, i - 1, j] + force[YM, i + 1, j], yp, force[YP, i, jm], ym, pen_y,
-                   noise[TERM_YM * nx + j], a_line, a_opp, a_touch, a_self, c1, sigma)  # fmt: skip
+    line_xp = force[XP, i, jm] + force[XP, i, jp]
+    line_xm = force[XM, i, jm] + force[XM, i, jp]
+    line_yp = force[YP, i - 1, j] + force[YP, i + 1, j]
+    line_ym = force[YM, i - 1, j] + force[YM, i + 1, j]
+    eta_xp = noise[TERM_XP * nx + j]
+    eta_xm = noise[TERM_XM * nx + j]
+    eta_yp = noise[TERM_YP * nx + j]
+    eta_ym = noise[TERM_YM * nx + j]
+    new_xp = _edge(line_xp, xm, force[XM, i - 1, j], xp, pen_x, eta_xp, weights)
+    new_xm = _edge(line_xm, xp, force[XP, i + 1, j], xm, pen_x, eta_xm, weights)
+    new_yp = _edge(line_yp, ym, force[YM, i, jp], yp, pen_y, eta_yp, weights)
+    new_ym = _edge(line_ym, yp, force[YP, i, jm], ym, pen_y, eta_ym, weights)
     new[XP, i, j] = new_xp
     new[XM, i, j] = new_xm
     new[YP, i, j] = new_yp
@@ -207,10 +176,10 @@ def _cell_forces(i, j, jm, jp, force, new, bond_x, bond_y, noise, nx, a_line, a_
     # bitwise | so that the check compiles without branches; x != x is NaN
     total = new_xp + new_xm + new_yp + new_ym
     blown = (
-        (abs(new_xp) > force_limit)
-        | (abs(new_xm) > force_limit)
-        | (abs(new_yp) > force_limit)
-        | (abs(new_ym) > force_limit)
+        (abs(new_xp) > limit)
+        | (abs(new_xm) > limit)
+        | (abs(new_yp) > limit)
+        | (abs(new_ym) > limit)
         | (total != total)
     )
     return np.int64(blown)
@@ -225,17 +194,18 @@ def _force_row(i, force, new, bond_x, bond_y, noise, coef, flags, force_limit):
     vectorises.
     """
     ny, nx = force.shape[1], force.shape[2]
-    a_line, a_opp, a_touch, a_self = coef[A_LINE], coef[A_OPP], coef[A_TOUCH], coef[A_SELF]
-    c1, c2, sigma = coef[C1], coef[C2], coef[SIGMA]
+    weights = (coef[A_LINE], coef[A_OPP], coef[A_TOUCH], coef[A_SELF], coef[C1], coef[SIGMA])
+    c2 = coef[C2]
     side = -1.0 if flags[PENALTY_GRADIENT] != 0 else 1.0
     lim = force_limit
-    bad = _cell_forces(i, 0, nx - 1, 1, force, new, bond_x, bond_y, noise, nx, a_line, a_opp,
-                       a_touch, a_self, c1, c2, side, sigma, lim)  # fmt: skip
+    bad = _cell_forces(i, 0, nx - 1, 1, force, new, bond_x, bond_y, noise, weights, c2, side, lim)
     for j in range(1, nx - 1):
-        bad += _cell_forces(i, j, j - 1, j + 1, force, new, bond_x, bond_y, noise, nx, a_line,
-                            a_opp, a_touch, a_self, c1, c2, side, sigma, lim)  # fmt: skip
-    bad += _cell_forces(i, nx - 1, nx - 2, 0, force, new, bond_x, bond_y, noise, nx, a_line,
-                        a_opp, a_touch, a_self, c1, c2, side, sigma, lim)  # fmt: skip
+        bad += _cell_forces(
+            i, j, j - 1, j + 1, force, new, bond_x, bond_y, noise, weights, c2, side, lim
+        )
+    bad += _cell_forces(
+        i, nx - 1, nx - 2, 0, force, new, bond_x, bond_y, noise, weights, c2, side, lim
+    )
     # The cell next to a wall with zero force keeps its wall-side force equal to the opposite
     # one while that stays below F0 (static friction, end of section 4b).
     f0 = coef[F0]
