@@ -16,8 +16,8 @@ import json, time
 t0 = time.perf_counter()
 from bandsweep.simulate import warm_up
 t1 = time.perf_counter()
-seconds = warm_up(parallel=True)
-print(json.dumps({"import_s": t1 - t0, "compile_s": seconds}))
+warm_up(parallel=True)
+print(json.dumps({"import_s": t1 - t0, "compile_s": time.perf_counter() - t1}))
 """
 
 MEMORY = """

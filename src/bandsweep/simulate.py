@@ -399,15 +399,15 @@ def _block_series(series: np.ndarray, params: Params, sizes: list[int]) -> np.nd
     return out
 
 
-def warm_up(*, parallel: bool = False) -> float:
-    """Compile (or load from Numba's cache) every kernel once; returns the seconds it took.
+def warm_up(*, parallel: bool = False) -> Result:
+    """Compile (or load from Numba's cache) every kernel once, with a tiny run; returns it.
 
     Sweeps call this in the parent before starting workers, so that workers only ever load the
-    cache and concurrent compiles cannot race on it, and once in each worker.
+    cache and concurrent compiles cannot race on it, and once in each worker. The tiny run's
+    metrics tell a sweep which metric columns its tables have.
     """
-    t0 = time.perf_counter()
-    simulate(Params(nx=4, ny=8, steps=3, warmup=1, seed=0))
+    result = simulate(Params(nx=4, ny=8, steps=3, warmup=1, seed=0))
     if parallel:
         params = Params(nx=4, ny=8, steps=2, warmup=1)
         advance(initial_state(params), params, 1, threads=2, force_parallel=True)
-    return time.perf_counter() - t0
+    return result

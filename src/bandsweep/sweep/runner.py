@@ -431,15 +431,6 @@ def chunk_size(n_runs: int) -> int:
     return min(MAX_CHUNK_RUNS, max(1, math.ceil(n_runs / TARGET_CHUNKS)))
 
 
-def probe_metric_types() -> dict:
-    """Metric columns and their types, from a tiny run in this process: every part then has
-    the same columns, even one holding only failed runs (which carry no metrics)."""
-    from bandsweep.simulate import simulate
-
-    result = simulate(Params(nx=4, ny=8, steps=8, warmup=4, seed=0))
-    return store.metric_types(result.metrics)
-
-
 def pending_runs(runs: Sequence[Run], out: Path, exclude_parts: Iterable[str]) -> list[Run]:
     """The runs not done yet; refuses a directory whose runs were made with other seeds."""
     done = store.done_runs(out, exclude_parts)
@@ -537,13 +528,17 @@ def _session(sweep: Sweep, out: Path, runs: list[Run], opts: SweepOptions, clien
     _warn_if_other_version(manifest, out, opts.stream)
     session = _start_session(manifest, sweep, opts, outcome)
     store.write_manifest(out, manifest)
+    metric_types = {}
     if todo:
-        warm_up()  # compile or load kernels here, before workers race to load the cache
+        # compile or load kernels here, before workers race to load the cache; the tiny run
+        # also gives the metric columns, so that every part has them, even one holding only
+        # failed runs (which carry no metrics)
+        metric_types = store.metric_types(warm_up().metrics)
         _worker_ready = True  # this process is ready too (serial path, in-process Dask)
     writer = ChunkWriter(
         out=out,
         table_rows={run.run_id: {**run.record(), **run.ratios} for run in todo},
-        metric_types=probe_metric_types() if todo else {},
+        metric_types=metric_types,
         extra_columns=sweep.ratio_keys,
         provenance=_provenance(session),
         every=opts.flush_every or chunk_size(len(todo)),
