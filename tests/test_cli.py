@@ -140,9 +140,10 @@ def test_python_dash_m_bandsweep():
 
 
 def test_simulate_shows_progress_lines_off_a_terminal_and_quiet_silences_them(capsys, monkeypatch):
-    monkeypatch.setattr(cli, "PROGRESS_SECONDS", 0.0)
     long_run = ["--nx", "8", "--ny", "8", "--steps", "6000", "--warmup", "4500"]
     code, _, err = run(capsys, "simulate", *long_run)
-    assert code == 0 and "bandsweep: step 1500/6000" in err and "eta" in err
+    # a line per tenth of the steps reached: the warm-up comes in chunks of 1500 here
+    assert code == 0 and "bandsweep: 1500/6000 steps," in err and "steps/s" in err
+    assert "eta" in err.splitlines()[0] and err.splitlines()[-1].startswith("bandsweep: 6000/6000")
     code, _, err = run(capsys, "simulate", *long_run, "--quiet")
     assert code == 0 and err == ""

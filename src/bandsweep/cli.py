@@ -10,11 +10,11 @@ import argparse
 import os
 import sys
 import textwrap
-import time
 from collections.abc import Sequence
 from pathlib import Path
 
 from bandsweep import params as params_module
+from bandsweep._progress import Progress
 
 EXIT_OK, EXIT_FAILED_RUNS, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
 
@@ -262,51 +262,16 @@ def _simulate(args: argparse.Namespace) -> int:
     for path in (args.out, args.plot):
         if path is not None and not path.parent.is_dir():
             raise UsageError(f"--out/--plot {path}: directory {path.parent} does not exist")
-    progress = _StepProgress(params.steps, quiet=args.quiet)
+    progress = Progress(params.steps, unit="step", quiet=args.quiet)
     try:
-        result = simulate(params, threads=args.threads, progress=progress.update)
+        result = simulate(
+            params, threads=args.threads, progress=lambda done, _total: progress.advance_to(done)
+        )
     finally:
         progress.close()
     _write_simulate_outputs(result, args.out, args.plot)
     print(_describe_result(result))
     return EXIT_OK
-
-
-#: Seconds between progress lines of ``bandsweep simulate`` when stderr is not a terminal.
-PROGRESS_SECONDS = 10.0
-
-
-class _StepProgress:
-    """Steps of one run: a tqdm bar on a terminal, a line every 10 s on stderr otherwise."""
-
-    def __init__(self, total: int, *, quiet: bool = False, stream=None) -> None:
-        self.stream = sys.stderr if stream is None else stream
-        self.total, self.quiet = total, quiet
-        self.t0 = self.last = time.monotonic()
-        self.bar = None
-        if not quiet and getattr(self.stream, "isatty", lambda: False)():
-            from tqdm import tqdm
-
-            self.bar = tqdm(total=total, file=self.stream, unit="step", dynamic_ncols=True)
-
-    def update(self, done: int, total: int) -> None:
-        if self.bar is not None:
-            self.bar.update(done - self.bar.n)
-            return
-        now = time.monotonic()
-        if not self.quiet and now - self.last >= PROGRESS_SECONDS and done < total:
-            self.last = now
-            rate = done / (now - self.t0)
-            print(
-                f"bandsweep: step {done}/{total}, {rate:.0f} steps/s, "
-                f"eta {(total - done) / rate:.0f} s",
-                file=self.stream,
-                flush=True,
-            )
-
-    def close(self) -> None:
-        if self.bar is not None:
-            self.bar.close()
 
 
 def _write_simulate_outputs(result, out: Path | None, plot: Path | None) -> None:

@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from bandsweep._progress import Progress
 from bandsweep.params import Params
 from bandsweep.sweep import store
 from bandsweep.sweep.spec import Run, Sweep, expand
@@ -30,8 +31,6 @@ MAX_CHUNK_RUNS = 64
 FLUSH_SECONDS = 30.0
 #: Aim for about this many chunks in a sweep: few files, but frequent saves in small sweeps.
 TARGET_CHUNKS = 20
-#: Plain progress lines (no terminal) every 10% of the runs or this many seconds.
-LOG_SECONDS = 30.0
 #: Test-only fault injection: "raise=<run_id>,exit=<run_id>" makes that run's task raise, or
 #: its worker process die. Read in the parent and passed explicitly to the one task concerned.
 TEST_FAULTS_ENV = "BANDSWEEP_TEST_FAULTS"
@@ -306,60 +305,6 @@ def _future_record(future, run_id: str) -> dict:
     if type(error).__name__ == "KilledWorker":
         return failed_record(run_id, _death_message(error))
     return failed_record(run_id, f"Dask did not run the task: {_describe(error)}")
-
-
-# -- progress -------------------------------------------------------------------------------------
-class Progress:
-    """A tqdm bar on a terminal, plain lines on stderr otherwise, nothing when ``quiet``."""
-
-    def __init__(self, total: int, *, quiet: bool = False, stream=None) -> None:
-        self.stream = sys.stderr if stream is None else stream
-        self.total, self.done, self.counts = total, 0, Counter()
-        self.quiet = quiet or total == 0
-        self.t0 = self.last_log = time.monotonic()
-        self.next_fraction = 0.1
-        self.bar = None
-        if not self.quiet and getattr(self.stream, "isatty", lambda: False)():
-            from tqdm import tqdm
-
-            self.bar = tqdm(total=total, file=self.stream, unit="run", dynamic_ncols=True)
-
-    def update(self, status: str) -> None:
-        """Count one completed run of the given status."""
-        self.done += 1
-        self.counts[status] += 1
-        if self.quiet:
-            return
-        if self.bar is not None:
-            self.bar.set_postfix(self.counts, refresh=False)
-            self.bar.update(1)
-        elif self._log_due():
-            self._log()
-
-    def _log_due(self) -> bool:
-        now = time.monotonic()
-        if self.done / self.total >= self.next_fraction or now - self.last_log >= LOG_SECONDS:
-            self.next_fraction = math.floor(self.done / self.total * 10 + 1) / 10
-            self.last_log = now
-            return True
-        return self.done == self.total
-
-    def _log(self) -> None:
-        elapsed = time.monotonic() - self.t0
-        rate = self.done / elapsed if elapsed > 0 else math.inf
-        eta = (self.total - self.done) / rate if rate > 0 else math.inf
-        counts = ", ".join(f"{n} {status}" for status, n in sorted(self.counts.items()))
-        print(
-            f"bandsweep: {self.done}/{self.total} runs ({counts}), {rate:.2f} runs/s, "
-            f"elapsed {elapsed:.0f} s, eta {eta:.0f} s",
-            file=self.stream,
-            flush=True,
-        )
-
-    def close(self) -> None:
-        """Finish the bar (if any)."""
-        if self.bar is not None:
-            self.bar.close()
 
 
 # -- a session ------------------------------------------------------------------------------------
