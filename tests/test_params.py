@@ -57,6 +57,10 @@ BAD = [
     ("alpha", 0.0, "alpha=0.0"),
     ("beta", -1.0, "beta=-1.0"),
     ("epsilon", 0.0, "epsilon=0.0"),
+    ("lattice", "hex", "lattice='hex'"),
+    ("nz", 4, "nz=4"),  # a square lattice is one cell thick
+    ("components", "planar", "components='planar'"),  # cubic only
+    ("components", "some", "components='some'"),
     ("seed", -1, "seed=-1"),
     ("seed", 2**64, "seed=18446744073709551616"),
 ]
@@ -76,3 +80,25 @@ def test_every_field_has_a_bad_value_case():
 def test_both_walls_at_rest_is_rejected():
     with pytest.raises(ValueError, match="F1=0 and F2=0"):
         Params(F1=0, F2=0)
+
+
+@pytest.mark.parametrize(
+    ("changes", "message"),
+    [
+        (dict(nz=2), "nz=2 must be at least 3"),
+        (dict(nz=0, components="planar"), "nz=0 must be at least 1"),
+        (dict(nz=2.5), "nz=2.5 must be an integer"),
+        (dict(nx=4096, ny=4096, nz=8), "nx*ny*nz=134217728 is too large"),
+    ],
+)
+def test_cubic_lattice_errors_name_the_field(changes, message):
+    with pytest.raises(ValueError) as info:
+        Params(lattice="cubic", **changes)
+    assert str(info.value).startswith(message)
+
+
+def test_cubic_lattice_defaults_to_a_square_cross_section():
+    p = Params(lattice="cubic", nx=12)
+    assert (p.nz, p.components, p.cells, p.row_cells) == (12, "all", 12 * 32 * 12, 144)
+    assert Params(lattice="cubic", nz=1, components="planar").nz == 1
+    assert Params().nz == 1 and Params().cells == 32 * 32

@@ -19,9 +19,9 @@ from bandsweep.sweep.spec import (
 #: Every field set explicitly, so that the golden values below change only when the hashing
 #: (or the set of Params fields) changes, not when a default does.
 GOLDEN_PARAMS = dict(
-    nx=32, ny=32, steps=6000, warmup=3000, model="complete", penalty="gradient",
-    transport="log1p", F1=1.0, F2=1.0, F0=0.1, sigma=0.01, sigma_psi=0.01, K=0.1, k_f=20.0,
-    c1=0.03, c2=0.1, alpha=1.0, beta=1.0, epsilon=1.0, seed=0,
+    lattice="square", nx=32, ny=32, nz=1, components="all", steps=6000, warmup=3000,
+    model="complete", penalty="gradient", transport="log1p", F1=1.0, F2=1.0, F0=0.1,
+    sigma=0.01, sigma_psi=0.01, K=0.1, k_f=20.0, c1=0.03, c2=0.1, alpha=1.0, beta=1.0, epsilon=1.0, seed=0,
 )  # fmt: skip
 GOLDEN_JSON = (
     '{"params":{"F0":0.1,"F1":1.0,"F2":1.0,"K":0.1,"alpha":1.0,"beta":1.0,"c1":0.03,'
@@ -61,6 +61,17 @@ def test_golden_run_id_and_seed():
     assert canonical_json(params, 0) == GOLDEN_JSON
     assert run_id(params, 0) == GOLDEN_RUN_ID
     assert run_seed(20240501, GOLDEN_RUN_ID) == GOLDEN_SEED
+
+
+def test_square_run_ids_predate_the_lattice_fields_and_cubic_ones_carry_them():
+    # the golden JSON above has no lattice fields: square run_ids did not change when the
+    # cubic lattice came; a cubic run hashes its lattice, nz and components
+    square = Params(**GOLDEN_PARAMS)
+    cubic = square.replace(lattice="cubic", nz=8)
+    text = canonical_json(cubic, 0)
+    assert '"lattice":"cubic"' in text and '"nz":8' in text and '"components":"all"' in text
+    assert run_id(cubic, 0) != run_id(square, 0)
+    assert run_id(cubic, 0) != run_id(cubic.replace(components="planar"), 0)
 
 
 def test_run_id_is_content_addressed():

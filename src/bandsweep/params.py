@@ -15,6 +15,8 @@ from typing import Any
 MODELS = ("complete", "complete-literal", "simple")
 PENALTIES = ("gradient", "printed")
 TRANSPORTS = ("log1p", "threshold")
+LATTICES = ("square", "cubic")
+COMPONENTS = ("all", "planar")
 
 # Coefficients a preset supplies when the user leaves them unset. The simple model (eqs 2-6)
 # has no friction and no density term; the complete model (eqs 7-11) uses the paper's values.
@@ -26,6 +28,7 @@ PRESET_DEFAULTS: dict[str, dict[str, float]] = {
 
 MIN_NX = 3  # j-1 and j+1 must be distinct cells on the periodic axis
 MIN_NY = 8  # two glued wall rows plus enough interior rows to fit a band profile
+MIN_NZ = 3  # k-1 and k+1 distinct, as for nx (planar cubic lattices may be 1 cell thick)
 MAX_CELLS = 1 << 26
 MAX_SEED = (1 << 64) - 1
 
@@ -35,9 +38,16 @@ class Params:
     """Parameters of one run of the arch model.
 
     Lattice and run length
-        nx : cells along the walls (periodic axis, index j).
+        lattice : ``"square"`` (cells (i, j), the paper's model) or ``"cubic"`` (cells
+            (i, k, j), docs/model.md "The cubic lattice").
+        nx : cells along the walls in the driving direction x (periodic axis, index j).
         ny : cells across the gap (index i, row 0 glued to the top wall, row ny-1 to the bottom
             wall), walls included.
+        nz : cubic lattice only: cells along the second wall direction z (periodic, index k);
+            defaults to ``nx``. Always 1 on the square lattice.
+        components : cubic lattice only: ``"all"`` (the twelve face components) or
+            ``"planar"`` (only the square lattice's four, no z transport: independent square
+            planes, the strict-extension check).
         steps : total time steps tau.  warmup : steps discarded before averaging profiles.
     Model
         model : ``"complete"`` (eqs 7-11, stabilised), ``"complete-literal"`` (eqs 7-11 as
@@ -59,8 +69,11 @@ class Params:
     complete presets); an explicit value overrides the preset.
     """
 
+    lattice: str = "square"
     nx: int = 32
     ny: int = 32
+    nz: int | None = None
+    components: str = "all"
     steps: int = 20000
     warmup: int = 10000
     model: str = "complete"
@@ -82,6 +95,7 @@ class Params:
 
     def __post_init__(self) -> None:
         self._check_choices()
+        self._resolve_lattice()
         for name, value in PRESET_DEFAULTS[self.model].items():
             if getattr(self, name) is None:
                 object.__setattr__(self, name, value)
@@ -93,6 +107,8 @@ class Params:
             ("model", MODELS),
             ("penalty", PENALTIES),
             ("transport", TRANSPORTS),
+            ("lattice", LATTICES),
+            ("components", COMPONENTS),
         ):
             value = getattr(self, name)
             if value not in allowed:
@@ -100,17 +116,36 @@ class Params:
                     f"{name}={value!r} is not valid: choose one of {', '.join(allowed)}"
                 )
 
+    def _resolve_lattice(self) -> None:
+        if self.lattice == "square":
+            if self.nz not in (None, 1):
+                raise ValueError(
+                    f"nz={self.nz!r} applies only to lattice='cubic' (a square lattice has nz=1; "
+                    "a sweep that crosses lattices ties nz to lattice in a [[zip]])"
+                )
+            if self.components != "all":
+                raise ValueError(f"components={self.components!r} applies only to lattice='cubic'")
+            object.__setattr__(self, "nz", 1)
+        elif self.nz is None:
+            object.__setattr__(self, "nz", self.nx)
+
     def _coerce_and_check(self) -> None:
         for f in fields():
             value = getattr(self, f.name)
-            if f.type == "int":
+            if f.type in ("int", "int | None"):
                 object.__setattr__(self, f.name, _as_int(f.name, value))
             elif f.type in ("float", "float | None"):
                 object.__setattr__(self, f.name, _as_float(f.name, value))
         _at_least("nx", self.nx, MIN_NX)
         _at_least("ny", self.ny, MIN_NY)
-        if self.nx * self.ny > MAX_CELLS:
-            raise ValueError(f"nx*ny={self.nx * self.ny} is too large (at most {MAX_CELLS} cells)")
+        if self.lattice == "cubic":
+            _at_least("nz", self.nz, 1 if self.components == "planar" else MIN_NZ)
+        if self.cells > MAX_CELLS:
+            raise ValueError(
+                f"nx*ny*nz={self.cells} is too large (at most {MAX_CELLS} cells)"
+                if self.lattice == "cubic"
+                else f"nx*ny={self.cells} is too large (at most {MAX_CELLS} cells)"
+            )
         _at_least("steps", self.steps, 1)
         _at_least("warmup", self.warmup, 0)
         if self.warmup >= self.steps:
@@ -139,6 +174,20 @@ class Params:
     @property
     def averaging_steps(self) -> int:
         return self.steps - self.warmup
+
+    @property
+    def cubic(self) -> bool:
+        return self.lattice == "cubic"
+
+    @property
+    def cells(self) -> int:
+        """Cells of the lattice, glued wall rows included."""
+        return self.nx * self.ny * self.nz
+
+    @property
+    def row_cells(self) -> int:
+        """Cells of one row across the gap (one value of i): nx, or nx * nz when cubic."""
+        return self.nx * self.nz
 
 
 def fields() -> tuple[dataclasses.Field, ...]:

@@ -48,6 +48,8 @@ RATIO_SEPARATOR = "_over_"
 #: Bumped when the canonical form hashed by :func:`run_id` changes (it changes every run_id).
 RUN_ID_SCHEME = "bandsweep.run/1"
 RUN_ID_HEX_CHARS = 16
+#: Fields left out of a square-lattice run's canonical form (their values are fixed there).
+SQUARE_ONLY_DEFAULTS = ("lattice", "nz", "components")
 
 
 class SweepError(ValueError):
@@ -119,6 +121,11 @@ def canonical_json(params: Params, replicate: int) -> str:
     """
     values = params.to_dict()
     values.pop("seed")
+    if values["lattice"] == "square":
+        # the lattice fields came after the square lattice's run_ids were fixed: leaving their
+        # square values out keeps those run_ids (and resumable result directories) valid
+        for name in SQUARE_ONLY_DEFAULTS:
+            values.pop(name)
     payload = {"params": values, "replicate": int(replicate), "scheme": RUN_ID_SCHEME}
     return json.dumps(payload, sort_keys=True, separators=(",", ":"), allow_nan=False)
 
@@ -359,6 +366,8 @@ def _kind(f) -> str:
     annotation = str(getattr(f.type, "__name__", f.type))
     if annotation.startswith("float"):
         return "float"
+    if annotation.startswith("int"):
+        return "int"
     return annotation
 
 
