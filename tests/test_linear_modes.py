@@ -76,3 +76,60 @@ def test_literal_preset_has_the_undamped_period_two_mode():
 def test_simple_model_damps_everything(model):
     # the touching-edge term couples the rows to the walls: nothing survives
     assert np.abs(np.linalg.eigvals(update_matrix(model))).max() < 1 - 1e-6
+
+
+# -- the cubic lattice ----------------------------------------------------------------------------
+NZ = 3
+
+
+def update_matrix_cubic(model):
+    params = Params(
+        lattice="cubic", nx=NX, ny=NY, nz=NZ, model=model, c1=0.0, c2=0.0, sigma=0.0,
+    )  # fmt: skip
+    c = naive.Coefficients.from_params(params)
+    c.static_top = c.static_bottom = False
+    psi = np.full((NY, NZ, NX), 0.5)
+    noise = np.zeros((15, NY, NZ, NX))
+    shape = (12, NY - 2, NZ, NX)
+    n = int(np.prod(shape))
+    columns = []
+    for k in range(n):
+        force = np.zeros((12, NY, NZ, NX))
+        force[:, 1:-1] = np.eye(1, n, k).reshape(shape)
+        columns.append(naive.force_update_cubic(force, psi, c, noise)[:, 1:-1].reshape(-1))
+    return np.array(columns).T, shape
+
+
+def test_cubic_complete_preset_leaves_only_the_wall_pairs_neutral():
+    # the cubic lattice keeps the square lattice's neutral modes in every plane k (XP = XM
+    # uniform along a line of j) and adds their z twins (ZU = ZD uniform along a line of k):
+    # both are held only through c1 and the walls, as on the square lattice. Every other mode
+    # is damped: in particular x on the front/back faces and z on the right/left faces, whose
+    # line and touching face would otherwise never leave the row (docs/model.md, "The cubic
+    # lattice").
+    m, shape = update_matrix_cubic("complete")
+    values, vectors = np.linalg.eig(m)
+    keep = np.abs(values) > 1 - 1e-9
+    n_neutral = (NY - 2) * NZ + (NY - 2) * NX
+    assert keep.sum() == n_neutral
+    np.testing.assert_allclose(values[keep], 1.0, atol=1e-9)
+    basis = []
+    for i in range(NY - 2):
+        for k in range(NZ):
+            mode = np.zeros(shape)
+            mode[[0, 1], i, k, :] = 1.0  # XP = XM along the line (i, k)
+            basis.append(mode.reshape(-1))
+        for j in range(NX):
+            mode = np.zeros(shape)
+            mode[[8, 9], i, :, j] = 1.0  # ZU = ZD along the line (i, j)
+            basis.append(mode.reshape(-1))
+    basis = np.array(basis).T
+    vecs = vectors[:, keep].real
+    projection = basis @ np.linalg.lstsq(basis, vecs, rcond=None)[0]
+    np.testing.assert_allclose(projection, vecs, atol=1e-9)
+    assert np.sort(np.abs(values))[:-n_neutral].max() < 0.999
+
+
+def test_cubic_simple_model_damps_everything():
+    m, _ = update_matrix_cubic("simple")
+    assert np.abs(np.linalg.eigvals(m)).max() < 1 - 1e-6

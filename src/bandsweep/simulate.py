@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -10,8 +11,8 @@ from typing import Any
 
 import numpy as np
 
-from bandsweep.kernels import arch
-from bandsweep.kernels.rng import NDRAW, seed_key
+from bandsweep.kernels import arch, arch3d
+from bandsweep.kernels.rng import NDRAW, NDRAW_CUBIC, seed_key
 from bandsweep.params import Params
 
 #: A run is declared diverged when any edge force exceeds this multiple of the largest of the
@@ -21,7 +22,8 @@ FORCE_LIMIT_FACTOR = 100.0
 MAX_BLOCKS = 20
 #: Steps per kernel call during warm-up: a compromise between progress updates and overhead.
 WARMUP_CHUNK = 2000
-#: Lattices with at least this many cells run the row-parallel kernel when threads > 1.
+#: Lattices with at least this many cells (square or cubic) run the row-parallel kernel when
+#: threads > 1.
 PARALLEL_MIN_CELLS = 256 * 256
 #: Bootstrap resamples of the band centre and width: a 7 percent relative error on the errors,
 #: at a tenth of the cost of a default run (32 x 32, 20000 steps).
@@ -79,6 +81,11 @@ def force_limit(params: Params) -> float:
     return FORCE_LIMIT_FACTOR * max(params.F1, params.F2, params.F0, 1.0 / params.k_f)
 
 
+def n_profiles(params: Params) -> int:
+    """Profiles the kernels accumulate: velocity, speed, density, flux, force (and vz)."""
+    return arch3d.N_PROF_CUBIC if params.cubic else arch.N_PROF
+
+
 def row_positions(ny: int) -> np.ndarray:
     """y of each row centre, ascending: 0 at the bottom (F2) wall row, 1 at the top (F1) row."""
     return np.linspace(0.0, 1.0, ny)
@@ -86,7 +93,11 @@ def row_positions(ny: int) -> np.ndarray:
 
 @dataclass
 class State:
-    """The lattice state and the work buffers of one run (lattice order: row 0 at the top)."""
+    """The lattice state and the work buffers of one run (lattice order: row 0 at the top).
+
+    Shapes are given for the square lattice; on the cubic one every (ny, nx) is (ny, nz, nx),
+    ``force`` has the 12 face components of ``arch3d``, ``rate`` and ``flux`` 3 directions.
+    """
 
     force: np.ndarray  # (4, ny, nx): x+, x-, y+, y-
     spare: np.ndarray
@@ -102,6 +113,7 @@ class State:
     work: np.ndarray  # (rows, 4 * nx)
     row_stats: np.ndarray  # (ny, N_ROW_STATS)
     step: int = 0
+    bond_z: np.ndarray | None = None  # cubic: (ny, nz, nx), to the neighbour in front (k+1)
 
     def scratch_rows(self, rows: int) -> None:
         """Make sure the noise scratch has ``rows`` rows (1 serial, one per Numba thread)."""
@@ -112,28 +124,38 @@ class State:
 
 
 def initial_state(params: Params) -> State:
-    """Uniform half-full lattice, zero interior forces, walls glued (sections 4a and 5)."""
+    """Uniform half-full lattice, zero interior forces, walls glued (sections 4a and 5).
+
+    The glued rows carry the wall force on their two x faces (top and bottom), zero on every
+    other component, on either lattice.
+    """
     ny, nx = params.ny, params.nx
-    force = np.zeros((4, ny, nx))
-    force[arch.XP : arch.XM + 1, 0, :] = params.F1
-    force[arch.XP : arch.XM + 1, ny - 1, :] = -params.F2
-    rate = np.zeros((2, ny, nx))
-    rate[0, 0, :] = wall_velocity(params, params.F1)
-    rate[0, ny - 1, :] = wall_velocity(params, -params.F2)
+    cells = (ny, params.nz, nx) if params.cubic else (ny, nx)
+    components = arch3d.N_COMPONENTS if params.cubic else 4
+    directions = 3 if params.cubic else 2
+    force = np.zeros((components, *cells))
+    force[arch.XP : arch.XM + 1, 0] = params.F1
+    force[arch.XP : arch.XM + 1, ny - 1] = -params.F2
+    rate = np.zeros((directions, *cells))
+    rate[0, 0] = wall_velocity(params, params.F1)
+    rate[0, ny - 1] = wall_velocity(params, -params.F2)
+    n_draw = NDRAW_CUBIC if params.cubic else NDRAW
+    n_work = arch3d.WORK_PER_NX if params.cubic else 4
     return State(
         force=force,
         spare=force.copy(),
-        psi=np.full((ny, nx), 0.5),
+        psi=np.full(cells, 0.5),
         rate=rate,
-        flux=np.zeros((2, ny, nx)),
-        limiter=np.ones((ny, nx)),
-        moved=np.zeros((ny, nx)),
-        bond_x=np.zeros((ny, nx)),
-        bond_y=np.zeros((ny, nx)),
-        noise=np.zeros((1, NDRAW * nx)),
-        bits=np.zeros((1, NDRAW * nx), dtype=np.uint64),
-        work=np.zeros((1, 4 * nx)),
-        row_stats=np.zeros((ny, arch.N_ROW_STATS)),
+        flux=np.zeros((directions, *cells)),
+        limiter=np.ones(cells),
+        moved=np.zeros(cells),
+        bond_x=np.zeros(cells),
+        bond_y=np.zeros(cells),
+        bond_z=np.zeros(cells) if params.cubic else None,
+        noise=np.zeros((1, n_draw * nx)),
+        bits=np.zeros((1, n_draw * nx), dtype=np.uint64),
+        work=np.zeros((1, n_work * nx)),
+        row_stats=np.zeros((ny, arch3d.N_ROW_STATS_CUBIC if params.cubic else arch.N_ROW_STATS)),
     )
 
 
@@ -148,27 +170,36 @@ def advance(
 ) -> tuple[np.ndarray, bool]:
     """Advance ``state`` in place by ``n_steps``; returns (series, diverged).
 
-    ``prof`` (shape (N_PROF, ny)), when given, accumulates row sums of the steps.
+    ``prof`` (shape (n_profiles(params), ny)), when given, accumulates row sums of the steps.
     """
     coef, flags = kernel_inputs(params)
     accumulate = prof is not None
     if prof is None:
-        prof = np.zeros((arch.N_PROF, params.ny))
+        prof = np.zeros((n_profiles(params), params.ny))
     series = np.zeros((arch.N_SERIES, n_steps))
-    large = params.nx * params.ny >= PARALLEL_MIN_CELLS
+    large = params.cells >= PARALLEL_MIN_CELLS
     use_parallel = threads > 1 and (force_parallel or large)
-    kernel = arch.advance_parallel if use_parallel else arch.advance
     if use_parallel:
         import numba
 
         state.scratch_rows(numba.config.NUMBA_NUM_THREADS)
+    lattice = (
+        state.force, state.spare, state.psi, state.rate, state.flux, state.limiter,
+        state.moved, state.bond_x, state.bond_y,
+    )  # fmt: skip
+    run = (
+        state.noise, state.bits, state.work, state.row_stats, coef, flags,
+        seed_key(params.seed), state.step, n_steps, accumulate, prof, series,
+        force_limit(params),
+    )  # fmt: skip
     with _numba_threads(threads if use_parallel else None):
-        done, diverged = kernel(
-            state.force, state.spare, state.psi, state.rate, state.flux, state.limiter,
-            state.moved, state.bond_x, state.bond_y, state.noise, state.bits, state.work,
-            state.row_stats, coef, flags, seed_key(params.seed), state.step, n_steps,
-            accumulate, prof, series, force_limit(params),
-        )  # fmt: skip
+        if params.cubic:
+            kernel = arch3d.advance_parallel if use_parallel else arch3d.advance
+            planar = params.components == "planar"
+            done, diverged = kernel(*lattice, state.bond_z, *run, planar)
+        else:
+            kernel = arch.advance_parallel if use_parallel else arch.advance
+            done, diverged = kernel(*lattice, *run)
     state.step += done
     return series[:, :done], diverged
 
@@ -213,6 +244,8 @@ class Result:
     wall_speed: float
     runtime: float
     extra: dict[str, Any] = field(default_factory=dict)
+    #: cubic lattice: the mean z velocity of each row (ascending y), None on the square one
+    vz_profile: np.ndarray | None = None
 
     @property
     def ok(self) -> bool:
@@ -291,32 +324,50 @@ def simulate(
             diverged = run(n)
     n_blocks = min(MAX_BLOCKS, params.averaging_steps)
     sizes = _block_sizes(params.averaging_steps, n_blocks)
-    block_prof = np.full((n_blocks, arch.N_PROF, params.ny), np.nan)
+    block_prof = np.full((n_blocks, n_profiles(params), params.ny), np.nan)
     for b, n in enumerate(sizes):
         if diverged:
             break
-        prof = np.zeros((arch.N_PROF, params.ny))
+        prof = np.zeros((n_profiles(params), params.ny))
         diverged = run(n, prof)
-        block_prof[b] = prof / (n * params.nx)
+        block_prof[b] = prof / (n * params.row_cells)
     return _result(params, state, block_prof, sizes, series_chunks, diverged, t0)
 
 
 def run_metrics(
-    *, y, velocity_profile, block_velocity, psi, block_series, wall_speed, valid, seed
-) -> dict[str, Any]:
-    """Band, density and window metrics of one run (NaN band metrics when not ``valid``)."""
+    *, y, velocity_profile, block_velocity, psi, block_series, wall_speed, valid, seed,
+    vz_profile=None,
+) -> dict[str, Any]:  # fmt: skip
+    """Band, density and window metrics of one run (NaN band metrics when not ``valid``).
+
+    ``vz_mean`` is the cubic lattice's mean z velocity over the interior rows and the averaging
+    window, in units of the wall speed (nothing drives z: it measures a sideways drift); NaN on
+    the square lattice and for a diverged run.
+    """
     from bandsweep import metrics
 
-    out: dict[str, Any] = {}
+    parts = []
     if valid:
-        out.update(metrics.band_metrics(y, velocity_profile, wall_speed=wall_speed))
-        out.update(
+        parts.append(metrics.band_metrics(y, velocity_profile, wall_speed=wall_speed))
+        parts.append(
             metrics.bootstrap_band(y, block_velocity, n_boot=BOOTSTRAP_SAMPLES, seed=seed % 2**32)
         )
-        out.update(metrics.stationarity(block_series))
+        parts.append(metrics.stationarity(block_series))
     else:
-        out.update(metrics.undefined_metrics())
-    out.update(metrics.density_metrics(psi[1:-1]))
+        parts.append(metrics.undefined_metrics())
+    parts.append(metrics.density_metrics(psi[1:-1]))
+    vz_mean = math.nan
+    if valid and vz_profile is not None:
+        vz_mean = float(np.mean(vz_profile[1:-1]) / wall_speed)
+    parts.append({"vz_mean": vz_mean})
+    out: dict[str, Any] = {}
+    for part in parts:
+        # the metric families share one namespace (the columns of a sweep's table): a name
+        # used twice would silently overwrite a metric
+        clash = out.keys() & part.keys()
+        if clash:
+            raise RuntimeError(f"metric names defined twice: {sorted(clash)}")
+        out.update(part)
     return out
 
 
@@ -350,6 +401,7 @@ def _result(params, state, block_prof, sizes, series_chunks, diverged, t0) -> Re
         wall_speed=wall_speed,
         valid=not diverged,
         seed=params.seed,
+        vz_profile=mean[arch3d.PROF_VZ] if params.cubic else None,
     )
     return Result(
         params=params,
@@ -371,19 +423,22 @@ def _result(params, state, block_prof, sizes, series_chunks, diverged, t0) -> Re
             "psi_spread": series[arch.SERIES_PSI_SPREAD],
             "total_mass": series[arch.SERIES_MASS],
         },
-        fields={
-            "psi": state.psi.copy(),
-            "force_xp": state.force[arch.XP].copy(),
-            "force_xm": state.force[arch.XM].copy(),
-            "force_yp": state.force[arch.YP].copy(),
-            "force_ym": state.force[arch.YM].copy(),
-            "vx": state.rate[0].copy(),
-            "vy": state.rate[1].copy(),
-        },
+        fields=_fields(state),
         metrics=metrics,
         wall_speed=wall_speed,
         runtime=time.perf_counter() - t0,
+        vz_profile=mean[arch3d.PROF_VZ].copy() if params.cubic else None,
     )
+
+
+def _fields(state: State) -> dict[str, np.ndarray]:
+    """Final fields: psi, every force component, the rates (cubic: (ny, nz, nx) arrays)."""
+    fields = {"psi": state.psi.copy()}
+    for c, name in enumerate(arch3d.COMPONENT_NAMES[: state.force.shape[0]]):
+        fields[f"force_{name}"] = state.force[c].copy()
+    for d, name in enumerate("xyz"[: state.rate.shape[0]]):
+        fields[f"v{name}"] = state.rate[d].copy()
+    return fields
 
 
 def _block_series(series: np.ndarray, params: Params, sizes: list[int]) -> np.ndarray:
@@ -399,15 +454,19 @@ def _block_series(series: np.ndarray, params: Params, sizes: list[int]) -> np.nd
     return out
 
 
-def warm_up(*, parallel: bool = False) -> Result:
-    """Compile (or load from Numba's cache) every kernel once, with a tiny run; returns it.
+def warm_up(*, parallel: bool = False, lattice: str = "square") -> Result:
+    """Compile (or load from Numba's cache) the kernels of ``lattice`` once, with a tiny run;
+    returns it.
 
     Sweeps call this in the parent before starting workers, so that workers only ever load the
     cache and concurrent compiles cannot race on it, and once in each worker. The tiny run's
-    metrics tell a sweep which metric columns its tables have.
+    metrics tell a sweep which metric columns its tables have (the same on either lattice).
     """
-    result = simulate(Params(nx=4, ny=8, steps=3, warmup=1, seed=0))
+    shape = {"nx": 4, "ny": 8}
+    if lattice == "cubic":
+        shape = {**shape, "lattice": "cubic", "nz": 3}
+    result = simulate(Params(**shape, steps=3, warmup=1, seed=0))
     if parallel:
-        params = Params(nx=4, ny=8, steps=2, warmup=1)
+        params = Params(**shape, steps=2, warmup=1)
         advance(initial_state(params), params, 1, threads=2, force_parallel=True)
     return result

@@ -28,6 +28,13 @@ from bandsweep._config import JIT_OPTIONS
 # directions (eq 6 / 11).
 NDRAW = 6
 TERM_XP, TERM_XM, TERM_YP, TERM_YM, TERM_PSI_X, TERM_PSI_Y = range(NDRAW)
+# The cubic lattice draws the square lattice's six terms first, then its eight extra face
+# components and the z transport (docs/model.md, "The cubic lattice"); the draws of cell
+# (i, k, j) use the key of row i + ny * k, so the plane k = 0 sees the square lattice's noise.
+NDRAW_CUBIC = 15
+TERM_XF, TERM_XB, TERM_YF, TERM_YB, TERM_ZU, TERM_ZD, TERM_ZR, TERM_ZL, TERM_PSI_Z = range(
+    NDRAW, NDRAW_CUBIC
+)
 
 GOLDEN = np.uint64(0x9E3779B97F4A7C15)
 _GAMMA_ROW = np.uint64(0xD1B54A32D192ED03)
@@ -182,6 +189,23 @@ def fill_step_noise(key, step, out):
         fill_row_noise(row_key(np.uint64(key), step, i), bits, row)
         for term in range(NDRAW):
             out[term, i, :] = row[term * nx : (term + 1) * nx]
+
+
+@njit(**JIT_OPTIONS)
+def fill_step_noise_cubic(key, step, out):
+    """Fill ``out[term, i, k, j]`` with the draws the cubic kernel makes at ``step``.
+
+    ``out.shape[0]`` is ``NDRAW_CUBIC`` (all components) or ``NDRAW`` (planar): a row's first
+    ``NDRAW * nx`` draws do not depend on how many are drawn.
+    """
+    n_terms, ny, nz, nx = out.shape
+    row = np.empty(n_terms * nx)
+    bits = np.empty(n_terms * nx, dtype=np.uint64)
+    for k in range(nz):
+        for i in range(ny):
+            fill_row_noise(row_key(np.uint64(key), step, i + ny * k), bits, row)
+            for term in range(n_terms):
+                out[term, i, k, :] = row[term * nx : (term + 1) * nx]
 
 
 @njit(**JIT_OPTIONS)

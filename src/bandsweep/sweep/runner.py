@@ -38,21 +38,21 @@ SCHEDULER_ENV = "DASK_SCHEDULER_ADDRESS"
 #: Seconds to wait for a Dask scheduler to answer and for its first worker.
 WAIT_FOR_WORKERS = 30.0
 
-_worker_ready = False  # per process: kernels loaded and Numba pinned to one thread
+_worker_ready: set[str] = set()  # per process: lattices whose kernels are loaded
 
 
 # -- the task -------------------------------------------------------------------------------------
-def _prepare_worker() -> None:
-    """Once per process: one Numba thread (workers share the cores) and kernels loaded."""
-    global _worker_ready
+def _prepare_worker(lattice: str = "square") -> None:
+    """Once per process and lattice: one Numba thread (workers share the cores) and the
+    lattice's kernels loaded."""
     import numba
 
     numba.set_num_threads(1)
-    if not _worker_ready:
+    if lattice not in _worker_ready:
         from bandsweep.simulate import warm_up
 
-        warm_up()
-        _worker_ready = True
+        warm_up(lattice=lattice)
+        _worker_ready.add(lattice)
 
 
 def _inject_fault(fault: str | None, parent_pid: int) -> None:
@@ -86,7 +86,7 @@ def run_task(
     """
     from bandsweep.simulate import simulate
 
-    _prepare_worker()
+    _prepare_worker(params.get("lattice", "square"))
     t0 = time.perf_counter()
     try:
         _inject_fault(fault, parent_pid)
@@ -459,7 +459,6 @@ def run_sweep(sweep: Sweep, out: str | Path, **options: Any) -> SweepOutcome:
 
 
 def _session(sweep: Sweep, out: Path, runs: list[Run], opts: SweepOptions, client, t0: float):
-    global _worker_ready
     from bandsweep.simulate import warm_up
 
     store.remove_temporaries(out)
@@ -479,7 +478,10 @@ def _session(sweep: Sweep, out: Path, runs: list[Run], opts: SweepOptions, clien
         # also gives the metric columns, so that every part has them, even one holding only
         # failed runs (which carry no metrics)
         metric_types = store.metric_types(warm_up().metrics)
-        _worker_ready = True  # this process is ready too (serial path, in-process Dask)
+        _worker_ready.add("square")  # this process is ready too (serial, in-process Dask)
+        for lattice in sorted({run.params.lattice for run in todo} - {"square"}):
+            warm_up(lattice=lattice)
+            _worker_ready.add(lattice)
     writer = ChunkWriter(
         out=out,
         table_rows={run.run_id: {**run.record(), **run.ratios} for run in todo},
