@@ -40,6 +40,9 @@ def test_help_lists_every_params_field_with_defaults_and_examples(capsys):
         (["--model", "compete"], "invalid choice: 'compete'"),
         (["--sigmaa", "0.1"], "unrecognized arguments: --sigmaa"),
         (["--steps", "10", "--warmup", "10"], "warmup=10 must be smaller than steps=10"),
+        (["--lattice", "hexagonal"], "invalid choice: 'hexagonal'"),
+        (["--nz", "4"], "nz=4 applies only to lattice='cubic'"),
+        (["--lattice", "cubic", "--nz", "2"], "nz=2 must be at least 3"),
     ],
 )
 def test_simulate_bad_option_is_one_line_exit_2_and_writes_nothing(
@@ -51,6 +54,21 @@ def test_simulate_bad_option_is_one_line_exit_2_and_writes_nothing(
     assert len(err.strip().splitlines()) == 1 and err.startswith("bandsweep: error: ")
     assert expected in err and "Traceback" not in err and stdout == ""
     assert list(tmp_path.iterdir()) == []
+
+
+def test_simulate_cubic_writes_the_run_its_plot_and_its_slices(capsys, tmp_path):
+    out, plot = tmp_path / "run.parquet", tmp_path / "run.png"
+    argv = [*SMALL, "--lattice", "cubic", "--nz", "3", "--out", str(out), "--plot", str(plot)]
+    code, stdout, _ = run(capsys, "simulate", *argv)
+    assert code == 0 and "8 x 8 x 3 cubic cells" in stdout
+    runs = bandsweep.load(out)
+    assert (runs.loc[0, "lattice"], runs.loc[0, "nz"], runs.loc[0, "components"]) == (
+        "cubic", 3, "all",
+    )  # fmt: skip
+    assert len(bandsweep.load_profiles(out)) == 8
+    assert sorted(p.name for p in tmp_path.iterdir()) == [
+        "run.parquet", "run.png", "run.profiles.parquet", "run.slices.png",
+    ]  # fmt: skip
 
 
 def test_simulate_prints_a_summary_and_writes_a_sweep_shaped_row(capsys, tmp_path):

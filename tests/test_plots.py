@@ -15,7 +15,7 @@ import pytest
 from matplotlib.figure import Figure
 from scipy.special import erf
 
-from bandsweep.plots import plot_profiles, plot_run, plot_snapshot
+from bandsweep.plots import plot_profiles, plot_run, plot_slices, plot_snapshot
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
@@ -130,3 +130,41 @@ def test_a_diverged_run_with_nan_fields_still_plots(tmp_path):
     run.velocity_profile = np.full_like(run.y, np.nan)
     run.status = "diverged"
     assert_png(plot_run(run, tmp_path / "diverged.png"))
+
+
+def fake_cubic_result(nz=5, **kw):
+    """The fake square result stacked into nz planes, the plane index added to vx."""
+    run = fake_result(**kw)
+    run.fields = {
+        name: np.stack([field + 0.01 * k for k in range(nz)], axis=1)
+        for name, field in run.fields.items()
+    }
+    run.params = SimpleNamespace(**vars(run.params), lattice="cubic", nz=nz)
+    return run
+
+
+def test_snapshot_of_a_cubic_run_shows_one_plane():
+    run = fake_cubic_result()
+    ax = plot_snapshot(run)
+    assert "5 cubic" in ax.get_title() and ax.get_title().endswith("plane k = 2")
+    ax = plot_snapshot(run, plane=4)
+    np.testing.assert_allclose(
+        ax.collections[1].U, run.fields["vx"][[0, -1], 4].ravel(), rtol=1e-12
+    )
+    with pytest.raises(ValueError, match="plane=5"):
+        plot_snapshot(run, plane=5)
+
+
+def test_slices_of_a_cubic_run(tmp_path):
+    run = fake_cubic_result(nz=6)
+    fig = plot_slices(run)
+    ax_v = fig.axes[1]
+    # the y-z slice is vx[:, :, j] with the planes along the horizontal axis
+    np.testing.assert_array_equal(ax_v.images[0].get_array(), run.fields["vx"][:, :, 12])
+    assert ax_v.images[0].get_extent()[:2] == [-0.5, 5.5]
+    assert_png(plot_slices(run, tmp_path / "slices.png", column=3))
+    with pytest.raises(ValueError, match="column=24"):
+        plot_slices(run, column=24)
+    with pytest.raises(ValueError, match="cubic-lattice run"):
+        plot_slices(fake_result())
+    assert_png(plot_run(run, tmp_path / "cubic_run.png"))

@@ -23,10 +23,15 @@ CHOICES = {
     "model": params_module.MODELS,
     "penalty": params_module.PENALTIES,
     "transport": params_module.TRANSPORTS,
+    "lattice": params_module.LATTICES,
+    "components": params_module.COMPONENTS,
 }
 FIELD_HELP = {
-    "nx": "cells along the walls (periodic axis)",
+    "lattice": "square: cells (i, j), the paper's model; cubic: cells (i, k, j)",
+    "nx": "cells along the walls in the driving direction x (periodic axis)",
     "ny": "cells across the gap, wall rows included (at least 8)",
+    "nz": "cubic lattice: cells along the second wall direction z (periodic, at least 3)",
+    "components": "cubic lattice: all twelve face components, or planar (the square four)",
     "steps": "total time steps",
     "warmup": "steps discarded before the profiles are averaged",
     "model": "complete: eqs 7-11 stabilised; complete-literal: as printed; simple: eqs 2-6",
@@ -47,7 +52,7 @@ FIELD_HELP = {
     "seed": "seed of the run's noise, an integer in [0, 2**64)",
 }
 GROUPS = (
-    ("lattice and run length", ("nx", "ny", "steps", "warmup")),
+    ("lattice and run length", ("lattice", "nx", "ny", "nz", "components", "steps", "warmup")),
     ("model", ("model", "penalty", "transport")),
 )
 
@@ -100,7 +105,9 @@ def _field_option(group, f) -> None:
 
     kind = _kind(f)
     help_text = FIELD_HELP.get(f.name, "")
-    if f.default is None:
+    if f.name == "nz":
+        help_text += " (default: nx on the cubic lattice, 1 on the square one)"
+    elif f.default is None:
         help_text += " (default: from the model preset)"
     else:
         help_text += f" (default: {f.default})"
@@ -146,7 +153,12 @@ def _add_simulate(subparsers) -> None:
         metavar="RUN.parquet",
         help="write the run's row (and RUN.profiles.parquet) like a sweep does",
     )
-    output.add_argument("--plot", type=Path, metavar="RUN.png", help="write a plot of the run")
+    output.add_argument(
+        "--plot",
+        type=Path,
+        metavar="RUN.png",
+        help="write a plot of the run (cubic lattice: and its slices to RUN.slices.png)",
+    )
     output.add_argument(
         "--threads",
         type=int,
@@ -281,14 +293,22 @@ def _write_simulate_outputs(result, out: Path | None, plot: Path | None) -> None
     from bandsweep.sweep import runner, spec, store
 
     if plot is not None:
-        from bandsweep.plots import plot_run
+        from bandsweep.plots import plot_run, plot_slices
 
-        tmp = plot.with_name(f"{store.TMP_PREFIX}{uuid.uuid4().hex[:8]}-{plot.name}")
+        figures = [(plot_run, plot)]
+        if result.params.cubic:
+            figures.append((plot_slices, slices_path(plot)))
+        made = []
         try:
-            plot_run(result, tmp)
-            os.replace(tmp, plot)
+            for draw, path in figures:
+                tmp = path.with_name(f"{store.TMP_PREFIX}{uuid.uuid4().hex[:8]}-{path.name}")
+                made.append(tmp)
+                draw(result, tmp)
+            for tmp, (_, path) in zip(made, figures, strict=True):
+                os.replace(tmp, path)
         finally:
-            tmp.unlink(missing_ok=True)
+            for tmp in made:
+                tmp.unlink(missing_ok=True)
     if out is not None:
         rid = spec.run_id(result.params, 0)
         row = {
@@ -298,6 +318,11 @@ def _write_simulate_outputs(result, out: Path | None, plot: Path | None) -> None
         }
         provenance = {"command": sys.argv, "versions": store.versions()}
         store.write_single_run(out, row, provenance)
+
+
+def slices_path(plot: Path) -> Path:
+    """Where ``--plot RUN.png`` puts a cubic run's slices: RUN.slices.png."""
+    return plot.with_name(f"{plot.stem}.slices{plot.suffix or '.png'}")
 
 
 def _describe_result(result) -> str:
@@ -315,9 +340,17 @@ def _describe_result(result) -> str:
         lines.append(f"density spread  {m['density_spread']:.4g}")
     lines.append(
         f"runtime         {result.runtime:.2f} s  ({result.steps_done} of {p.steps} steps on "
-        f"{p.nx} x {p.ny} cells, model {p.model})"
+        f"{_lattice_size(p)} cells, model {p.model})"
     )
     return "\n".join(lines)
+
+
+def _lattice_size(p) -> str:
+    """nx x ny, or nx x ny x nz (with the components when planar) on the cubic lattice."""
+    if not p.cubic:
+        return f"{p.nx} x {p.ny}"
+    planar = ", planar" if p.components == "planar" else ""
+    return f"{p.nx} x {p.ny} x {p.nz} cubic{planar}"
 
 
 def _value(metrics: dict, key: str, err_key: str) -> str:

@@ -5,7 +5,8 @@ The functions take a duck-typed result:
 * ``y``, ``velocity_profile``, ``speed_profile``, ``density_profile``: one value per row, ``y``
   ascending from the bottom wall (0) to the top wall (1);
 * ``fields``: ``psi``, ``vx``, ``vy`` of shape (ny, nx) in lattice order, row 0 the top wall
-  row and ``vy > 0`` pointing towards the top wall;
+  row and ``vy > 0`` pointing towards the top wall; (ny, nz, nx) on the cubic lattice, whose
+  snapshot shows one plane k and whose slices (:func:`plot_slices`) show the others;
 * ``params`` (``F1``, ``F2``, ``model``, ``nx``, ``ny``, ``seed``), ``metrics``
   (``band_center``, ``band_width``, either may be NaN or missing) and ``status``.
 
@@ -39,8 +40,22 @@ def _new_axes(ncols: int = 1, figsize: tuple[float, float] = (8.0, 5.0)) -> np.n
 def _run_title(params) -> str:
     return (
         f"{params.model} model: F1 = {params.F1:g}, F2 = {params.F2:g}, "
-        f"{params.nx} x {params.ny} cells, seed {params.seed}"
+        f"{_size(params)} cells, seed {params.seed}"
     )
+
+
+def _size(params) -> str:
+    if getattr(params, "lattice", "square") == "cubic":
+        return f"{params.nx} x {params.ny} x {params.nz} cubic"
+    return f"{params.nx} x {params.ny}"
+
+
+def _plane_index(field: np.ndarray, plane: int | None) -> int:
+    nz = field.shape[1]
+    k = nz // 2 if plane is None else plane
+    if not 0 <= k < nz:
+        raise ValueError(f"plane={plane} is outside the lattice's 0 .. {nz - 1}")
+    return k
 
 
 def _band(result) -> tuple[float, float]:
@@ -89,7 +104,12 @@ def _draw_walls(ax: Axes, params, y_top: float, y_bottom: float) -> None:
 
 
 def plot_snapshot(
-    result, ax: Axes | None = None, *, color_by_speed: bool = False, max_arrows: int = MAX_ARROWS
+    result,
+    ax: Axes | None = None,
+    *,
+    color_by_speed: bool = False,
+    max_arrows: int = MAX_ARROWS,
+    plane: int | None = None,
 ) -> Axes:
     """The velocity field as arrows, like the paper's Figure 1.
 
@@ -105,6 +125,8 @@ def plot_snapshot(
     max_arrows : int
         At most this many arrows along each axis; larger lattices show every n-th row and
         column (the two wall rows always).
+    plane : int, optional
+        Cubic lattice: the plane k to show (default the middle one, nz // 2).
 
     Returns
     -------
@@ -116,6 +138,11 @@ def plot_snapshot(
     ax = _new_axes()[0] if ax is None else ax
     vx = np.asarray(result.fields["vx"], dtype=float)
     vy = np.asarray(result.fields["vy"], dtype=float)
+    title = _run_title(result.params)
+    if vx.ndim == 3:
+        k = _plane_index(vx, plane)
+        vx, vy = vx[:, k], vy[:, k]
+        title += f", plane k = {k}"
     ny, nx = vx.shape
     y_rows = _row_positions(result, ny)
     rows, cols = _every_nth(ny, max_arrows, keep_ends=True), _every_nth(nx, max_arrows)
@@ -139,8 +166,69 @@ def plot_snapshot(
     ax.set_ylim(y_rows[-1] - margin, y_rows[0] + margin)
     ax.set_xlabel("column j (along the walls)")
     ax.set_ylabel("y (across the gap)")
-    ax.set_title(_run_title(result.params), fontsize="medium")
+    ax.set_title(title, fontsize="medium")
     return ax
+
+
+def plot_slices(result, path=None, *, column: int | None = None, plane: int | None = None):
+    """Three orthogonal views of a cubic run's final state.
+
+    Left: the velocity arrows of plane k (the x-y view of :func:`plot_snapshot`). Middle and
+    right: ``vx`` and ``psi`` across the gap against z, in the y-z slice through column j. A
+    band that is the same in every plane is a horizontal stripe in the middle panel.
+
+    Parameters
+    ----------
+    result : Result-like
+        A cubic run: ``fields`` of shape (ny, nz, nx).
+    path : str or path-like, optional
+        Write the figure there as a PNG (and return the path); otherwise return the Figure.
+    column, plane : int, optional
+        The column j of the y-z slices and the plane k of the arrows (default: the middle).
+
+    Raises
+    ------
+    ValueError
+        If the run is not on the cubic lattice or ``column`` / ``plane`` is outside it.
+    """
+    vx = np.asarray(result.fields["vx"], dtype=float)
+    psi = np.asarray(result.fields["psi"], dtype=float)
+    if vx.ndim != 3:
+        raise ValueError("plot_slices needs a cubic-lattice run (fields of shape (ny, nz, nx))")
+    ny, nz, nx = vx.shape
+    j = nx // 2 if column is None else column
+    if not 0 <= j < nx:
+        raise ValueError(f"column={column} is outside the lattice's 0 .. {nx - 1}")
+    fig = Figure(figsize=(15.0, 5.0), layout="constrained")
+    ax_s, ax_v, ax_p = fig.subplots(1, 3, width_ratios=[2.0, 1.0, 1.0])
+    plot_snapshot(result, ax=ax_s, plane=plane)
+    y_rows = _row_positions(result, ny)
+    half = 0.5 * abs(y_rows[0] - y_rows[1])
+    extent = (-0.5, nz - 0.5, y_rows[-1] - half, y_rows[0] + half)
+    limit = float(np.nanmax(np.abs(vx), initial=0.0)) or 1.0
+    for ax, data, cmap, label, (low, high) in (
+        (ax_v, vx[:, :, j], "coolwarm", "vx", (-limit, limit)),
+        (ax_p, psi[:, :, j], "viridis", "density \u03c8", (0.0, 1.0)),
+    ):
+        image = ax.imshow(
+            data, cmap=cmap, vmin=low, vmax=high, extent=extent, aspect="auto",
+            interpolation="nearest", origin="upper",
+        )  # fmt: skip
+        fig.colorbar(image, ax=ax, label=label, shrink=0.8)
+        ax.set_xlabel("plane k (second wall direction z)")
+        ax.set_title(f"{label} in the y-z slice at column j = {j}", fontsize="medium")
+        center, _ = _band(result)
+        if math.isfinite(center):
+            ax.axhline(center, color="k", lw=1, ls=":")
+    ax_v.set_ylabel("y (across the gap)")
+    if path is None:
+        return fig
+    path = Path(path)
+    try:
+        fig.savefig(path, format="png", dpi=110)
+    finally:
+        fig.clear()
+    return path
 
 
 # -- profiles ---------------------------------------------------------------------------------
