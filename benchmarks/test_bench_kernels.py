@@ -76,6 +76,65 @@ def test_numpy_reference(benchmark, n, numpy_math):
     record(benchmark, n * n, steps)
 
 
+# The cubic lattice (docs/model.md, "The cubic lattice"): n x n x n cells, all twelve face
+# components, the complete preset. NumPy steps per round; the kernel's ``test_kernel_cubic``
+# (group ``numpy-vs-kernel-cubic``, same ``cubic_params``) is to be paired with these by
+# benchmarks/report.py.
+CUBIC_SIZES = {32: 30, 64: 10}
+CUBIC_SPINUP = 20
+
+
+def cubic_params(n):
+    return Params(lattice="cubic", nx=n, ny=n, nz=n, steps=10, warmup=1)
+
+
+def numpy_step_noise_cubic(params, generator):
+    # 15 normals per cell: 12 face components and 3 transport directions
+    shape = (naive.NDRAW_CUBIC, params.ny, params.nz, params.nx)
+    return lambda p, t: generator.standard_normal(shape)
+
+
+def developed_state_cubic(params, c, spinup=CUBIC_SPINUP):
+    """The NumPy reference's own spin-up (independent of the cubic kernel)."""
+    force, psi, rate = naive.initial_state_cubic(params)
+    noise = numpy_step_noise_cubic(params, np.random.default_rng(1))
+    for t in range(spinup):
+        force, psi, _ = naive.step_cubic(force, psi, rate, c, noise(params, t))
+    return force, psi, rate
+
+
+@pytest.mark.parametrize("n", list(CUBIC_SIZES))
+def test_numpy_reference_cubic(benchmark, n, numpy_math):
+    benchmark.group = "numpy-vs-kernel-cubic"
+    params = cubic_params(n)
+    c = naive.Coefficients.from_params(params)
+    state = developed_state_cubic(params, c)
+    noise = numpy_step_noise_cubic(params, np.random.default_rng(0))
+    steps = CUBIC_SIZES[n]
+
+    def run():
+        force, psi, rate = (a.copy() for a in state)
+        for t in range(steps):
+            force, psi, _ = naive.step_cubic(force, psi, rate, c, noise(params, t))
+
+    benchmark.pedantic(run, rounds=3, warmup_rounds=1)
+    record(benchmark, n**3, steps)
+
+
+KERNEL_CUBIC_STEPS = {32: 300, 64: 40}
+
+
+@pytest.mark.parametrize("n", list(CUBIC_SIZES))
+def test_kernel_cubic(benchmark, n):
+    """The cubic kernel on one core, on the NumPy benchmark's lattice (``cubic_params``)."""
+    benchmark.group = "numpy-vs-kernel-cubic"
+    params = cubic_params(n)
+    state = developed_state(params, spinup=CUBIC_SPINUP * 10)
+    steps = KERNEL_CUBIC_STEPS[n]
+    benchmark.pedantic(sim.advance, args=(state, params, steps), rounds=5, warmup_rounds=1)
+    record(benchmark, n**3, steps)
+
+
 @pytest.mark.parametrize("n", [64, 512])
 def test_kernel_same_model(benchmark, n):
     benchmark.group = "numpy-vs-kernel"
