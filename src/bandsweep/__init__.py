@@ -17,7 +17,9 @@ try:
 except PackageNotFoundError:  # running from a source tree without installation
     __version__ = "0.0.0+unknown"
 
-__all__ = ["Params", "Result", "__version__", "load", "load_profiles", "simulate"]
+__all__ = [
+    "Params", "Result", "__version__", "load", "load_profiles", "load_snapshots", "simulate"
+]  # fmt: skip
 
 
 def load(path):
@@ -32,3 +34,10 @@ def load_profiles(path):
     from bandsweep.sweep.store import load_profiles as _load_profiles
 
     return _load_profiles(path)
+
+
+def load_snapshots(path):
+    """Snapshots table of a sweep directory (vx, vy, psi per cell and step), long format."""
+    from bandsweep.sweep.store import load_snapshots as _load_snapshots
+
+    return _load_snapshots(path)

@@ -2,14 +2,17 @@
 
 from __future__ import annotations
 
+import bisect
 import contextlib
+import numbers
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
+from bandsweep import agglomeration
 from bandsweep.kernels import arch
 from bandsweep.kernels.rng import NDRAW, seed_key
 from bandsweep.params import Params
@@ -249,6 +252,7 @@ def simulate(
     *,
     progress: Callable[[int, int], None] | None = None,
     threads: int = 1,
+    snapshot_steps: Iterable[int] = (),
     **overrides: Any,
 ) -> Result:
     """Run the arch model with ``params`` and measure its shear band.
@@ -263,6 +267,10 @@ def simulate(
     threads
         Numba threads for one large lattice (>= 256 x 256 cells); results are bit-identical
         for any value.
+    snapshot_steps
+        Steps (0 = the initial state, at most ``steps``) at which to record the ``vx``,
+        ``vy`` and ``psi`` fields, in ``result.extra["snapshots"]`` as ``{step: {"vx": ...,
+        "vy": ..., "psi": ...}}`` (lattice order). Recording changes no other result.
 
     Returns
     -------
@@ -274,14 +282,22 @@ def simulate(
     params = Params() if params is None else params
     if overrides:
         params = params.replace(**overrides)
+    snapshot_steps = checked_snapshot_steps(snapshot_steps, params.steps)
     t0 = time.perf_counter()
     state = initial_state(params)
     series_chunks: list[np.ndarray] = []
     diverged = False
+    watch = _Watch(params, snapshot_steps)
+    watch.observe(state)
 
     def run(n: int, prof: np.ndarray | None = None) -> bool:
-        chunk, div = advance(state, params, n, prof=prof, threads=threads)
-        series_chunks.append(chunk)
+        # stop at every sample and snapshot step: chunked advance is bit-identical to one call
+        end, div = state.step + n, False
+        while state.step < end and not div:
+            stop = watch.next_stop(state.step, end)
+            chunk, div = advance(state, params, stop - state.step, prof=prof, threads=threads)
+            series_chunks.append(chunk)
+            watch.observe(state)
         if progress is not None:
             progress(state.step, params.steps)
         return div
@@ -298,7 +314,52 @@ def simulate(
         prof = np.zeros((arch.N_PROF, params.ny))
         diverged = run(n, prof)
         block_prof[b] = prof / (n * params.nx)
-    return _result(params, state, block_prof, sizes, series_chunks, diverged, t0)
+    result = _result(params, state, block_prof, sizes, series_chunks, diverged, t0)
+    result.metrics.update(
+        agglomeration.undefined_metrics() if diverged else watch.episodes.metrics()
+    )
+    if snapshot_steps:
+        result.extra["snapshots"] = watch.snapshots
+    return result
+
+
+def checked_snapshot_steps(steps: Iterable[int], total: int) -> list[int]:
+    """Sorted distinct snapshot steps, each an integer in [0, total]; ValueError otherwise."""
+    if isinstance(steps, str | bytes) or not isinstance(steps, Iterable):
+        raise ValueError(f"snapshot_steps={steps!r} must be a list of integer steps")
+    checked = set()
+    for step in steps:
+        if isinstance(step, bool) or not isinstance(step, numbers.Integral):
+            raise ValueError(f"snapshot step {step!r} must be an integer")
+        if not 0 <= step <= total:
+            raise ValueError(f"snapshot step {step} must be in [0, steps={total}]")
+        checked.add(int(step))
+    return sorted(checked)
+
+
+class _Watch:
+    """What a run records between kernel calls: psi samples for the agglomeration episodes
+    (every ``agglomeration.SAMPLE_EVERY`` steps of the averaging window) and snapshots."""
+
+    def __init__(self, params: Params, snapshot_steps: list[int]) -> None:
+        self.warmup, self.every = params.warmup, agglomeration.SAMPLE_EVERY
+        self.snapshot_steps = snapshot_steps
+        self.snapshots: dict[int, dict[str, np.ndarray]] = {}
+        self.episodes = agglomeration.EpisodeCounter((params.ny - 2) * params.nx, self.every)
+
+    def next_stop(self, step: int, end: int) -> int:
+        k = bisect.bisect_right(self.snapshot_steps, step)
+        snapshot = self.snapshot_steps[k] if k < len(self.snapshot_steps) else end
+        sample = self.warmup + self.every * (max(step - self.warmup, -1) // self.every + 1)
+        return min(end, snapshot, sample)
+
+    def observe(self, state: State) -> None:
+        step = state.step
+        if step > self.warmup and (step - self.warmup) % self.every == 0:
+            self.episodes.add(state.psi[1:-1] > agglomeration.LEVEL)
+        if step in self.snapshot_steps and step not in self.snapshots:
+            vx, vy = state.rate
+            self.snapshots[step] = {"vx": vx.copy(), "vy": vy.copy(), "psi": state.psi.copy()}
 
 
 def run_metrics(

@@ -2,7 +2,7 @@
 and its loaders (:mod:`.store`), and summaries over replicates (:mod:`.summarize`)."""
 
 from bandsweep.sweep.spec import Run, Sweep, SweepError, expand, load_sweep, run_id, run_table
-from bandsweep.sweep.store import load, load_profiles
+from bandsweep.sweep.store import load, load_profiles, load_snapshots
 
 __all__ = [
     "Run",
@@ -11,6 +11,7 @@ __all__ = [
     "expand",
     "load",
     "load_profiles",
+    "load_snapshots",
     "load_sweep",
     "run_id",
     "run_sweep",

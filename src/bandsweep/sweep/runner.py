@@ -65,7 +65,11 @@ def _inject_fault(fault: str | None, parent_pid: int) -> None:
 
 
 def run_task(
-    run_id: str, params: dict[str, Any], fault: str | None = None, parent_pid: int = -1
+    run_id: str,
+    params: dict[str, Any],
+    fault: str | None = None,
+    parent_pid: int = -1,
+    snapshot_steps: Sequence[int] = (),
 ) -> dict[str, Any]:
     """Simulate one run and return its outcome as a plain record; never raises for a bad run.
 
@@ -77,12 +81,15 @@ def run_task(
         The resolved Params fields, seed included.
     fault, parent_pid
         Test-only fault injection (see ``TEST_FAULTS_ENV``); None in normal use.
+    snapshot_steps
+        Steps at which to record the fields (the sweep file's ``snapshots``).
 
     Returns
     -------
     dict
         ``run_id``, ``status`` (ok, diverged or failed), ``error`` (None when ok), ``runtime``,
-        ``steps_done``, ``metrics`` (dict) and ``profiles`` (dict of arrays, None if failed).
+        ``steps_done``, ``metrics`` (dict), ``profiles`` (dict of arrays, None if failed) and
+        ``snapshots`` (``{step: {"vx", "vy", "psi"}}``, None without snapshot steps).
     """
     from bandsweep.simulate import simulate
 
@@ -90,7 +97,7 @@ def run_task(
     t0 = time.perf_counter()
     try:
         _inject_fault(fault, parent_pid)
-        result = simulate(Params(**params))
+        result = simulate(Params(**params), snapshot_steps=snapshot_steps)
     except Exception as exc:  # one bad run must not stop the sweep: record it
         return failed_record(run_id, _describe(exc), time.perf_counter() - t0)
     return outcome_record(run_id, result, time.perf_counter() - t0)
@@ -109,6 +116,7 @@ def outcome_record(run_id: str, result, runtime: float) -> dict[str, Any]:
         "steps_done": int(result.steps_done),
         "metrics": dict(result.metrics),
         "profiles": profiles,
+        "snapshots": result.extra.get("snapshots"),
     }
 
 
@@ -122,6 +130,7 @@ def failed_record(run_id: str, error: str, runtime: float | None = None) -> dict
         "steps_done": None,
         "metrics": {},
         "profiles": None,
+        "snapshots": None,
     }
 
 
@@ -141,13 +150,14 @@ def _injected_faults() -> dict[str, str]:
 
 
 # -- backends -------------------------------------------------------------------------------------
-Task = tuple[str, dict[str, Any], str | None, int]
+Task = tuple[str, dict[str, Any], str | None, int, tuple[int, ...]]
 
 
-def _tasks(runs: Sequence[Run]) -> list[Task]:
+def _tasks(runs: Sequence[Run], snapshot_steps: Sequence[int] = ()) -> list[Task]:
     faults = _injected_faults()
     pid = os.getpid()
-    return [(run.run_id, run.params.to_dict(), faults.get(run.run_id), pid) for run in runs]
+    steps = tuple(snapshot_steps)
+    return [(run.run_id, run.params.to_dict(), faults.get(run.run_id), pid, steps) for run in runs]
 
 
 def _serial(tasks: Sequence[Task]) -> Iterator[dict]:
@@ -249,13 +259,16 @@ def _death_message(exc: BaseException) -> str:
     return " ".join([f"worker process died: {type(exc).__name__}: {first}", *codes])
 
 
-def execute(runs: Sequence[Run], *, jobs: int = DEFAULT_JOBS, client=None) -> Iterator[dict]:
+def execute(
+    runs: Sequence[Run], *, jobs: int = DEFAULT_JOBS, client=None, snapshot_steps=()
+) -> Iterator[dict]:
     """Records of ``runs`` in completion order, on the chosen backend.
 
     With a Dask ``client`` the runs go to its cluster's workers; otherwise ``jobs`` local
-    processes (loky), and ``jobs=1`` runs in this process without joblib.
+    processes (loky), and ``jobs=1`` runs in this process without joblib. Every run records
+    its fields at ``snapshot_steps``.
     """
-    tasks = _tasks(runs)
+    tasks = _tasks(runs, snapshot_steps)
     if client is not None:
         yield from _on_dask(tasks, client)
     elif jobs == 1:
@@ -491,7 +504,8 @@ def _session(sweep: Sweep, out: Path, runs: list[Run], opts: SweepOptions, clien
     )
     progress = Progress(len(todo), quiet=opts.quiet, stream=opts.stream)
     try:
-        for record in execute(todo, jobs=opts.jobs, client=client):
+        records = execute(todo, jobs=opts.jobs, client=client, snapshot_steps=sweep.snapshot_steps)
+        for record in records:
             writer.add(record)
             _count(outcome, record)
             progress.update(record["status"])

@@ -42,7 +42,9 @@ import numpy as np
 from bandsweep import params as params_module
 from bandsweep.params import Params
 
-TOP_LEVEL_KEYS = ("name", "description", "seed", "replicates", "base", "grid", "zip")
+TOP_LEVEL_KEYS = (
+    "name", "description", "seed", "replicates", "snapshots", "base", "grid", "zip"
+)  # fmt: skip
 #: ``A_over_B = r`` sets field A to ``r * B``.
 RATIO_SEPARATOR = "_over_"
 #: Bumped when the canonical form hashed by :func:`run_id` changes (it changes every run_id).
@@ -75,6 +77,8 @@ class Sweep:
     replicates: int
     base: dict[str, Any]
     axes: tuple[Axis, ...]
+    #: Steps at which every run records its vx, vy and psi fields (``snapshots = [...]``).
+    snapshot_steps: tuple[int, ...] = ()
 
     @property
     def sha256(self) -> str:
@@ -193,6 +197,7 @@ def parse_sweep(text: str, path: str | Path = "<sweep>") -> Sweep:
         description=_read_string(where, data, "description", default=""),
         root_seed=_read_root_seed(where, data),
         replicates=_read_replicates(where, data),
+        snapshot_steps=_read_snapshots(where, data),
         base=base,
         axes=tuple(axes),
     )
@@ -239,6 +244,24 @@ def _read_replicates(where: _Where, data: dict) -> int:
     if isinstance(value, bool) or not isinstance(value, int) or value < 1:
         raise where.error(f"replicates = {value!r} must be an integer >= 1")
     return value
+
+
+def _read_snapshots(where: _Where, data: dict) -> tuple[int, ...]:
+    """``snapshots = [0, 2500, 20000]``: distinct integer steps >= 0 (checked against each
+    run's ``steps`` when the sweep is expanded)."""
+    if "snapshots" not in data:
+        return ()
+    steps = data["snapshots"]
+    if not isinstance(steps, list) or not steps:
+        raise where.error(
+            f"snapshots = {steps!r} must be a non-empty list of steps, e.g. [0, 100]"
+        )
+    for step in steps:
+        if isinstance(step, bool) or not isinstance(step, int) or step < 0:
+            raise where.error(f"snapshots = {steps!r}: {step!r} must be an integer step >= 0")
+    if len(set(steps)) < len(steps):
+        raise where.error(f"snapshots = {steps!r} repeats a step")
+    return tuple(sorted(steps))
 
 
 def _check_key(where: _Where, table: str, key: str) -> None:
@@ -391,6 +414,12 @@ def expand(sweep: Sweep) -> list[Run]:
             if rid in seen:
                 raise _duplicate_error(sweep.path, seen[rid], point)
             seen[rid] = point
+            late = [step for step in sweep.snapshot_steps if step > resolved.steps]
+            if late:
+                raise SweepError(
+                    f"{sweep.path}: snapshots = {list(sweep.snapshot_steps)}: step {late[0]} is "
+                    f"after the end of a run with steps={resolved.steps}"
+                )
             seed = run_seed(sweep.root_seed, rid)
             runs.append(Run(rid, replicate, seed, resolved.replace(seed=seed), ratios))
     return runs

@@ -5,12 +5,15 @@ Layout of a sweep directory ``DIR``::
     DIR/manifest.json                        provenance, one entry per session (atomic rewrite)
     DIR/runs/part-<run_id>-<uuid>.parquet     one row per run (metrics, parameters, outcome)
     DIR/profiles/part-<run_id>-<uuid>.parquet the same runs' profiles, long format
+    DIR/snapshots/part-<run_id>-<uuid>.parquet their recorded fields (only when the sweep
+                                             file asks for ``snapshots``), long format
 
 A part holds one chunk of completed runs and is written to a hidden ``.tmp-*`` name, then
-renamed into place, so a reader never sees a partial file. A chunk's profiles part is written
-before its runs part: a run counts as done only once its runs row exists, and its profiles are
-then on disk already. Profiles left without a runs part by a crash are ignored by
-:func:`load_profiles` (they pair with their runs part through the shared file name).
+renamed into place, so a reader never sees a partial file. A chunk's profiles (and snapshots)
+parts are written before its runs part: a run counts as done only once its runs row exists,
+and its profiles are then on disk already. Profiles left without a runs part by a crash are
+ignored by :func:`load_profiles` (they pair with their runs part through the shared file
+name), and so are such snapshots by :func:`load_snapshots`.
 """
 
 from __future__ import annotations
@@ -36,6 +39,7 @@ from bandsweep import params as params_module
 
 RUNS = "runs"
 PROFILES = "profiles"
+SNAPSHOTS = "snapshots"
 MANIFEST = "manifest.json"
 LOCK = ".lock"
 TMP_PREFIX = ".tmp-"
@@ -102,6 +106,21 @@ def runs_schema(
 PROFILES_SCHEMA = pa.schema(
     [pa.field("run_id", pa.string()), pa.field("row", pa.int64())]
     + [pa.field(name, pa.float64()) for name in PROFILE_COLUMNS]
+)
+
+
+SNAPSHOT_FIELDS = ("vx", "vy", "psi")
+#: Long format, one row per cell and recorded step: i is the lattice row (0 at the top wall),
+#: j the column, y = 1 - i/(ny-1) the position across the gap.
+SNAPSHOTS_SCHEMA = pa.schema(
+    [
+        pa.field("run_id", pa.string()),
+        pa.field("step", pa.int64()),
+        pa.field("i", pa.int64()),
+        pa.field("j", pa.int64()),
+        pa.field("y", pa.float64()),
+    ]
+    + [pa.field(name, pa.float64()) for name in SNAPSHOT_FIELDS]
 )
 
 
@@ -225,6 +244,29 @@ def profiles_table(
     return pa.table(arrays, schema=_with_provenance(PROFILES_SCHEMA, provenance))
 
 
+def snapshots_table(
+    rows: Sequence[Mapping[str, Any]], provenance: Mapping[str, Any] | None = None
+) -> pa.Table:
+    """Long-format snapshots of the rows carrying ``snapshots``: ``{step: {field: (ny, nx)}}``."""
+    columns: dict[str, list] = {name: [] for name in SNAPSHOTS_SCHEMA.names}
+    for row in rows:
+        for step, fields in sorted((row.get("snapshots") or {}).items()):
+            ny, nx = np.shape(fields["psi"])
+            i, j = np.divmod(np.arange(ny * nx), nx)
+            columns["run_id"].append(np.full(ny * nx, row["run_id"], dtype=object))
+            columns["step"].append(np.full(ny * nx, step, dtype=np.int64))
+            columns["i"].append(i)
+            columns["j"].append(j)
+            columns["y"].append(1.0 - i / (ny - 1))
+            for name in SNAPSHOT_FIELDS:
+                columns[name].append(np.asarray(fields[name], dtype=np.float64).ravel())
+    arrays = {
+        name: pa.array(np.concatenate(chunks) if chunks else [], type=f.type)
+        for (name, chunks), f in zip(columns.items(), SNAPSHOTS_SCHEMA, strict=True)
+    }
+    return pa.table(arrays, schema=_with_provenance(SNAPSHOTS_SCHEMA, provenance))
+
+
 def _with_provenance(schema: pa.Schema, provenance: Mapping[str, Any] | None) -> pa.Schema:
     if provenance is None:
         return schema
@@ -271,12 +313,16 @@ def write_chunk(
     extra_columns: Sequence[str] = (),
     provenance: Mapping[str, Any] | None = None,
 ) -> str:
-    """Write one chunk of completed runs, profiles part first; returns the parts' file name."""
+    """Write one chunk of completed runs, profiles (and snapshots) parts first; returns the
+    parts' file name. A chunk without snapshots writes no snapshots part."""
     name = part_name(row["run_id"] for row in rows)
     ordered = sorted(rows, key=lambda row: row["run_id"])
     for sub in (RUNS, PROFILES):
         (out / sub).mkdir(parents=True, exist_ok=True)
     write_table_atomic(profiles_table(ordered, provenance), out / PROFILES / name)
+    if any(row.get("snapshots") for row in ordered):
+        (out / SNAPSHOTS).mkdir(exist_ok=True)
+        write_table_atomic(snapshots_table(ordered, provenance), out / SNAPSHOTS / name)
     write_table_atomic(
         runs_table(ordered, metric_types, extra_columns, provenance), out / RUNS / name
     )
@@ -295,14 +341,14 @@ def write_single_run(
 def remove_parts(out: Path, names: Iterable[str]) -> None:
     """Delete parts (runs part first, so no run ever points at missing profiles)."""
     for name in names:
-        for sub in (RUNS, PROFILES):
+        for sub in (RUNS, PROFILES, SNAPSHOTS):
             with contextlib.suppress(FileNotFoundError):
                 (out / sub / name).unlink()
 
 
 def remove_temporaries(out: Path) -> None:
     """Delete ``.tmp-*`` files a killed session left behind (only ever hidden partial files)."""
-    for sub in (RUNS, PROFILES, "."):
+    for sub in (RUNS, PROFILES, SNAPSHOTS, "."):
         directory = out / sub
         if directory.is_dir():
             for entry in directory.iterdir():
@@ -493,6 +539,33 @@ def load_profiles(path: str | Path):
         return PROFILES_SCHEMA.empty_table().to_pandas()
     frame = pd.concat(frames, ignore_index=True)
     return frame.sort_values(["run_id", "row"], kind="stable").reset_index(drop=True)
+
+
+def load_snapshots(path: str | Path):
+    """The snapshots table of a sweep directory (long format), sorted by run_id, step, i, j.
+
+    Columns: ``run_id``, ``step``, ``i`` (lattice row, 0 at the top wall), ``j``, ``y``
+    (``1 - i/(ny-1)``), ``vx``, ``vy``, ``psi``. Only runs :func:`load` returns are included;
+    a sweep without ``snapshots`` gives an empty table.
+    """
+    import pandas as pd
+
+    source, single = _runs_path(Path(path))
+    empty = SNAPSHOTS_SCHEMA.empty_table().to_pandas()
+    runs = None if single else read_parts(source, columns=["run_id", "status", "completed_at"])
+    if runs is None:
+        return empty
+    frames = []
+    for part, group in _latest_rows(runs).groupby(_PART, sort=True):
+        snapshot_path = Path(path) / SNAPSHOTS / part
+        if snapshot_path.exists():
+            frame = pq.read_table(snapshot_path).to_pandas()
+            frames.append(frame[frame["run_id"].isin(set(group["run_id"]))])
+    if not frames:
+        return empty
+    frame = pd.concat(frames, ignore_index=True)
+    keys = ["run_id", "step", "i", "j"]
+    return frame.sort_values(keys, kind="stable").reset_index(drop=True)
 
 
 def provenance_of(path: str | Path) -> dict[str, Any]:
