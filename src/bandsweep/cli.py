@@ -1,4 +1,5 @@
-"""The ``bandsweep`` command: ``simulate`` one run, run a ``sweep`` file, ``summarize`` a sweep.
+"""The ``bandsweep`` command: ``simulate`` one run, run a ``sweep`` file, ``summarize`` a sweep,
+draw the paper's ``figures`` and give verdicts on its ``claims`` from sweep results.
 
 Exit codes: 0 success, 1 some run of a sweep failed, 2 a usage error (bad option, bad sweep
 file: reported in one line, nothing written), 130 interrupted (completed runs are saved).
@@ -61,6 +62,8 @@ examples:
   bandsweep simulate --F1 1 --F2 0.5 --out run.parquet --plot run.png
   bandsweep sweep sweeps/quickstart.toml            # results in results/quickstart/
   bandsweep summarize results/quickstart            # table + plots/band_vs_*.png
+  bandsweep figures results/paper-* --out docs/figures  # the paper's figures
+  bandsweep claims results/paper-* --into docs/results.md  # verdicts on its claims
   bandsweep <command> --help                        # the options of one command
 
 exit codes: 0 ok, 1 some run failed, 2 usage error (nothing written), 130 interrupted."""
@@ -218,6 +221,50 @@ def _add_summarize(subparsers) -> None:
     parser.set_defaults(handler=_summarize)
 
 
+def _add_figures(subparsers) -> None:
+    parser = subparsers.add_parser(
+        "figures",
+        help="draw the paper's figures from sweep results",
+        description=_paragraph(
+            "Draw, from the Parquet tables of sweep directories alone, the paper's figures: "
+            "velocity-magnitude and density profiles laid out like Figures 5-7 (for each "
+            "sweep with the paper's wall cases), Figure-1-like snapshots (for each sweep with "
+            "snapshots), phase diagrams of the band (sweeps crossing c1 x c2 or k_f x sigma), "
+            "the width laws and the band shape against an erf."
+        ),
+        epilog="example:\n  bandsweep figures results/paper-* --out docs/figures",
+        formatter_class=_Formatter,
+    )
+    parser.add_argument("directories", type=Path, nargs="+", metavar="DIR", help="sweep results")
+    parser.add_argument(
+        "--out", type=Path, default=Path("figures"), metavar="PLOTDIR",
+        help="where the PNG files go (default: figures/)",
+    )  # fmt: skip
+    parser.set_defaults(handler=_figures)
+
+
+def _add_claims(subparsers) -> None:
+    parser = subparsers.add_parser(
+        "claims",
+        help="verdicts on the paper's claims, as markdown",
+        description=_paragraph(
+            "Compute, from the tables of sweep directories, a verdict on each of the paper's "
+            "claims for each reading of the model, with the measured evidence, and the width "
+            "laws; print them as markdown, or write them to a file, or replace the generated "
+            "block of a document (between its 'claims:begin' and 'claims:end' markers)."
+        ),
+        epilog="example:\n  bandsweep claims results/paper-* --into docs/results.md",
+        formatter_class=_Formatter,
+    )
+    parser.add_argument("directories", type=Path, nargs="+", metavar="DIR", help="sweep results")
+    target = parser.add_mutually_exclusive_group()
+    target.add_argument("--out", type=Path, metavar="FILE.md", help="write the markdown here")
+    target.add_argument(
+        "--into", type=Path, metavar="DOC.md", help="replace the generated block of DOC.md"
+    )
+    parser.set_defaults(handler=_claims)
+
+
 def _positive_int(text: str) -> int:
     try:
         value = int(text)
@@ -242,6 +289,8 @@ def build_parser() -> argparse.ArgumentParser:
     _add_simulate(subparsers)
     _add_sweep(subparsers)
     _add_summarize(subparsers)
+    _add_figures(subparsers)
+    _add_claims(subparsers)
     return parser
 
 
@@ -371,6 +420,58 @@ def _summarize(args: argparse.Namespace) -> int:
     print(text)
     for path in plots:
         print(f"wrote {path}")
+    return EXIT_OK
+
+
+def _load_tables(directories: Sequence[Path]):
+    from bandsweep.claims import load_tables
+
+    for directory in directories:
+        if not (directory / "runs").is_dir():
+            raise UsageError(f"{directory} is not a sweep directory (no runs/ inside)")
+    return load_tables(directories)
+
+
+def _figures(args: argparse.Namespace) -> int:
+    from bandsweep.figures import draw_all
+
+    tables = _load_tables(args.directories)
+    if args.out.exists() and not args.out.is_dir():
+        raise UsageError(f"--out {args.out} is not a directory")
+    paths = draw_all(tables, args.out, progress=lambda path: print(f"wrote {path}", flush=True))
+    if not paths:
+        raise UsageError("these sweeps have nothing to draw (no wall cases, snapshots or grids)")
+    return EXIT_OK
+
+
+def _claims(args: argparse.Namespace) -> int:
+    from bandsweep import claims
+    from bandsweep.sweep.store import TMP_PREFIX
+
+    tables = _load_tables(args.directories)
+    document = None
+    if args.into is not None:
+        if not args.into.is_file():
+            raise UsageError(f"--into {args.into}: no such file")
+        document = args.into.read_text(encoding="utf-8")
+        if claims.BEGIN not in document or claims.END not in document:
+            raise UsageError(
+                f"--into {args.into}: no generated block; add the lines {claims.BEGIN!r} and "
+                f"{claims.END!r} where the claims go"
+            )
+    markdown = claims.report_markdown(tables)
+    target = args.into or args.out
+    if target is None:
+        print(markdown)
+        return EXIT_OK
+    text = claims.embed(markdown, document) if document is not None else markdown + "\n"
+    tmp = target.with_name(f"{TMP_PREFIX}{target.name}")
+    try:
+        tmp.write_text(text, encoding="utf-8")
+        os.replace(tmp, target)
+    finally:
+        tmp.unlink(missing_ok=True)
+    print(f"wrote {target}")
     return EXIT_OK
 
 

@@ -1,0 +1,815 @@
+"""Verdicts on the paper's claims, computed from the Parquet tables of sweeps.
+
+Each ``claim_N`` function takes the loaded :class:`Tables` of one or more sweep directories and
+returns a :class:`Claim`: one :class:`Verdict` per reading of the model (:data:`READINGS`),
+each with its measured evidence and the sweep files it came from. Nothing is hard-coded: the
+same function gives another verdict when the tables say otherwise.
+
+Runs are selected by what they are (their parameter columns), not by the directory they sit
+in: "the paper's parameter values" are the ``Params`` defaults (:func:`at_paper_values`), the
+reading is given by ``model``, ``penalty`` and ``transport``, the wall case by ``F2 / F1``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from bandsweep.params import PRESET_DEFAULTS, Params
+
+#: The readings of the model the verdicts are given for: name -> required column values.
+READINGS: dict[str, dict[str, str]] = {
+    "simple": {"model": "simple", "transport": "log1p"},
+    "complete": {"model": "complete", "penalty": "gradient", "transport": "log1p"},
+    "complete-literal": {"model": "complete-literal", "penalty": "gradient", "transport": "log1p"},
+    "penalty=printed": {"model": "complete", "penalty": "printed", "transport": "log1p"},
+    "transport=threshold": {"model": "complete", "penalty": "gradient", "transport": "threshold"},
+}
+#: The paper's three wall cases (Figures 5-7), by F2 / F1.
+WALL_CASES = {"F1 = F2": 1.0, "F1 = 2 F2": 0.5, "F2 = 0": 0.0}
+#: Parameters that define a reading or a wall case; every other one is at its default in the
+#: runs "at the paper's values".
+READING_COLUMNS = ("model", "penalty", "transport")
+WALL_COLUMNS = ("F1", "F2")
+#: A row is stagnant when |v| is below this fraction of the moving wall's speed (the same level
+#: as the ``stagnant_fraction`` metric).
+STAGNANT_LEVEL = 0.05
+#: A band is a transition narrower than half the gap (``width_10_90``): a linear, Couette-like
+#: profile spans 0.8 of it, an erf of width w spans 1.81 w. Together with an erf fit that
+#: explains at least 90 percent of the profile's variance (``fit_r2``).
+BAND_MAX_WIDTH = 0.5
+BAND_MIN_R2 = 0.9
+#: Density "uniform": the time-averaged row densities stay within this range (max - min over
+#: the interior rows), 5 percent of a cell's capacity, a twelfth of the 0.6 agglomeration level.
+DENSITY_MAX_RANGE = 0.05
+#: Agglomerations "brief": 95 percent of the complete episodes end within this many steps, a
+#: tenth of the ~2000-step relaxation of the force profile across a 32-row gap (docs/model.md),
+#: and at most this share of episodes is cut by the averaging window (still alive at its end).
+BRIEF_P95_STEPS = 200.0
+BRIEF_MAX_CENSORED = 0.05
+#: "A large mass next to the wall does not move": at least this share of the interior rows,
+#: contiguous from the resting wall, stagnant.
+LARGE_STAGNANT_SHARE = 0.1
+#: Claim 8: "about half" of the rows move each way when the +x share is within this of 1/2
+#: (3 rows of 30), and rows are "organised" when this share of cells moves with its row.
+HALF_TOLERANCE = 0.1
+ORGANISED = 0.9
+
+
+# -- tables ---------------------------------------------------------------------------------------
+@dataclass
+class Tables:
+    """The runs, profiles and snapshots of several sweep directories, side by side.
+
+    Every frame has a ``sweep`` column (the sweep's name) and ``sweep_file``; rows are keyed by
+    (``sweep``, ``run_id``): two sweeps may hold the same run with different seeds.
+    """
+
+    runs: object
+    profiles: object
+    snapshots: object
+
+
+def load_tables(directories: Iterable[str | Path]) -> Tables:
+    """Load and concatenate the tables of sweep directories (see :class:`Tables`)."""
+    import pandas as pd
+
+    from bandsweep.sweep import store
+
+    runs, profiles, snapshots = [], [], []
+    for directory in directories:
+        directory = Path(directory)
+        name, sweep_file = _sweep_identity(directory)
+        tag = {"sweep": name, "sweep_file": sweep_file}
+        runs.append(store.load(directory).assign(**tag))
+        profiles.append(store.load_profiles(directory).assign(**tag))
+        snapshots.append(store.load_snapshots(directory).assign(**tag))
+    if not runs:
+        raise ValueError("no sweep directory given")
+    frame = pd.concat(runs, ignore_index=True)
+    for column in ("model", "penalty", "transport", "status"):
+        frame[column] = frame[column].astype(str)
+    frame["wall_ratio"] = frame["F2"] / frame["F1"]
+    return Tables(
+        frame, pd.concat(profiles, ignore_index=True), pd.concat(snapshots, ignore_index=True)
+    )
+
+
+def _sweep_identity(directory: Path) -> tuple[str, str]:
+    """(sweep name, sweep file) from the manifest's last session, else the directory name."""
+    manifest = directory / "manifest.json"
+    if manifest.exists():
+        sessions = json.loads(manifest.read_text(encoding="utf-8")).get("sessions", [])
+        if sessions:
+            last = sessions[-1]
+            return last.get("sweep_name", directory.name), last.get("sweep_file", "")
+    return directory.name, ""
+
+
+def reading_mask(runs, reading: str):
+    """Rows of ``runs`` that are the given reading (a key of :data:`READINGS`)."""
+    mask = np.ones(len(runs), dtype=bool)
+    for column, value in READINGS[reading].items():
+        mask &= (runs[column] == value).to_numpy()
+    return mask
+
+
+def at_paper_values(runs):
+    """Rows whose parameters, other than the reading and the wall forces, are the defaults
+    (c1 and c2 at the model preset's values)."""
+    defaults = Params().to_dict()
+    mask = np.ones(len(runs), dtype=bool)
+    for name, value in defaults.items():
+        if name in (*READING_COLUMNS, *WALL_COLUMNS, "seed", "c1", "c2"):
+            continue
+        mask &= np.isclose(runs[name].to_numpy(dtype=float), value)
+    for coefficient in ("c1", "c2"):
+        preset = runs["model"].map(lambda m, c=coefficient: PRESET_DEFAULTS[m][c])
+        mask &= np.isclose(runs[coefficient].to_numpy(dtype=float), preset.to_numpy(dtype=float))
+    return mask
+
+
+def has_band(runs):
+    """The band criterion of a run: ok, erf fit converged with R^2 >= BAND_MIN_R2, and a
+    transition (``width_10_90``) narrower than BAND_MAX_WIDTH of the gap."""
+    ok = (runs["status"] == "ok").to_numpy()
+    fit = runs["fit_converged"].fillna(False).astype(bool).to_numpy()
+    r2 = runs["fit_r2"].to_numpy(dtype=float)
+    width = runs["width_10_90"].to_numpy(dtype=float)
+    return ok & fit & (r2 >= BAND_MIN_R2) & (width <= BAND_MAX_WIDTH)
+
+
+# -- measures from the profiles -------------------------------------------------------------------
+def profile_measures(tables: Tables):
+    """Per run (``sweep``, ``run_id``): ``density_range`` (max - min of the interior rows'
+    density), ``stagnant_rows`` (interior rows, contiguous from the bottom wall, with |v| <
+    STAGNANT_LEVEL of the top wall's speed), ``wall_step`` (share of the velocity change across
+    the gap taken between the bottom wall row and the first interior row) and
+    ``steepest_at_wall`` (that step is the largest of the profile) and ``band_position``
+    (:func:`_zero_crossing`)."""
+    import pandas as pd
+
+    rows = []
+    for (sweep, rid), group in tables.profiles.groupby(["sweep", "run_id"], sort=False):
+        v = group["velocity"].to_numpy()
+        density = group["density"].to_numpy()[1:-1]
+        if not np.all(np.isfinite(v)):
+            rows.append((sweep, rid, math.nan, math.nan, math.nan, False, math.nan))
+            continue
+        span = v[-1] - v[0]
+        steps = np.abs(np.diff(v))
+        # where the velocity changes sign, else (F2 = 0: no sign change) where |v| is least
+        position = _zero_crossing(group["y"].to_numpy(), v)
+        slow = np.abs(v[1:-1]) < STAGNANT_LEVEL * abs(v[-1])
+        stagnant = int(np.argmin(slow)) if not slow.all() else slow.size
+        rows.append(
+            (
+                sweep,
+                rid,
+                float(np.ptp(density)),
+                stagnant,
+                float((v[1] - v[0]) / span) if span else math.nan,
+                bool(np.argmax(steps) == 0),
+                position,
+            )
+        )
+    columns = [
+        "sweep",
+        "run_id",
+        "density_range",
+        "stagnant_rows",
+        "wall_step",
+        "steepest_at_wall",
+        "band_position",
+    ]
+    return pd.DataFrame(rows, columns=columns)
+
+
+def _zero_crossing(y: np.ndarray, v: np.ndarray) -> float:
+    """The band's position: the sign change of v nearest mid-gap (linear interpolation), else
+    the row where |v| is least (the paper's Figure 1d: "its module is almost zero")."""
+    sign = np.sign(v)
+    k = np.flatnonzero(sign[:-1] * sign[1:] < 0)
+    if k.size == 0:
+        return float(y[np.argmin(np.abs(v))])
+    crossings = y[k] - v[k] * (y[k + 1] - y[k]) / (v[k + 1] - v[k])
+    return float(crossings[np.argmin(np.abs(crossings - 0.5 * (y[0] + y[-1])))])
+
+
+def with_profile_measures(tables: Tables):
+    """The runs table joined with :func:`profile_measures`."""
+    return tables.runs.merge(profile_measures(tables), on=["sweep", "run_id"], how="left")
+
+
+# -- verdicts -------------------------------------------------------------------------------------
+HOLDS, FAILS, NO_DATA = "holds", "fails", "not measured"
+
+
+@dataclass
+class Verdict:
+    reading: str
+    verdict: str
+    evidence: str
+    sweeps: list[str] = field(default_factory=list)
+
+
+@dataclass
+class Claim:
+    number: int
+    text: str
+    verdicts: list[Verdict]
+
+    def verdict_of(self, reading: str) -> str:
+        return next(v.verdict for v in self.verdicts if v.reading == reading)
+
+
+def _mean_sem(values) -> tuple[float, float, int]:
+    values = np.asarray(values, dtype=float)
+    values = values[np.isfinite(values)]
+    n = values.size
+    if n == 0:
+        return math.nan, math.nan, 0
+    sem = float(values.std(ddof=1) / math.sqrt(n)) if n > 1 else math.nan
+    return float(values.mean()), sem, n
+
+
+def _fmt(mean: float, sem: float, n: int, digits: int = 3) -> str:
+    if not math.isfinite(mean):
+        return "n/a"
+    text = f"{mean:.{digits}f}"
+    return (text if not math.isfinite(sem) else f"{text} ± {sem:.{digits}f}") + f" (n={n})"
+
+
+def _sweeps(rows) -> list[str]:
+    return sorted({f for f in rows["sweep_file"] if f} or set(rows["sweep"]))
+
+
+def _half_row(rows) -> float:
+    return 0.5 / (float(rows["ny"].iloc[0]) - 1.0)
+
+
+def _per_reading(
+    runs, judge: Callable[[object], tuple[str, str, object]], *, paper_values: bool = True
+) -> list[Verdict]:
+    """Apply ``judge`` to the ok runs of each reading; it returns (verdict, evidence, the rows
+    it used). A reading whose runs all diverged fails, from the status column."""
+    verdicts = []
+    base = at_paper_values(runs) if paper_values else np.ones(len(runs), dtype=bool)
+    for reading in READINGS:
+        rows = runs[base & reading_mask(runs, reading)]
+        if rows.empty:
+            verdicts.append(Verdict(reading, NO_DATA, "no runs of this reading in the tables"))
+            continue
+        diverged = int((rows["status"] == "diverged").sum())
+        if diverged == len(rows):
+            steps = rows["steps_done"].to_numpy(dtype=float)
+            verdicts.append(
+                Verdict(
+                    reading,
+                    f"{FAILS}: diverges",
+                    f"status diverged in {diverged}/{len(rows)} runs (forces blow up after "
+                    f"{np.nanmin(steps):.0f}-{np.nanmax(steps):.0f} steps): no profile",
+                    _sweeps(rows),
+                )
+            )
+            continue
+        ok = rows[rows["status"] == "ok"]
+        verdict, evidence, used = judge(ok)
+        if diverged:
+            evidence += f"; {diverged}/{len(rows)} runs diverged"
+        verdicts.append(Verdict(reading, verdict, evidence, _sweeps(used)))
+    return verdicts
+
+
+def _wall(rows, ratio: float):
+    return rows[np.isclose(rows["wall_ratio"].to_numpy(dtype=float), ratio)]
+
+
+def _combine(parts: Sequence[tuple[str, bool]]) -> str:
+    """'holds' when every condition holds, 'fails' when none, else 'holds only for ...'."""
+    held = [name for name, ok in parts if ok]
+    if len(held) == len(parts):
+        return HOLDS
+    if not held:
+        return FAILS
+    return f"holds only for {', '.join(held)}"
+
+
+# -- the claims -----------------------------------------------------------------------------------
+def claim_1(tables: Tables) -> Claim:
+    """F1 = F2: the band forms at the centre."""
+
+    def judge(ok):
+        rows = _wall(ok, 1.0)
+        if rows.empty:
+            return NO_DATA, "no F1 = F2 runs", rows
+        band = has_band(rows)
+        mean, sem, n = _mean_sem(rows["band_center"])
+        # centred: within two standard errors, or half a row (the lattice's resolution)
+        tol = max(2 * sem if math.isfinite(sem) else 0.0, _half_row(rows))
+        centred = band.all() and abs(mean - 0.5) <= tol
+        evidence = (
+            f"band_center {_fmt(mean, sem, n)} (tolerance ±{tol:.3f}); band in "
+            f"{int(band.sum())}/{len(rows)} runs"
+        )
+        return (HOLDS if centred else FAILS), evidence, rows
+
+    return Claim(1, "F1 = F2: the band forms at the centre.", _per_reading(tables.runs, judge))
+
+
+def claim_2(tables: Tables) -> Claim:
+    """The band follows the wall forces, toward the weaker wall as F2/F1 falls."""
+
+    measures = profile_measures(tables)
+
+    def judge(ok):
+        rows = ok.merge(measures, on=["sweep", "run_id"], how="left")
+        ratios = sorted(set(np.round(rows["wall_ratio"], 6)))
+        if len(ratios) < 3:
+            return NO_DATA, "fewer than three wall ratios", rows
+        stats = [_mean_sem(_wall(rows, r)["band_position"]) for r in ratios]
+        means = np.array([m for m, _, _ in stats])
+        sems = np.nan_to_num(np.array([s for _, s, _ in stats]))
+        # each step up in F2/F1 moves the band up, to within two combined standard errors
+        steps_ok = np.diff(means) > -2 * np.hypot(sems[1:], sems[:-1])
+        span = means[-1] - means[0]
+        moved = span > max(2 * math.hypot(sems[0], sems[-1]), 2 * _half_row(rows))
+        listed = ", ".join(f"{r:g}: {m:.3f}" for r, m in zip(ratios, means, strict=True))
+        evidence = f"band_position by F2/F1 ({listed}); shift {span:+.3f}"
+        return (HOLDS if steps_ok.all() and moved else FAILS), evidence, rows
+
+    text = (
+        "The band position follows the wall forces; it moves toward the weaker wall as F2/F1 "
+        "falls."
+    )
+    return Claim(2, text, _per_reading(tables.runs, judge))
+
+
+def _resting_wall(ok, runs_measures):
+    rows = _wall(ok, 0.0)
+    return rows.merge(runs_measures, on=["sweep", "run_id"], how="left")
+
+
+def claim_3(tables: Tables) -> Claim:
+    """Simple model, F2 = 0: the band sits at the stationary wall."""
+    measures = profile_measures(tables)
+
+    def judge(ok):
+        rows = _resting_wall(ok, measures)
+        if rows.empty:
+            return NO_DATA, "no F2 = 0 runs", rows
+        stag, stag_sem, n = _mean_sem(rows["stagnant_rows"])
+        step, step_sem, _ = _mean_sem(rows["wall_step"])
+        steepest = rows["steepest_at_wall"].astype(bool)
+        # at the wall: no stagnant interior row, and the profile's steepest step is the one
+        # between the resting wall row and the first interior row
+        at_wall = stag < 0.5 and steepest.all()
+        evidence = (
+            f"stagnant rows next to the wall {_fmt(stag, stag_sem, n, 1)}; first row step "
+            f"{_fmt(step, step_sem, n, 2)} of the velocity change; steepest step at the wall "
+            f"in {int(steepest.sum())}/{len(rows)} runs"
+        )
+        return (HOLDS if at_wall else FAILS), evidence, rows
+
+    return Claim(
+        3,
+        "Simple model, F2 = 0: the band sits at the stationary wall.",
+        _per_reading(tables.runs, judge),
+    )
+
+
+def claim_4(tables: Tables) -> Claim:
+    """Complete model, F2 = 0: band close to the wall but not at it, a large resting mass."""
+    measures = profile_measures(tables)
+
+    def judge(ok):
+        rows = _resting_wall(ok, measures)
+        if rows.empty:
+            return NO_DATA, "no F2 = 0 runs", rows
+        interior = float(rows["ny"].iloc[0]) - 2
+        stag, stag_sem, n = _mean_sem(rows["stagnant_rows"])
+        steepest = rows["steepest_at_wall"].astype(bool)
+        parts = [
+            ("a large resting mass", stag >= LARGE_STAGNANT_SHARE * interior),
+            ("band off the wall", not steepest.any()),
+        ]
+        evidence = (
+            f"stagnant rows next to the wall {_fmt(stag, stag_sem, n, 1)} of {interior:.0f} "
+            f"(large: >= {LARGE_STAGNANT_SHARE * interior:.0f}); steepest step at the wall in "
+            f"{int(steepest.sum())}/{len(rows)} runs"
+        )
+        return _combine(parts), evidence, rows
+
+    text = (
+        "Complete model, F2 = 0: the band forms close to the stationary wall but not at it, "
+        "and a large mass next to that wall does not move."
+    )
+    return Claim(4, text, _per_reading(tables.runs, judge))
+
+
+def claim_4_static_friction(tables: Tables) -> list[str]:
+    """Claim 4 against F0 (complete model, F2 = 0): one line per F0 value in the tables."""
+    runs = with_profile_measures(tables)
+    mask = reading_mask(runs, "complete") & np.isclose(runs["wall_ratio"], 0.0)
+    rows = runs[mask & (runs["status"] == "ok")]
+    base = Params().to_dict()
+    for name in ("nx", "ny", "steps", "sigma", "k_f"):
+        rows = rows[np.isclose(rows[name].to_numpy(dtype=float), base[name])]
+    lines = []
+    for f0, group in rows.groupby("F0"):
+        stag = _mean_sem(group["stagnant_rows"])
+        step = _mean_sem(group["wall_step"])
+        lines.append(
+            f"F0 = {f0:g}: stagnant rows {_fmt(*stag, 1)}, first-row step {_fmt(*step, 2)}"
+        )
+    return lines
+
+
+def claim_5(tables: Tables) -> Claim:
+    """The density stays uniform; agglomerations (psi > 0.6) appear only briefly."""
+    measures = profile_measures(tables)
+
+    def judge(ok):
+        rows = ok.merge(measures, on=["sweep", "run_id"], how="left")
+        parts, notes = [], []
+        rows = rows[np.isin(np.round(rows["wall_ratio"], 6), list(WALL_CASES.values()))]
+        for case, ratio in WALL_CASES.items():
+            group = _wall(rows, ratio)
+            if group.empty:
+                continue
+            rng = _mean_sem(group["density_range"])
+            p95 = _mean_sem(group["agglomeration_lifetime_p95"])
+            cens = _mean_sem(group["agglomeration_censored_fraction"])
+            frac = _mean_sem(group["agglomeration_time_fraction"])
+            uniform = rng[0] <= DENSITY_MAX_RANGE
+            brief = p95[0] <= BRIEF_P95_STEPS and cens[0] <= BRIEF_MAX_CENSORED
+            parts.append((case, uniform and brief))
+            notes.append(
+                f"{case}: density range {rng[0]:.3f}, agglomerated {frac[0]:.3f} of cells, "
+                f"lifetime p95 {p95[0]:.0f} steps, censored {cens[0]:.3f}"
+            )
+        if not parts:
+            return NO_DATA, "no runs in the paper's wall cases", rows
+        return _combine(parts), "; ".join(notes), rows
+
+    text = (
+        "The density stays uniform; agglomerations above 60 percent of capacity appear only "
+        "briefly and dissolve."
+    )
+    return Claim(5, text, _per_reading(tables.runs, judge))
+
+
+def claim_6(tables: Tables) -> Claim:
+    """The complete model gives a more pronounced band and no agglomerations (than simple)."""
+    runs = tables.runs
+    base = at_paper_values(runs) & np.isclose(runs["wall_ratio"], 1.0)
+    simple = runs[base & reading_mask(runs, "simple") & (runs["status"] == "ok")]
+    ref_w = _mean_sem(simple["width_10_90"])
+    ref_a = _mean_sem(simple["agglomeration_time_fraction"])
+
+    def judge(ok):
+        rows = _wall(ok, 1.0)
+        if rows.empty or not ref_w[2]:
+            return NO_DATA, "no F1 = F2 runs of this reading and the simple model", rows
+        if rows["model"].iloc[0] == "simple":
+            evidence = f"width_10_90 {_fmt(*ref_w)}, agglomerated fraction {_fmt(*ref_a)}"
+            return "reference", evidence, rows
+        w = _mean_sem(rows["width_10_90"])
+        a = _mean_sem(rows["agglomeration_time_fraction"])
+        # more pronounced: narrower by more than two combined errors and by at least one row
+        # spacing (a smaller difference is invisible on the lattice)
+        margin = max(
+            2 * math.hypot(np.nan_to_num(w[1]), np.nan_to_num(ref_w[1])), 2 * _half_row(rows)
+        )
+        narrower = w[0] < ref_w[0] - margin
+        none = a[0] == 0.0
+        fewer = a[0] < ref_a[0] - 2 * math.hypot(np.nan_to_num(a[1]), np.nan_to_num(ref_a[1]))
+        band = "band more pronounced" if narrower else "band not more pronounced"
+        agg = (
+            "no agglomerations"
+            if none
+            else ("fewer agglomerations, not none" if fewer else "no fewer agglomerations")
+        )
+        verdict = HOLDS if narrower and none else f"{FAILS} ({band}; {agg})"
+        evidence = (
+            f"width_10_90 {_fmt(*w)} vs simple {ref_w[0]:.3f} (needs < {ref_w[0] - margin:.3f}); "
+            f"agglomerated fraction {_fmt(*a)} vs simple {ref_a[0]:.3f}"
+        )
+        return verdict, evidence, rows
+
+    text = "The complete model gives a more pronounced band and no agglomerations."
+    return Claim(6, text, _per_reading(runs, judge))
+
+
+def phase_grid(runs, x: str, y: str):
+    """Per point of an (x, y) grid: runs, share with a band, mean band width in rows."""
+    frame = runs.assign(band=has_band(runs), width_rows=runs["width_10_90"] * (runs["ny"] - 1))
+    grouped = frame.groupby([x, y], sort=True)
+    table = grouped.agg(n=("band", "size"), band_share=("band", "mean"))
+    table["width_rows"] = frame[frame["band"]].groupby([x, y])["width_rows"].mean()
+    return table.reset_index()
+
+
+#: The pairs of swept parameters that make phase diagrams, when a sweep crosses them.
+PHASE_AXES = (("c1", "c2"), ("k_f", "sigma"))
+
+
+def phase_sweeps(tables: Tables) -> list[tuple[str, str, str, object]]:
+    """(sweep name, x, y, runs) of the sweeps that cross a pair of :data:`PHASE_AXES` over at
+    least 3 x 3 values at F1 = F2."""
+    found = []
+    for name, rows in tables.runs.groupby("sweep", sort=True):
+        rows = rows[np.isclose(rows["wall_ratio"], 1.0)]
+        for x, y in PHASE_AXES:
+            if rows[x].nunique() >= 3 and rows[y].nunique() >= 3:
+                found.append((name, x, y, rows))
+    return found
+
+
+def claim_7(tables: Tables) -> Claim:
+    """Changing the parameters changes the details but not the formation of the band."""
+    import pandas as pd
+
+    grids = phase_sweeps(tables)
+
+    def judge(ok):
+        parts, notes, used = [], [], ok.iloc[:0]
+        for name, x, y, rows in grids:
+            mine = rows[rows["run_id"].isin(set(ok["run_id"]))]
+            if mine.empty:
+                continue
+            used = pd.concat([used, mine])
+            grid = phase_grid(mine, x, y)
+            banded = grid["band_share"] >= 0.5  # a point has a band when most replicates do
+            parts.append((f"{x} x {y}", bool(banded.all())))
+            missing = grid[~banded]
+            where = "; ".join(
+                f"{x}={px:g}: {y} in {{{', '.join(f'{v:g}' for v in g[y])}}}"
+                for px, g in missing.groupby(x)
+            )
+            notes.append(
+                f"{name}: band at {int(banded.sum())}/{len(grid)} points"
+                + (f", none at {where}" if where else "")
+                + f"; width {grid['width_rows'].min():.1f}-{grid['width_rows'].max():.1f} rows"
+            )
+        if not parts:
+            return NO_DATA, "no phase-diagram sweep of this reading", used
+        verdict = _combine(parts)
+        if verdict != HOLDS:
+            verdict = "holds only in part of parameter space"
+        return verdict, "; ".join(notes), used
+
+    text = (
+        "Changing the parameters changes the details but not the formation of the band "
+        "(phase diagrams over two swept parameters)."
+    )
+    return Claim(7, text, _per_reading(tables.runs, judge, paper_values=False))
+
+
+def organisation(snapshots, runs):
+    """Per run and snapshot step: ``plus_share`` (interior rows whose mean vx > 0) and
+    ``row_order`` (share of moving interior cells whose vx has the sign of their row's mean;
+    NaN when no interior cell moves)."""
+    import pandas as pd
+
+    rows = []
+    for (sweep, rid, step), g in snapshots.groupby(["sweep", "run_id", "step"], sort=True):
+        ny, nx = int(g["i"].max()) + 1, int(g["j"].max()) + 1
+        vx = g["vx"].to_numpy().reshape(ny, nx)[1:-1]
+        mean = vx.mean(axis=1)
+        moving = vx != 0
+        agree = (np.sign(vx) == np.sign(mean)[:, None]) & moving
+        order = agree.sum() / moving.sum() if moving.any() else math.nan
+        rows.append((sweep, rid, int(step), float(np.mean(mean > 0)), float(order)))
+    frame = pd.DataFrame(rows, columns=["sweep", "run_id", "step", "plus_share", "row_order"])
+    keys = ["sweep", "run_id", "model", "penalty", "transport", "wall_ratio", "steps"]
+    return frame.merge(runs[keys], on=["sweep", "run_id"], how="left")
+
+
+def claim_8(tables: Tables) -> Claim:
+    """Figure 1: rows of equal velocity organise until about half move each way."""
+    org = organisation(tables.snapshots, tables.runs) if len(tables.snapshots) else None
+
+    def judge(ok):
+        if org is None:
+            return NO_DATA, "no snapshots", ok.iloc[:0]
+        mine = org[org["run_id"].isin(set(ok["run_id"])) & np.isclose(org["wall_ratio"], 1.0)]
+        used = ok[ok["run_id"].isin(set(mine["run_id"]))]
+        if mine.empty:
+            return NO_DATA, "no F1 = F2 snapshots of this reading", used
+        moving = mine[mine["row_order"].notna()]
+        first = moving[moving["step"] == moving["step"].min()]
+        last = mine[mine["step"] == mine["steps"]]
+        start = _mean_sem(first["row_order"])
+        end = _mean_sem(last["row_order"])
+        half = _mean_sem(last["plus_share"])
+        reached = moving[moving["row_order"] >= ORGANISED].groupby("run_id")["step"].min()
+        parts = [
+            ("about half each way", abs(half[0] - 0.5) <= HALF_TOLERANCE),
+            ("rows organise", start[0] < ORGANISED <= end[0]),
+        ]
+        when = (
+            "never"
+            if not len(reached)
+            else f"{reached.min():.0f}"
+            + (f"-{reached.max():.0f}" if reached.max() > reached.min() else "")
+        )
+        evidence = (
+            f"cells moving with their row: {start[0]:.2f} at step {first['step'].min()}, "
+            f"{end[0]:.2f} at the end (>= {ORGANISED} from step {when}); rows moving +x at "
+            f"the end {_fmt(*half, 2)}"
+        )
+        return _combine(parts), evidence, used
+
+    text = "Figure 1: rows of equal velocity organise until about half move each way."
+    return Claim(8, text, _per_reading(tables.runs, judge))
+
+
+CLAIMS = (claim_1, claim_2, claim_3, claim_4, claim_5, claim_6, claim_7, claim_8)
+
+
+def all_claims(tables: Tables) -> list[Claim]:
+    return [claim(tables) for claim in CLAIMS]
+
+
+# -- beyond the paper: band shape and width laws -------------------------------------------------
+@dataclass
+class PowerLaw:
+    parameter: str
+    exponent: float
+    exponent_err: float
+    prefactor: float
+    r2: float
+    chi2_dof: float
+    n_points: int
+    xs: np.ndarray
+    widths: np.ndarray
+    errors: np.ndarray
+    sweep: str
+
+    def describe(self) -> str:
+        quality = "fits well" if self.r2 >= 0.95 and self.chi2_dof <= 3 else "fits badly"
+        return (
+            f"w ∝ {self.parameter}^({self.exponent:.2f} ± {self.exponent_err:.2f}), "
+            f"R² = {self.r2:.3f} (log-log), χ²/dof = {self.chi2_dof:.1f} over {self.n_points} "
+            f"points: {quality}"
+        )
+
+
+def fit_power_law(x, w, w_err, parameter: str = "x", sweep: str = "") -> PowerLaw:
+    """Weighted least squares of log w = log A + b log x (errors: w_err / w)."""
+    x, w, w_err = (np.asarray(a, dtype=float) for a in (x, w, w_err))
+    keep = np.isfinite(x) & np.isfinite(w) & (w > 0) & (x > 0)
+    x, w, w_err = x[keep], w[keep], w_err[keep]
+    if x.size < 3:
+        raise ValueError(f"{parameter}: at least three points with a band are needed")
+    lx, lw = np.log(x), np.log(w)
+    sig = np.where(np.isfinite(w_err) & (w_err > 0), w_err / w, np.nanmedian(w_err / w))
+    sig = np.where(np.isfinite(sig) & (sig > 0), sig, 0.05)
+    design = np.column_stack([np.ones_like(lx), lx])
+    weights = 1.0 / sig**2
+    cov = np.linalg.inv(design.T @ (design * weights[:, None]))
+    coef = cov @ design.T @ (weights * lw)
+    resid = lw - design @ coef
+    dof = max(x.size - 2, 1)
+    chi2 = float(np.sum(weights * resid**2) / dof)
+    ss_tot = float(np.sum((lw - lw.mean()) ** 2))
+    r2 = 1.0 - float(np.sum(resid**2)) / ss_tot if ss_tot > 0 else math.nan
+    err = math.sqrt(cov[1, 1] * max(chi2, 1.0))  # inflate by the scatter when chi2 > 1
+    return PowerLaw(
+        parameter,
+        float(coef[1]),
+        err,
+        float(math.exp(coef[0])),
+        r2,
+        chi2,
+        int(x.size),
+        x,
+        w,
+        w_err,
+        sweep,
+    )
+
+
+def width_laws(tables: Tables) -> list[PowerLaw]:
+    """Band width (``width_10_90``, in rows) against k_f, sigma and the gap height ny, at
+    F1 = F2 (complete model, other parameters at the paper's values)."""
+    runs = tables.runs
+    runs = runs[reading_mask(runs, "complete") & np.isclose(runs["wall_ratio"], 1.0)]
+    runs = runs[has_band(runs)].assign(width_rows=lambda r: r["width_10_90"] * (r["ny"] - 1))
+    defaults = Params().to_dict()
+    laws = []
+    for parameter in ("k_f", "sigma", "ny"):
+        fixed = [n for n in ("k_f", "sigma", "ny", "nx", "c1", "c2", "F0") if n != parameter]
+        rows = runs
+        for name in fixed:
+            value = (
+                defaults[name] if name not in ("c1", "c2") else PRESET_DEFAULTS["complete"][name]
+            )
+            rows = rows[np.isclose(rows[name].to_numpy(dtype=float), value)]
+        if parameter != "ny":
+            rows = rows[np.isclose(rows["steps"], defaults["steps"])]
+        best = max(rows.groupby("sweep"), key=lambda kv: kv[1][parameter].nunique(), default=None)
+        if best is None or best[1][parameter].nunique() < 3:
+            continue
+        name, rows = best
+        stats = rows.groupby(parameter)["width_rows"].agg(["mean", "std", "count"])
+        sem = stats["std"] / np.sqrt(stats["count"])
+        laws.append(fit_power_law(stats.index, stats["mean"], sem, parameter, name))
+    return laws
+
+
+def erf_shape(tables: Tables) -> dict[str, float]:
+    """How well an erf describes the band (complete model, F1 = F2, paper's values): mean R^2
+    and RMS residual over amplitude of the erf fits, and of a tanh fit for comparison."""
+    from scipy.optimize import curve_fit
+
+    runs = tables.runs
+    mask = at_paper_values(runs) & reading_mask(runs, "complete") & (runs["status"] == "ok")
+    rows = runs[mask & np.isclose(runs["wall_ratio"], 1.0)]
+    if rows.empty:
+        return {}
+    profiles = tables.profiles.merge(rows[["sweep", "run_id"]], on=["sweep", "run_id"])
+    tanh_rms = []
+    for _, g in profiles.groupby(["sweep", "run_id"]):
+        y, v = g["y"].to_numpy(), g["velocity"].to_numpy()
+        amp = 0.5 * abs(v[-1] - v[0])
+
+        def tanh(y, a, b, c, w):
+            return a + b * np.tanh((y - c) / w)
+
+        p, _ = curve_fit(tanh, y, v, p0=[0.0, amp, 0.5, 0.1], maxfev=5000)
+        tanh_rms.append(np.sqrt(np.mean((tanh(y, *p) - v) ** 2)) / amp)
+    rms = rows["fit_rmse"] / rows["erf_amplitude"].abs()
+    return {
+        "n_runs": len(rows),
+        "erf_r2": float(rows["fit_r2"].mean()),
+        "erf_rms_over_amplitude": float(rms.mean()),
+        "tanh_rms_over_amplitude": float(np.mean(tanh_rms)),
+        "width_rows": float((rows["band_width"] * (rows["ny"] - 1)).mean()),
+    }
+
+
+# -- markdown -------------------------------------------------------------------------------------
+def claims_markdown(claims: Sequence[Claim]) -> str:
+    """The claims table: one row per claim and reading."""
+    lines = [
+        "| # | claim | reading | verdict | evidence | sweep |",
+        "| --- | --- | --- | --- | --- | --- |",
+    ]
+    for claim in claims:
+        for k, v in enumerate(claim.verdicts):
+            text = claim.text if k == 0 else ""
+            number = str(claim.number) if k == 0 else ""
+            sweeps = ", ".join(f"`{s}`" for s in v.sweeps)
+            verdict = f"**{v.verdict}**"
+            lines.append(
+                f"| {number} | {text} | {v.reading} | {verdict} | {v.evidence} | {sweeps} |"
+            )
+    return "\n".join(lines)
+
+
+def report_markdown(tables: Tables) -> str:
+    """Everything ``bandsweep claims`` writes: the claims table, claim 4 against F0, the band
+    shape against an erf, and the width laws."""
+    parts = ["### Claims", "", claims_markdown(all_claims(tables)), ""]
+    f0 = claim_4_static_friction(tables)
+    if f0:
+        parts += ["### Claim 4 against the static friction F0 (complete, F2 = 0)", ""]
+        parts += [f"- {line}" for line in f0] + [""]
+    shape = erf_shape(tables)
+    if shape:
+        parts += [
+            "### Band shape (complete model, F1 = F2, paper's values)",
+            "",
+            f"- erf fit: mean R² = {shape['erf_r2']:.4f}, RMS residual / amplitude = "
+            f"{shape['erf_rms_over_amplitude']:.4f} over {shape['n_runs']} runs; erf width "
+            f"w = {shape['width_rows']:.2f} rows",
+            f"- tanh fit of the same profiles: RMS residual / amplitude = "
+            f"{shape['tanh_rms_over_amplitude']:.4f}",
+            "",
+        ]
+    laws = width_laws(tables)
+    if laws:
+        parts += ["### Width laws (width_10_90 in rows, complete model, F1 = F2)", ""]
+        for law in laws:
+            points = ", ".join(f"{x:g}: {w:.2f}" for x, w in zip(law.xs, law.widths, strict=True))
+            parts.append(f"- {law.parameter} (`{law.sweep}`): {law.describe()}; points {points}")
+        parts.append("")
+    return "\n".join(parts)
+
+
+BEGIN, END = "<!-- claims:begin (generated by bandsweep claims) -->", "<!-- claims:end -->"
+
+
+def embed(markdown: str, document: str) -> str:
+    """``document`` with the text between :data:`BEGIN` and :data:`END` replaced."""
+    start, stop = document.find(BEGIN), document.find(END)
+    if start < 0 or stop < start:
+        raise ValueError(f"the document has no '{BEGIN}' ... '{END}' markers")
+    return document[: start + len(BEGIN)] + "\n" + markdown + "\n" + document[stop:]

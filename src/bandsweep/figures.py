@@ -1,0 +1,424 @@
+"""The paper's figures, redrawn from the Parquet tables of sweeps (``bandsweep figures``).
+
+* profiles (Figures 5, 6, 7): velocity magnitude and density against the position across the
+  gap, one row per wall case (F1 = F2, F1 = 2 F2, F2 = 0). Each line is one configuration of
+  the sweep, averaged over its replicates (shaded: +- one standard error); a sweep with more
+  than :data:`MAX_CONFIGURATIONS` configurations is drawn as their average (Figure 7), shaded
+  by their spread;
+* snapshots (Figure 1): the velocity field at the start, half way and at the end, a zoom on
+  the band, and how the rows organise over time;
+* phase diagrams (claim 7), the band shape against an erf, and the width laws.
+
+Only the tables are read: nothing is simulated here.
+"""
+
+from __future__ import annotations
+
+import math
+import types
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+
+from bandsweep import claims
+from bandsweep.claims import WALL_CASES, Tables
+from bandsweep.params import Params
+
+DPI = 100
+#: Beyond this many configurations a profile figure shows their average (like Figure 7).
+MAX_CONFIGURATIONS = 6
+#: Parameters that tell the configurations of a sweep apart (in this order in the labels).
+CONFIG_COLUMNS = ("model", "penalty", "transport", "c1", "c2", "k_f", "sigma", "F0", "ny")
+ZOOM_ROWS = 4  # rows each side of the band centre in the zoom panel
+
+
+def _figure(width: float, height: float) -> Figure:
+    fig = Figure(figsize=(width, height), layout="constrained")
+    FigureCanvasAgg(fig)  # no pyplot: no global state, any backend
+    return fig
+
+
+def _save(fig: Figure, path: Path) -> Path:
+    """Write a small PNG: rendered at :data:`DPI`, stored with a 256-colour palette (the
+    figures are flat colours and lines; a third of the size of full colour, which the
+    committed figures in docs/figures/ need to stay under 200 kB)."""
+    from PIL import Image
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.set_dpi(DPI)
+    canvas = fig.canvas
+    canvas.draw()
+    image = Image.frombuffer("RGBA", canvas.get_width_height(), canvas.buffer_rgba())
+    palette = image.convert("RGB").quantize(colors=256, method=Image.Quantize.MEDIANCUT)
+    tmp = path.with_name(f".tmp-{path.name}")
+    try:
+        palette.save(tmp, format="PNG", optimize=True)
+        tmp.replace(path)
+    finally:
+        tmp.unlink(missing_ok=True)
+    fig.clear()
+    return path
+
+
+def _config_columns(runs) -> list[str]:
+    return [c for c in CONFIG_COLUMNS if runs[c].nunique() > 1]
+
+
+def _label(values: dict) -> str:
+    return ", ".join(f"{k} = {v:g}" if isinstance(v, float) else str(v) for k, v in values.items())
+
+
+# -- Figures 5, 6, 7 ------------------------------------------------------------------------------
+def _replicate_profiles(tables: Tables, rows):
+    """(y, |v| per run, density per run) of the runs ``rows`` (ok runs only)."""
+    ok = rows[rows["status"] == "ok"]
+    prof = tables.profiles.merge(ok[["sweep", "run_id"]], on=["sweep", "run_id"])
+    if prof.empty:
+        return None
+    ny = int(ok["ny"].iloc[0])
+    speed = np.abs(prof["velocity"].to_numpy()).reshape(-1, ny)
+    density = prof["density"].to_numpy().reshape(-1, ny)
+    return prof["y"].to_numpy()[:ny], speed, density
+
+
+def _band(ax, y, values, color, label, spread=None):
+    mean = values.mean(axis=0)
+    n = values.shape[0]
+    sem = values.std(axis=0, ddof=1) / math.sqrt(n) if n > 1 else np.zeros_like(mean)
+    ax.plot(y, mean, color=color, lw=1.6, label=label)
+    ax.fill_between(y, mean - sem, mean + sem, color=color, alpha=0.3, lw=0)
+    if spread is not None:
+        ax.fill_between(y, mean - spread, mean + spread, color=color, alpha=0.12, lw=0)
+
+
+def profile_figure(tables: Tables, sweep: str, path: Path, title: str | None = None) -> Path:
+    """Velocity magnitude and density profiles of one sweep, laid out like Figures 5-7."""
+    runs = tables.runs[tables.runs["sweep"] == sweep]
+    cases = [(c, r) for c, r in WALL_CASES.items() if np.isclose(runs["wall_ratio"], r).any()]
+    configs = _config_columns(runs)
+    groups = list(runs.groupby(configs, sort=True)) if configs else [((), runs)]
+    average = len(groups) > MAX_CONFIGURATIONS
+    fig = _figure(9.0, 2.4 * len(cases) + 0.8)
+    axes = np.atleast_2d(fig.subplots(len(cases), 2, sharex=True))
+    for row, (case, ratio) in enumerate(cases):
+        ax_v, ax_d = axes[row]
+        at_case = runs[np.isclose(runs["wall_ratio"], ratio)]
+        if average:
+            _draw_average(tables, at_case, configs, ax_v, ax_d, len(groups))
+        else:
+            _draw_configs(tables, at_case, configs, ax_v, ax_d)
+        ax_v.set_ylabel(f"{case}\n|v| (capacity / step)")
+        ax_d.set_ylabel("density ψ")
+        for ax in (ax_v, ax_d):
+            ax.grid(alpha=0.3)
+    for ax in axes[-1]:
+        ax.set_xlabel("y across the gap (0: F2 wall, 1: F1 wall)")
+    axes[0, 0].set_title("velocity magnitude |v|", fontsize="medium")
+    axes[0, 1].set_title("density", fontsize="medium")
+    axes[0, 0].legend(fontsize="x-small", loc="best")
+    n_rep = int(runs.groupby([*configs, "wall_ratio"]).size().min()) if len(runs) else 0
+    what = f"mean of {len(groups)} configurations" if average else "mean over replicates"
+    fig.suptitle(
+        (title or sweep) + f"  ({what}; shaded ± 1 s.e.; {n_rep} replicates)",
+        fontsize="medium",
+    )
+    return _save(fig, path)
+
+
+def _draw_configs(tables, at_case, configs, ax_v, ax_d) -> None:
+    groups = at_case.groupby(configs, sort=True) if configs else [((), at_case)]
+    for k, (values, rows) in enumerate(groups):
+        values = values if isinstance(values, tuple) else (values,)
+        label = _label(dict(zip(configs, values, strict=True))) or "replicates"
+        data = _replicate_profiles(tables, rows)
+        if data is None:  # every run diverged: say so in the legend
+            ax_v.plot([], [], color=f"C{k}", ls=":", label=f"{label}: diverged")
+            continue
+        y, speed, density = data
+        _band(ax_v, y, speed, f"C{k}", label)
+        _band(ax_d, y, density, f"C{k}", label)
+
+
+def _draw_average(tables, at_case, configs, ax_v, ax_d, n_configs) -> None:
+    """Mean over configurations of each configuration's mean profile; shaded dark: s.e. over
+    configurations, light: their spread (± 1 standard deviation)."""
+    means_v, means_d = [], []
+    for _, rows in at_case.groupby(configs, sort=True):
+        data = _replicate_profiles(tables, rows)
+        if data is not None:
+            y, speed, density = data
+            means_v.append(speed.mean(axis=0))
+            means_d.append(density.mean(axis=0))
+    if not means_v:
+        return
+    v, d = np.array(means_v), np.array(means_d)
+    label = f"average of {len(v)} configurations"
+    _band(ax_v, y, v, "C0", label, spread=v.std(axis=0, ddof=1))
+    _band(ax_d, y, d, "C0", label, spread=d.std(axis=0, ddof=1))
+
+
+# -- Figure 1 -------------------------------------------------------------------------------------
+def _field(snap, step: int, name: str, ny: int, nx: int) -> np.ndarray:
+    return snap.loc[snap["step"] == step, name].to_numpy().reshape(ny, nx)
+
+
+def _as_result(run, snap, step: int):
+    """A duck-typed result for :func:`bandsweep.plots.plot_snapshot`."""
+    ny, nx = int(run["ny"]), int(run["nx"])
+    params = Params(**{k: run[k] for k in ("nx", "ny", "model", "F1", "F2")})
+    return types.SimpleNamespace(
+        fields={name: _field(snap, step, name, ny, nx) for name in ("vx", "vy", "psi")},
+        y=np.linspace(0.0, 1.0, ny),
+        params=params,
+    )
+
+
+def _nearest(steps: np.ndarray, target: float) -> int:
+    return int(steps[np.argmin(np.abs(steps - target))])
+
+
+def snapshot_figure(tables: Tables, sweep: str, model: str, path: Path) -> Path:
+    """Figure 1: the velocity field of one run at the start (step 1), while the rows organise,
+    at the end, a zoom on the band at the end, and the organisation of the rows over time.
+
+    The organising panel is the first snapshot whose row order (share of cells moving with
+    their row) is past half way from its first to its last value.
+    """
+    runs = tables.runs[(tables.runs["sweep"] == sweep) & (tables.runs["model"] == model)]
+    run = runs.sort_values("replicate").iloc[0]
+    snap = tables.snapshots[
+        (tables.snapshots["sweep"] == sweep) & (tables.snapshots["run_id"] == run["run_id"])
+    ]
+    org = claims.organisation(snap, runs)
+    org = org[org["step"] > 0].sort_values("step")
+    order = org["row_order"].to_numpy()
+    halfway = (order[0] + order[-1]) / 2
+    organising = int(org["step"].to_numpy()[np.argmax(order >= halfway)])
+    chosen = [
+        ("a  start", int(org["step"].iloc[0])),
+        ("b  rows organising", organising),
+        ("c  steady state", int(org["step"].iloc[-1])),
+    ]
+    fig = _figure(14.0, 7.6)
+    grid = fig.add_gridspec(2, 3, height_ratios=[1.0, 0.85])
+    for k, (name, step) in enumerate(chosen):
+        ax = fig.add_subplot(grid[0, k])
+        _field_panel(ax, run, snap, step, range(1, int(run["ny"]) - 1))
+        ax.set_title(f"{name}: step {step}", fontsize="medium")
+    _zoom_panel(fig.add_subplot(grid[1, 0]), run, snap, chosen[-1][1])
+    _organisation_panels(fig.add_subplot(grid[1, 1]), fig.add_subplot(grid[1, 2]), tables, sweep)
+    fig.suptitle(
+        f"{model} model, F1 = {run['F1']:g}, F2 = {run['F2']:g}, {int(run['nx'])} x "
+        f"{int(run['ny'])} cells, from rest. Arrows: cell velocity (vx, vy), scaled to the "
+        "fastest interior cell of each panel; red: the glued wall rows (not to scale)",
+        fontsize="medium",
+    )
+    return _save(fig, path)
+
+
+def _field_panel(ax, run, snap, step: int, rows, *, color_by_speed: bool = False) -> None:
+    """Arrows of the cells of lattice ``rows`` at ``step``, and the wall rows in red."""
+    ny, nx = int(run["ny"]), int(run["nx"])
+    vx, vy = _field(snap, step, "vx", ny, nx), _field(snap, step, "vy", ny, nx)
+    rows = np.asarray(rows)
+    x, y = np.meshgrid(np.arange(nx), 1.0 - rows / (ny - 1))
+    u, v = vx[rows], vy[rows]
+    speed = np.hypot(u, v)
+    fastest = float(speed.max())
+    style = {"pivot": "middle", "scale_units": "width", "scale": (fastest or 1.0) * nx * 1.1}
+    if color_by_speed:
+        arrows = ax.quiver(x, y, u, v, speed, cmap="viridis", **style)
+        ax.figure.colorbar(arrows, ax=ax, label="|v| (capacity / step)", shrink=0.9)
+    else:
+        ax.quiver(x, y, u, v, color="tab:blue", **style)
+        for i, sign in ((0, 1.0), (ny - 1, -1.0)):
+            wall = np.sign(vx[i]) if np.any(vx[i]) else np.zeros(nx)
+            ax.quiver(
+                np.arange(nx),
+                np.full(nx, 1.0 - i / (ny - 1)),
+                wall,
+                0 * wall,
+                color="red",
+                pivot="middle",
+                scale_units="width",
+                scale=nx * 1.1,
+            )
+            ax.axhline(1.0 - i / (ny - 1) + sign * 0.6 / (ny - 1), color="k", lw=1.5)
+        ax.set_ylim(-1.5 / (ny - 1), 1 + 1.5 / (ny - 1))
+    ax.text(
+        0.99,
+        0.01,
+        f"fastest interior |v| = {fastest:.2g}",
+        transform=ax.transAxes,
+        ha="right",
+        va="bottom",
+        fontsize="x-small",
+        bbox={"fc": "white", "ec": "none", "alpha": 0.8},
+    )
+    ax.set_xlim(-1, nx)
+    ax.set_xlabel("column j (along the walls)")
+    ax.set_ylabel("y (0: F2 wall, 1: F1 wall)")
+
+
+def _zoom_panel(ax, run, snap, step: int) -> None:
+    ny = int(run["ny"])
+    center = run["band_center"] if math.isfinite(run["band_center"]) else 0.5
+    i0 = round((1.0 - center) * (ny - 1))
+    rows = np.arange(max(1, i0 - ZOOM_ROWS), min(ny - 1, i0 + ZOOM_ROWS + 1))
+    _field_panel(ax, run, snap, step, rows, color_by_speed=True)
+    ax.axhline(center, color="k", ls=":", lw=1)
+    ax.set_title(
+        f"d  zoom on the band (erf centre y = {center:.2f}), step {step}", fontsize="medium"
+    )
+
+
+def _organisation_panels(ax_share, ax_order, tables: Tables, sweep: str) -> None:
+    snaps = tables.snapshots[tables.snapshots["sweep"] == sweep]
+    org = claims.organisation(snaps, tables.runs[tables.runs["sweep"] == sweep])
+    org = org[org["step"] > 0]
+    for k, (model, rows) in enumerate(org.groupby("model", sort=True)):
+        stats = rows.groupby("step")[["plus_share", "row_order"]].agg(["mean", "min", "max"])
+        steps = stats.index.to_numpy()
+        for ax, column in ((ax_share, "plus_share"), (ax_order, "row_order")):
+            ax.plot(steps, stats[column]["mean"], marker="o", ms=3, color=f"C{k}", label=model)
+            ax.fill_between(
+                steps, stats[column]["min"], stats[column]["max"], color=f"C{k}", alpha=0.2, lw=0
+            )
+    ax_share.axhline(0.5, color="0.4", ls="--", lw=1)
+    ax_order.axhline(claims.ORGANISED, color="0.4", ls="--", lw=1)
+    ax_share.set_ylabel("share of interior rows moving +x")
+    ax_order.set_ylabel("share of cells moving with their row")
+    ax_share.set_title("e  rows moving each way", fontsize="medium")
+    ax_order.set_title("f  row organisation", fontsize="medium")
+    for ax in (ax_share, ax_order):
+        ax.set_xscale("log")
+        ax.set_xlabel("step")
+        ax.set_ylim(0, 1.02)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize="small", title="replicates: line mean, shade range")
+
+
+# -- claim 7 and beyond the paper -----------------------------------------------------------------
+def phase_figure(runs, x: str, y: str, path: Path, title: str) -> Path:
+    """Band width (rows) and share of replicates with a band over an (x, y) grid."""
+    grid = claims.phase_grid(runs, x, y)
+    xs, ys = np.sort(grid[x].unique()), np.sort(grid[y].unique())
+    width = np.full((ys.size, xs.size), np.nan)
+    share = np.full((ys.size, xs.size), np.nan)
+    for _, row in grid.iterrows():
+        i, j = np.searchsorted(ys, row[y]), np.searchsorted(xs, row[x])
+        width[i, j], share[i, j] = row["width_rows"], row["band_share"]
+    fig = _figure(11.0, 4.4)
+    ax_w, ax_b = fig.subplots(1, 2)
+    image = ax_w.imshow(width, origin="lower", cmap="viridis", aspect="auto")
+    fig.colorbar(image, ax=ax_w, label="band width, 10-90 % (rows)")
+    image = ax_b.imshow(share, origin="lower", cmap="RdYlGn", vmin=0, vmax=1, aspect="auto")
+    fig.colorbar(image, ax=ax_b, label="share of replicates with a band")
+    for ax, values, fmt in ((ax_w, width, "{:.1f}"), (ax_b, share, "{:.0%}")):
+        for i in range(ys.size):
+            for j in range(xs.size):
+                text = "none" if not np.isfinite(values[i, j]) else fmt.format(values[i, j])
+                ax.text(j, i, text, ha="center", va="center", fontsize="x-small", color="k")
+        ax.set_xticks(range(xs.size), [f"{v:g}" for v in xs])
+        ax.set_yticks(range(ys.size), [f"{v:g}" for v in ys])
+        ax.set_xlabel(x)
+        ax.set_ylabel(y)
+    ax_w.set_title("band width where a band forms", fontsize="medium")
+    ax_b.set_title(
+        f"band: erf R² ≥ {claims.BAND_MIN_R2}, 10-90 width ≤ {claims.BAND_MAX_WIDTH} gap",
+        fontsize="medium",
+    )
+    fig.suptitle(title, fontsize="medium")
+    return _save(fig, path)
+
+
+def width_figure(laws: Sequence[claims.PowerLaw], path: Path) -> Path:
+    """Band width against k_f, sigma and ny on log-log axes, with the fitted power laws."""
+    fig = _figure(4.0 * len(laws), 3.8)
+    axes = np.atleast_1d(fig.subplots(1, len(laws)))
+    for ax, law in zip(axes, laws, strict=True):
+        ax.errorbar(law.xs, law.widths, yerr=law.errors, fmt="o", capsize=3, label="measured")
+        grid = np.geomspace(law.xs.min(), law.xs.max(), 50)
+        ax.plot(
+            grid,
+            law.prefactor * grid**law.exponent,
+            "--",
+            label=f"∝ {law.parameter}^{law.exponent:.2f}±{law.exponent_err:.2f}",
+        )
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xlabel(law.parameter)
+        ax.set_ylabel("band width, 10-90 % (rows)")
+        ax.set_title(f"R² = {law.r2:.3f}, χ²/dof = {law.chi2_dof:.1f}", fontsize="medium")
+        ax.grid(alpha=0.3, which="both")
+        ax.legend(fontsize="small")
+    fig.suptitle(
+        "complete model, F1 = F2: band width against one parameter at a time", fontsize="medium"
+    )
+    return _save(fig, path)
+
+
+def erf_figure(tables: Tables, path: Path) -> Path:
+    """Velocity profiles rescaled by their erf fits, against the erf (and residuals)."""
+    from scipy.special import erf
+
+    runs = tables.runs
+    mask = claims.at_paper_values(runs) & claims.reading_mask(runs, "complete")
+    rows = runs[mask & np.isclose(runs["wall_ratio"], 1.0) & (runs["status"] == "ok")]
+    prof = tables.profiles.merge(
+        rows[["sweep", "run_id", "band_center", "band_width", "erf_offset", "erf_amplitude"]],
+        on=["sweep", "run_id"],
+    )
+    s = (prof["y"] - prof["band_center"]) / prof["band_width"]
+    u = (prof["velocity"] - prof["erf_offset"]) / prof["erf_amplitude"]
+    fig = _figure(9.0, 3.8)
+    ax, ax_r = fig.subplots(1, 2)
+    ax.plot(s, u, ".", ms=3, alpha=0.5, label=f"{len(rows)} runs")
+    grid = np.linspace(s.min(), s.max(), 200)
+    ax.plot(grid, erf(grid), "k-", lw=1, label="erf")
+    ax.set_xlabel("(y - y_c) / w")
+    ax.set_ylabel("(v - a) / b")
+    ax.set_title("profiles rescaled by their erf fits", fontsize="medium")
+    ax.legend(fontsize="small")
+    ax_r.plot(s, u - erf(s), ".", ms=3, alpha=0.5)
+    ax_r.axhline(0, color="k", lw=1)
+    ax_r.set_xlabel("(y - y_c) / w")
+    ax_r.set_ylabel("residual")
+    ax_r.set_title("residual from the erf", fontsize="medium")
+    for a in (ax, ax_r):
+        a.grid(alpha=0.3)
+    fig.suptitle("complete model, F1 = F2, paper's values", fontsize="medium")
+    return _save(fig, path)
+
+
+# -- everything -----------------------------------------------------------------------------------
+def draw_all(tables: Tables, out: Path, progress=None) -> list[Path]:
+    """Every figure the tables allow, into ``out``; returns the files written."""
+    out = Path(out)
+    paths = []
+    note = progress or (lambda _path: None)
+    runs = tables.runs
+    for sweep, rows in runs.groupby("sweep", sort=True):
+        cases = sum(np.isclose(rows["wall_ratio"], r).any() for r in WALL_CASES.values())
+        if cases >= 2:
+            paths.append(profile_figure(tables, sweep, out / f"{sweep}-profiles.png"))
+            note(paths[-1])
+        snaps = tables.snapshots[tables.snapshots["sweep"] == sweep]
+        for model in sorted(set(runs.loc[runs["run_id"].isin(set(snaps["run_id"])), "model"])):
+            paths.append(snapshot_figure(tables, sweep, model, out / f"{sweep}-{model}.png"))
+            note(paths[-1])
+    for sweep, x, y, rows in claims.phase_sweeps(tables):
+        title = f"{sweep}: complete model, F1 = F2 ({rows['replicate'].nunique()} replicates)"
+        paths.append(phase_figure(rows, x, y, out / f"{sweep}.png", title))
+        note(paths[-1])
+    laws = claims.width_laws(tables)
+    if laws:
+        paths.append(width_figure(laws, out / "width-laws.png"))
+        note(paths[-1])
+    if (claims.at_paper_values(runs) & claims.reading_mask(runs, "complete")).any():
+        paths.append(erf_figure(tables, out / "erf-shape.png"))
+        note(paths[-1])
+    return paths
