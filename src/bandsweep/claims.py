@@ -6,7 +6,8 @@ each with its measured evidence and the sweep files it came from. Nothing is har
 same function gives another verdict when the tables say otherwise.
 
 Runs are selected by what they are (their parameter columns), not by the directory they sit
-in: "the paper's parameter values" are the ``Params`` defaults (:func:`at_paper_values`), the
+in: "the paper's parameter values" are the ``Params`` defaults, or the ``reference`` of the
+:class:`Tables` (:func:`at_paper_values`), the
 reading is given by ``model``, ``penalty`` and ``transport``, the wall case by ``F2 / F1``.
 """
 
@@ -73,9 +74,11 @@ class Tables:
     runs: object
     profiles: object
     snapshots: object
+    #: The parameter values that count as "the paper's" (default: the Params defaults).
+    reference: Params = field(default_factory=Params)
 
 
-def load_tables(directories: Iterable[str | Path]) -> Tables:
+def load_tables(directories: Iterable[str | Path], reference: Params | None = None) -> Tables:
     """Load and concatenate the tables of sweep directories (see :class:`Tables`)."""
     import pandas as pd
 
@@ -96,7 +99,10 @@ def load_tables(directories: Iterable[str | Path]) -> Tables:
         frame[column] = frame[column].astype(str)
     frame["wall_ratio"] = frame["F2"] / frame["F1"]
     return Tables(
-        frame, pd.concat(profiles, ignore_index=True), pd.concat(snapshots, ignore_index=True)
+        frame,
+        pd.concat(profiles, ignore_index=True),
+        pd.concat(snapshots, ignore_index=True),
+        reference or Params(),
     )
 
 
@@ -119,10 +125,10 @@ def reading_mask(runs, reading: str):
     return mask
 
 
-def at_paper_values(runs):
-    """Rows whose parameters, other than the reading and the wall forces, are the defaults
-    (c1 and c2 at the model preset's values)."""
-    defaults = Params().to_dict()
+def at_paper_values(runs, reference: Params | None = None):
+    """Rows whose parameters, other than the reading and the wall forces, are those of
+    ``reference`` (default: the Params defaults; c1 and c2 at the model preset's values)."""
+    defaults = (reference or Params()).to_dict()
     mask = np.ones(len(runs), dtype=bool)
     for name, value in defaults.items():
         if name in (*READING_COLUMNS, *WALL_COLUMNS, "seed", "c1", "c2"):
@@ -254,12 +260,16 @@ def _half_row(rows) -> float:
 
 
 def _per_reading(
-    runs, judge: Callable[[object], tuple[str, str, object]], *, paper_values: bool = True
+    runs,
+    judge: Callable[[object], tuple[str, str, object]],
+    *,
+    reference: Params,
+    paper_values: bool = True,
 ) -> list[Verdict]:
     """Apply ``judge`` to the ok runs of each reading; it returns (verdict, evidence, the rows
     it used). A reading whose runs all diverged fails, from the status column."""
     verdicts = []
-    base = at_paper_values(runs) if paper_values else np.ones(len(runs), dtype=bool)
+    base = at_paper_values(runs, reference) if paper_values else np.ones(len(runs), dtype=bool)
     for reading in READINGS:
         rows = runs[base & reading_mask(runs, reading)]
         if rows.empty:
@@ -319,7 +329,11 @@ def claim_1(tables: Tables) -> Claim:
         )
         return (HOLDS if centred else FAILS), evidence, rows
 
-    return Claim(1, "F1 = F2: the band forms at the centre.", _per_reading(tables.runs, judge))
+    return Claim(
+        1,
+        "F1 = F2: the band forms at the centre.",
+        _per_reading(tables.runs, judge, reference=tables.reference),
+    )
 
 
 def claim_2(tables: Tables) -> Claim:
@@ -347,7 +361,7 @@ def claim_2(tables: Tables) -> Claim:
         "The band position follows the wall forces; it moves toward the weaker wall as F2/F1 "
         "falls."
     )
-    return Claim(2, text, _per_reading(tables.runs, judge))
+    return Claim(2, text, _per_reading(tables.runs, judge, reference=tables.reference))
 
 
 def _resting_wall(ok, runs_measures):
@@ -379,7 +393,7 @@ def claim_3(tables: Tables) -> Claim:
     return Claim(
         3,
         "Simple model, F2 = 0: the band sits at the stationary wall.",
-        _per_reading(tables.runs, judge),
+        _per_reading(tables.runs, judge, reference=tables.reference),
     )
 
 
@@ -409,7 +423,7 @@ def claim_4(tables: Tables) -> Claim:
         "Complete model, F2 = 0: the band forms close to the stationary wall but not at it, "
         "and a large mass next to that wall does not move."
     )
-    return Claim(4, text, _per_reading(tables.runs, judge))
+    return Claim(4, text, _per_reading(tables.runs, judge, reference=tables.reference))
 
 
 def claim_4_static_friction(tables: Tables) -> list[str]:
@@ -417,7 +431,7 @@ def claim_4_static_friction(tables: Tables) -> list[str]:
     runs = with_profile_measures(tables)
     mask = reading_mask(runs, "complete") & np.isclose(runs["wall_ratio"], 0.0)
     rows = runs[mask & (runs["status"] == "ok")]
-    base = Params().to_dict()
+    base = tables.reference.to_dict()
     for name in ("nx", "ny", "steps", "sigma", "k_f"):
         rows = rows[np.isclose(rows[name].to_numpy(dtype=float), base[name])]
     lines = []
@@ -461,13 +475,13 @@ def claim_5(tables: Tables) -> Claim:
         "The density stays uniform; agglomerations above 60 percent of capacity appear only "
         "briefly and dissolve."
     )
-    return Claim(5, text, _per_reading(tables.runs, judge))
+    return Claim(5, text, _per_reading(tables.runs, judge, reference=tables.reference))
 
 
 def claim_6(tables: Tables) -> Claim:
     """The complete model gives a more pronounced band and no agglomerations (than simple)."""
     runs = tables.runs
-    base = at_paper_values(runs) & np.isclose(runs["wall_ratio"], 1.0)
+    base = at_paper_values(runs, tables.reference) & np.isclose(runs["wall_ratio"], 1.0)
     simple = runs[base & reading_mask(runs, "simple") & (runs["status"] == "ok")]
     ref_w = _mean_sem(simple["width_10_90"])
     ref_a = _mean_sem(simple["agglomeration_time_fraction"])
@@ -503,7 +517,7 @@ def claim_6(tables: Tables) -> Claim:
         return verdict, evidence, rows
 
     text = "The complete model gives a more pronounced band and no agglomerations."
-    return Claim(6, text, _per_reading(runs, judge))
+    return Claim(6, text, _per_reading(runs, judge, reference=tables.reference))
 
 
 def phase_grid(runs, x: str, y: str):
@@ -568,7 +582,9 @@ def claim_7(tables: Tables) -> Claim:
         "Changing the parameters changes the details but not the formation of the band "
         "(phase diagrams over two swept parameters)."
     )
-    return Claim(7, text, _per_reading(tables.runs, judge, paper_values=False))
+    return Claim(
+        7, text, _per_reading(tables.runs, judge, reference=tables.reference, paper_values=False)
+    )
 
 
 def organisation(snapshots, runs):
@@ -627,7 +643,7 @@ def claim_8(tables: Tables) -> Claim:
         return _combine(parts), evidence, used
 
     text = "Figure 1: rows of equal velocity organise until about half move each way."
-    return Claim(8, text, _per_reading(tables.runs, judge))
+    return Claim(8, text, _per_reading(tables.runs, judge, reference=tables.reference))
 
 
 CLAIMS = (claim_1, claim_2, claim_3, claim_4, claim_5, claim_6, claim_7, claim_8)
@@ -702,7 +718,7 @@ def width_laws(tables: Tables) -> list[PowerLaw]:
     runs = tables.runs
     runs = runs[reading_mask(runs, "complete") & np.isclose(runs["wall_ratio"], 1.0)]
     runs = runs[has_band(runs)].assign(width_rows=lambda r: r["width_10_90"] * (r["ny"] - 1))
-    defaults = Params().to_dict()
+    defaults = tables.reference.to_dict()
     laws = []
     for parameter in ("k_f", "sigma", "ny"):
         fixed = [n for n in ("k_f", "sigma", "ny", "nx", "c1", "c2", "F0") if n != parameter]
@@ -730,7 +746,8 @@ def erf_shape(tables: Tables) -> dict[str, float]:
     from scipy.optimize import curve_fit
 
     runs = tables.runs
-    mask = at_paper_values(runs) & reading_mask(runs, "complete") & (runs["status"] == "ok")
+    mask = at_paper_values(runs, tables.reference) & reading_mask(runs, "complete")
+    mask &= (runs["status"] == "ok").to_numpy()
     rows = runs[mask & np.isclose(runs["wall_ratio"], 1.0)]
     if rows.empty:
         return {}

@@ -366,7 +366,7 @@ def erf_figure(tables: Tables, path: Path) -> Path:
     from scipy.special import erf
 
     runs = tables.runs
-    mask = claims.at_paper_values(runs) & claims.reading_mask(runs, "complete")
+    mask = claims.at_paper_values(runs, tables.reference) & claims.reading_mask(runs, "complete")
     rows = runs[mask & np.isclose(runs["wall_ratio"], 1.0) & (runs["status"] == "ok")]
     prof = tables.profiles.merge(
         rows[["sweep", "run_id", "band_center", "band_width", "erf_offset", "erf_amplitude"]],
@@ -418,7 +418,9 @@ def draw_all(tables: Tables, out: Path, progress=None) -> list[Path]:
     if laws:
         paths.append(width_figure(laws, out / "width-laws.png"))
         note(paths[-1])
-    if (claims.at_paper_values(runs) & claims.reading_mask(runs, "complete")).any():
+    if (
+        claims.at_paper_values(runs, tables.reference) & claims.reading_mask(runs, "complete")
+    ).any():
         paths.append(erf_figure(tables, out / "erf-shape.png"))
         note(paths[-1])
     return paths

@@ -1,0 +1,161 @@
+"""The claims machinery and the figures, on a tiny sweep's tables (seconds, not minutes).
+
+The verdicts are computed from the tables: changing the tables changes the verdicts.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from bandsweep import claims, figures
+from bandsweep.cli import main
+from bandsweep.params import Params
+from bandsweep.sweep import spec
+from bandsweep.sweep.runner import run_sweep
+
+LATTICE = {"nx": 8, "ny": 10, "steps": 600, "warmup": 300}
+TINY = """
+seed = 7
+replicates = 2
+snapshots = [0, 1, 10, 100, 300, 600]
+[base]
+nx = 8
+ny = 10
+steps = 600
+warmup = 300
+F1 = 1.0
+[grid]
+F2_over_F1 = [1.0, 0.5, 0.0]
+model = ["complete", "simple", "complete-literal"]
+"""
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory):
+    root = tmp_path_factory.mktemp("tiny")
+    path = root / "paper-tiny.toml"
+    path.write_text(TINY)
+    out = root / "paper-tiny"
+    run_sweep(spec.load_sweep(path), out, jobs=1, quiet=True)
+    return out
+
+
+@pytest.fixture
+def tables(tiny):
+    return claims.load_tables([tiny], reference=Params(**LATTICE))
+
+
+def test_tables_carry_every_run_and_the_sweep(tables):
+    assert len(tables.runs) == 18
+    assert set(tables.runs["sweep"]) == {"paper-tiny"}
+    assert set(tables.snapshots["step"]) == {0, 1, 10, 100, 300, 600}
+
+
+def test_verdicts_come_from_the_tables(tables):
+    results = {c.number: c for c in claims.all_claims(tables)}
+    assert len(results) == 8
+    for claim in results.values():
+        assert [v.reading for v in claim.verdicts] == list(claims.READINGS)
+    # the literal model diverges within 600 steps? Either way the verdict follows the status
+    literal = tables.runs[tables.runs["model"] == "complete-literal"]
+    verdict = results[1].verdict_of("complete-literal")
+    if (literal["status"] == "diverged").all():
+        assert verdict == "fails: diverges"
+    else:
+        assert verdict != "fails: diverges"
+    # readings without runs are reported as such, never guessed
+    assert results[1].verdict_of("penalty=printed") == claims.NO_DATA
+    # a centred F1 = F2 band in the complete model of the tiny sweep
+    rows = tables.runs[(tables.runs["model"] == "complete") & (tables.runs["wall_ratio"] == 1)]
+    centred = abs(rows["band_center"].mean() - 0.5) <= 0.5 / 9
+    assert (results[1].verdict_of("complete") == claims.HOLDS) == bool(
+        centred and claims.has_band(rows).all()
+    )
+
+
+def test_claim_1_flips_when_the_band_moves(tables):
+    assert claims.claim_1(tables).verdict_of("simple") == claims.HOLDS
+    runs = tables.runs.copy()
+    moved = (runs["model"] == "simple") & (runs["wall_ratio"] == 1.0)
+    runs.loc[moved, "band_center"] = 0.3
+    flipped = claims.Tables(runs, tables.profiles, tables.snapshots, tables.reference)
+    assert claims.claim_1(flipped).verdict_of("simple") == claims.FAILS
+
+
+def test_a_reading_whose_runs_diverged_fails_from_the_status(tables):
+    runs = tables.runs.copy()
+    runs.loc[runs["model"] == "simple", "status"] = "diverged"
+    flipped = claims.Tables(runs, tables.profiles, tables.snapshots, tables.reference)
+    assert claims.claim_2(flipped).verdict_of("simple") == "fails: diverges"
+
+
+def test_claim_5_flips_with_long_lived_agglomerations(tables):
+    runs = tables.runs.copy()
+    runs["agglomeration_lifetime_p95"] = 10.0
+    runs["agglomeration_censored_fraction"] = 0.0
+    profiles = tables.profiles.copy()
+    profiles["density"] = 0.5  # perfectly uniform
+    brief = claims.Tables(runs, profiles, tables.snapshots, tables.reference)
+    assert claims.claim_5(brief).verdict_of("simple") == claims.HOLDS
+    runs["agglomeration_lifetime_p95"] = 5000.0
+    lasting = claims.Tables(runs, profiles, tables.snapshots, tables.reference)
+    assert claims.claim_5(lasting).verdict_of("simple") == claims.FAILS
+
+
+def test_claim_4_needs_a_resting_mass(tables):
+    assert claims.claim_4(tables).verdict_of("complete") != claims.HOLDS
+    profiles = tables.profiles.copy()
+    runs = tables.runs
+    resting = runs[(runs["model"] == "complete") & (runs["wall_ratio"] == 0)]["run_id"]
+    at_rest = profiles["run_id"].isin(set(resting)) & profiles["row"].between(1, 4)
+    profiles.loc[at_rest, "velocity"] = 0.0  # four still rows, then a jump off the wall
+    profiles.loc[profiles["run_id"].isin(set(resting)) & (profiles["row"] == 5), "velocity"] = 0.3
+    stuck = claims.Tables(runs, profiles, tables.snapshots, tables.reference)
+    assert claims.claim_4(stuck).verdict_of("complete") == claims.HOLDS
+
+
+def test_claims_markdown_has_one_row_per_claim_and_reading(tables):
+    text = claims.claims_markdown(claims.all_claims(tables))
+    assert text.count("\n") == 1 + 8 * len(claims.READINGS)
+    embedded = claims.embed("NEW", f"intro\n{claims.BEGIN}\nOLD\n{claims.END}\nend")
+    assert "NEW" in embedded and "OLD" not in embedded and embedded.endswith("end")
+
+
+def test_power_law_fit_recovers_an_exponent():
+    x = np.array([1.0, 2.0, 4.0, 8.0, 16.0])
+    law = claims.fit_power_law(x, 3.0 * x**0.66, 0.01 * x**0.66, "ny")
+    assert law.exponent == pytest.approx(0.66, abs=1e-9)
+    assert law.prefactor == pytest.approx(3.0)
+    assert "fits well" in law.describe()
+
+
+def test_figures_are_drawn_from_the_tables(tables, tmp_path):
+    paths = [
+        figures.profile_figure(tables, "paper-tiny", tmp_path / "profiles.png"),
+        figures.snapshot_figure(tables, "paper-tiny", "simple", tmp_path / "fig1.png"),
+    ]
+    for path in paths:
+        assert path.stat().st_size < 200_000
+        with Image.open(path) as image:
+            assert image.size[0] > 400
+
+
+def test_cli_claims_and_figures_arguments(tiny, tmp_path, capsys):
+    doc = tmp_path / "results.md"
+    doc.write_text(f"# Results\n{claims.BEGIN}\nOLD-TEXT\n{claims.END}\n")
+    assert main(["claims", str(tiny), "--into", str(doc)]) == 0
+    assert "| 1 |" in doc.read_text() and "OLD-TEXT" not in doc.read_text()
+    assert main(["figures", str(tmp_path / "nowhere"), "--out", str(tmp_path / "figs")]) == 2
+    assert not (tmp_path / "figs").exists()
+
+
+def test_cli_rejects_what_it_cannot_use(tiny, tmp_path, capsys):
+    assert main(["claims", str(tmp_path / "nowhere")]) == 2
+    assert "not a sweep directory" in capsys.readouterr().err
+    doc = tmp_path / "plain.md"
+    doc.write_text("no markers\n")
+    assert main(["claims", str(tiny), "--into", str(doc)]) == 2
+    assert "no generated block" in capsys.readouterr().err
+    assert doc.read_text() == "no markers\n"
