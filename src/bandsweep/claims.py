@@ -520,12 +520,27 @@ def claim_6(tables: Tables) -> Claim:
     return Claim(6, text, _per_reading(runs, judge, reference=tables.reference))
 
 
+#: A band is "centred" at F1 = F2 when its erf centre is within this of mid-gap (1.5 rows).
+CENTRED = 0.05
+
+
 def phase_grid(runs, x: str, y: str):
-    """Per point of an (x, y) grid: runs, share with a band, mean band width in rows."""
-    frame = runs.assign(band=has_band(runs), width_rows=runs["width_10_90"] * (runs["ny"] - 1))
+    """Per point of an (x, y) grid: runs, share with a band, and over the runs with a band the
+    mean band width (``width_10_90``, rows) and mean |band_center - 0.5|; the share of
+    diverged runs."""
+    frame = runs.assign(
+        diverged=runs["status"] == "diverged",
+        band=has_band(runs),
+        width_rows=runs["width_10_90"] * (runs["ny"] - 1),
+        center_dev=(runs["band_center"] - 0.5).abs(),
+    )
     grouped = frame.groupby([x, y], sort=True)
-    table = grouped.agg(n=("band", "size"), band_share=("band", "mean"))
-    table["width_rows"] = frame[frame["band"]].groupby([x, y])["width_rows"].mean()
+    table = grouped.agg(
+        n=("band", "size"), band_share=("band", "mean"), diverged_share=("diverged", "mean")
+    )
+    banded = frame[frame["band"]].groupby([x, y])
+    table["width_rows"] = banded["width_rows"].mean()
+    table["center_dev"] = banded["center_dev"].mean()
     return table.reset_index()
 
 
@@ -535,12 +550,14 @@ PHASE_AXES = (("c1", "c2"), ("k_f", "sigma"))
 
 def phase_sweeps(tables: Tables) -> list[tuple[str, str, str, object]]:
     """(sweep name, x, y, runs) of the sweeps that cross a pair of :data:`PHASE_AXES` over at
-    least 3 x 3 values at F1 = F2."""
+    least 3 x 3 values at F1 = F2, every other parameter but sigma_psi fixed."""
     found = []
+    others = ("model", "penalty", "transport", "c1", "c2", "k_f", "sigma", "F0", "ny", "nx")
     for name, rows in tables.runs.groupby("sweep", sort=True):
         rows = rows[np.isclose(rows["wall_ratio"], 1.0)]
         for x, y in PHASE_AXES:
-            if rows[x].nunique() >= 3 and rows[y].nunique() >= 3:
+            fixed = all(rows[c].nunique() == 1 for c in others if c not in (x, y))
+            if fixed and rows[x].nunique() >= 3 and rows[y].nunique() >= 3:
                 found.append((name, x, y, rows))
     return found
 
@@ -566,10 +583,16 @@ def claim_7(tables: Tables) -> Claim:
                 f"{x}={px:g}: {y} in {{{', '.join(f'{v:g}' for v in g[y])}}}"
                 for px, g in missing.groupby(x)
             )
+            centred = int((banded & (grid["center_dev"] <= CENTRED)).sum())
+            diverged = grid[grid["diverged_share"] >= 0.5]
+            if len(diverged):
+                pairs = zip(diverged[x], diverged[y], strict=True)
+                where += f" (diverged: {', '.join(f'({a:g}, {b:g})' for a, b in pairs)})"
             notes.append(
                 f"{name}: band at {int(banded.sum())}/{len(grid)} points"
                 + (f", none at {where}" if where else "")
                 + f"; width {grid['width_rows'].min():.1f}-{grid['width_rows'].max():.1f} rows"
+                + f"; centred (|y_c - 0.5| <= {CENTRED}) at {centred} of them"
             )
         if not parts:
             return NO_DATA, "no phase-diagram sweep of this reading", used
@@ -654,6 +677,11 @@ def all_claims(tables: Tables) -> list[Claim]:
 
 
 # -- beyond the paper: band shape and width laws -------------------------------------------------
+#: Width laws leave out bands narrower than one row: there the erf width measures how the
+#: step falls between two rows, not the band.
+MIN_LAW_WIDTH_ROWS = 1.0
+
+
 @dataclass
 class PowerLaw:
     parameter: str
@@ -667,13 +695,25 @@ class PowerLaw:
     widths: np.ndarray
     errors: np.ndarray
     sweep: str
+    #: (x, w) of the points left out of the fit (narrower than MIN_LAW_WIDTH_ROWS)
+    excluded: tuple = (np.zeros(0), np.zeros(0))
+
+    @property
+    def max_deviation(self) -> float:
+        """Largest |w / fit - 1| over the fitted points."""
+        fit = self.prefactor * self.xs**self.exponent
+        return float(np.max(np.abs(self.widths / fit - 1.0)))
 
     def describe(self) -> str:
+        """One line: exponent, fit quality and the verdict (good: R^2 >= 0.95 in log-log and
+        chi^2/dof <= 3 with the replicates' standard errors)."""
         quality = "fits well" if self.r2 >= 0.95 and self.chi2_dof <= 3 else "fits badly"
+        left_out = ", ".join(f"{x:g}" for x in self.excluded[0])
         return (
             f"w ∝ {self.parameter}^({self.exponent:.2f} ± {self.exponent_err:.2f}), "
             f"R² = {self.r2:.3f} (log-log), χ²/dof = {self.chi2_dof:.1f} over {self.n_points} "
-            f"points: {quality}"
+            f"points, largest deviation {self.max_deviation:.0%}: {quality}"
+            + (f" (left out, w < {MIN_LAW_WIDTH_ROWS:g} row: {left_out})" if left_out else "")
         )
 
 
@@ -713,11 +753,16 @@ def fit_power_law(x, w, w_err, parameter: str = "x", sweep: str = "") -> PowerLa
 
 
 def width_laws(tables: Tables) -> list[PowerLaw]:
-    """Band width (``width_10_90``, in rows) against k_f, sigma and the gap height ny, at
-    F1 = F2 (complete model, other parameters at the paper's values)."""
+    """Band width (the erf width w, in rows: the quantity Fenistein and van Hecke fit) against
+    k_f, sigma and the gap height ny, at F1 = F2 (complete model, other parameters at the
+    paper's values). Each law comes from the sweep with the most values. Runs count when their
+    erf fit is good (R^2 >= BAND_MIN_R2) and resolves the band (w at least half a row): the
+    width is what is measured, so the band criterion's width limit does not apply."""
     runs = tables.runs
     runs = runs[reading_mask(runs, "complete") & np.isclose(runs["wall_ratio"], 1.0)]
-    runs = runs[has_band(runs)].assign(width_rows=lambda r: r["width_10_90"] * (r["ny"] - 1))
+    good = (runs["status"] == "ok") & runs["fit_converged"].fillna(False).astype(bool)
+    good &= (runs["fit_r2"] >= BAND_MIN_R2) & runs["band_resolved"].fillna(False).astype(bool)
+    runs = runs[good].assign(width_rows=lambda r: r["band_width"] * (r["ny"] - 1))
     defaults = tables.reference.to_dict()
     laws = []
     for parameter in ("k_f", "sigma", "ny"):
@@ -736,7 +781,10 @@ def width_laws(tables: Tables) -> list[PowerLaw]:
         name, rows = best
         stats = rows.groupby(parameter)["width_rows"].agg(["mean", "std", "count"])
         sem = stats["std"] / np.sqrt(stats["count"])
-        laws.append(fit_power_law(stats.index, stats["mean"], sem, parameter, name))
+        wide = (stats["mean"] >= MIN_LAW_WIDTH_ROWS).to_numpy()
+        law = fit_power_law(stats.index[wide], stats["mean"][wide], sem[wide], parameter, name)
+        law.excluded = (stats.index[~wide].to_numpy(), stats["mean"][~wide].to_numpy())
+        laws.append(law)
     return laws
 
 
@@ -813,7 +861,7 @@ def report_markdown(tables: Tables) -> str:
         ]
     laws = width_laws(tables)
     if laws:
-        parts += ["### Width laws (width_10_90 in rows, complete model, F1 = F2)", ""]
+        parts += ["### Width laws (erf width w in rows, complete model, F1 = F2)", ""]
         for law in laws:
             points = ", ".join(f"{x:g}: {w:.2f}" for x, w in zip(law.xs, law.widths, strict=True))
             parts.append(f"- {law.parameter} (`{law.sweep}`): {law.describe()}; points {points}")

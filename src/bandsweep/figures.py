@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
+from matplotlib.ticker import NullFormatter, ScalarFormatter
 
 from bandsweep import claims
 from bandsweep.claims import WALL_CASES, Tables
@@ -120,11 +121,13 @@ def profile_figure(tables: Tables, sweep: str, path: Path, title: str | None = N
     axes[0, 1].set_title("density", fontsize="medium")
     axes[0, 0].legend(fontsize="x-small", loc="best")
     n_rep = int(runs.groupby([*configs, "wall_ratio"]).size().min()) if len(runs) else 0
-    what = f"mean of {len(groups)} configurations" if average else "mean over replicates"
-    fig.suptitle(
-        (title or sweep) + f"  ({what}; shaded ± 1 s.e.; {n_rep} replicates)",
-        fontsize="medium",
+    what = (
+        f"mean of {len(groups)} configurations, {n_rep} replicates each; shaded: ± 1 s.e. "
+        "(dark) and ± 1 s.d. (light) over configurations"
+        if average
+        else f"mean over {n_rep} replicates; shaded ± 1 s.e."
     )
+    fig.suptitle(f"{title or sweep}\n({what})", fontsize="medium")
     return _save(fig, path)
 
 
@@ -303,34 +306,56 @@ def _organisation_panels(ax_share, ax_order, tables: Tables, sweep: str) -> None
 
 # -- claim 7 and beyond the paper -----------------------------------------------------------------
 def phase_figure(runs, x: str, y: str, path: Path, title: str) -> Path:
-    """Band width (rows) and share of replicates with a band over an (x, y) grid."""
+    """Share of replicates with a band, band width (rows) and distance of the band from
+    mid-gap over an (x, y) grid."""
     grid = claims.phase_grid(runs, x, y)
     xs, ys = np.sort(grid[x].unique()), np.sort(grid[y].unique())
-    width = np.full((ys.size, xs.size), np.nan)
-    share = np.full((ys.size, xs.size), np.nan)
+    maps = {
+        name: np.full((ys.size, xs.size), np.nan)
+        for name in ("band_share", "width_rows", "center_dev")
+    }
+    diverged = np.zeros((ys.size, xs.size), dtype=bool)
     for _, row in grid.iterrows():
         i, j = np.searchsorted(ys, row[y]), np.searchsorted(xs, row[x])
-        width[i, j], share[i, j] = row["width_rows"], row["band_share"]
-    fig = _figure(11.0, 4.4)
-    ax_w, ax_b = fig.subplots(1, 2)
-    image = ax_w.imshow(width, origin="lower", cmap="viridis", aspect="auto")
-    fig.colorbar(image, ax=ax_w, label="band width, 10-90 % (rows)")
-    image = ax_b.imshow(share, origin="lower", cmap="RdYlGn", vmin=0, vmax=1, aspect="auto")
-    fig.colorbar(image, ax=ax_b, label="share of replicates with a band")
-    for ax, values, fmt in ((ax_w, width, "{:.1f}"), (ax_b, share, "{:.0%}")):
+        diverged[i, j] = row["diverged_share"] >= 0.5
+        for name, values in maps.items():
+            values[i, j] = row[name]
+    panels = (
+        (
+            "band_share",
+            "RdYlGn",
+            (0, 1),
+            "{:.0%}",
+            "share of replicates with a band",
+            f"band: erf R² ≥ {claims.BAND_MIN_R2}, 10-90 width ≤ {claims.BAND_MAX_WIDTH} gap",
+        ),
+        (
+            "width_rows",
+            "viridis",
+            (None, None),
+            "{:.1f}",
+            "10-90 % width (rows)",
+            "band width, where a band forms",
+        ),
+        ("center_dev", "magma_r", (0, 0.3), "{:.2f}", "|y_c - 0.5|", "band centre off mid-gap"),
+    )
+    fig = _figure(15.0, 4.6)
+    for ax, (name, cmap, (lo, hi), fmt, label, heading) in zip(
+        fig.subplots(1, 3), panels, strict=True
+    ):
+        values = maps[name]
+        image = ax.imshow(values, origin="lower", cmap=cmap, vmin=lo, vmax=hi, aspect="auto")
+        fig.colorbar(image, ax=ax, label=label, shrink=0.9)
         for i in range(ys.size):
             for j in range(xs.size):
-                text = "none" if not np.isfinite(values[i, j]) else fmt.format(values[i, j])
-                ax.text(j, i, text, ha="center", va="center", fontsize="x-small", color="k")
+                text = "-" if not np.isfinite(values[i, j]) else fmt.format(values[i, j])
+                text = "div." if diverged[i, j] else text
+                ax.text(j, i, text, ha="center", va="center", fontsize="x-small")
         ax.set_xticks(range(xs.size), [f"{v:g}" for v in xs])
         ax.set_yticks(range(ys.size), [f"{v:g}" for v in ys])
         ax.set_xlabel(x)
         ax.set_ylabel(y)
-    ax_w.set_title("band width where a band forms", fontsize="medium")
-    ax_b.set_title(
-        f"band: erf R² ≥ {claims.BAND_MIN_R2}, 10-90 width ≤ {claims.BAND_MAX_WIDTH} gap",
-        fontsize="medium",
-    )
+        ax.set_title(heading, fontsize="medium")
     fig.suptitle(title, fontsize="medium")
     return _save(fig, path)
 
@@ -341,6 +366,14 @@ def width_figure(laws: Sequence[claims.PowerLaw], path: Path) -> Path:
     axes = np.atleast_1d(fig.subplots(1, len(laws)))
     for ax, law in zip(axes, laws, strict=True):
         ax.errorbar(law.xs, law.widths, yerr=law.errors, fmt="o", capsize=3, label="measured")
+        if len(law.excluded[0]):
+            ax.plot(
+                *law.excluded,
+                "o",
+                mfc="none",
+                color="C0",
+                label=f"w < {claims.MIN_LAW_WIDTH_ROWS:g} row, not fitted",
+            )
         grid = np.geomspace(law.xs.min(), law.xs.max(), 50)
         ax.plot(
             grid,
@@ -350,8 +383,13 @@ def width_figure(laws: Sequence[claims.PowerLaw], path: Path) -> Path:
         )
         ax.set_xscale("log")
         ax.set_yscale("log")
+        ticks = np.concatenate([law.xs, law.excluded[0]])
+        ax.set_xticks(ticks, [f"{x:g}" for x in ticks], rotation=45)
+        ax.xaxis.set_minor_formatter(NullFormatter())
+        ax.yaxis.set_major_formatter(ScalarFormatter())
+        ax.yaxis.set_minor_formatter(NullFormatter())
         ax.set_xlabel(law.parameter)
-        ax.set_ylabel("band width, 10-90 % (rows)")
+        ax.set_ylabel("erf band width w (rows)")
         ax.set_title(f"R² = {law.r2:.3f}, χ²/dof = {law.chi2_dof:.1f}", fontsize="medium")
         ax.grid(alpha=0.3, which="both")
         ax.legend(fontsize="small")
