@@ -570,8 +570,13 @@ def claim_7(tables: Tables) -> Claim:
 
     def judge(ok):
         parts, notes, used = [], [], ok.iloc[:0]
+        if ok.empty:
+            return NO_DATA, "no ok runs of this reading", ok
+        first = ok.iloc[0]
+        same = {c: first[c] for c in READING_COLUMNS}
         for name, x, y, rows in grids:
-            mine = rows[rows["run_id"].isin(set(ok["run_id"]))]
+            # every run of the reading in the grid, diverged ones included
+            mine = rows[np.logical_and.reduce([rows[c] == v for c, v in same.items()])]
             if mine.empty:
                 continue
             used = pd.concat([used, mine])
@@ -584,15 +589,15 @@ def claim_7(tables: Tables) -> Claim:
                 for px, g in missing.groupby(x)
             )
             centred = int((banded & (grid["center_dev"] <= CENTRED)).sum())
-            diverged = grid[grid["diverged_share"] >= 0.5]
-            if len(diverged):
-                pairs = zip(diverged[x], diverged[y], strict=True)
-                where += f" (diverged: {', '.join(f'({a:g}, {b:g})' for a, b in pairs)})"
+            diverged = grid[grid["diverged_share"] > 0]
+            pairs = zip(diverged[x], diverged[y], diverged["diverged_share"], strict=True)
+            blown = ", ".join(f"({a:g}, {b:g}): {share:.0%}" for a, b, share in pairs)
             notes.append(
                 f"{name}: band at {int(banded.sum())}/{len(grid)} points"
                 + (f", none at {where}" if where else "")
                 + f"; width {grid['width_rows'].min():.1f}-{grid['width_rows'].max():.1f} rows"
                 + f"; centred (|y_c - 0.5| <= {CENTRED}) at {centred} of them"
+                + (f"; runs diverged at ({x}, {y}) = {blown}" if blown else "")
             )
         if not parts:
             return NO_DATA, "no phase-diagram sweep of this reading", used
