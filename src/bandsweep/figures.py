@@ -135,7 +135,7 @@ def _draw_configs(tables, at_case, configs, ax_v, ax_d) -> None:
     groups = at_case.groupby(configs, sort=True) if configs else [((), at_case)]
     for k, (values, rows) in enumerate(groups):
         values = values if isinstance(values, tuple) else (values,)
-        label = _label(dict(zip(configs, values, strict=True))) or "replicates"
+        label = _label(dict(zip(configs, values, strict=True))) or f"{rows['model'].iloc[0]} model"
         data = _replicate_profiles(tables, rows)
         if data is None:  # every run diverged: say so in the legend
             ax_v.plot([], [], color=f"C{k}", ls=":", label=f"{label}: diverged")
@@ -350,7 +350,17 @@ def phase_figure(runs, x: str, y: str, path: Path, title: str) -> Path:
             for j in range(xs.size):
                 text = "-" if not np.isfinite(values[i, j]) else fmt.format(values[i, j])
                 text = "div." if diverged[i, j] else text
-                ax.text(j, i, text, ha="center", va="center", fontsize="x-small")
+                shade = image.cmap(image.norm(values[i, j])) if np.isfinite(values[i, j]) else "w"
+                dark = np.isfinite(values[i, j]) and np.dot(shade[:3], (0.3, 0.6, 0.1)) < 0.45
+                ax.text(
+                    j,
+                    i,
+                    text,
+                    ha="center",
+                    va="center",
+                    fontsize="x-small",
+                    color="white" if dark else "black",
+                )
         ax.set_xticks(range(xs.size), [f"{v:g}" for v in xs])
         ax.set_yticks(range(ys.size), [f"{v:g}" for v in ys])
         ax.set_xlabel(x)
@@ -442,7 +452,9 @@ def draw_all(tables: Tables, out: Path, progress=None) -> list[Path]:
     for sweep, rows in runs.groupby("sweep", sort=True):
         cases = sum(np.isclose(rows["wall_ratio"], r).any() for r in WALL_CASES.values())
         if cases >= 2:
-            paths.append(profile_figure(tables, sweep, out / f"{sweep}-profiles.png"))
+            models = ", ".join(sorted(set(rows["model"])))
+            title = f"{sweep} ({models}; {int(rows['nx'].iloc[0])} x {int(rows['ny'].iloc[0])})"
+            paths.append(profile_figure(tables, sweep, out / f"{sweep}-profiles.png", title))
             note(paths[-1])
         snaps = tables.snapshots[tables.snapshots["sweep"] == sweep]
         for model in sorted(set(runs.loc[runs["run_id"].isin(set(snaps["run_id"])), "model"])):
