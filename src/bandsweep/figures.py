@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
-from matplotlib.ticker import NullFormatter, ScalarFormatter
+from matplotlib.ticker import LogLocator, NullFormatter, ScalarFormatter
 
 from bandsweep import claims
 from bandsweep.claims import WALL_CASES, Tables
@@ -396,6 +396,7 @@ def width_figure(laws: Sequence[claims.PowerLaw], path: Path) -> Path:
         ticks = np.concatenate([law.xs, law.excluded[0]])
         ax.set_xticks(ticks, [f"{x:g}" for x in ticks], rotation=45)
         ax.xaxis.set_minor_formatter(NullFormatter())
+        ax.yaxis.set_major_locator(LogLocator(base=10, subs=(1.0, 2.0, 3.0, 5.0, 7.0)))
         ax.yaxis.set_major_formatter(ScalarFormatter())
         ax.yaxis.set_minor_formatter(NullFormatter())
         ax.set_xlabel(law.parameter)
