@@ -834,14 +834,20 @@ def claims_markdown(claims: Sequence[Claim]) -> str:
     ]
     for claim in claims:
         for k, v in enumerate(claim.verdicts):
-            text = claim.text if k == 0 else ""
+            text = _cell(claim.text) if k == 0 else ""
             number = str(claim.number) if k == 0 else ""
             sweeps = ", ".join(f"`{s}`" for s in v.sweeps)
-            verdict = f"**{v.verdict}**"
+            verdict = f"**{_cell(v.verdict)}**"
+            evidence = _cell(v.evidence)
             lines.append(
-                f"| {number} | {text} | {v.reading} | {verdict} | {v.evidence} | {sweeps} |"
+                f"| {number} | {text} | {v.reading} | {verdict} | {evidence} | {sweeps} |"
             )
     return "\n".join(lines)
+
+
+def _cell(text: str) -> str:
+    """Text safe inside a markdown table cell (a bare '|' would end the cell)."""
+    return text.replace("|", "\\|")
 
 
 def report_markdown(tables: Tables) -> str:

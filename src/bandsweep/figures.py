@@ -191,12 +191,17 @@ def snapshot_figure(tables: Tables, sweep: str, model: str, path: Path) -> Path:
     their row) is past half way from its first to its last value.
     """
     runs = tables.runs[(tables.runs["sweep"] == sweep) & (tables.runs["model"] == model)]
-    run = runs.sort_values("replicate").iloc[0]
+    shot = runs["run_id"].isin(set(tables.snapshots["run_id"])) & (runs["status"] == "ok")
+    if not shot.any():
+        raise ValueError(f"{sweep}: no ok run of the {model} model has snapshots")
+    run = runs[shot].sort_values("replicate").iloc[0]
     snap = tables.snapshots[
         (tables.snapshots["sweep"] == sweep) & (tables.snapshots["run_id"] == run["run_id"])
     ]
     org = claims.organisation(snap, runs)
-    org = org[org["step"] > 0].sort_values("step")
+    org = org[(org["step"] > 0) & org["row_order"].notna()].sort_values("step")
+    if org.empty:
+        raise ValueError(f"{sweep}: run {run['run_id']} has no snapshot with moving cells")
     order = org["row_order"].to_numpy()
     halfway = (order[0] + order[-1]) / 2
     organising = int(org["step"].to_numpy()[np.argmax(order >= halfway)])
@@ -458,7 +463,8 @@ def draw_all(tables: Tables, out: Path, progress=None) -> list[Path]:
             paths.append(profile_figure(tables, sweep, out / f"{sweep}-profiles.png", title))
             note(paths[-1])
         snaps = tables.snapshots[tables.snapshots["sweep"] == sweep]
-        for model in sorted(set(runs.loc[runs["run_id"].isin(set(snaps["run_id"])), "model"])):
+        shot = runs["run_id"].isin(set(snaps["run_id"])) & (runs["sweep"] == sweep)
+        for model in sorted(set(runs.loc[shot & (runs["status"] == "ok"), "model"])):
             paths.append(snapshot_figure(tables, sweep, model, out / f"{sweep}-{model}.png"))
             note(paths[-1])
     for sweep, x, y, rows in claims.phase_sweeps(tables):
