@@ -715,7 +715,7 @@ class PowerLaw:
         quality = "fits well" if self.r2 >= 0.95 and self.chi2_dof <= 3 else "fits badly"
         left_out = ", ".join(f"{x:g}" for x in self.excluded[0])
         return (
-            f"w ∝ {self.parameter}^({self.exponent:.2f} ± {self.exponent_err:.2f}), "
+            f"w ∝ {self.parameter}^({self.exponent:.2f} ± {self.exponent_err:.1g}), "
             f"R² = {self.r2:.3f} (log-log), χ²/dof = {self.chi2_dof:.1f} over {self.n_points} "
             f"points, largest deviation {self.max_deviation:.0%}: {quality}"
             + (f" (left out, w < {MIN_LAW_WIDTH_ROWS:g} row: {left_out})" if left_out else "")

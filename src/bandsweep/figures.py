@@ -394,7 +394,7 @@ def width_figure(laws: Sequence[claims.PowerLaw], path: Path) -> Path:
             grid,
             law.prefactor * grid**law.exponent,
             "--",
-            label=f"∝ {law.parameter}^{law.exponent:.2f}±{law.exponent_err:.2f}",
+            label=f"∝ {law.parameter}^{law.exponent:.2f}±{law.exponent_err:.1g}",
         )
         ax.set_xscale("log")
         ax.set_yscale("log")
