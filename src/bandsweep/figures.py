@@ -69,7 +69,11 @@ def _config_columns(runs) -> list[str]:
 
 
 def _label(values: dict) -> str:
-    return ", ".join(f"{k} = {v:g}" if isinstance(v, float) else str(v) for k, v in values.items())
+    """``model, penalty, transport`` by their names, numbers as ``name = value``."""
+    return ", ".join(
+        str(v) if k in ("model", "penalty", "transport") else f"{k} = {v:g}"
+        for k, v in values.items()
+    )
 
 
 # -- Figures 5, 6, 7 ------------------------------------------------------------------------------
@@ -457,9 +461,14 @@ def draw_all(tables: Tables, out: Path, progress=None) -> list[Path]:
     runs = tables.runs
     for sweep, rows in runs.groupby("sweep", sort=True):
         cases = sum(np.isclose(rows["wall_ratio"], r).any() for r in WALL_CASES.values())
-        if cases >= 2:
+        configs = _config_columns(rows)
+        n_configs = len(rows.groupby(configs)) if configs else 1
+        # the paper's layout; or, for one wall case, a comparison of a few configurations
+        if cases >= 2 or (cases == 1 and 1 < n_configs <= MAX_CONFIGURATIONS):
             models = ", ".join(sorted(set(rows["model"])))
-            title = f"{sweep} ({models}; {int(rows['nx'].iloc[0])} x {int(rows['ny'].iloc[0])})"
+            nx, ny = (sorted(set(rows[c])) for c in ("nx", "ny"))
+            lattice = f"{nx[0]} x {ny[0]}" if len(nx) == len(ny) == 1 else "lattices vary"
+            title = f"{sweep} ({models}; {lattice})"
             paths.append(profile_figure(tables, sweep, out / f"{sweep}-profiles.png", title))
             note(paths[-1])
         snaps = tables.snapshots[tables.snapshots["sweep"] == sweep]
