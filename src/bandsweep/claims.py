@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
+from bandsweep.agglomeration import SAMPLE_EVERY
 from bandsweep.params import PRESET_DEFAULTS, Params
 
 #: The readings of the model the verdicts are given for: name -> required column values.
@@ -469,7 +470,8 @@ def claim_5(tables: Tables) -> Claim:
             )
         if not parts:
             return NO_DATA, "no runs in the paper's wall cases", rows
-        return _combine(parts), "; ".join(notes), rows
+        resolution = f" (psi sampled every {SAMPLE_EVERY} steps)"
+        return _combine(parts), "; ".join(notes) + resolution, rows
 
     text = (
         "The density stays uniform; agglomerations above 60 percent of capacity appear only "

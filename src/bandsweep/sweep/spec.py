@@ -4,6 +4,7 @@ A sweep file (format in ``docs/sweeps.md``)::
 
     seed = 20240501          # root seed: every run's seed is derived from it and the run_id
     replicates = 3
+    snapshots = [0, 20000]   # optional: steps at which every run records vx, vy and psi
 
     [base]                   # Params fields shared by every run
     model = "complete"
