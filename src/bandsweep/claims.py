@@ -650,7 +650,7 @@ def claim_8(tables: Tables) -> Claim:
             return NO_DATA, "no F1 = F2 snapshots of this reading", used
         moving = mine[mine["row_order"].notna()]
         first = moving[moving["step"] == moving["step"].min()]
-        last = mine[mine["step"] == mine["steps"]]
+        last = mine[mine["step"] == mine.groupby("run_id")["step"].transform("max")]
         start = _mean_sem(first["row_order"])
         end = _mean_sem(last["row_order"])
         half = _mean_sem(last["plus_share"])
