@@ -6,6 +6,7 @@ The verdicts are computed from the tables: changing the tables changes the verdi
 from __future__ import annotations
 
 import numpy as np
+import pandas as pd
 import pytest
 from PIL import Image
 
@@ -159,3 +160,15 @@ def test_cli_rejects_what_it_cannot_use(tiny, tmp_path, capsys):
     assert main(["claims", str(tiny), "--into", str(doc)]) == 2
     assert "no generated block" in capsys.readouterr().err
     assert doc.read_text() == "no markers\n"
+
+
+def test_a_run_id_in_two_sweeps_is_matched_with_its_own_sweep(tables):
+    # the same runs (same run_ids) in a second sweep without snapshots, as happens when two
+    # sweep files share a grid point: snapshots evidence must name only the sweep that has them
+    other = {"sweep": "other", "sweep_file": "other.toml"}
+    runs = pd.concat([tables.runs, tables.runs.assign(**other)], ignore_index=True)
+    profiles = pd.concat([tables.profiles, tables.profiles.assign(**other)], ignore_index=True)
+    both = claims.Tables(runs, profiles, tables.snapshots, tables.reference)
+    verdict = next(v for v in claims.claim_8(both).verdicts if v.reading == "simple")
+    assert "other.toml" not in verdict.sweeps
+    assert verdict.sweeps

@@ -126,16 +126,16 @@ def reading_mask(runs, reading: str):
     return mask
 
 
-def at_paper_values(runs, reference: Params | None = None):
-    """Rows whose parameters, other than the reading and the wall forces, are those of
-    ``reference`` (default: the Params defaults; c1 and c2 at the model preset's values)."""
+def at_paper_values(runs, reference: Params | None = None, free: Sequence[str] = ()):
+    """Rows whose parameters, other than the reading, the wall forces and ``free``, are those
+    of ``reference`` (default: the Params defaults; c1 and c2 at the model preset's values)."""
     defaults = (reference or Params()).to_dict()
     mask = np.ones(len(runs), dtype=bool)
     for name, value in defaults.items():
-        if name in (*READING_COLUMNS, *WALL_COLUMNS, "seed", "c1", "c2"):
+        if name in (*READING_COLUMNS, *WALL_COLUMNS, "seed", "c1", "c2", *free):
             continue
         mask &= np.isclose(runs[name].to_numpy(dtype=float), value)
-    for coefficient in ("c1", "c2"):
+    for coefficient in (c for c in ("c1", "c2") if c not in free):
         preset = runs["model"].map(lambda m, c=coefficient: PRESET_DEFAULTS[m][c])
         mask &= np.isclose(runs[coefficient].to_numpy(dtype=float), preset.to_numpy(dtype=float))
     return mask
@@ -431,10 +431,8 @@ def claim_4_static_friction(tables: Tables) -> list[str]:
     """Claim 4 against F0 (complete model, F2 = 0): one line per F0 value in the tables."""
     runs = with_profile_measures(tables)
     mask = reading_mask(runs, "complete") & np.isclose(runs["wall_ratio"], 0.0)
+    mask &= at_paper_values(runs, tables.reference, free=("F0",))
     rows = runs[mask & (runs["status"] == "ok")]
-    base = tables.reference.to_dict()
-    for name in ("nx", "ny", "steps", "sigma", "k_f"):
-        rows = rows[np.isclose(rows[name].to_numpy(dtype=float), base[name])]
     lines = []
     for f0, group in rows.groupby("F0"):
         stag = _mean_sem(group["stagnant_rows"])
@@ -644,8 +642,10 @@ def claim_8(tables: Tables) -> Claim:
     def judge(ok):
         if org is None:
             return NO_DATA, "no snapshots", ok.iloc[:0]
-        mine = org[org["run_id"].isin(set(ok["run_id"])) & np.isclose(org["wall_ratio"], 1.0)]
-        used = ok[ok["run_id"].isin(set(mine["run_id"]))]
+        keys = ["sweep", "run_id"]
+        mine = org.merge(ok[keys], on=keys)  # a run_id may sit in several sweeps: match both
+        mine = mine[np.isclose(mine["wall_ratio"], 1.0)]
+        used = ok.merge(mine[keys].drop_duplicates(), on=keys)
         if mine.empty:
             return NO_DATA, "no F1 = F2 snapshots of this reading", used
         moving = mine[mine["row_order"].notna()]

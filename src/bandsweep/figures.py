@@ -195,7 +195,8 @@ def snapshot_figure(tables: Tables, sweep: str, model: str, path: Path) -> Path:
     their row) is past half way from its first to its last value.
     """
     runs = tables.runs[(tables.runs["sweep"] == sweep) & (tables.runs["model"] == model)]
-    shot = runs["run_id"].isin(set(tables.snapshots["run_id"])) & (runs["status"] == "ok")
+    snaps = tables.snapshots[tables.snapshots["sweep"] == sweep]
+    shot = runs["run_id"].isin(set(snaps["run_id"])) & (runs["status"] == "ok")
     if not shot.any():
         raise ValueError(f"{sweep}: no ok run of the {model} model has snapshots")
     run = runs[shot].sort_values("replicate").iloc[0]
