@@ -172,3 +172,69 @@ def test_a_run_id_in_two_sweeps_is_matched_with_its_own_sweep(tables):
     verdict = next(v for v in claims.claim_8(both).verdicts if v.reading == "simple")
     assert "other.toml" not in verdict.sweeps
     assert verdict.sweeps
+
+
+# -- square against cubic lattice -----------------------------------------------------------------
+LATTICES = """
+seed = 8
+replicates = 2
+[base]
+nx = 6
+ny = 8
+steps = 400
+warmup = 200
+F1 = 1.0
+[grid]
+F2_over_F1 = [1.0, 0.5]
+[[zip]]
+lattice = ["square", "cubic"]
+nz = [1, 3]
+"""
+
+
+@pytest.fixture(scope="module")
+def lattices(tmp_path_factory):
+    root = tmp_path_factory.mktemp("lattices")
+    path = root / "lattices.toml"
+    path.write_text(LATTICES)
+    out = root / "lattices"
+    run_sweep(spec.load_sweep(path), out, jobs=1, quiet=True)
+    return claims.load_tables([out])
+
+
+def test_lattice_comparison_is_computed_from_the_tables(lattices, tmp_path):
+    rows = claims.lattice_comparison(lattices)
+    assert [r["wall_ratio"] for r in rows] == [0.5, 1.0]
+    runs = lattices.runs
+    for r in rows:
+        for lattice in ("square", "cubic"):
+            at = runs[
+                (runs["lattice"] == lattice) & np.isclose(runs["wall_ratio"], r["wall_ratio"])
+            ]
+            mean, _, n = r[lattice]["band_center"]
+            assert n == 2 and mean == pytest.approx(at["band_center"].mean())
+        assert r["cubic"]["shape"] == "6 x 8 x 3" and r["square"]["shape"] == "6 x 8"
+        assert np.isnan(r["square"]["vz_mean"][0]) and np.isfinite(r["cubic"]["vz_mean"][0])
+    # the verdict follows the data: move the cubic centres by 0.4 of the gap and they disagree
+    moved = lattices.runs.copy()
+    cubic = moved["lattice"] == "cubic"
+    moved.loc[cubic, "band_center"] = moved.loc[cubic, "band_center"] + 0.4
+    shifted = claims.lattice_comparison(
+        claims.Tables(moved, lattices.profiles, lattices.snapshots, lattices.reference)
+    )
+    assert not any(r["centres_agree"] for r in shifted)
+    markdown = claims.report_markdown(lattices)
+    assert "### Square against cubic lattice" in markdown and "6 x 8 x 3 (cubic)" in markdown
+    path = figures.lattice_figure(lattices, "lattices", tmp_path / "lattices.png")
+    assert Image.open(path).size[0] > 600
+    assert "lattices-lattices.png" in {p.name for p in figures.draw_all(lattices, tmp_path)}
+
+
+def test_tables_without_lattice_columns_are_square(lattices):
+    old = lattices.runs.drop(columns=["lattice", "nz", "components"])
+    assert not claims.at_paper_values(old).any()  # 6 x 8 is not the paper's 32 x 32
+    reference = Params(nx=6, ny=8, steps=400, warmup=200)
+    square = lattices.runs["lattice"] == "square"
+    np.testing.assert_array_equal(
+        claims.at_paper_values(lattices.runs, reference), square.to_numpy()
+    )

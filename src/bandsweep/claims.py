@@ -61,6 +61,11 @@ LARGE_STAGNANT_SHARE = 0.1
 #: (3 rows of 30), and rows are "organised" when this share of cells moves with its row.
 HALF_TOLERANCE = 0.1
 ORGANISED = 0.9
+#: The lattice columns and their square-lattice values (tables older than the cubic lattice).
+LATTICE_DEFAULTS = {"lattice": "square", "nz": 1, "components": "all"}
+#: Square against cubic: the band centres agree when they differ by less than this many
+#: combined standard errors (replicate scatter), or by less than half a row.
+SAME_CENTRE_SE = 2.0
 
 
 # -- tables ---------------------------------------------------------------------------------------
@@ -96,7 +101,11 @@ def load_tables(directories: Iterable[str | Path], reference: Params | None = No
     if not runs:
         raise ValueError("no sweep directory given")
     frame = pd.concat(runs, ignore_index=True)
-    for column in ("model", "penalty", "transport", "status"):
+    # tables written before the cubic lattice have no lattice columns: they are square
+    for column, default in LATTICE_DEFAULTS.items():
+        frame[column] = frame[column].fillna(default) if column in frame else default
+    frame["nz"] = frame["nz"].astype(int)
+    for column in ("model", "penalty", "transport", "status", "lattice", "components"):
         frame[column] = frame[column].astype(str)
     frame["wall_ratio"] = frame["F2"] / frame["F1"]
     return Tables(
@@ -857,6 +866,59 @@ def _cell(text: str) -> str:
     return text.replace("|", "\\|")
 
 
+# -- square against cubic lattice -----------------------------------------------------------------
+def lattice_comparison(tables: Tables) -> list[dict]:
+    """Band centre, width and z drift of each lattice at each F2/F1 of the sweeps that hold
+    both lattices (ok runs; other parameters as they are in the sweep), and whether the two
+    centres agree (within :data:`SAME_CENTRE_SE` combined standard errors or half a row)."""
+    out = []
+    runs = tables.runs[tables.runs["status"] == "ok"]
+    for sweep, rows in runs.groupby("sweep", sort=True):
+        if rows["lattice"].nunique() < 2:
+            continue
+        for ratio, at_ratio in rows.groupby("wall_ratio", sort=True):
+            entry = {"sweep": sweep, "sweep_file": _sweeps(at_ratio), "wall_ratio": ratio}
+            for lattice, part in at_ratio.groupby("lattice"):
+                entry[lattice] = {
+                    name: _mean_sem(part[name])
+                    for name in ("band_center", "band_width", "width_10_90", "vz_mean")
+                }
+                entry[lattice]["shape"] = (
+                    f"{int(part['nx'].iloc[0])} x {int(part['ny'].iloc[0])}"
+                    + (f" x {int(part['nz'].iloc[0])}" if lattice == "cubic" else "")
+                )
+            if {"square", "cubic"} <= entry.keys():
+                (cs, es, _), (cc, ec, _) = (
+                    entry["square"]["band_center"],
+                    entry["cubic"]["band_center"],
+                )
+                combined = math.hypot(es, ec) if math.isfinite(es) and math.isfinite(ec) else 0.0
+                entry["centre_difference"] = cc - cs
+                entry["centres_agree"] = abs(cc - cs) <= max(
+                    SAME_CENTRE_SE * combined, _half_row(at_ratio)
+                )
+                out.append(entry)
+    return out
+
+
+def lattice_markdown(rows: Sequence[dict]) -> list[str]:
+    lines = [
+        "| F2/F1 | square: centre | cubic: centre | difference | same? | square: width | "
+        "cubic: width | cubic: vz_mean | sweep |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    for r in rows:
+        sq, cu = r["square"], r["cubic"]
+        same = "yes" if r["centres_agree"] else "**no**"
+        sweeps = ", ".join(f"`{s}`" for s in r["sweep_file"])
+        lines.append(
+            f"| {r['wall_ratio']:g} | {_fmt(*sq['band_center'])} | {_fmt(*cu['band_center'])} | "
+            f"{r['centre_difference']:+.3f} | {same} | {_fmt(*sq['band_width'])} | "
+            f"{_fmt(*cu['band_width'])} | {_fmt(*cu['vz_mean'])} | {sweeps} |"
+        )
+    return lines
+
+
 def report_markdown(tables: Tables) -> str:
     """Everything ``bandsweep claims`` writes: the claims table, claim 4 against F0, the band
     shape against an erf, and the width laws."""
@@ -875,6 +937,18 @@ def report_markdown(tables: Tables) -> str:
             f"w = {shape['width_rows']:.2f} rows",
             f"- tanh fit of the same profiles: RMS residual / amplitude = "
             f"{shape['tanh_rms_over_amplitude']:.4f}",
+            "",
+        ]
+    lattices = lattice_comparison(tables)
+    if lattices:
+        shapes = sorted({f"{r[k]['shape']} ({k})" for r in lattices for k in ("square", "cubic")})
+        parts += [
+            "### Square against cubic lattice (band centre and erf width in units of the gap)",
+            "",
+            f"Lattices: {', '.join(shapes)}. vz_mean: the mean z velocity of the interior in "
+            "units of the wall speed (sideways drift).",
+            "",
+            *lattice_markdown(lattices),
             "",
         ]
     laws = width_laws(tables)

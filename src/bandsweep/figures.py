@@ -32,7 +32,9 @@ DPI = 100
 #: Beyond this many configurations a profile figure shows their average (like Figure 7).
 MAX_CONFIGURATIONS = 6
 #: Parameters that tell the configurations of a sweep apart (in this order in the labels).
-CONFIG_COLUMNS = ("model", "penalty", "transport", "c1", "c2", "k_f", "sigma", "F0", "ny")
+CONFIG_COLUMNS = (
+    "lattice", "nz", "model", "penalty", "transport", "c1", "c2", "k_f", "sigma", "F0", "ny",
+)  # fmt: skip
 ZOOM_ROWS = 4  # rows each side of the band centre in the zoom panel
 
 
@@ -71,7 +73,7 @@ def _config_columns(runs) -> list[str]:
 def _label(values: dict) -> str:
     """``model, penalty, transport`` by their names, numbers as ``name = value``."""
     return ", ".join(
-        str(v) if k in ("model", "penalty", "transport") else f"{k} = {v:g}"
+        str(v) if k in ("lattice", "model", "penalty", "transport") else f"{k} = {v:g}"
         for k, v in values.items()
     )
 
@@ -453,6 +455,57 @@ def erf_figure(tables: Tables, path: Path) -> Path:
     return _save(fig, path)
 
 
+# -- square against cubic lattice -----------------------------------------------------------------
+def lattice_figure(tables: Tables, sweep: str, path: Path) -> Path:
+    """Band centre and width against F2/F1 on both lattices (mean ± s.e. over replicates), and
+    the velocity profiles of both at each F2/F1."""
+    rows = claims.lattice_comparison(
+        claims.Tables(
+            tables.runs[tables.runs["sweep"] == sweep],
+            tables.profiles,
+            tables.snapshots,
+            tables.reference,
+        )
+    )
+    runs = tables.runs[(tables.runs["sweep"] == sweep) & (tables.runs["status"] == "ok")]
+    ratios = [r["wall_ratio"] for r in rows]
+    fig = _figure(12.0, 4.2)
+    ax_c, ax_w, ax_v = fig.subplots(1, 3)
+    styles = {"square": ("C1", "o", "-"), "cubic": ("C0", "s", "--")}
+    for lattice, (color, marker, ls) in styles.items():
+        label = f"{lattice} ({rows[0][lattice]['shape']})" if rows else lattice
+        for ax, metric in ((ax_c, "band_center"), (ax_w, "band_width")):
+            mean = [r[lattice][metric][0] for r in rows]
+            sem = [np.nan_to_num(r[lattice][metric][1]) for r in rows]
+            ax.errorbar(ratios, mean, yerr=sem, color=color, marker=marker, ls=ls,
+                        capsize=3, label=label)  # fmt: skip
+        for k, ratio in enumerate(ratios):
+            at = runs[(runs["lattice"] == lattice) & np.isclose(runs["wall_ratio"], ratio)]
+            data = _replicate_profiles(tables, at)
+            if data is not None:
+                y, _, _ = data
+                prof = tables.profiles.merge(at[["sweep", "run_id"]], on=["sweep", "run_id"])
+                v = prof["velocity"].to_numpy().reshape(-1, y.size).mean(axis=0)
+                ax_v.plot(v, y, color=color, ls=ls, alpha=0.4 + 0.6 * (k + 1) / len(ratios),
+                          label=label if k == len(ratios) - 1 else None)  # fmt: skip
+    line = np.linspace(0, 1, 50)
+    ax_c.plot(line, line / (1 + line), color="0.6", lw=0.8, label="y = F2/(F1 + F2)")
+    ax_c.set_ylabel("band centre (0: F2 wall, 1: F1 wall)")
+    ax_w.set_ylabel("erf band width (fraction of the gap)")
+    for ax in (ax_c, ax_w):
+        ax.set_xlabel("F2 / F1")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize="small")
+    ax_v.axvline(0, color="0.6", lw=0.8)
+    ax_v.set_xlabel("mean velocity vx (capacity / step)")
+    ax_v.set_ylabel("y across the gap")
+    ax_v.set_title(f"profiles at F2/F1 = {', '.join(f'{r:g}' for r in ratios)}", fontsize="small")
+    ax_v.legend(fontsize="small")
+    ax_v.grid(alpha=0.3)
+    fig.suptitle(f"{sweep}: the band on the square and the cubic lattice", fontsize="medium")
+    return _save(fig, path)
+
+
 # -- everything -----------------------------------------------------------------------------------
 def draw_all(tables: Tables, out: Path, progress=None) -> list[Path]:
     """Every figure the tables allow, into ``out``; returns the files written."""
@@ -461,6 +514,9 @@ def draw_all(tables: Tables, out: Path, progress=None) -> list[Path]:
     note = progress or (lambda _path: None)
     runs = tables.runs
     for sweep, rows in runs.groupby("sweep", sort=True):
+        if {"square", "cubic"} <= set(rows["lattice"]):
+            paths.append(lattice_figure(tables, sweep, out / f"{sweep}-lattices.png"))
+            note(paths[-1])
         cases = sum(np.isclose(rows["wall_ratio"], r).any() for r in WALL_CASES.values())
         configs = _config_columns(rows)
         n_configs = len(rows.groupby(configs)) if configs else 1
