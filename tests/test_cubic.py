@@ -45,14 +45,18 @@ def test_planar_one_cell_thick_is_the_square_lattice_bit_for_bit(model, penalty,
     np.testing.assert_array_equal(series3, series2)
 
 
-def test_planar_plane_zero_is_the_square_lattice_and_the_others_differ():
+def test_planar_planes_are_square_lattices_on_their_own_noise():
+    # the kernel, plane by plane, against the square kernel's reference fed with each plane's
+    # slice of the row's draws (the planes share nothing when planar)
     square = small_params("complete", "gradient", "log1p", "both")
-    s2, *_ = run_with_profile(square, 80)
-    s3, *_ = run_with_profile(cubic(square, nz=3, components="planar"), 80)
-    np.testing.assert_array_equal(s3.psi[:, 0], s2.psi)
-    np.testing.assert_array_equal(s3.force[:4, :, 0], s2.force)
-    # planes 1 and 2 draw other noise (rows i + ny k), so they are other square lattices
-    assert not np.array_equal(s3.psi[:, 1], s2.psi)
+    params = cubic(square, nz=3, components="planar")
+    s3, *_ = run_with_profile(params, 80)
+    for k in range(3):
+        force, psi, _, _ = naive.run(
+            square, 80, noise=lambda p, t, k=k: naive.kernel_noise_cubic(params, t)[:, :, k]
+        )
+        np.testing.assert_array_equal(s3.psi[:, k], psi)
+        np.testing.assert_array_equal(s3.force[:4, :, k], force)
     assert not np.array_equal(s3.psi[:, 1], s3.psi[:, 2])
 
 

@@ -73,11 +73,6 @@ def test_planar_one_cell_thick_is_the_square_lattice_bit_for_bit(model, penalty,
 def test_planar_planes_are_independent_square_lattices(model):
     params = small_params(model, nz=3)
     force, psi, rate, prof = naive.run_cubic(params, STEPS)
-    # plane 0 draws the square lattice's noise: it is the square run exactly
-    f2, p2, r2, _ = naive.run(square(params), STEPS)
-    np.testing.assert_array_equal(force[:4, :, 0], f2)
-    np.testing.assert_array_equal(psi[:, 0], p2)
-    np.testing.assert_array_equal(rate[:2, :, 0], r2)
     # every plane k is the square lattice fed with that plane's draws
     prof_sum = np.zeros_like(prof)
     for k in range(params.nz):

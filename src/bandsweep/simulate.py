@@ -117,6 +117,7 @@ class State:
     row_stats: np.ndarray  # (ny, N_ROW_STATS)
     step: int = 0
     bond_z: np.ndarray | None = None  # cubic: (ny, nz, nx), to the neighbour in front (k+1)
+    psi_next: np.ndarray | None = None  # cubic: (ny, nz, nx), the new psi of a row
 
     def scratch_rows(self, rows: int) -> None:
         """Make sure the noise scratch has ``rows`` rows (1 serial, one per Numba thread)."""
@@ -142,8 +143,11 @@ def initial_state(params: Params) -> State:
     rate = np.zeros((directions, *cells))
     rate[0, 0] = wall_velocity(params, params.F1)
     rate[0, ny - 1] = wall_velocity(params, -params.F2)
-    n_draw = NDRAW_CUBIC if params.cubic else NDRAW
-    n_work = arch3d.WORK_PER_NX if params.cubic else 4
+    # scratch per thread: the draws of one row (a line of nx cells on the square lattice, its
+    # nz nx cells on the cubic one) and the logarithm's work
+    row = nx * params.nz
+    n_draw = NDRAW_CUBIC * row if params.cubic else NDRAW * nx
+    n_work = arch3d.WORK_PER_CELL * row if params.cubic else 4 * nx
     return State(
         force=force,
         spare=force.copy(),
@@ -155,9 +159,10 @@ def initial_state(params: Params) -> State:
         bond_x=np.zeros(cells),
         bond_y=np.zeros(cells),
         bond_z=np.zeros(cells) if params.cubic else None,
-        noise=np.zeros((1, n_draw * nx)),
-        bits=np.zeros((1, n_draw * nx), dtype=np.uint64),
-        work=np.zeros((1, n_work * nx)),
+        psi_next=np.zeros(cells) if params.cubic else None,
+        noise=np.zeros((1, n_draw)),
+        bits=np.zeros((1, n_draw), dtype=np.uint64),
+        work=np.zeros((1, n_work)),
         row_stats=np.zeros((ny, arch3d.N_ROW_STATS_CUBIC if params.cubic else arch.N_ROW_STATS)),
     )
 
@@ -199,7 +204,7 @@ def advance(
         if params.cubic:
             kernel = arch3d.advance_parallel if use_parallel else arch3d.advance
             planar = params.components == "planar"
-            done, diverged = kernel(*lattice, state.bond_z, *run, planar)
+            done, diverged = kernel(*lattice, state.bond_z, state.psi_next, *run, planar)
         else:
             kernel = arch.advance_parallel if use_parallel else arch.advance
             done, diverged = kernel(*lattice, *run)

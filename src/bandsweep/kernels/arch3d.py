@@ -16,8 +16,18 @@ a square lattice, computed with the square lattice's arithmetic in the same orde
 terms are added after the square ones, and adding the zeros they are when off is exact), so a
 planar lattice one cell thick reproduces ``arch.advance`` bit for bit.
 
-Parallel work is split over rows i (each owns all its (i, k) lines and its row sums), so the
-row-parallel kernel is bit-identical to the serial one.
+**Layout of the loops.** The kernels see each row i as one flat line of ``N = nz nx`` cells,
+``m = k nx + j``, whose neighbours along j are m -+ 1 and along k are m -+ nx. A row is swept
+in *segments* with constant neighbour offsets: the lines k = 1 .. nz-2 as one long segment
+(offsets -1, +1, -nx, +nx), the first and last lines (whose k neighbours wrap around) as two
+more, and the two end cells of every line (whose j neighbours wrap around) one by one. The
+long segment also computes the line ends, with the wrong neighbours, and the end cells then
+overwrite them: every stage writes other arrays than it reads, so the order does not matter.
+Long loops matter: with lines of 32 cells the vector loops' prologues, remainders and the
+scalar end cells cost a quarter of the time.
+
+Parallel work is split over rows i (each owns its cells and its row sums), so the row-parallel
+kernel is bit-identical to the serial one.
 """
 
 from __future__ import annotations
@@ -89,8 +99,8 @@ from bandsweep.kernels.rng import (
 XF, XB, YF, YB, ZU, ZD, ZR, ZL = range(4, 12)
 N_COMPONENTS = 12
 COMPONENT_NAMES = ("xp", "xm", "yp", "ym", "xf", "xb", "yf", "yb", "zu", "zd", "zr", "zl")
-#: Scratch per thread: noise draws and their bits (NDRAW_CUBIC nx), logarithm work (6 nx).
-WORK_PER_NX = 6
+#: Scratch per thread, per cell of a row (nz nx): logarithm work (3 arguments, 3 results).
+WORK_PER_CELL = 6
 #: The cubic lattice adds one row sum and one profile to the square lattice's: the z velocity
 #: (nothing drives it; its mean measures a sideways drift, docs/model.md).
 ROW_VZ = N_ROW_STATS
@@ -99,21 +109,34 @@ PROF_VZ = N_PROF
 N_PROF_CUBIC = N_PROF + 1
 
 
+@njit(inline="always", **JIT_OPTIONS)
+def _k_offsets(k, nz, nx):
+    """Offsets of the cells in front (k+1) and behind (k-1) in a flat row, periodic in k."""
+    km = k - 1 if k > 0 else nz - 1
+    kp = k + 1 if k < nz - 1 else 0
+    return (km - k) * nx, (kp - k) * nx
+
+
+# -- stage 0: penalty bonds -----------------------------------------------------------------------
 @njit(**JIT_OPTIONS)
-def _bond_line(i, k, kp, psi, eps, bond_x, bond_y, bond_z, with_z):
-    """Penalty factors of the bonds of line (i, k): to the right neighbour (j+1), to the one
-    above (i-1) and to the front one (k+1); see ``arch._bond_row``."""
-    nx = psi.shape[2]
-    for j in range(nx - 1):
-        bond_x[i, k, j] = bond_penalty(psi[i, k, j + 1] - psi[i, k, j], eps)
-    bond_x[i, k, nx - 1] = bond_penalty(psi[i, k, 0] - psi[i, k, nx - 1], eps)
-    for j in range(nx):
-        bond_y[i, k, j] = bond_penalty(psi[i - 1, k, j] - psi[i, k, j], eps)
+def _bond_row(i, psi, eps, bond_x, bond_y, bond_z, with_z, nx):
+    """Penalty factors of the bonds of row i: to the right neighbour (j+1), to the one above
+    (i-1) and to the front one (k+1); see ``arch._bond_row``."""
+    n = psi.shape[1]
+    for m in range(n - 1):
+        bond_x[i, m] = bond_penalty(psi[i, m + 1] - psi[i, m], eps)
+    for m in range(nx - 1, n, nx):  # the last cell of each line: its right neighbour wraps
+        bond_x[i, m] = bond_penalty(psi[i, m - nx + 1] - psi[i, m], eps)
+    for m in range(n):
+        bond_y[i, m] = bond_penalty(psi[i - 1, m] - psi[i, m], eps)
     if with_z:
-        for j in range(nx):
-            bond_z[i, k, j] = bond_penalty(psi[i, kp, j] - psi[i, k, j], eps)
+        for m in range(n - nx):
+            bond_z[i, m] = bond_penalty(psi[i, m + nx] - psi[i, m], eps)
+        for m in range(n - nx, n):
+            bond_z[i, m] = bond_penalty(psi[i, m - n + nx] - psi[i, m], eps)
 
 
+# -- stages 1-2: forces ---------------------------------------------------------------------------
 @njit(inline="always", **JIT_OPTIONS)
 def _blown(a, b, c, d, limit):
     total = a + b + c + d
@@ -127,39 +150,42 @@ def _blown(a, b, c, d, limit):
 
 
 @njit(inline="always", **JIT_OPTIONS)
-def _square_faces(i, k, j, jm, jp, force, new, bond_x, bond_y, noise, weights, c2, side, limit):
-    """XP, XM, YP, YM of cell (i, k, j): ``arch._cell_forces`` in plane k, term for term."""
-    nx = force.shape[3]
-    xp = force[XP, i, k, j]
-    xm = force[XM, i, k, j]
-    yp = force[YP, i, k, j]
-    ym = force[YM, i, k, j]
-    pen_x = c2 * ((-bond_x[i, k, jm]) + side * bond_x[i, k, j])
-    pen_y = c2 * ((-bond_y[i + 1, k, j]) + side * bond_y[i, k, j])
-    line_xp = force[XP, i, k, jm] + force[XP, i, k, jp]
-    line_xm = force[XM, i, k, jm] + force[XM, i, k, jp]
-    line_yp = force[YP, i - 1, k, j] + force[YP, i + 1, k, j]
-    line_ym = force[YM, i - 1, k, j] + force[YM, i + 1, k, j]
+def _square_faces(i, m, mjm, mjp, n, f, nf, bond_x, bond_y, noise, weights, c2, side, limit):
+    """XP, XM, YP, YM of cell m of row i: ``arch._cell_forces`` term for term."""
+    xp = f[XP, i, m]
+    xm = f[XM, i, m]
+    yp = f[YP, i, m]
+    ym = f[YM, i, m]
+    pen_x = c2 * ((-bond_x[i, mjm]) + side * bond_x[i, m])
+    pen_y = c2 * ((-bond_y[i + 1, m]) + side * bond_y[i, m])
+    line_xp = f[XP, i, mjm] + f[XP, i, mjp]
+    line_xm = f[XM, i, mjm] + f[XM, i, mjp]
+    line_yp = f[YP, i - 1, m] + f[YP, i + 1, m]
+    line_ym = f[YM, i - 1, m] + f[YM, i + 1, m]
     new_xp = _edge(
-        line_xp, xm, force[XM, i - 1, k, j], xp, pen_x, noise[TERM_XP * nx + j], weights
+        line_xp, xm, f[XM, i - 1, m], xp, pen_x, noise[np.uint64(TERM_XP * n) + m], weights
     )
     new_xm = _edge(
-        line_xm, xp, force[XP, i + 1, k, j], xm, pen_x, noise[TERM_XM * nx + j], weights
+        line_xm, xp, f[XP, i + 1, m], xm, pen_x, noise[np.uint64(TERM_XM * n) + m], weights
     )
-    new_yp = _edge(line_yp, ym, force[YM, i, k, jp], yp, pen_y, noise[TERM_YP * nx + j], weights)
-    new_ym = _edge(line_ym, yp, force[YP, i, k, jm], ym, pen_y, noise[TERM_YM * nx + j], weights)
-    new[XP, i, k, j] = new_xp
-    new[XM, i, k, j] = new_xm
-    new[YP, i, k, j] = new_yp
-    new[YM, i, k, j] = new_ym
+    new_yp = _edge(
+        line_yp, ym, f[YM, i, mjp], yp, pen_y, noise[np.uint64(TERM_YP * n) + m], weights
+    )
+    new_ym = _edge(
+        line_ym, yp, f[YP, i, mjm], ym, pen_y, noise[np.uint64(TERM_YM * n) + m], weights
+    )
+    nf[XP, i, m] = new_xp
+    nf[XM, i, m] = new_xm
+    nf[YP, i, m] = new_yp
+    nf[YM, i, m] = new_ym
     return _blown(new_xp, new_xm, new_yp, new_ym, limit)
 
 
 @njit(inline="always", **JIT_OPTIONS)
 def _front_back_faces(
-    i, k, j, jm, jp, km, kp, force, new, bond_x, bond_y, noise, weights, c2, side, limit
+    i, m, mjm, mjp, mkm, mkp, n, f, nf, bond_x, bond_y, noise, weights, c2, side, limit
 ):  # fmt: skip
-    """x and y on the front and back faces of cell (i, k, j) (docs/model.md table).
+    """x and y on the front and back faces of cell m of row i (docs/model.md table).
 
     They touch the back face of the cell in front (k+1) and the front face of the one behind
     (k-1). y runs along i. x would run along j only, but then neither its line nor its
@@ -167,115 +193,124 @@ def _front_back_faces(
     (docs/model.md). Its line average is taken over both directions of the face's plane, x and
     y, so that the walls (x force 0 on these faces) hold it.
     """
-    nx = force.shape[3]
-    pen_x = c2 * ((-bond_x[i, k, jm]) + side * bond_x[i, k, j])
-    pen_y = c2 * ((-bond_y[i + 1, k, j]) + side * bond_y[i, k, j])
-    xf = force[XF, i, k, j]
-    xb = force[XB, i, k, j]
-    yf = force[YF, i, k, j]
-    yb = force[YB, i, k, j]
-    line = 0.5 * (
-        (force[XF, i, k, jm] + force[XF, i, k, jp])
-        + (force[XF, i - 1, k, j] + force[XF, i + 1, k, j])
-    )
-    new_xf = _edge(line, xb, force[XB, i, kp, j], xf, pen_x, noise[TERM_XF * nx + j], weights)
-    line = 0.5 * (
-        (force[XB, i, k, jm] + force[XB, i, k, jp])
-        + (force[XB, i - 1, k, j] + force[XB, i + 1, k, j])
-    )
-    new_xb = _edge(line, xf, force[XF, i, km, j], xb, pen_x, noise[TERM_XB * nx + j], weights)
-    line = force[YF, i - 1, k, j] + force[YF, i + 1, k, j]
-    new_yf = _edge(line, yb, force[YB, i, kp, j], yf, pen_y, noise[TERM_YF * nx + j], weights)
-    line = force[YB, i - 1, k, j] + force[YB, i + 1, k, j]
-    new_yb = _edge(line, yf, force[YF, i, km, j], yb, pen_y, noise[TERM_YB * nx + j], weights)
-    new[XF, i, k, j] = new_xf
-    new[XB, i, k, j] = new_xb
-    new[YF, i, k, j] = new_yf
-    new[YB, i, k, j] = new_yb
+    pen_x = c2 * ((-bond_x[i, mjm]) + side * bond_x[i, m])
+    pen_y = c2 * ((-bond_y[i + 1, m]) + side * bond_y[i, m])
+    xf = f[XF, i, m]
+    xb = f[XB, i, m]
+    yf = f[YF, i, m]
+    yb = f[YB, i, m]
+    line = 0.5 * ((f[XF, i, mjm] + f[XF, i, mjp]) + (f[XF, i - 1, m] + f[XF, i + 1, m]))
+    new_xf = _edge(line, xb, f[XB, i, mkp], xf, pen_x, noise[np.uint64(TERM_XF * n) + m], weights)
+    line = 0.5 * ((f[XB, i, mjm] + f[XB, i, mjp]) + (f[XB, i - 1, m] + f[XB, i + 1, m]))
+    new_xb = _edge(line, xf, f[XF, i, mkm], xb, pen_x, noise[np.uint64(TERM_XB * n) + m], weights)
+    line = f[YF, i - 1, m] + f[YF, i + 1, m]
+    new_yf = _edge(line, yb, f[YB, i, mkp], yf, pen_y, noise[np.uint64(TERM_YF * n) + m], weights)
+    line = f[YB, i - 1, m] + f[YB, i + 1, m]
+    new_yb = _edge(line, yf, f[YF, i, mkm], yb, pen_y, noise[np.uint64(TERM_YB * n) + m], weights)
+    nf[XF, i, m] = new_xf
+    nf[XB, i, m] = new_xb
+    nf[YF, i, m] = new_yf
+    nf[YB, i, m] = new_yb
     return _blown(new_xf, new_xb, new_yf, new_yb, limit)
 
 
 @njit(inline="always", **JIT_OPTIONS)
-def _z_faces(i, k, j, jm, jp, km, kp, force, new, bond_z, noise, weights, c2, side, limit):
-    """z on the top, bottom, right and left faces of cell (i, k, j) (docs/model.md table).
+def _z_faces(i, m, mjm, mjp, mkm, mkp, n, f, nf, bond_z, noise, weights, c2, side, limit):
+    """z on the top, bottom, right and left faces of cell m of row i (docs/model.md table).
 
     On the top and bottom faces its line runs along z (k) and it touches the rows above and
     below. On the right and left faces it touches along x: like x on the front faces, its
     line average spans the face's plane, z and y, so that the walls hold its row mean.
     """
-    nx = force.shape[3]
-    pen_z = c2 * ((-bond_z[i, km, j]) + side * bond_z[i, k, j])
-    zu = force[ZU, i, k, j]
-    zd = force[ZD, i, k, j]
-    zr = force[ZR, i, k, j]
-    zl = force[ZL, i, k, j]
-    line = force[ZU, i, km, j] + force[ZU, i, kp, j]
-    new_zu = _edge(line, zd, force[ZD, i - 1, k, j], zu, pen_z, noise[TERM_ZU * nx + j], weights)
-    line = force[ZD, i, km, j] + force[ZD, i, kp, j]
-    new_zd = _edge(line, zu, force[ZU, i + 1, k, j], zd, pen_z, noise[TERM_ZD * nx + j], weights)
-    line = 0.5 * (
-        (force[ZR, i, km, j] + force[ZR, i, kp, j])
-        + (force[ZR, i - 1, k, j] + force[ZR, i + 1, k, j])
+    pen_z = c2 * ((-bond_z[i, mkm]) + side * bond_z[i, m])
+    zu = f[ZU, i, m]
+    zd = f[ZD, i, m]
+    zr = f[ZR, i, m]
+    zl = f[ZL, i, m]
+    line = f[ZU, i, mkm] + f[ZU, i, mkp]
+    new_zu = _edge(
+        line, zd, f[ZD, i - 1, m], zu, pen_z, noise[np.uint64(TERM_ZU * n) + m], weights
     )
-    new_zr = _edge(line, zl, force[ZL, i, k, jp], zr, pen_z, noise[TERM_ZR * nx + j], weights)
-    line = 0.5 * (
-        (force[ZL, i, km, j] + force[ZL, i, kp, j])
-        + (force[ZL, i - 1, k, j] + force[ZL, i + 1, k, j])
+    line = f[ZD, i, mkm] + f[ZD, i, mkp]
+    new_zd = _edge(
+        line, zu, f[ZU, i + 1, m], zd, pen_z, noise[np.uint64(TERM_ZD * n) + m], weights
     )
-    new_zl = _edge(line, zr, force[ZR, i, k, jm], zl, pen_z, noise[TERM_ZL * nx + j], weights)
-    new[ZU, i, k, j] = new_zu
-    new[ZD, i, k, j] = new_zd
-    new[ZR, i, k, j] = new_zr
-    new[ZL, i, k, j] = new_zl
+    line = 0.5 * ((f[ZR, i, mkm] + f[ZR, i, mkp]) + (f[ZR, i - 1, m] + f[ZR, i + 1, m]))
+    new_zr = _edge(line, zl, f[ZL, i, mjp], zr, pen_z, noise[np.uint64(TERM_ZR * n) + m], weights)
+    line = 0.5 * ((f[ZL, i, mkm] + f[ZL, i, mkp]) + (f[ZL, i - 1, m] + f[ZL, i + 1, m]))
+    new_zl = _edge(line, zr, f[ZR, i, mjm], zl, pen_z, noise[np.uint64(TERM_ZL * n) + m], weights)
+    nf[ZU, i, m] = new_zu
+    nf[ZD, i, m] = new_zd
+    nf[ZR, i, m] = new_zr
+    nf[ZL, i, m] = new_zl
     return _blown(new_zu, new_zd, new_zr, new_zl, limit)
 
 
 @njit(**JIT_OPTIONS)
-def _force_line(i, k, km, kp, force, new, bond_x, bond_y, bond_z, noise, coef, flags, limit,
-                planar):  # fmt: skip
-    """Steps 1-2 for line (i, k): new face forces and static friction; returns the number of
-    blown-up cells. Periodic ends apart, so that the inner loops vectorise."""
-    ny, nx = force.shape[1], force.shape[3]
-    weights = (coef[A_LINE], coef[A_OPP], coef[A_TOUCH], coef[A_SELF], coef[C1], coef[SIGMA])
+def _force_segment(i, m0, m1, djm, djp, dkm, dkp, f, nf, bx, by, bz, noise, coef, flags,
+                   limit, planar):  # fmt: skip
+    """New face forces of cells m0 .. m1-1 of row i, whose neighbours are at the constant
+    offsets djm, djp (along j) and dkm, dkp (along k). One loop per group of four components:
+    one loop over all twelve spills registers and vectorises worse."""
+    n = f.shape[2]
+    w = (coef[A_LINE], coef[A_OPP], coef[A_TOUCH], coef[A_SELF], coef[C1], coef[SIGMA])
     c2 = coef[C2]
     side = -1.0 if flags[PENALTY_GRADIENT] != 0 else 1.0
-    w = weights
-    bad = _square_faces(i, k, 0, nx - 1, 1, force, new, bond_x, bond_y, noise, w, c2, side, limit)
-    for j in range(1, nx - 1):
-        bad += _square_faces(
-            i, k, j, j - 1, j + 1, force, new, bond_x, bond_y, noise, w, c2, side, limit
-        )
-    bad += _square_faces(
-        i, k, nx - 1, nx - 2, 0, force, new, bond_x, bond_y, noise, w, c2, side, limit
-    )
+    # Cell indices are unsigned: Numba wraps negative indices around, and with offsets only
+    # known at run time LLVM cannot prove m + offset >= 0, keeps that select in every load and
+    # does not vectorise the loop. (They are never negative.)
+    bad = 0
+    for m in range(m0, m1):
+        u, ujm, ujp = np.uint64(m), np.uint64(m + djm), np.uint64(m + djp)
+        bad += _square_faces(i, u, ujm, ujp, n, f, nf, bx, by, noise, w, c2, side, limit)
     if not planar:
-        # two loops of four components each: one of eight spills registers and vectorises worse
-        f, bx, by, bz = force, bond_x, bond_y, bond_z
-        bad += _front_back_faces(i, k, 0, nx - 1, 1, km, kp, f, new, bx, by, noise, w, c2, side,
-                                 limit)  # fmt: skip
-        for j in range(1, nx - 1):
+        for m in range(m0, m1):
+            u, ujm, ujp = np.uint64(m), np.uint64(m + djm), np.uint64(m + djp)
+            ukm, ukp = np.uint64(m + dkm), np.uint64(m + dkp)
             bad += _front_back_faces(
-                i, k, j, j - 1, j + 1, km, kp, f, new, bx, by, noise, w, c2, side, limit
+                i, u, ujm, ujp, ukm, ukp, n, f, nf, bx, by, noise, w, c2, side, limit
             )
-        bad += _front_back_faces(
-            i, k, nx - 1, nx - 2, 0, km, kp, f, new, bx, by, noise, w, c2, side, limit
-        )
-        bad += _z_faces(i, k, 0, nx - 1, 1, km, kp, f, new, bz, noise, w, c2, side, limit)
-        for j in range(1, nx - 1):
-            bad += _z_faces(i, k, j, j - 1, j + 1, km, kp, f, new, bz, noise, w, c2, side, limit)
-        bad += _z_faces(i, k, nx - 1, nx - 2, 0, km, kp, f, new, bz, noise, w, c2, side, limit)
-    f0 = coef[F0]
-    if flags[STATIC_BOTTOM] != 0 and i == ny - 2:
-        for j in range(nx):
-            if abs(new[XP, i, k, j]) < f0:
-                new[XM, i, k, j] = new[XP, i, k, j]
-    if flags[STATIC_TOP] != 0 and i == 1:
-        for j in range(nx):
-            if abs(new[XM, i, k, j]) < f0:
-                new[XP, i, k, j] = new[XM, i, k, j]
+        for m in range(m0, m1):
+            u, ujm, ujp = np.uint64(m), np.uint64(m + djm), np.uint64(m + djp)
+            ukm, ukp = np.uint64(m + dkm), np.uint64(m + dkp)
+            bad += _z_faces(i, u, ujm, ujp, ukm, ukp, n, f, nf, bz, noise, w, c2, side, limit)
     return bad
 
 
+@njit(**JIT_OPTIONS)
+def _force_row(i, f, nf, bx, by, bz, noise, coef, flags, limit, planar, nx):
+    """Steps 1-2 for row i: new face forces (in segments, see the module docstring) and static
+    friction. Returns the number of blown-up cells (the long segment's provisional line ends
+    are checked too: they are combinations of the same forces, so they cannot blow up alone)."""
+    ny, n = f.shape[1], f.shape[2]
+    nz = n // nx
+    args = (f, nf, bx, by, bz, noise, coef, flags, limit, planar)
+    bad = 0
+    if nz >= 3:
+        bad += _force_segment(i, nx, n - nx, -1, 1, -nx, nx, *args)
+    for k in range(0, nz, max(nz - 1, 1)):  # the first and the last line (one if nz = 1)
+        dkm, dkp = _k_offsets(k, nz, nx)
+        bad += _force_segment(i, k * nx + 1, (k + 1) * nx - 1, -1, 1, dkm, dkp, *args)
+    for k in range(nz):
+        dkm, dkp = _k_offsets(k, nz, nx)
+        first, last = k * nx, (k + 1) * nx - 1
+        bad += _force_segment(i, first, first + 1, nx - 1, 1, dkm, dkp, *args)
+        bad += _force_segment(i, last, last + 1, -1, 1 - nx, dkm, dkp, *args)
+    # the cell next to a wall with zero force keeps its wall-side force equal to the opposite
+    # one while that stays below F0 (static friction, end of section 4b)
+    f0 = coef[F0]
+    if flags[STATIC_BOTTOM] != 0 and i == ny - 2:
+        for m in range(n):
+            if abs(nf[XP, i, m]) < f0:
+                nf[XM, i, m] = nf[XP, i, m]
+    if flags[STATIC_TOP] != 0 and i == 1:
+        for m in range(n):
+            if abs(nf[XM, i, m]) < f0:
+                nf[XP, i, m] = nf[XM, i, m]
+    return bad
+
+
+# -- stages 3-4a: rates and out-limited fluxes ----------------------------------------------------
 @njit(inline="always", **JIT_OPTIONS)
 def _out_limited(p, vx, qy, qz):
     """Out-limiter: scale a cell's fluxes so that it gives at most the mass ``p`` it holds."""
@@ -284,183 +319,191 @@ def _out_limited(p, vx, qy, qz):
 
 
 @njit(**JIT_OPTIONS)
-def _rate_line(i, k, new, psi, rate, flux, noise, work, bits, row_stats, coef, flags, planar):
-    """Steps 3-4a for line (i, k): rates sign(F_R) K ln(y) for x, y (and z), out-limited
-    fluxes, and the line's sum of F_Rx added to its row's (``arch._rate_row``)."""
-    ny, nx = psi.shape[0], psi.shape[2]
+def _rate_row(i, nf, psi, rate, flux, noise, work, bits, row_stats, coef, flags, planar):
+    """Steps 3-4a for row i: rates sign(F_R) K ln(y) for x, y (and z), out-limited fluxes, and
+    the row's sum of F_Rx (``arch._rate_row``)."""
+    ny, n = psi.shape
     k_scale, k_f, sigma_psi = coef[K], coef[KF], coef[SIGMA_PSI]
     threshold = flags[TRANSPORT_THRESHOLD] != 0
     n_dir = 2 if planar else 3
-    arg = work[: n_dir * nx]
-    log_arg = work[3 * nx : (3 + n_dir) * nx]
-    for j in range(nx):
-        fx = new[XP, i, k, j] + new[XM, i, k, j]
-        fy = new[YP, i, k, j] + new[YM, i, k, j]
-        rate[0, i, k, j] = fx
-        rate[1, i, k, j] = fy
-    if not planar:
-        for j in range(nx):
-            # the extra faces are added after the square lattice's pair (see module docstring)
-            rate[0, i, k, j] += new[XF, i, k, j] + new[XB, i, k, j]
-            rate[1, i, k, j] += new[YF, i, k, j] + new[YB, i, k, j]
-            fz = (new[ZU, i, k, j] + new[ZD, i, k, j]) + (new[ZR, i, k, j] + new[ZL, i, k, j])
-            rate[2, i, k, j] = fz
-            arg[2 * nx + j] = transport_argument(fz, k_f, threshold)
-    for j in range(nx):
-        arg[j] = transport_argument(rate[0, i, k, j], k_f, threshold)
-        arg[nx + j] = transport_argument(rate[1, i, k, j], k_f, threshold)
-    log_ge1(arg, bits[: n_dir * nx], log_arg)
+    arg = work[: n_dir * n]
+    log_arg = work[3 * n : (3 + n_dir) * n]
+    if planar:
+        for m in range(n):
+            fx = nf[XP, i, m] + nf[XM, i, m]
+            fy = nf[YP, i, m] + nf[YM, i, m]
+            rate[0, i, m] = fx
+            rate[1, i, m] = fy
+            arg[m] = transport_argument(fx, k_f, threshold)
+            arg[n + m] = transport_argument(fy, k_f, threshold)
+    else:
+        for m in range(n):
+            # the extra faces are added after the square lattice's pair (module docstring)
+            fx = (nf[XP, i, m] + nf[XM, i, m]) + (nf[XF, i, m] + nf[XB, i, m])
+            fy = (nf[YP, i, m] + nf[YM, i, m]) + (nf[YF, i, m] + nf[YB, i, m])
+            fz = (nf[ZU, i, m] + nf[ZD, i, m]) + (nf[ZR, i, m] + nf[ZL, i, m])
+            rate[0, i, m] = fx
+            rate[1, i, m] = fy
+            rate[2, i, m] = fz
+            arg[m] = transport_argument(fx, k_f, threshold)
+            arg[n + m] = transport_argument(fy, k_f, threshold)
+            arg[2 * n + m] = transport_argument(fz, k_f, threshold)
+    log_ge1(arg, bits[: n_dir * n], log_arg)
     s_force = 0.0
-    for j in range(nx):
-        s_force += rate[0, i, k, j]
-    row_stats[i, ROW_FORCE] = s_force if k == 0 else row_stats[i, ROW_FORCE] + s_force
+    for m in range(n):
+        s_force += rate[0, i, m]
+    row_stats[i, ROW_FORCE] = s_force
+    if not planar:
+        for m in range(n):
+            vz = math.copysign(k_scale * log_arg[2 * n + m], rate[2, i, m])
+            rate[2, i, m] = vz + sigma_psi * noise[TERM_PSI_Z * n + m]
     up_blocked = i == 1
     down_blocked = i == ny - 2
-    if not planar:
-        for j in range(nx):
-            vz = math.copysign(k_scale * log_arg[2 * nx + j], rate[2, i, k, j])
-            rate[2, i, k, j] = vz + sigma_psi * noise[TERM_PSI_Z * nx + j]
-    for j in range(nx):
-        vx = math.copysign(k_scale * log_arg[j], rate[0, i, k, j])
-        vx += sigma_psi * noise[TERM_PSI_X * nx + j]
-        vy = math.copysign(k_scale * log_arg[nx + j], rate[1, i, k, j])
-        vy += sigma_psi * noise[TERM_PSI_Y * nx + j]
-        rate[0, i, k, j] = vx
-        rate[1, i, k, j] = vy
+    for m in range(n):
+        vx = math.copysign(k_scale * log_arg[m], rate[0, i, m])
+        vx += sigma_psi * noise[TERM_PSI_X * n + m]
+        vy = math.copysign(k_scale * log_arg[n + m], rate[1, i, m])
+        vy += sigma_psi * noise[TERM_PSI_Y * n + m]
+        rate[0, i, m] = vx
+        rate[1, i, m] = vy
         qy = 0.0 if (up_blocked and vy > 0.0) or (down_blocked and vy < 0.0) else vy
         # planar: rate[2] stays 0, and the z flux with it (adding 0 to |vx| + |qy| is exact)
-        vz = rate[2, i, k, j]
-        scale = _out_limited(psi[i, k, j], vx, qy, vz)
-        flux[0, i, k, j] = vx * scale
-        flux[1, i, k, j] = qy * scale
-        flux[2, i, k, j] = vz * scale
+        vz = rate[2, i, m]
+        scale = _out_limited(psi[i, m], vx, qy, vz)
+        flux[0, i, m] = vx * scale
+        flux[1, i, m] = qy * scale
+        flux[2, i, m] = vz * scale
 
 
+# -- stage 4b: in-limiter -------------------------------------------------------------------------
 @njit(inline="always", **JIT_OPTIONS)
-def _inflow(i, k, j, jm, jp, km, kp, flux):
-    """Out-limited mass flowing into cell (i, k, j) from its six neighbours."""
+def _inflow(i, m, mjm, mjp, mkm, mkp, flux):
+    """Out-limited mass flowing into cell m of row i from its six neighbours."""
     return (
-        _positive(flux[0, i, k, jm])  # left neighbour moving +x
-        + _positive(-flux[0, i, k, jp])  # right neighbour moving -x
-        + _positive(-flux[1, i - 1, k, j])  # cell above moving down
-        + _positive(flux[1, i + 1, k, j])  # cell below moving up
-        + _positive(flux[2, i, km, j])  # cell behind moving +z
-        + _positive(-flux[2, i, kp, j])  # cell in front moving -z
+        _positive(flux[0, i, mjm])  # left neighbour moving +x
+        + _positive(-flux[0, i, mjp])  # right neighbour moving -x
+        + _positive(-flux[1, i - 1, m])  # cell above moving down
+        + _positive(flux[1, i + 1, m])  # cell below moving up
+        + _positive(flux[2, i, mkm])  # cell behind moving +z
+        + _positive(-flux[2, i, mkp])  # cell in front moving -z
     )
 
 
-@njit(inline="always", **JIT_OPTIONS)
-def _limit_cell(i, k, j, jm, jp, km, kp, psi, flux, limiter):
-    inflow = _inflow(i, k, j, jm, jp, km, kp, flux)
-    room = 1.0 - psi[i, k, j]
-    limiter[i, k, j] = room / inflow if inflow > room else 1.0
+@njit(**JIT_OPTIONS)
+def _limiter_segment(i, m0, m1, djm, djp, dkm, dkp, psi, flux, limiter):
+    for m in range(m0, m1):  # unsigned indices: see _force_segment
+        u, ujm, ujp = np.uint64(m), np.uint64(m + djm), np.uint64(m + djp)
+        ukm, ukp = np.uint64(m + dkm), np.uint64(m + dkp)
+        inflow = _inflow(i, u, ujm, ujp, ukm, ukp, flux)
+        room = 1.0 - psi[i, u]
+        limiter[i, u] = room / inflow if inflow > room else 1.0
 
 
 @njit(**JIT_OPTIONS)
-def _limiter_line(i, k, km, kp, psi, flux, limiter):
-    """Step 4b, the in-limiter: a cell receives at most the room it has left."""
-    nx = psi.shape[2]
-    _limit_cell(i, k, 0, nx - 1, 1, km, kp, psi, flux, limiter)
-    for j in range(1, nx - 1):
-        _limit_cell(i, k, j, j - 1, j + 1, km, kp, psi, flux, limiter)
-    _limit_cell(i, k, nx - 1, nx - 2, 0, km, kp, psi, flux, limiter)
-
-
-@njit(inline="always", **JIT_OPTIONS)
-def _move_cell(i, k, j, jm, jp, km, kp, psi, flux, limiter, moved):
-    qx = flux[0, i, k, j]
-    qy = flux[1, i, k, j]
-    qz = flux[2, i, k, j]
-    # load both neighbours and select, rather than branch on the (random) flux sign: a
-    # conditional load keeps LLVM from vectorising the loop
-    lim_right, lim_left = limiter[i, k, jp], limiter[i, k, jm]
-    lim_up, lim_down = limiter[i - 1, k, j], limiter[i + 1, k, j]
-    lim_front, lim_back = limiter[i, kp, j], limiter[i, km, j]
-    out_x = abs(qx) * (lim_right if qx > 0.0 else lim_left)
-    out_y = abs(qy) * (lim_up if qy > 0.0 else lim_down)
-    out_z = abs(qz) * (lim_front if qz > 0.0 else lim_back)
-    gain = _inflow(i, k, j, jm, jp, km, kp, flux) * limiter[i, k, j]
-    p = psi[i, k, j] - out_x - out_y - out_z + gain
-    p = _positive(p)
-    psi[i, k, j] = p if p < 1.0 else 1.0
-    moved[i, k, j] = math.copysign(out_x, qx)
-
-
-@njit(**JIT_OPTIONS)
-def _move_line(i, k, km, kp, psi, flux, limiter, moved):
-    # its own function, so that LLVM sees one flat loop over j (it then vectorises it)
-    nx = psi.shape[2]
-    _move_cell(i, k, 0, nx - 1, 1, km, kp, psi, flux, limiter, moved)
-    for j in range(1, nx - 1):
-        _move_cell(i, k, j, j - 1, j + 1, km, kp, psi, flux, limiter, moved)
-    _move_cell(i, k, nx - 1, nx - 2, 0, km, kp, psi, flux, limiter, moved)
-
-
-@njit(**JIT_OPTIONS)
-def _psi_row(i, psi, rate, flux, limiter, moved, row_stats):
-    """Step 4c for row i (every line k): apply the limited fluxes and sum the row."""
-    nz, nx = psi.shape[1], psi.shape[2]
+def _limiter_row(i, psi, flux, limiter, nx):
+    """Step 4b, the in-limiter: a cell receives at most the room it has left (in segments)."""
+    n = psi.shape[1]
+    nz = n // nx
+    if nz >= 3:
+        _limiter_segment(i, nx, n - nx, -1, 1, -nx, nx, psi, flux, limiter)
+    for k in range(0, nz, max(nz - 1, 1)):  # the first and the last line (one if nz = 1)
+        dkm, dkp = _k_offsets(k, nz, nx)
+        _limiter_segment(i, k * nx + 1, (k + 1) * nx - 1, -1, 1, dkm, dkp, psi, flux, limiter)
     for k in range(nz):
-        km = k - 1 if k > 0 else nz - 1
-        kp = k + 1 if k < nz - 1 else 0
-        _move_line(i, k, km, kp, psi, flux, limiter, moved)
-    for k in range(nz):
-        s_v = 0.0
-        s_speed = 0.0
-        s_psi = 0.0
-        s_psi2 = 0.0
-        s_flux = 0.0
-        s_vz = 0.0
-        for j in range(nx):
-            v = rate[0, i, k, j]
-            p = psi[i, k, j]
-            s_v += v
-            s_speed += abs(v)
-            s_psi += p
-            s_psi2 += p * p
-            s_flux += moved[i, k, j]
-            s_vz += rate[2, i, k, j]
-        _add_line_sums(row_stats, i, k, s_v, s_speed, s_psi, s_psi2, s_flux)
-        row_stats[i, ROW_VZ] = s_vz if k == 0 else row_stats[i, ROW_VZ] + s_vz
+        dkm, dkp = _k_offsets(k, nz, nx)
+        first, last = k * nx, (k + 1) * nx - 1
+        _limiter_segment(i, first, first + 1, nx - 1, 1, dkm, dkp, psi, flux, limiter)
+        _limiter_segment(i, last, last + 1, -1, 1 - nx, dkm, dkp, psi, flux, limiter)
 
 
-@njit(inline="always", **JIT_OPTIONS)
-def _add_line_sums(row_stats, i, k, s_v, s_speed, s_psi, s_psi2, s_flux):
-    # a row's sums are its lines' sums added in k order (line 0 alone is the square lattice's)
-    if k == 0:
-        row_stats[i, ROW_V] = s_v
-        row_stats[i, ROW_SPEED] = s_speed
-        row_stats[i, ROW_PSI] = s_psi
-        row_stats[i, ROW_PSI2] = s_psi2
-        row_stats[i, ROW_FLUX] = s_flux
-    else:
-        row_stats[i, ROW_V] += s_v
-        row_stats[i, ROW_SPEED] += s_speed
-        row_stats[i, ROW_PSI] += s_psi
-        row_stats[i, ROW_PSI2] += s_psi2
-        row_stats[i, ROW_FLUX] += s_flux
+# -- stage 4c: mass moves -------------------------------------------------------------------------
+@njit(**JIT_OPTIONS)
+def _move_segment(i, m0, m1, djm, djp, dkm, dkp, psi, flux, limiter, moved, psi_next):
+    for mm in range(m0, m1):  # unsigned indices: see _force_segment
+        m, mjm, mjp = np.uint64(mm), np.uint64(mm + djm), np.uint64(mm + djp)
+        mkm, mkp = np.uint64(mm + dkm), np.uint64(mm + dkp)
+        qx = flux[0, i, m]
+        qy = flux[1, i, m]
+        qz = flux[2, i, m]
+        # load both neighbours and select, rather than branch on the (random) flux sign: a
+        # conditional load keeps LLVM from vectorising the loop
+        lim_right, lim_left = limiter[i, mjp], limiter[i, mjm]
+        lim_up, lim_down = limiter[i - 1, m], limiter[i + 1, m]
+        lim_front, lim_back = limiter[i, mkp], limiter[i, mkm]
+        out_x = abs(qx) * (lim_right if qx > 0.0 else lim_left)
+        out_y = abs(qy) * (lim_up if qy > 0.0 else lim_down)
+        out_z = abs(qz) * (lim_front if qz > 0.0 else lim_back)
+        gain = _inflow(i, m, mjm, mjp, mkm, mkp, flux) * limiter[i, m]
+        p = psi[i, m] - out_x - out_y - out_z + gain
+        # rounding can leave -1e-17 or 1 + 1e-16; the limiters make anything larger impossible
+        p = _positive(p)
+        psi_next[i, m] = p if p < 1.0 else 1.0
+        moved[i, m] = math.copysign(out_x, qx)
 
 
 @njit(**JIT_OPTIONS)
-def _wall_row_stats(i, force, psi, rate, row_stats):
-    nz, nx = psi.shape[1], psi.shape[2]
+def _psi_row(i, psi, rate, flux, limiter, moved, psi_next, row_stats, nx):
+    """Step 4c for row i: the new psi (into ``psi_next``, in segments, then copied back: a
+    provisional line end must not be read as the old psi) and the row sums."""
+    n = psi.shape[1]
+    nz = n // nx
+    args = (psi, flux, limiter, moved, psi_next)
+    if nz >= 3:
+        _move_segment(i, nx, n - nx, -1, 1, -nx, nx, *args)
+    for k in range(0, nz, max(nz - 1, 1)):  # the first and the last line (one if nz = 1)
+        dkm, dkp = _k_offsets(k, nz, nx)
+        _move_segment(i, k * nx + 1, (k + 1) * nx - 1, -1, 1, dkm, dkp, *args)
     for k in range(nz):
-        s_force = 0.0
-        for j in range(nx):
-            s_force += force[XP, i, k, j] + force[XM, i, k, j]
-        row_stats[i, ROW_FORCE] = s_force if k == 0 else row_stats[i, ROW_FORCE] + s_force
-        s_v = 0.0
-        s_speed = 0.0
-        s_psi = 0.0
-        s_psi2 = 0.0
-        for j in range(nx):
-            v = rate[0, i, k, j]
-            s_v += v
-            s_speed += abs(v)
-            s_psi += psi[i, k, j]
-            s_psi2 += psi[i, k, j] * psi[i, k, j]
-        # a glued row moves rigidly with its wall: its realised flux is its velocity
-        _add_line_sums(row_stats, i, k, s_v, s_speed, s_psi, s_psi2, s_v)
+        dkm, dkp = _k_offsets(k, nz, nx)
+        first, last = k * nx, (k + 1) * nx - 1
+        _move_segment(i, first, first + 1, nx - 1, 1, dkm, dkp, *args)
+        _move_segment(i, last, last + 1, -1, 1 - nx, dkm, dkp, *args)
+    s_v = 0.0
+    s_speed = 0.0
+    s_psi = 0.0
+    s_psi2 = 0.0
+    s_flux = 0.0
+    s_vz = 0.0
+    for m in range(n):
+        p = psi_next[i, m]
+        psi[i, m] = p
+        v = rate[0, i, m]
+        s_v += v
+        s_speed += abs(v)
+        s_psi += p
+        s_psi2 += p * p
+        s_flux += moved[i, m]
+        s_vz += rate[2, i, m]
+    row_stats[i, ROW_V] = s_v
+    row_stats[i, ROW_SPEED] = s_speed
+    row_stats[i, ROW_PSI] = s_psi
+    row_stats[i, ROW_PSI2] = s_psi2
+    row_stats[i, ROW_FLUX] = s_flux
+    row_stats[i, ROW_VZ] = s_vz
+
+
+@njit(**JIT_OPTIONS)
+def _wall_row_stats(i, f, psi, rate, row_stats):
+    n = psi.shape[1]
+    s_force = 0.0
+    for m in range(n):
+        s_force += f[XP, i, m] + f[XM, i, m]
+    row_stats[i, ROW_FORCE] = s_force
+    s_v = 0.0
+    s_speed = 0.0
+    s_psi = 0.0
+    s_psi2 = 0.0
+    for m in range(n):
+        v = rate[0, i, m]
+        s_v += v
+        s_speed += abs(v)
+        s_psi += psi[i, m]
+        s_psi2 += psi[i, m] * psi[i, m]
+    row_stats[i, ROW_V] = s_v
+    row_stats[i, ROW_SPEED] = s_speed
+    row_stats[i, ROW_PSI] = s_psi
+    row_stats[i, ROW_PSI2] = s_psi2
+    row_stats[i, ROW_FLUX] = s_v  # a glued row moves rigidly with its wall
     row_stats[i, ROW_VZ] = 0.0
 
 
@@ -472,77 +515,71 @@ def _record_z(row_stats, accumulate, prof):
 
 
 @njit(**JIT_OPTIONS)
-def _row_forces_and_rates(i, step, key, cur, nxt, psi, rate, flux, bond_x, bond_y, bond_z,
-                          noise, bits, work, row_stats, coef, flags, limit, planar):  # fmt: skip
-    """Steps 1-4a for every line of row i; returns the number of blown-up cells."""
-    ny, nz, nx = psi.shape
-    n_draw = (NDRAW if planar else NDRAW_CUBIC) * nx
-    bad = 0
-    for k in range(nz):
-        km = k - 1 if k > 0 else nz - 1
-        kp = k + 1 if k < nz - 1 else 0
-        fill_row_noise(row_key(key, step, i + ny * k), bits[:n_draw], noise[:n_draw])
-        bad += _force_line(i, k, km, kp, cur, nxt, bond_x, bond_y, bond_z, noise, coef, flags,
-                           limit, planar)  # fmt: skip
-        _rate_line(i, k, nxt, psi, rate, flux, noise, work, bits, row_stats, coef, flags, planar)
+def _row_forces_and_rates(
+    i, step, key, cur, nxt, psi, rate, flux, bond_x, bond_y, bond_z, noise, bits, work,
+    row_stats, coef, flags, limit, planar, nx,
+):  # fmt: skip
+    """Steps 1-4a for row i; returns the number of blown-up cells. The row's draws are one
+    counter stream, ``out[term N + m]`` (docs/model.md, "The cubic lattice")."""
+    n = psi.shape[1]
+    n_draw = (NDRAW if planar else NDRAW_CUBIC) * n
+    fill_row_noise(row_key(key, step, i), bits[:n_draw], noise[:n_draw])
+    bad = _force_row(i, cur, nxt, bond_x, bond_y, bond_z, noise, coef, flags, limit, planar, nx)
+    _rate_row(i, nxt, psi, rate, flux, noise, work, bits, row_stats, coef, flags, planar)
     return bad
 
 
 @njit(**JIT_OPTIONS)
-def _bond_row(i, psi, eps, bond_x, bond_y, bond_z, with_z):
-    nz = psi.shape[1]
-    for k in range(nz):
-        kp = k + 1 if k < nz - 1 else 0
-        _bond_line(i, k, kp, psi, eps, bond_x, bond_y, bond_z, with_z)
-
-
-@njit(**JIT_OPTIONS)
-def _limiter_row(i, psi, flux, limiter):
-    nz = psi.shape[1]
-    for k in range(nz):
-        km = k - 1 if k > 0 else nz - 1
-        kp = k + 1 if k < nz - 1 else 0
-        _limiter_line(i, k, km, kp, psi, flux, limiter)
-
-
-@njit(**JIT_OPTIONS)
 def advance(
-    force, spare, psi, rate, flux, limiter, moved, bond_x, bond_y, bond_z, noise, bits, work,
-    row_stats, coef, flags, key, step0, n_steps, accumulate, prof, series, force_limit, planar,
+    force, spare, psi, rate, flux, limiter, moved, bond_x, bond_y, bond_z, psi_next, noise, bits,
+    work, row_stats, coef, flags, key, step0, n_steps, accumulate, prof, series, force_limit,
+    planar,
 ):  # fmt: skip
     """Advance the cubic lattice by ``n_steps`` steps, serially (``arch.advance`` in 3D).
 
-    Shapes: ``force``/``spare`` (12, ny, nz, nx), ``psi``, ``limiter``, ``moved``, ``bond_*``
-    (ny, nz, nx), ``rate``/``flux`` (3, ny, nz, nx), ``noise``/``bits`` (rows, NDRAW_CUBIC nx),
-    ``work`` (rows, 6 nx), ``row_stats`` (ny, N_ROW_STATS_CUBIC), ``prof`` (N_PROF_CUBIC, ny).
-    Returns (steps done, diverged).
+    Shapes: ``force``/``spare`` (12, ny, nz, nx), ``psi``, ``limiter``, ``moved``, ``bond_*``,
+    ``psi_next`` (ny, nz, nx), ``rate``/``flux`` (3, ny, nz, nx), ``noise``/``bits`` (rows,
+    NDRAW_CUBIC nz nx), ``work`` (rows, 6 nz nx), ``row_stats`` (ny, N_ROW_STATS_CUBIC),
+    ``prof`` (N_PROF_CUBIC, ny). All C-contiguous. Returns (steps done, diverged).
     """
     ny, nz, nx = psi.shape
+    n = nz * nx
+    f_a = force.reshape((N_COMPONENTS, ny, n))
+    f_b = spare.reshape((N_COMPONENTS, ny, n))
+    p = psi.reshape((ny, n))
+    r = rate.reshape((3, ny, n))
+    q = flux.reshape((3, ny, n))
+    lim = limiter.reshape((ny, n))
+    mv = moved.reshape((ny, n))
+    bx = bond_x.reshape((ny, n))
+    by = bond_y.reshape((ny, n))
+    bz = bond_z.reshape((ny, n))
+    pn = psi_next.reshape((ny, n))
     key = np.uint64(key)
     with_penalty = coef[C2] != 0.0
     with_z = not planar
-    cur = force
-    nxt = spare
+    cur = f_a
+    nxt = f_b
     done = 0
     diverged = False
     for s in range(n_steps):
         step = step0 + s
         if with_penalty:
             for i in range(1, ny):
-                _bond_row(i, psi, coef[EPS], bond_x, bond_y, bond_z, with_z)
+                _bond_row(i, p, coef[EPS], bx, by, bz, with_z, nx)
         bad = 0
         for i in range(1, ny - 1):
             bad += _row_forces_and_rates(
-                i, step, key, cur, nxt, psi, rate, flux, bond_x, bond_y, bond_z, noise[0],
-                bits[0], work[0], row_stats, coef, flags, force_limit, planar,
+                i, step, key, cur, nxt, p, r, q, bx, by, bz, noise[0], bits[0], work[0],
+                row_stats, coef, flags, force_limit, planar, nx,
             )  # fmt: skip
         for i in range(1, ny - 1):
-            _limiter_row(i, psi, flux, limiter)
+            _limiter_row(i, p, q, lim, nx)
         for i in range(1, ny - 1):
-            _psi_row(i, psi, rate, flux, limiter, moved, row_stats)
-        _wall_row_stats(0, cur, psi, rate, row_stats)
-        _wall_row_stats(ny - 1, cur, psi, rate, row_stats)
-        _record(s, row_stats, accumulate, prof, series, nx * nz)
+            _psi_row(i, p, r, q, lim, mv, pn, row_stats, nx)
+        _wall_row_stats(0, cur, p, r, row_stats)
+        _wall_row_stats(ny - 1, cur, p, r, row_stats)
+        _record(s, row_stats, accumulate, prof, series, n)
         _record_z(row_stats, accumulate, prof)
         cur, nxt = nxt, cur
         done = s + 1
@@ -550,23 +587,36 @@ def advance(
             diverged = True
             break
     if done % 2 == 1:
-        force[:] = cur
+        force[:] = spare
     return done, diverged
 
 
 @njit(**PARALLEL_JIT_OPTIONS)
 def advance_parallel(
-    force, spare, psi, rate, flux, limiter, moved, bond_x, bond_y, bond_z, noise, bits, work,
-    row_stats, coef, flags, key, step0, n_steps, accumulate, prof, series, force_limit, planar,
+    force, spare, psi, rate, flux, limiter, moved, bond_x, bond_y, bond_z, psi_next, noise, bits,
+    work, row_stats, coef, flags, key, step0, n_steps, accumulate, prof, series, force_limit,
+    planar,
 ):  # fmt: skip
     """:func:`advance` with each pass split over rows i on Numba's threads; bit-identical to
     it (each row writes only its own cells, sums and the scratch row of its thread)."""
     ny, nz, nx = psi.shape
+    n = nz * nx
+    f_a = force.reshape((N_COMPONENTS, ny, n))
+    f_b = spare.reshape((N_COMPONENTS, ny, n))
+    p = psi.reshape((ny, n))
+    r = rate.reshape((3, ny, n))
+    q = flux.reshape((3, ny, n))
+    lim = limiter.reshape((ny, n))
+    mv = moved.reshape((ny, n))
+    bx = bond_x.reshape((ny, n))
+    by = bond_y.reshape((ny, n))
+    bz = bond_z.reshape((ny, n))
+    pn = psi_next.reshape((ny, n))
     key = np.uint64(key)
     with_penalty = coef[C2] != 0.0
     with_z = not planar
-    cur = force
-    nxt = spare
+    cur = f_a
+    nxt = f_b
     done = 0
     diverged = False
     row_bad = np.zeros(ny, dtype=np.int64)
@@ -574,20 +624,20 @@ def advance_parallel(
         step = step0 + s
         if with_penalty:
             for i in prange(1, ny):
-                _bond_row(i, psi, coef[EPS], bond_x, bond_y, bond_z, with_z)
+                _bond_row(i, p, coef[EPS], bx, by, bz, with_z, nx)
         for i in prange(1, ny - 1):
             t = get_thread_id()
             row_bad[i] = _row_forces_and_rates(
-                i, step, key, cur, nxt, psi, rate, flux, bond_x, bond_y, bond_z, noise[t],
-                bits[t], work[t], row_stats, coef, flags, force_limit, planar,
+                i, step, key, cur, nxt, p, r, q, bx, by, bz, noise[t], bits[t], work[t],
+                row_stats, coef, flags, force_limit, planar, nx,
             )  # fmt: skip
         for i in prange(1, ny - 1):
-            _limiter_row(i, psi, flux, limiter)
+            _limiter_row(i, p, q, lim, nx)
         for i in prange(1, ny - 1):
-            _psi_row(i, psi, rate, flux, limiter, moved, row_stats)
-        _wall_row_stats(0, cur, psi, rate, row_stats)
-        _wall_row_stats(ny - 1, cur, psi, rate, row_stats)
-        _record(s, row_stats, accumulate, prof, series, nx * nz)
+            _psi_row(i, p, r, q, lim, mv, pn, row_stats, nx)
+        _wall_row_stats(0, cur, p, r, row_stats)
+        _wall_row_stats(ny - 1, cur, p, r, row_stats)
+        _record(s, row_stats, accumulate, prof, series, n)
         _record_z(row_stats, accumulate, prof)
         cur, nxt = nxt, cur
         done = s + 1
@@ -595,5 +645,5 @@ def advance_parallel(
             diverged = True
             break
     if done % 2 == 1:
-        force[:] = cur
+        force[:] = spare
     return done, diverged

@@ -29,8 +29,9 @@ from bandsweep._config import JIT_OPTIONS
 NDRAW = 6
 TERM_XP, TERM_XM, TERM_YP, TERM_YM, TERM_PSI_X, TERM_PSI_Y = range(NDRAW)
 # The cubic lattice draws the square lattice's six terms first, then its eight extra face
-# components and the z transport (docs/model.md, "The cubic lattice"); the draws of cell
-# (i, k, j) use the key of row i + ny * k, so the plane k = 0 sees the square lattice's noise.
+# components and the z transport (docs/model.md, "The cubic lattice"), in one stream per row i
+# whose draw term * nz * nx + k * nx + j goes to cell (i, k, j): one cell thick, it is the
+# square lattice's noise.
 NDRAW_CUBIC = 15
 TERM_XF, TERM_XB, TERM_YF, TERM_YB, TERM_ZU, TERM_ZD, TERM_ZR, TERM_ZL, TERM_PSI_Z = range(
     NDRAW, NDRAW_CUBIC
@@ -195,17 +196,19 @@ def fill_step_noise(key, step, out):
 def fill_step_noise_cubic(key, step, out):
     """Fill ``out[term, i, k, j]`` with the draws the cubic kernel makes at ``step``.
 
-    ``out.shape[0]`` is ``NDRAW_CUBIC`` (all components) or ``NDRAW`` (planar): a row's first
-    ``NDRAW * nx`` draws do not depend on how many are drawn.
+    The draws of row i are one stream keyed by the row, ``term * nz * nx + k * nx + j``, so a
+    lattice one cell thick (nz = 1) draws exactly the square lattice's noise. ``out.shape[0]``
+    is ``NDRAW_CUBIC`` (all components) or ``NDRAW`` (planar).
     """
     n_terms, ny, nz, nx = out.shape
-    row = np.empty(n_terms * nx)
-    bits = np.empty(n_terms * nx, dtype=np.uint64)
-    for k in range(nz):
-        for i in range(ny):
-            fill_row_noise(row_key(np.uint64(key), step, i + ny * k), bits, row)
-            for term in range(n_terms):
-                out[term, i, k, :] = row[term * nx : (term + 1) * nx]
+    n = nz * nx
+    row = np.empty(n_terms * n)
+    bits = np.empty(n_terms * n, dtype=np.uint64)
+    for i in range(ny):
+        fill_row_noise(row_key(np.uint64(key), step, i), bits, row)
+        for term in range(n_terms):
+            for k in range(nz):
+                out[term, i, k, :] = row[term * n + k * nx : term * n + (k + 1) * nx]
 
 
 @njit(**JIT_OPTIONS)
