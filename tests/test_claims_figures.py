@@ -238,3 +238,14 @@ def test_tables_without_lattice_columns_are_square(lattices):
     np.testing.assert_array_equal(
         claims.at_paper_values(lattices.runs, reference), square.to_numpy()
     )
+
+
+def test_reading_of_a_run_names_its_reading():
+    run = {"model": "complete", "penalty": "printed", "transport": "log1p"}
+    assert claims.reading_of(run) == "penalty=printed"
+    assert claims.reading_of({**run, "model": "simple", "penalty": "gradient"}) == "simple"
+    simple = {"model": "simple", "penalty": "printed", "transport": "log1p"}
+    assert claims.reading_of(simple) == "simple"  # the simple model has no penalty (c2 = 0)
+    assert claims.reading_of({**simple, "transport": "threshold"}) == (
+        "simple, penalty=printed, transport=threshold"
+    )

@@ -127,6 +127,15 @@ def _sweep_identity(directory: Path) -> tuple[str, str]:
     return directory.name, ""
 
 
+def reading_of(run) -> str:
+    """The reading (a key of :data:`READINGS`) one run (a row of the runs table) belongs to,
+    or its model, penalty and transport when it is none of them."""
+    for name, values in READINGS.items():
+        if all(run[column] == value for column, value in values.items()):
+            return name
+    return f"{run['model']}, penalty={run['penalty']}, transport={run['transport']}"
+
+
 def reading_mask(runs, reading: str):
     """Rows of ``runs`` that are the given reading (a key of :data:`READINGS`)."""
     mask = np.ones(len(runs), dtype=bool)

@@ -534,7 +534,8 @@ def draw_all(tables: Tables, out: Path, progress=None) -> list[Path]:
             paths.append(snapshot_figure(tables, sweep, model, out / f"{sweep}-{model}.png"))
             note(paths[-1])
     for sweep, x, y, rows in claims.phase_sweeps(tables):
-        title = f"{sweep}: complete model, F1 = F2 ({rows['replicate'].nunique()} replicates)"
+        reading = claims.reading_of(rows.iloc[0])
+        title = f"{sweep}: {reading}, F1 = F2 ({rows['replicate'].nunique()} replicates)"
         paths.append(phase_figure(rows, x, y, out / f"{sweep}.png", title))
         note(paths[-1])
     laws = claims.width_laws(tables)
