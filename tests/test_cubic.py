@@ -205,9 +205,8 @@ def test_simple_cubic_band_sits_where_the_square_one_does():
 
 @pytest.mark.parametrize("seed", [0, 1])
 def test_complete_cubic_band_sits_in_the_middle_for_equal_walls(seed):
-    # symmetry puts the centre at 0.5; the seed-to-seed sd measured at this size is 0.005
-    # (6 seeds), so two thirds of half a row (0.022) is four of them. With nz = 4 the sd is
-    # 0.011: fewer planes average less of each plane's wandering
+    # symmetry puts the centre at 0.5; the seed-to-seed sd measured at this size is 0.0067
+    # (6 seeds; 0.0057 with nz = 4), so two thirds of half a row (0.022) is 3.3 of them
     params = Params(lattice="cubic", nx=16, ny=NY, nz=8, steps=8000, warmup=4000, seed=seed)
     r = simulate(params)
     assert r.ok and r.metrics["fit_r2"] > 0.95
