@@ -309,8 +309,8 @@ def initial_state_cubic(params: Params):
 def plane_pair(a, before, after):
     """The along-line terms of a component whose line and touching face stay in its row (x on
     the front and back faces, z on the right and left ones): half the pair along its own
-    direction and half the pair across the gap, so that a_line (L1 + L2) becomes a_line times
-    the mean over the four in-plane neighbours, as two terms."""
+    direction and half the pair across the gap, so that a_line (L1 + L2) becomes
+    a_line (L1 + L2 + L3 + L4) / 2 over the four in-plane neighbours, as two terms."""
     I = INTERIOR
     return 0.5 * (before(a[I]) + after(a[I])), 0.5 * (above(a) + below(a))
 

@@ -249,3 +249,35 @@ def test_reading_of_a_run_names_its_reading():
     assert claims.reading_of({**simple, "transport": "threshold"}) == (
         "simple, penalty=printed, transport=threshold"
     )
+
+
+def test_cli_rejects_an_empty_sweep_and_a_missing_output_directory(tiny, tmp_path, capsys):
+    empty = tmp_path / "empty"
+    (empty / "runs").mkdir(parents=True)
+    for command in ("claims", "figures"):
+        assert main([command, str(empty)]) == 2
+        assert "has no completed runs" in capsys.readouterr().err
+    target = tmp_path / "nowhere" / "claims.md"
+    assert main(["claims", str(tiny), "--out", str(target)]) == 2
+    assert "does not exist" in capsys.readouterr().err and not target.parent.exists()
+
+
+def test_figure_1_sequences_are_drawn_per_reading(tmp_path):
+    text = """
+seed = 9
+replicates = 1
+snapshots = [0, 1, 50, 200]
+[base]
+nx = 6
+ny = 8
+steps = 200
+warmup = 100
+[[zip]]
+penalty = ["gradient", "printed"]
+"""
+    path = tmp_path / "two.toml"
+    path.write_text(text)
+    run_sweep(spec.load_sweep(path), tmp_path / "two", jobs=1, quiet=True)
+    tables = claims.load_tables([tmp_path / "two"])
+    names = {p.name for p in figures.draw_all(tables, tmp_path / "figs")}
+    assert {"two-complete.png", "two-complete-printed.png"} <= names

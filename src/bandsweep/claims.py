@@ -289,6 +289,7 @@ def _per_reading(
     *,
     reference: Params,
     paper_values: bool = True,
+    count_diverged: bool = True,
 ) -> list[Verdict]:
     """Apply ``judge`` to the ok runs of each reading; it returns (verdict, evidence, the rows
     it used). A reading whose runs all diverged fails, from the status column."""
@@ -314,7 +315,7 @@ def _per_reading(
             continue
         ok = rows[rows["status"] == "ok"]
         verdict, evidence, used = judge(ok)
-        if diverged:
+        if diverged and count_diverged:
             evidence += f"; {diverged}/{len(rows)} runs diverged"
         verdicts.append(Verdict(reading, verdict, evidence, _sweeps(used)))
     return verdicts
@@ -575,7 +576,10 @@ def phase_sweeps(tables: Tables) -> list[tuple[str, str, str, object]]:
     """(sweep name, x, y, runs) of the sweeps that cross a pair of :data:`PHASE_AXES` over at
     least 3 x 3 values at F1 = F2, every other parameter but sigma_psi fixed."""
     found = []
-    others = ("model", "penalty", "transport", "c1", "c2", "k_f", "sigma", "F0", "ny", "nx")
+    others = (
+        "model", "penalty", "transport", "c1", "c2", "k_f", "sigma", "F0", "ny", "nx", "nz",
+        "lattice", "steps",
+    )  # fmt: skip
     for name, rows in tables.runs.groupby("sweep", sort=True):
         rows = rows[np.isclose(rows["wall_ratio"], 1.0)]
         for x, y in PHASE_AXES:
@@ -604,7 +608,7 @@ def claim_7(tables: Tables) -> Claim:
                 continue
             used = pd.concat([used, mine])
             grid = phase_grid(mine, x, y)
-            banded = grid["band_share"] >= 0.5  # a point has a band when most replicates do
+            banded = grid["band_share"] >= 0.5  # a band when at least half the replicates have one
             parts.append((f"{x} x {y}", bool(banded.all())))
             missing = grid[~banded]
             where = "; ".join(
@@ -634,7 +638,17 @@ def claim_7(tables: Tables) -> Claim:
         "(phase diagrams over two swept parameters)."
     )
     return Claim(
-        7, text, _per_reading(tables.runs, judge, reference=tables.reference, paper_values=False)
+        7,
+        text,
+        # divergence is reported per grid point by judge; a count over every run of the
+        # reading in every table would not be about the phase diagrams
+        _per_reading(
+            tables.runs,
+            judge,
+            reference=tables.reference,
+            paper_values=False,
+            count_diverged=False,
+        ),
     )
 
 

@@ -31,7 +31,8 @@ FIELD_HELP = {
     "lattice": "square: cells (i, j), the paper's model; cubic: cells (i, k, j)",
     "nx": "cells along the walls in the driving direction x (periodic axis)",
     "ny": "cells across the gap, wall rows included (at least 8)",
-    "nz": "cubic lattice: cells along the second wall direction z (periodic, at least 3)",
+    "nz": "cubic lattice: cells along the second wall direction z (periodic; at least 3, or 1 "
+    "with --components planar)",
     "components": "cubic lattice: all twelve face components, or planar (the square four)",
     "steps": "total time steps",
     "warmup": "steps discarded before the profiles are averaged",
@@ -398,7 +399,7 @@ def _lattice_size(p) -> str:
     """nx x ny, or nx x ny x nz (with the components when planar) on the cubic lattice."""
     if not p.cubic:
         return f"{p.nx} x {p.ny}"
-    planar = ", planar" if p.components == "planar" else ""
+    planar = " (planar)" if p.components == "planar" else ""
     return f"{p.nx} x {p.ny} x {p.nz} cubic{planar}"
 
 
@@ -458,10 +459,13 @@ def _summarize(args: argparse.Namespace) -> int:
 
 def _load_tables(directories: Sequence[Path]):
     from bandsweep.claims import load_tables
+    from bandsweep.sweep.store import load
 
     for directory in directories:
         if not (directory / "runs").is_dir():
             raise UsageError(f"{directory} is not a sweep directory (no runs/ inside)")
+        if load(directory).empty:
+            raise UsageError(f"{directory} has no completed runs yet (run the sweep first)")
     return load_tables(directories)
 
 
@@ -492,6 +496,8 @@ def _claims(args: argparse.Namespace) -> int:
                 f"--into {args.into}: no generated block; add the lines {claims.BEGIN!r} and "
                 f"{claims.END!r} where the claims go"
             )
+    if args.out is not None and not args.out.parent.is_dir():
+        raise UsageError(f"--out {args.out}: directory {args.out.parent} does not exist")
     markdown = claims.report_markdown(tables)
     target = args.into or args.out
     if target is None:

@@ -189,6 +189,22 @@ def _nearest(steps: np.ndarray, target: float) -> int:
     return int(steps[np.argmin(np.abs(steps - target))])
 
 
+#: What tells the Figure 1 sequences of one sweep apart, and the values that go unnamed.
+SNAPSHOT_GROUP = ("model", "penalty", "transport", "lattice")
+SNAPSHOT_DEFAULTS = {"penalty": "gradient", "transport": "log1p", "lattice": "square"}
+
+
+def _subset(tables: Tables, mask) -> Tables:
+    """The tables restricted to the runs of ``mask`` (a boolean Series over ``tables.runs``)."""
+    runs = tables.runs[mask]
+    keys = set(zip(runs["sweep"], runs["run_id"], strict=True))
+
+    def keep(frame):
+        return frame[[k in keys for k in zip(frame["sweep"], frame["run_id"], strict=True)]]
+
+    return Tables(runs, keep(tables.profiles), keep(tables.snapshots), tables.reference)
+
+
 def snapshot_figure(tables: Tables, sweep: str, model: str, path: Path) -> Path:
     """Figure 1: the velocity field of one run at the start (step 1), while the rows organise,
     at the end, a zoom on the band at the end, and the organisation of the rows over time.
@@ -225,10 +241,13 @@ def snapshot_figure(tables: Tables, sweep: str, model: str, path: Path) -> Path:
         ax.set_title(f"{name}: step {step}", fontsize="medium")
     _zoom_panel(fig.add_subplot(grid[1, 0]), run, snap, chosen[-1][1])
     _organisation_panels(fig.add_subplot(grid[1, 1]), fig.add_subplot(grid[1, 2]), tables, sweep)
+    size = f"{int(run['nx'])} x {int(run['ny'])}"
+    if run["lattice"] == "cubic":
+        size += f" x {int(run['nz'])} cubic (plane k = {int(run['nz']) // 2})"
     fig.suptitle(
-        f"{model} model, F1 = {run['F1']:g}, F2 = {run['F2']:g}, {int(run['nx'])} x "
-        f"{int(run['ny'])} cells, from rest. Arrows: cell velocity (vx, vy), scaled to the "
-        "fastest interior cell of each panel; red: the glued wall rows (not to scale)",
+        f"{claims.reading_of(run)}, F1 = {run['F1']:g}, F2 = {run['F2']:g}, {size} cells, from "
+        "rest. Arrows: cell velocity (vx, vy), scaled to the fastest interior cell of each "
+        "panel; red: the glued wall rows (not to scale)",
         fontsize="medium",
     )
     return _save(fig, path)
@@ -530,8 +549,20 @@ def draw_all(tables: Tables, out: Path, progress=None) -> list[Path]:
             note(paths[-1])
         snaps = tables.snapshots[tables.snapshots["sweep"] == sweep]
         shot = runs["run_id"].isin(set(snaps["run_id"])) & (runs["sweep"] == sweep)
-        for model in sorted(set(runs.loc[shot & (runs["status"] == "ok"), "model"])):
-            paths.append(snapshot_figure(tables, sweep, model, out / f"{sweep}-{model}.png"))
+        shot &= runs["status"] == "ok"
+        # one Figure 1 per reading and lattice, named by the model (and what else differs)
+        groups = runs[shot].groupby(list(SNAPSHOT_GROUP), sort=True)
+        for values, rows in groups:
+            group = dict(zip(SNAPSHOT_GROUP, values, strict=True))
+            suffix = "".join(
+                f"-{group[c]}"
+                for c in SNAPSHOT_GROUP[1:]
+                if groups.ngroups > 1
+                if rows[c].iloc[0] != SNAPSHOT_DEFAULTS[c]
+            )
+            sub = _subset(tables, runs["sweep"].eq(sweep) & runs["run_id"].isin(rows["run_id"]))
+            name = f"{sweep}-{group['model']}{suffix}.png"
+            paths.append(snapshot_figure(sub, sweep, group["model"], out / name))
             note(paths[-1])
     for sweep, x, y, rows in claims.phase_sweeps(tables):
         reading = claims.reading_of(rows.iloc[0])

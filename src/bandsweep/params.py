@@ -117,6 +117,8 @@ class Params:
                 )
 
     def _resolve_lattice(self) -> None:
+        if self.nz is not None:  # a type error first, before what the value means
+            object.__setattr__(self, "nz", _as_int("nz", self.nz))
         if self.lattice == "square":
             if self.nz not in (None, 1):
                 raise ValueError(

@@ -354,9 +354,11 @@ def simulate(
         diverged = run(n, prof)
         block_prof[b] = prof / (n * params.row_cells)
     result = _result(params, state, block_prof, sizes, series_chunks, diverged, t0)
-    result.metrics.update(
-        agglomeration.undefined_metrics() if diverged else watch.episodes.metrics()
-    )
+    lifetimes = agglomeration.undefined_metrics() if diverged else watch.episodes.metrics()
+    clash = result.metrics.keys() & lifetimes.keys()
+    if clash:  # as in run_metrics: one namespace, no silent overwrite
+        raise RuntimeError(f"metric names defined twice: {sorted(clash)}")
+    result.metrics.update(lifetimes)
     if snapshot_steps:
         result.extra["snapshots"] = watch.snapshots
     return result

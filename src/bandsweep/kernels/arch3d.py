@@ -24,7 +24,7 @@ more, and the two end cells of every line (whose j neighbours wrap around) one b
 long segment also computes the line ends, with the wrong neighbours, and the end cells then
 overwrite them: every stage writes other arrays than it reads, so the order does not matter.
 Long loops matter: with lines of 32 cells the vector loops' prologues, remainders and the
-scalar end cells cost a quarter of the time.
+scalar end cells cost a fifth of the time.
 
 Parallel work is split over rows i (each owns its cells and its row sums), so the row-parallel
 kernel is bit-identical to the serial one.
