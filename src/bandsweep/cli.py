@@ -459,12 +459,12 @@ def _summarize(args: argparse.Namespace) -> int:
 
 def _load_tables(directories: Sequence[Path]):
     from bandsweep.claims import load_tables
-    from bandsweep.sweep.store import load
+    from bandsweep.sweep.store import RUNS, part_files
 
     for directory in directories:
-        if not (directory / "runs").is_dir():
+        if not (directory / RUNS).is_dir():
             raise UsageError(f"{directory} is not a sweep directory (no runs/ inside)")
-        if load(directory).empty:
+        if not part_files(directory / RUNS):  # every part holds at least one run
             raise UsageError(f"{directory} has no completed runs yet (run the sweep first)")
     return load_tables(directories)
 

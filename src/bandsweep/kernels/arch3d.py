@@ -73,6 +73,7 @@ from bandsweep.kernels.arch import (
     bond_penalty,
     transport_argument,
 )
+from bandsweep.kernels.arch import _wall_row_stats as arch_wall_row_stats
 from bandsweep.kernels.mathfn import log_ge1
 from bandsweep.kernels.rng import (
     NDRAW,
@@ -484,26 +485,8 @@ def _psi_row(i, psi, rate, flux, limiter, moved, psi_next, row_stats, nx):
 
 @njit(**JIT_OPTIONS)
 def _wall_row_stats(i, f, psi, rate, row_stats):
-    n = psi.shape[1]
-    s_force = 0.0
-    for m in range(n):
-        s_force += f[XP, i, m] + f[XM, i, m]
-    row_stats[i, ROW_FORCE] = s_force
-    s_v = 0.0
-    s_speed = 0.0
-    s_psi = 0.0
-    s_psi2 = 0.0
-    for m in range(n):
-        v = rate[0, i, m]
-        s_v += v
-        s_speed += abs(v)
-        s_psi += psi[i, m]
-        s_psi2 += psi[i, m] * psi[i, m]
-    row_stats[i, ROW_V] = s_v
-    row_stats[i, ROW_SPEED] = s_speed
-    row_stats[i, ROW_PSI] = s_psi
-    row_stats[i, ROW_PSI2] = s_psi2
-    row_stats[i, ROW_FLUX] = s_v  # a glued row moves rigidly with its wall
+    """The glued row's sums: the square lattice's, over the flat row, and no z velocity."""
+    arch_wall_row_stats(i, f, psi, rate, row_stats)
     row_stats[i, ROW_VZ] = 0.0
 
 
@@ -529,6 +512,12 @@ def _row_forces_and_rates(
     return bad
 
 
+@njit(inline="always", **JIT_OPTIONS)
+def _flat(a, n):
+    """A view of ``a`` with its last two axes (nz, nx) merged into the flat row of n cells."""
+    return a.reshape(a.shape[:-2] + (n,))  # noqa: RUF005 (tuple concatenation is what Numba types)
+
+
 @njit(**JIT_OPTIONS)
 def advance(
     force, spare, psi, rate, flux, limiter, moved, bond_x, bond_y, bond_z, psi_next, noise, bits,
@@ -544,17 +533,9 @@ def advance(
     """
     ny, nz, nx = psi.shape
     n = nz * nx
-    f_a = force.reshape((N_COMPONENTS, ny, n))
-    f_b = spare.reshape((N_COMPONENTS, ny, n))
-    p = psi.reshape((ny, n))
-    r = rate.reshape((3, ny, n))
-    q = flux.reshape((3, ny, n))
-    lim = limiter.reshape((ny, n))
-    mv = moved.reshape((ny, n))
-    bx = bond_x.reshape((ny, n))
-    by = bond_y.reshape((ny, n))
-    bz = bond_z.reshape((ny, n))
-    pn = psi_next.reshape((ny, n))
+    f_a, f_b, r, q = _flat(force, n), _flat(spare, n), _flat(rate, n), _flat(flux, n)
+    p, lim, mv, pn = _flat(psi, n), _flat(limiter, n), _flat(moved, n), _flat(psi_next, n)
+    bx, by, bz = _flat(bond_x, n), _flat(bond_y, n), _flat(bond_z, n)
     key = np.uint64(key)
     with_penalty = coef[C2] != 0.0
     with_z = not planar
@@ -601,17 +582,9 @@ def advance_parallel(
     it (each row writes only its own cells, sums and the scratch row of its thread)."""
     ny, nz, nx = psi.shape
     n = nz * nx
-    f_a = force.reshape((N_COMPONENTS, ny, n))
-    f_b = spare.reshape((N_COMPONENTS, ny, n))
-    p = psi.reshape((ny, n))
-    r = rate.reshape((3, ny, n))
-    q = flux.reshape((3, ny, n))
-    lim = limiter.reshape((ny, n))
-    mv = moved.reshape((ny, n))
-    bx = bond_x.reshape((ny, n))
-    by = bond_y.reshape((ny, n))
-    bz = bond_z.reshape((ny, n))
-    pn = psi_next.reshape((ny, n))
+    f_a, f_b, r, q = _flat(force, n), _flat(spare, n), _flat(rate, n), _flat(flux, n)
+    p, lim, mv, pn = _flat(psi, n), _flat(limiter, n), _flat(moved, n), _flat(psi_next, n)
+    bx, by, bz = _flat(bond_x, n), _flat(bond_y, n), _flat(bond_z, n)
     key = np.uint64(key)
     with_penalty = coef[C2] != 0.0
     with_z = not planar
