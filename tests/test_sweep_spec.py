@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 
@@ -22,7 +24,7 @@ GOLDEN_PARAMS = dict(
     lattice="square", nx=32, ny=32, nz=1, components="all", steps=6000, warmup=3000,
     model="complete", penalty="gradient", transport="log1p", F1=1.0, F2=1.0, F0=0.1,
     sigma=0.01, sigma_psi=0.01, K=0.1, k_f=20.0, c1=0.03, c2=0.1, alpha=1.0, beta=1.0,
-    epsilon=1.0, seed=0,
+    epsilon=1.0, seed=0, static_friction="printed", static_slip="reversible", kappa=1.0,
 )  # fmt: skip
 GOLDEN_JSON = (
     '{"params":{"F0":0.1,"F1":1.0,"F2":1.0,"K":0.1,"alpha":1.0,"beta":1.0,"c1":0.03,'
@@ -62,6 +64,18 @@ def test_golden_run_id_and_seed():
     assert canonical_json(params, 0) == GOLDEN_JSON
     assert run_id(params, 0) == GOLDEN_RUN_ID
     assert run_seed(20240501, GOLDEN_RUN_ID) == GOLDEN_SEED
+
+
+def test_later_fields_keep_old_run_ids_and_new_readings_get_their_own():
+    # static friction, its slip mode and kappa came later: at the values that reproduce the
+    # physics from before (printed, reversible, 1) they are left out of the canonical form
+    old = Params(**GOLDEN_PARAMS)
+    assert run_id(old, 0) == GOLDEN_RUN_ID
+    for change in ({"static_friction": "hold"}, {"static_slip": "permanent"}, {"kappa": 0.5}):
+        new = old.replace(**change)
+        name, value = next(iter(change.items()))
+        assert f'"{name}":{json.dumps(value)}' in canonical_json(new, 0)
+        assert run_id(new, 0) != GOLDEN_RUN_ID
 
 
 def test_square_run_ids_predate_the_lattice_fields_and_cubic_ones_carry_them():

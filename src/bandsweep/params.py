@@ -17,6 +17,8 @@ PENALTIES = ("gradient", "printed")
 TRANSPORTS = ("log1p", "threshold")
 LATTICES = ("square", "cubic")
 COMPONENTS = ("all", "planar")
+STATIC_FRICTIONS = ("hold", "printed")
+STATIC_SLIPS = ("reversible", "permanent")
 
 # Coefficients a preset supplies when the user leaves them unset. The simple model (eqs 2-6)
 # has no friction and no density term; the complete model (eqs 7-11) uses the paper's values.
@@ -31,6 +33,9 @@ MIN_NY = 8  # two glued wall rows plus enough interior rows to fit a band profil
 MIN_NZ = 3  # k-1 and k+1 distinct, as for nx (planar cubic lattices may be 1 cell thick)
 MAX_CELLS = 1 << 26
 MAX_SEED = (1 << 64) - 1
+#: Largest kappa: c2 e^kappa must stay below the divergence limit (100 wall forces) for a
+#: density step of one cell capacity, and e^10 c2 = 2200 at the paper's c2 is already far past.
+MAX_KAPPA = 10.0
 
 
 @dataclass(frozen=True)
@@ -59,10 +64,19 @@ class Params:
     Physics (force unit: the one F1, F2, F0 and sigma are given in)
         F1 : wall force on the top wall, +x.  F2 : wall force on the bottom wall, -x.
         F0 : static-friction threshold at a wall with zero force.
+        static_friction : ``"hold"`` (the wall-side force cancels the rest of the cell's
+            lateral force while that is below F0: no lateral transport, the purpose the paper
+            states) or ``"printed"`` (the wall-side force equals the opposite one, as printed
+            at the end of section 4b, which doubles the resultant).
+        static_slip : ``"reversible"`` (the threshold is checked at every step) or
+            ``"permanent"`` (a cell whose force once reaches F0 follows the regular equation
+            for the rest of the run: the paper's "afterwards").
         sigma : std of the edge-force noise eta.  sigma_psi : std of the transport noise.
         K : transport time scale (mass per step).  k_f : force scale (1 / f0).
         c1 : kinetic friction.  c2 : density penalty.  alpha, beta : weights of the
             along-line average and of the opposite edge.  epsilon : regulariser of the penalty.
+        kappa : the constant in the argument of the penalty's exponential, e^(kappa |d|)
+            (the paper: "an arbitrary constant ... is not shown"; 1 by default).
         seed : seed of the run's noise (a 64-bit unsigned integer).
 
     ``c1`` and ``c2`` default to the preset's values (0 for ``simple``, 0.03 and 0.1 for the
@@ -82,6 +96,8 @@ class Params:
     F1: float = 1.0
     F2: float = 1.0
     F0: float = 0.1
+    static_friction: str = "hold"
+    static_slip: str = "reversible"
     sigma: float = 0.01
     sigma_psi: float = 0.01
     K: float = 0.1
@@ -91,6 +107,7 @@ class Params:
     alpha: float = 1.0
     beta: float = 1.0
     epsilon: float = 1.0
+    kappa: float = 1.0
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -109,6 +126,8 @@ class Params:
             ("transport", TRANSPORTS),
             ("lattice", LATTICES),
             ("components", COMPONENTS),
+            ("static_friction", STATIC_FRICTIONS),
+            ("static_slip", STATIC_SLIPS),
         ):
             value = getattr(self, name)
             if value not in allowed:
@@ -157,8 +176,13 @@ class Params:
             )
         for name in ("F1", "F2", "F0", "sigma", "sigma_psi", "K", "c1", "c2"):
             _non_negative(name, getattr(self, name))
-        for name in ("k_f", "alpha", "beta", "epsilon"):
+        for name in ("k_f", "alpha", "beta", "epsilon", "kappa"):
             _positive(name, getattr(self, name))
+        if self.kappa > MAX_KAPPA:
+            raise ValueError(
+                f"kappa={self.kappa!r} must be at most {MAX_KAPPA:g}: c2 e^kappa would exceed "
+                "the divergence limit for any density step"
+            )
         if self.F1 == 0 and self.F2 == 0:
             raise ValueError("F1=0 and F2=0: at least one wall must be driven")
         if not 0 <= self.seed <= MAX_SEED:

@@ -66,11 +66,14 @@ def kernel_inputs(params: Params) -> tuple[np.ndarray, np.ndarray]:
     coef[arch.SIGMA] = params.sigma
     coef[arch.SIGMA_PSI] = params.sigma_psi
     coef[arch.F0] = params.F0
+    coef[arch.KAPPA] = params.kappa
     flags = np.zeros(arch.N_FLAGS, dtype=np.int64)
     flags[arch.PENALTY_GRADIENT] = params.penalty == "gradient"
     flags[arch.TRANSPORT_THRESHOLD] = params.transport == "threshold"
     flags[arch.STATIC_TOP] = params.F1 == 0
     flags[arch.STATIC_BOTTOM] = params.F2 == 0
+    flags[arch.STATIC_HOLD] = params.static_friction == "hold"
+    flags[arch.STATIC_PERMANENT] = params.static_slip == "permanent"
     return coef, flags
 
 
@@ -115,6 +118,7 @@ class State:
     bits: np.ndarray  # (rows, NDRAW * nx) uint64
     work: np.ndarray  # (rows, 4 * nx)
     row_stats: np.ndarray  # (ny, N_ROW_STATS)
+    stuck: np.ndarray  # (N_STUCK, nx) uint8: cells still held by static friction
     step: int = 0
     bond_z: np.ndarray | None = None  # cubic: (ny, nz, nx), to the neighbour in front (k+1)
     psi_next: np.ndarray | None = None  # cubic: (ny, nz, nx), the new psi of a row
@@ -164,6 +168,7 @@ def initial_state(params: Params) -> State:
         bits=np.zeros((1, n_draw), dtype=np.uint64),
         work=np.zeros((1, n_work)),
         row_stats=np.zeros((ny, arch3d.N_ROW_STATS_CUBIC if params.cubic else arch.N_ROW_STATS)),
+        stuck=np.ones((arch.N_STUCK, *cells[1:]), dtype=np.uint8),
     )
 
 
@@ -198,13 +203,14 @@ def advance(
     run = (
         state.noise, state.bits, state.work, state.row_stats, coef, flags,
         seed_key(params.seed), state.step, n_steps, accumulate, prof, series,
-        force_limit(params),
+        force_limit(params), state.stuck,
     )  # fmt: skip
     with _numba_threads(threads if use_parallel else None):
         if params.cubic:
             kernel = arch3d.advance_parallel if use_parallel else arch3d.advance
             planar = params.components == "planar"
-            done, diverged = kernel(*lattice, state.bond_z, state.psi_next, *run, planar)
+            done, diverged = kernel(*lattice, state.bond_z, state.psi_next, *run[:-1], planar,
+                                    state.stuck)  # fmt: skip
         else:
             kernel = arch.advance_parallel if use_parallel else arch.advance
             done, diverged = kernel(*lattice, *run)

@@ -11,7 +11,8 @@ State layout (see ``docs/model.md``):
 One step, from forces F(t) and mass psi(t):
 
 1. every interior edge force is updated from F(t) and psi(t) (one generalized equation, below);
-2. static friction pins the wall-side force of cells next to a wall with zero force;
+2. static friction holds the cells next to a wall with zero force (their wall-side force
+   cancels the rest of their lateral force while that is below F0: ``static_friction``);
 3. each interior cell gets signed transport rates v = sign(F_R) K ln(1 + k_f |F_R|) + eta_psi
    for x and y separately, from the resultant F_R of its new edge forces;
 4. the rates become face fluxes to the neighbour they point at, scaled down where a cell would
@@ -51,10 +52,19 @@ from bandsweep.kernels.rng import (
 XP, XM, YP, YM = 0, 1, 2, 3
 
 # Indices into the coefficient vector ``coef`` (float64) and the switch vector ``flags`` (int64).
-A_LINE, A_OPP, A_TOUCH, A_SELF, C1, C2, EPS, K, KF, SIGMA, SIGMA_PSI, F0 = range(12)
-N_COEF = 12
-PENALTY_GRADIENT, TRANSPORT_THRESHOLD, STATIC_TOP, STATIC_BOTTOM = range(4)
-N_FLAGS = 4
+A_LINE, A_OPP, A_TOUCH, A_SELF, C1, C2, EPS, K, KF, SIGMA, SIGMA_PSI, F0, KAPPA = range(13)
+N_COEF = 13
+(
+    PENALTY_GRADIENT, TRANSPORT_THRESHOLD, STATIC_TOP, STATIC_BOTTOM, STATIC_HOLD,
+    STATIC_PERMANENT,
+) = range(6)  # fmt: skip
+N_FLAGS = 6
+
+# Rows of ``stuck`` (uint8, one entry per cell of a row): 1 while a cell next to a wall with zero
+# force is still held by static friction, for the x force (and the z force, cubic) at the top
+# row 1 and the bottom row ny-2. Only read with static_slip = "permanent".
+STUCK_X_TOP, STUCK_X_BOTTOM, STUCK_Z_TOP, STUCK_Z_BOTTOM = range(4)
+N_STUCK = 4
 
 # Per-row sums written by the passes and reduced serially (fixed order: bit-identical results
 # with any number of threads).
@@ -79,17 +89,22 @@ def friction(touching, itself):
 
 
 @njit(inline="always", **JIT_OPTIONS)
-def bond_penalty(d, eps):
-    """One neighbour's factor of the c2 term of eqs 7-10, s(d) e^|d| with s(d) = d/(|d| + eps).
+def bond_penalty(d, eps, kappa):
+    """One neighbour's factor of the c2 term of eqs 7-10, s(d) e^(kappa |d|) with
+    s(d) = d/(|d| + eps); kappa is the paper's constant "not shown" in the exponential.
 
-    It is odd in d, so a bond between two cells is evaluated once and used by both. |d| <= 1,
-    the domain of the vectorisable ``exp_unit``.
+    It is odd in d, so a bond between two cells is evaluated once and used by both. For
+    kappa <= 1, kappa |d| <= 1 is in the domain of the vectorisable ``exp_unit`` (and kappa = 1
+    multiplies exactly); larger kappa take the library exp (kappa is the same for every cell, so
+    LLVM splits the loop on the test and the default path stays vectorised).
     """
-    return d / (abs(d) + eps) * exp_unit(abs(d))
+    a = kappa * abs(d)
+    e = exp_unit(a) if kappa <= 1.0 else math.exp(a)
+    return d / (abs(d) + eps) * e
 
 
 @njit(**JIT_OPTIONS)
-def _bond_row(i, psi, eps, bond_x, bond_y):
+def _bond_row(i, psi, eps, kappa, bond_x, bond_y):
     """Penalty factors of the bonds of row ``i``: to the right neighbour and to the one above.
 
     The c2 term of a cell for one direction, with d_plus / d_minus the differences to the
@@ -101,10 +116,10 @@ def _bond_row(i, psi, eps, bond_x, bond_y):
     """
     nx = psi.shape[1]
     for j in range(nx - 1):
-        bond_x[i, j] = bond_penalty(psi[i, j + 1] - psi[i, j], eps)
-    bond_x[i, nx - 1] = bond_penalty(psi[i, 0] - psi[i, nx - 1], eps)
+        bond_x[i, j] = bond_penalty(psi[i, j + 1] - psi[i, j], eps, kappa)
+    bond_x[i, nx - 1] = bond_penalty(psi[i, 0] - psi[i, nx - 1], eps, kappa)
     for j in range(nx):
-        bond_y[i, j] = bond_penalty(psi[i - 1, j] - psi[i, j], eps)
+        bond_y[i, j] = bond_penalty(psi[i - 1, j] - psi[i, j], eps, kappa)
 
 
 @njit(inline="always", **JIT_OPTIONS)
@@ -186,7 +201,7 @@ def _cell_forces(i, j, jm, jp, force, new, bond_x, bond_y, noise, weights, c2, s
 
 
 @njit(**JIT_OPTIONS)
-def _force_row(i, force, new, bond_x, bond_y, noise, coef, flags, force_limit):
+def _force_row(i, force, new, bond_x, bond_y, noise, coef, flags, force_limit, stuck):
     """Steps 1-2 for interior row ``i``: new edge forces and static friction.
 
     Returns the number of cells whose forces blew up. The periodic ends j = 0 and nx - 1 are
@@ -206,18 +221,40 @@ def _force_row(i, force, new, bond_x, bond_y, noise, coef, flags, force_limit):
     bad += _cell_forces(
         i, nx - 1, nx - 2, 0, force, new, bond_x, bond_y, noise, weights, c2, side, lim
     )
-    # The cell next to a wall with zero force keeps its wall-side force equal to the opposite
-    # one while that stays below F0 (static friction, end of section 4b).
-    f0 = coef[F0]
     if flags[STATIC_BOTTOM] != 0 and i == ny - 2:
-        for j in range(nx):
-            if abs(new[XP, i, j]) < f0:
-                new[XM, i, j] = new[XP, i, j]
+        static_friction(new[XP, i], new[XM, i], stuck[STUCK_X_BOTTOM], coef, flags)
     if flags[STATIC_TOP] != 0 and i == 1:
-        for j in range(nx):
-            if abs(new[XM, i, j]) < f0:
-                new[XP, i, j] = new[XM, i, j]
+        static_friction(new[XM, i], new[XP, i], stuck[STUCK_X_TOP], coef, flags)
     return bad
+
+
+@njit(**JIT_OPTIONS)
+def static_friction(drive, wall, stuck, coef, flags):
+    """Static friction next to a wall with zero force (end of section 4b), on one row's cells.
+
+    ``drive`` is the lateral force of each cell without its wall-side face (the opposite face
+    x+ at the bottom; on the cubic lattice that plus the front and back faces), ``wall`` the
+    wall-side face's force, set here while ``|drive| < F0``:
+
+    - hold (default): ``wall := -drive``, so the resultant is 0 and the cell gets no lateral
+      transport from its forces: the paper's stated purpose ("a condition of no transportation
+      of grains laterally between cells, simulating the static friction");
+    - printed: ``wall := drive``, the equality as printed, which doubles the resultant.
+
+    With static_slip = "permanent" a cell whose drive once reaches F0 is released for good
+    (``stuck`` records which cells are still held); "reversible" checks at every step.
+    """
+    f0 = coef[F0]
+    hold = flags[STATIC_HOLD] != 0
+    permanent = flags[STATIC_PERMANENT] != 0
+    for j in range(drive.shape[0]):
+        d = drive[j]
+        held = abs(d) < f0
+        if permanent:
+            held = held and stuck[j] != 0
+            stuck[j] = held
+        if held:
+            wall[j] = -d if hold else d
 
 
 @njit(**JIT_OPTIONS)
@@ -398,7 +435,7 @@ def _record(s, row_stats, accumulate, prof, series, nx):
 @njit(**JIT_OPTIONS)
 def advance(
     force, spare, psi, rate, flux, limiter, moved, bond_x, bond_y, noise, bits, work,
-    row_stats, coef, flags, key, step0, n_steps, accumulate, prof, series, force_limit,
+    row_stats, coef, flags, key, step0, n_steps, accumulate, prof, series, force_limit, stuck,
 ):  # fmt: skip
     """Advance the lattice by ``n_steps`` steps, serially. See the module docstring.
 
@@ -407,8 +444,9 @@ def advance(
     (ny, nx), ``noise``, ``bits`` (rows, NDRAW * nx), ``work`` (rows, 4 nx) and ``row_stats``
     are scratch; only row 0 of ``noise``, ``bits`` and ``work`` is used here. ``prof``
     accumulates row sums when ``accumulate``; ``series[:, s]`` receives per-step means.
-    Returns the number of steps done and whether the forces blew up (any |F| >
-    ``force_limit`` or not finite), which ends the call early.
+    ``stuck`` (N_STUCK, nx) uint8 marks the cells still held by static friction (read and
+    written with static_slip = "permanent"). Returns the number of steps done and whether the
+    forces blew up (any |F| > ``force_limit`` or not finite), which ends the call early.
     """
     ny, nx = psi.shape
     key = np.uint64(key)
@@ -421,12 +459,14 @@ def advance(
         step = step0 + s
         if with_penalty:
             for i in range(1, ny - 1):
-                _bond_row(i, psi, coef[EPS], bond_x, bond_y)
-            _bond_row(ny - 1, psi, coef[EPS], bond_x, bond_y)
+                _bond_row(i, psi, coef[EPS], coef[KAPPA], bond_x, bond_y)
+            _bond_row(ny - 1, psi, coef[EPS], coef[KAPPA], bond_x, bond_y)
         bad = 0
         for i in range(1, ny - 1):
             fill_row_noise(row_key(key, step, i), bits[0], noise[0])
-            bad += _force_row(i, cur, nxt, bond_x, bond_y, noise[0], coef, flags, force_limit)
+            bad += _force_row(
+                i, cur, nxt, bond_x, bond_y, noise[0], coef, flags, force_limit, stuck
+            )
             _rate_row(i, nxt, psi, rate, flux, noise[0], work[0], bits[0], row_stats, coef, flags)
         for i in range(1, ny - 1):
             _limiter_row(i, psi, flux, limiter)
@@ -448,7 +488,7 @@ def advance(
 @njit(**PARALLEL_JIT_OPTIONS)
 def advance_parallel(
     force, spare, psi, rate, flux, limiter, moved, bond_x, bond_y, noise, bits, work,
-    row_stats, coef, flags, key, step0, n_steps, accumulate, prof, series, force_limit,
+    row_stats, coef, flags, key, step0, n_steps, accumulate, prof, series, force_limit, stuck,
 ):  # fmt: skip
     """:func:`advance` with each pass split over rows on Numba's threads.
 
@@ -470,12 +510,12 @@ def advance_parallel(
         step = step0 + s
         if with_penalty:
             for i in prange(1, ny):
-                _bond_row(i, psi, coef[EPS], bond_x, bond_y)
+                _bond_row(i, psi, coef[EPS], coef[KAPPA], bond_x, bond_y)
         for i in prange(1, ny - 1):
             t = get_thread_id()
             fill_row_noise(row_key(key, step, i), bits[t], noise[t])
             row_bad[i] = _force_row(i, cur, nxt, bond_x, bond_y, noise[t], coef, flags,
-                                    force_limit)  # fmt: skip
+                                    force_limit, stuck)  # fmt: skip
             _rate_row(i, nxt, psi, rate, flux, noise[t], work[t], bits[t], row_stats, coef, flags)
         for i in prange(1, ny - 1):
             _limiter_row(i, psi, flux, limiter)

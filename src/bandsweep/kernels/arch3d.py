@@ -46,7 +46,7 @@ from bandsweep.kernels.arch import (
     C1,
     C2,
     EPS,
-    F0,
+    KAPPA,
     KF,
     N_PROF,
     N_ROW_STATS,
@@ -60,7 +60,12 @@ from bandsweep.kernels.arch import (
     SIGMA,
     SIGMA_PSI,
     STATIC_BOTTOM,
+    STATIC_HOLD,
     STATIC_TOP,
+    STUCK_X_BOTTOM,
+    STUCK_X_TOP,
+    STUCK_Z_BOTTOM,
+    STUCK_Z_TOP,
     TRANSPORT_THRESHOLD,
     XM,
     XP,
@@ -71,6 +76,7 @@ from bandsweep.kernels.arch import (
     _positive,
     _record,
     bond_penalty,
+    static_friction,
     transport_argument,
 )
 from bandsweep.kernels.arch import _wall_row_stats as arch_wall_row_stats
@@ -120,21 +126,21 @@ def _k_offsets(k, nz, nx):
 
 # -- stage 0: penalty bonds -----------------------------------------------------------------------
 @njit(**JIT_OPTIONS)
-def _bond_row(i, psi, eps, bond_x, bond_y, bond_z, with_z, nx):
+def _bond_row(i, psi, eps, kappa, bond_x, bond_y, bond_z, with_z, nx):
     """Penalty factors of the bonds of row i: to the right neighbour (j+1), to the one above
     (i-1) and to the front one (k+1); see ``arch._bond_row``."""
     n = psi.shape[1]
     for m in range(n - 1):
-        bond_x[i, m] = bond_penalty(psi[i, m + 1] - psi[i, m], eps)
+        bond_x[i, m] = bond_penalty(psi[i, m + 1] - psi[i, m], eps, kappa)
     for m in range(nx - 1, n, nx):  # the last cell of each line: its right neighbour wraps
-        bond_x[i, m] = bond_penalty(psi[i, m - nx + 1] - psi[i, m], eps)
+        bond_x[i, m] = bond_penalty(psi[i, m - nx + 1] - psi[i, m], eps, kappa)
     for m in range(n):
-        bond_y[i, m] = bond_penalty(psi[i - 1, m] - psi[i, m], eps)
+        bond_y[i, m] = bond_penalty(psi[i - 1, m] - psi[i, m], eps, kappa)
     if with_z:
         for m in range(n - nx):
-            bond_z[i, m] = bond_penalty(psi[i, m + nx] - psi[i, m], eps)
+            bond_z[i, m] = bond_penalty(psi[i, m + nx] - psi[i, m], eps, kappa)
         for m in range(n - nx, n):
-            bond_z[i, m] = bond_penalty(psi[i, m - n + nx] - psi[i, m], eps)
+            bond_z[i, m] = bond_penalty(psi[i, m - n + nx] - psi[i, m], eps, kappa)
 
 
 # -- stages 1-2: forces ---------------------------------------------------------------------------
@@ -279,7 +285,7 @@ def _force_segment(i, m0, m1, djm, djp, dkm, dkp, f, nf, bx, by, bz, noise, coef
 
 
 @njit(**JIT_OPTIONS)
-def _force_row(i, f, nf, bx, by, bz, noise, coef, flags, limit, planar, nx):
+def _force_row(i, f, nf, bx, by, bz, noise, coef, flags, limit, planar, nx, work, stuck):
     """Steps 1-2 for row i: new face forces (in segments, see the module docstring) and static
     friction. Returns the number of blown-up cells (the long segment's provisional line ends
     are checked too: they are combinations of the same forces, so they cannot blow up alone)."""
@@ -297,18 +303,39 @@ def _force_row(i, f, nf, bx, by, bz, noise, coef, flags, limit, planar, nx):
         first, last = k * nx, (k + 1) * nx - 1
         bad += _force_segment(i, first, first + 1, nx - 1, 1, dkm, dkp, *args)
         bad += _force_segment(i, last, last + 1, -1, 1 - nx, dkm, dkp, *args)
-    # the cell next to a wall with zero force keeps its wall-side force equal to the opposite
-    # one while that stays below F0 (static friction, end of section 4b)
-    f0 = coef[F0]
     if flags[STATIC_BOTTOM] != 0 and i == ny - 2:
-        for m in range(n):
-            if abs(nf[XP, i, m]) < f0:
-                nf[XM, i, m] = nf[XP, i, m]
+        _static_row(i, nf, work, stuck, coef, flags, planar, False)
     if flags[STATIC_TOP] != 0 and i == 1:
-        for m in range(n):
-            if abs(nf[XM, i, m]) < f0:
-                nf[XP, i, m] = nf[XM, i, m]
+        _static_row(i, nf, work, stuck, coef, flags, planar, True)
     return bad
+
+
+@njit(**JIT_OPTIONS)
+def _static_row(i, nf, work, stuck, coef, flags, planar, top):
+    """Static friction on the row next to a wall with zero force (``arch.static_friction``).
+
+    hold: the wall face's x force cancels the rest of the cell's x force, (XP + XF) + XB at the
+    bottom wall, while that is below F0, and the same for z with (ZU + ZR) + ZL: no lateral
+    transport, along x or z. printed: XM := XP (or XP := XM at the top), as in 2D. ``work``
+    holds the drive of each cell (it is free until the rates of the row are computed).
+    """
+    n = nf.shape[2]
+    drive = work[:n]
+    hold = flags[STATIC_HOLD] != 0
+    wall_x, opp_x = (XP, XM) if top else (XM, XP)
+    for m in range(n):
+        drive[m] = nf[opp_x, i, m]
+    if hold and not planar:
+        for m in range(n):
+            drive[m] = (drive[m] + nf[XF, i, m]) + nf[XB, i, m]
+    static_friction(drive, nf[wall_x, i], stuck[STUCK_X_TOP if top else STUCK_X_BOTTOM], coef,
+                    flags)  # fmt: skip
+    if hold and not planar:
+        wall_z, opp_z = (ZU, ZD) if top else (ZD, ZU)
+        for m in range(n):
+            drive[m] = (nf[opp_z, i, m] + nf[ZR, i, m]) + nf[ZL, i, m]
+        stuck_z = stuck[STUCK_Z_TOP if top else STUCK_Z_BOTTOM]
+        static_friction(drive, nf[wall_z, i], stuck_z, coef, flags)
 
 
 # -- stages 3-4a: rates and out-limited fluxes ----------------------------------------------------
@@ -500,14 +527,16 @@ def _record_z(row_stats, accumulate, prof):
 @njit(**JIT_OPTIONS)
 def _row_forces_and_rates(
     i, step, key, cur, nxt, psi, rate, flux, bond_x, bond_y, bond_z, noise, bits, work,
-    row_stats, coef, flags, limit, planar, nx,
+    row_stats, coef, flags, limit, planar, nx, stuck,
 ):  # fmt: skip
     """Steps 1-4a for row i; returns the number of blown-up cells. The row's draws are one
     counter stream, ``out[term N + m]`` (docs/model.md, "The cubic lattice")."""
     n = psi.shape[1]
     n_draw = (NDRAW if planar else NDRAW_CUBIC) * n
     fill_row_noise(row_key(key, step, i), bits[:n_draw], noise[:n_draw])
-    bad = _force_row(i, cur, nxt, bond_x, bond_y, bond_z, noise, coef, flags, limit, planar, nx)
+    bad = _force_row(
+        i, cur, nxt, bond_x, bond_y, bond_z, noise, coef, flags, limit, planar, nx, work, stuck
+    )
     _rate_row(i, nxt, psi, rate, flux, noise, work, bits, row_stats, coef, flags, planar)
     return bad
 
@@ -522,7 +551,7 @@ def _flat(a, n):
 def advance(
     force, spare, psi, rate, flux, limiter, moved, bond_x, bond_y, bond_z, psi_next, noise, bits,
     work, row_stats, coef, flags, key, step0, n_steps, accumulate, prof, series, force_limit,
-    planar,
+    planar, stuck,
 ):  # fmt: skip
     """Advance the cubic lattice by ``n_steps`` steps, serially (``arch.advance`` in 3D).
 
@@ -536,6 +565,7 @@ def advance(
     f_a, f_b, r, q = _flat(force, n), _flat(spare, n), _flat(rate, n), _flat(flux, n)
     p, lim, mv, pn = _flat(psi, n), _flat(limiter, n), _flat(moved, n), _flat(psi_next, n)
     bx, by, bz = _flat(bond_x, n), _flat(bond_y, n), _flat(bond_z, n)
+    st = _flat(stuck, n)
     key = np.uint64(key)
     with_penalty = coef[C2] != 0.0
     with_z = not planar
@@ -547,12 +577,12 @@ def advance(
         step = step0 + s
         if with_penalty:
             for i in range(1, ny):
-                _bond_row(i, p, coef[EPS], bx, by, bz, with_z, nx)
+                _bond_row(i, p, coef[EPS], coef[KAPPA], bx, by, bz, with_z, nx)
         bad = 0
         for i in range(1, ny - 1):
             bad += _row_forces_and_rates(
                 i, step, key, cur, nxt, p, r, q, bx, by, bz, noise[0], bits[0], work[0],
-                row_stats, coef, flags, force_limit, planar, nx,
+                row_stats, coef, flags, force_limit, planar, nx, st,
             )  # fmt: skip
         for i in range(1, ny - 1):
             _limiter_row(i, p, q, lim, nx)
@@ -576,7 +606,7 @@ def advance(
 def advance_parallel(
     force, spare, psi, rate, flux, limiter, moved, bond_x, bond_y, bond_z, psi_next, noise, bits,
     work, row_stats, coef, flags, key, step0, n_steps, accumulate, prof, series, force_limit,
-    planar,
+    planar, stuck,
 ):  # fmt: skip
     """:func:`advance` with each pass split over rows i on Numba's threads; bit-identical to
     it (each row writes only its own cells, sums and the scratch row of its thread)."""
@@ -585,6 +615,7 @@ def advance_parallel(
     f_a, f_b, r, q = _flat(force, n), _flat(spare, n), _flat(rate, n), _flat(flux, n)
     p, lim, mv, pn = _flat(psi, n), _flat(limiter, n), _flat(moved, n), _flat(psi_next, n)
     bx, by, bz = _flat(bond_x, n), _flat(bond_y, n), _flat(bond_z, n)
+    st = _flat(stuck, n)
     key = np.uint64(key)
     with_penalty = coef[C2] != 0.0
     with_z = not planar
@@ -597,12 +628,12 @@ def advance_parallel(
         step = step0 + s
         if with_penalty:
             for i in prange(1, ny):
-                _bond_row(i, p, coef[EPS], bx, by, bz, with_z, nx)
+                _bond_row(i, p, coef[EPS], coef[KAPPA], bx, by, bz, with_z, nx)
         for i in prange(1, ny - 1):
             t = get_thread_id()
             row_bad[i] = _row_forces_and_rates(
                 i, step, key, cur, nxt, p, r, q, bx, by, bz, noise[t], bits[t], work[t],
-                row_stats, coef, flags, force_limit, planar, nx,
+                row_stats, coef, flags, force_limit, planar, nx, st,
             )  # fmt: skip
         for i in prange(1, ny - 1):
             _limiter_row(i, p, q, lim, nx)

@@ -53,6 +53,10 @@ RUN_ID_SCHEME = "bandsweep.run/1"
 RUN_ID_HEX_CHARS = 16
 #: Fields left out of a square-lattice run's canonical form (their values are fixed there).
 SQUARE_ONLY_DEFAULTS = ("lattice", "nz", "components")
+#: Fields that came later, left out of the canonical form at the value that reproduces the
+#: physics from before they existed: those run_ids (and result directories) stay valid, and a
+#: run at the new default static friction ("hold") gets a run_id of its own.
+LATER_FIELDS_OMITTED_AT = {"static_friction": "printed", "static_slip": "reversible", "kappa": 1.0}
 
 
 class SweepError(ValueError):
@@ -130,6 +134,9 @@ def canonical_json(params: Params, replicate: int) -> str:
         # the lattice fields came after the square lattice's run_ids were fixed: leaving their
         # square values out keeps those run_ids (and resumable result directories) valid
         for name in SQUARE_ONLY_DEFAULTS:
+            values.pop(name)
+    for name, legacy in LATER_FIELDS_OMITTED_AT.items():
+        if values[name] == legacy:
             values.pop(name)
     payload = {"params": values, "replicate": int(replicate), "scheme": RUN_ID_SCHEME}
     return json.dumps(payload, sort_keys=True, separators=(",", ":"), allow_nan=False)
