@@ -82,7 +82,8 @@ def test_sharp_step_fits_between_the_two_rows_and_is_flagged_unresolved():
     assert m["fit_converged"] is True
     assert m["band_resolved"] is False
     assert 0.5 < m["band_center"] < 0.5 + dy
-    assert 0 < m["band_width"] < 0.5 * dy
+    # narrower than a row: the width is where the optimiser stopped, not a measurement
+    assert math.isnan(m["band_width"]) and not m["fit_on_bound"]
     assert m["fit_r2"] == pytest.approx(1.0, abs=1e-9)
     assert m["width_10_90"] == pytest.approx(0.8 * dy)  # linear between the two rows
     assert m["zero_crossing"] == pytest.approx(0.5 + 0.5 * dy)
@@ -105,8 +106,9 @@ def test_linear_profile_has_no_localised_band():
     y = np.linspace(0, 1, 41)
     m = band_metrics(y, 2 * y - 1)
     assert m["fit_converged"]
-    assert m["band_center"] == pytest.approx(0.5, abs=1e-6)
-    assert m["band_width"] > 5  # at the upper bound: much wider than the gap
+    # the erf fits it only with its width on the upper bound: no band, so no centre or width
+    assert m["fit_on_bound"] and m["band_at_wall"] == ""
+    assert math.isnan(m["band_center"]) and math.isnan(m["band_width"])
     assert m["width_10_90"] == pytest.approx(0.8, abs=1e-12)
     n_mid, dy = y.size - 1, y[1] - y[0]
     assert m["width_moment"] == pytest.approx(dy * math.sqrt((n_mid**2 - 1) / 12))
@@ -377,3 +379,33 @@ def test_band_metrics_rejects_bad_input(y, v, match):
 def test_band_metrics_rejects_bad_wall_speed(wall_speed):
     with pytest.raises(ValueError, match="wall_speed"):
         band_metrics(Y, 2 * Y - 1, wall_speed=wall_speed)
+
+
+def test_band_at_a_wall_is_named_and_no_value_sits_on_a_fit_bound():
+    # F2 = 0: the velocity rises from the resting bottom wall like 1 - exp(-d / 4 rows)
+    y = np.linspace(0, 1, 33)
+    rows = np.arange(y.size)
+    v = 1 - np.exp(-rows / 4.0)
+    m = band_metrics(y, v)
+    assert m["band_at_wall"] == "bottom" and m["fit_on_bound"]
+    for key in ("band_center", "band_width", "erf_offset", "erf_amplitude"):
+        assert math.isnan(m[key]), key
+    # the e-folding length of the deficit, measured against the far end (v[-1] < 1)
+    expected = -4.0 * math.log(1 - (1 - math.exp(-1)) * v[-1])
+    assert m["wall_decay_length"] == pytest.approx(expected, abs=0.05)  # linear interpolation
+    flipped = band_metrics(y, -v[::-1])
+    assert flipped["band_at_wall"] == "top"
+    assert flipped["wall_decay_length"] == pytest.approx(m["wall_decay_length"])
+    assert math.isnan(band_metrics(y, np.tanh((y - 0.5) / 0.1))["wall_decay_length"])
+
+
+def test_stagnant_is_judged_on_the_mean_speed_not_the_signed_mean():
+    y = np.linspace(0, 1, 21)
+    v = np.where(y < 0.3, 0.0, 1.0)  # signed mean 0 in the six bottom rows
+    chatter = np.where(y < 0.3, 0.5, 1.0)  # ... where the cells move back and forth
+    at_rest = band_metrics(y, v, wall_speed=1.0)
+    assert at_rest["stagnant_rows_bottom"] == 5  # interior rows 1-5, the wall row excluded
+    assert at_rest["stagnant_rows_top"] == 0
+    moving = band_metrics(y, v, wall_speed=1.0, speed=chatter)
+    assert moving["stagnant_rows_bottom"] == 0 and moving["stagnant_fraction"] == 0.0
+    assert at_rest["width_10_90_cells"] == pytest.approx(at_rest["width_10_90"] * 20)

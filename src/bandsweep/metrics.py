@@ -274,7 +274,63 @@ def _fit_summary(y: np.ndarray, v: np.ndarray, p: np.ndarray, residuals: np.ndar
 
 
 # -- public measures --------------------------------------------------------------------------
-def band_metrics(y, v, wall_speed: float | None = None) -> dict[str, float | bool]:
+#: A fitted parameter within this fraction of the gap (or of the width bound) of its bound is
+#: on the bound: the optimiser stopped there, so the value is not a measurement.
+ON_BOUND_TOL = 1e-6
+WALL_NAMES = ("bottom", "top")  # y = 0 (the F2 wall) and y = 1 (the F1 wall)
+_ERF_PARAMS = ("band_center", "band_width", "erf_offset", "erf_amplitude")
+
+
+def _measured_only(fit: dict, y: np.ndarray) -> dict:
+    """Replace fitted values that sit on a bound of the fit by NaN, and say why.
+
+    - centre on the bound at a wall (y[0] or y[-1]): the band is at that wall;
+      ``band_at_wall`` names it and centre, width, offset and amplitude become NaN (the erf
+      fitted half a band; its width is not the band's);
+    - width on its upper bound: a profile with no localised band (a linear, Couette-like one);
+    - width below half a row (``band_resolved`` False): the band is a step between two rows and
+      the width is where the optimiser stopped, so it is NaN; the centre lies between the rows.
+
+    ``fit_on_bound`` is True in the first two cases.
+    """
+    out = dict(fit) | {"band_at_wall": "", "fit_on_bound": False}
+    if not fit["fit_converged"]:
+        return out
+    gap = y[-1] - y[0]
+    center, width = fit["band_center"], fit["band_width"]
+    at = [abs(center - y[0]) <= ON_BOUND_TOL * gap, abs(center - y[-1]) <= ON_BOUND_TOL * gap]
+    if any(at):
+        out["band_at_wall"] = WALL_NAMES[at.index(True)]
+    if any(at) or width >= WIDTH_BOUNDS[1] * (1 - ON_BOUND_TOL):
+        out["fit_on_bound"] = True
+        out.update(dict.fromkeys(_ERF_PARAMS, math.nan))
+    elif not fit["band_resolved"]:
+        out["band_width"] = math.nan
+    return out
+
+
+def _wall_decay_length(y: np.ndarray, v: np.ndarray, wall: str) -> float:
+    """Distance, in rows, from the wall row where the band sits to where the velocity has
+    covered 1 - 1/e of its change across the gap (the e-folding length of the velocity
+    deficit next to that wall, measured with the running maximum as the 10-90 width is)."""
+    u = v if wall == "bottom" else v[::-1]
+    span = u[-1] - u[0]
+    if span == 0:
+        return math.nan
+    u = (u - u[0]) / span
+    rows = np.arange(u.size, dtype=float)
+    return float(_rise_from_end(rows, u, 1.0 - math.exp(-1.0)))
+
+
+def _stagnant_rows_from(speed: np.ndarray, level: float) -> int:
+    """Contiguous interior rows from the first one (index 1) whose speed is below ``level``."""
+    moving = speed[1:-1] >= level
+    return int(np.argmax(moving)) if moving.any() else int(moving.size)
+
+
+def band_metrics(
+    y, v, wall_speed: float | None = None, speed=None
+) -> dict[str, float | bool | str]:
     """Position and width of the shear band in a velocity profile.
 
     Parameters
@@ -314,7 +370,19 @@ def band_metrics(y, v, wall_speed: float | None = None) -> dict[str, float | boo
         ``zero_crossing``
             Sign change of ``v`` nearest ``center_moment`` (linear interpolation; NaN if none).
         ``stagnant_fraction``
-            Fraction of rows with ``|v| < 0.05 wall_speed`` (NaN when the wall speed is 0).
+            Fraction of rows whose mean speed is below ``0.05 wall_speed`` (NaN when the wall
+            speed is 0). The mean speed is ``speed`` when given (``|v|`` averaged over time and
+            the row, so that cells that chatter in place do not count as at rest), else |v|.
+        ``stagnant_rows_bottom``, ``stagnant_rows_top``
+            Interior rows at rest by the same test, contiguous from the bottom (top) wall.
+        ``width_10_90_cells``
+            ``width_10_90`` in rows (lattice cells), for comparing gaps of different height.
+        ``band_at_wall``, ``fit_on_bound``, ``wall_decay_length``
+            ``"bottom"`` or ``"top"`` when the fitted centre sits on the bound at that wall
+            (else ``""``); ``fit_on_bound`` when the centre or the width sits on a bound (the
+            erf parameters are then NaN: no metric is a value pinned to a bound). For a band at
+            a wall, ``wall_decay_length`` is the distance in rows from that wall's row to where
+            the velocity has covered 1 - 1/e of its change across the gap (NaN otherwise).
 
     Raises
     ------
@@ -329,25 +397,40 @@ def band_metrics(y, v, wall_speed: float | None = None) -> dict[str, float | boo
     On a monotonic profile these are the ordinary crossings; on a noisy one they are the
     outermost ones, so the width spans the whole transition and is never negative.
 
-    A linear profile (no localised band) fits with ``band_width`` at its upper bound, 10: a
-    width much larger than the gap means "no band".
+    A linear profile (no localised band) fits with the width at its upper bound, 10: it is
+    reported as ``fit_on_bound`` with a NaN width ("no band").
 
     ``y_c`` is bounded to the gap. The erf has equal plateaus on both sides of the band; when
     one wall is driven much less than the other (F2/F1 below about 0.2) the profile's short
     side cannot be followed and the fit puts the band at that wall (``band_center`` 0 or 1)
-    while ``zero_crossing`` still locates the sign change inside the gap.
+    while ``zero_crossing`` still locates the sign change inside the gap: ``band_at_wall``
+    then names the wall and the centre is NaN.
     """
     y, v = _check_profile(y, v)
-    speed = _wall_speed(v, wall_speed)
+    mean_speed = np.abs(v) if speed is None else _as_profile("speed", speed, n=y.size)
+    scale = _wall_speed(v, wall_speed)
     center_m, width_m = _shear_rate_moments(y, v)
     near = center_m if math.isfinite(center_m) else 0.5 * (y[0] + y[-1])
-    stagnant = float(np.mean(np.abs(v) < STAGNANT_LEVEL * speed)) if speed > 0 else math.nan
-    return _fit_erf(y, v) | {
-        "width_10_90": _width_10_90(y, v),
+    level = STAGNANT_LEVEL * scale
+    if scale > 0:
+        stagnant = float(np.mean(mean_speed < level))
+        rows_bottom = _stagnant_rows_from(mean_speed, level)
+        rows_top = _stagnant_rows_from(mean_speed[::-1], level)
+    else:
+        stagnant, rows_bottom, rows_top = math.nan, math.nan, math.nan
+    fit = _measured_only(_fit_erf(y, v), y)
+    wall = fit["band_at_wall"]
+    width = _width_10_90(y, v)
+    return fit | {
+        "width_10_90": width,
+        "width_10_90_cells": width / float(np.mean(np.diff(y))),
         "center_moment": center_m,
         "width_moment": width_m,
         "zero_crossing": _zero_crossing(y, v, near=near),
         "stagnant_fraction": stagnant,
+        "stagnant_rows_bottom": rows_bottom,
+        "stagnant_rows_top": rows_top,
+        "wall_decay_length": _wall_decay_length(y, v, wall) if wall else math.nan,
     }
 
 
@@ -360,8 +443,8 @@ def undefined_metrics() -> dict[str, float | bool]:
         **bootstrap_band(y, np.vstack([y - 0.5, y - 0.5]), n_boot=2),
         **stationarity(np.zeros(MIN_STATIONARITY_BLOCKS)),
     }
-    flags = ("fit_converged", "band_resolved", "stationary")
-    return {k: (False if k in flags else math.nan) for k in keys}
+    flags = ("fit_converged", "band_resolved", "stationary", "fit_on_bound")
+    return {k: (False if k in flags else "" if k == "band_at_wall" else math.nan) for k in keys}
 
 
 def density_metrics(psi) -> dict[str, float]:
@@ -439,9 +522,12 @@ def bootstrap_band(y, block_v, n_boot: int = 200, seed: int = 0) -> dict[str, fl
     n_blocks = block_v.shape[0]
     if n_blocks < 2:
         return nan
-    full = _fit_erf(y, block_v.mean(axis=0))
+    raw = _fit_erf(y, block_v.mean(axis=0))
+    full = _measured_only(raw, y)
+    if full["fit_on_bound"]:  # the band at a wall or none: no centre or width to resample
+        return nan
     # Resamples are close to the full data: starting from its fit cuts the steps by half or more.
-    start = _fit_params(full) if full["fit_converged"] else None
+    start = _fit_params(raw) if raw["fit_converged"] else None
     picks = np.random.default_rng(seed).integers(0, n_blocks, size=(n_boot, n_blocks))
     # an error bar needs two digits, not ten: a looser tolerance halves the cost of the refits
     fits = (_fit_erf(y, block_v[p].mean(axis=0), start, tol=BOOTSTRAP_TOL) for p in picks)

@@ -414,11 +414,24 @@ class _Watch:
             self.snapshots[step] = {"vx": vx.copy(), "vy": vy.copy(), "psi": psi.copy()}
 
 
+#: Band metrics also reported for the requested transport rate (suffix ``_rate``) beside those
+#: of the profile of record, the realised mass flux.
+RATE_METRICS = (
+    "band_center", "band_width", "width_10_90", "width_10_90_cells", "zero_crossing",
+    "fit_r2", "band_at_wall", "stagnant_rows_bottom", "stagnant_rows_top",
+)  # fmt: skip
+
+
 def run_metrics(
-    *, y, velocity_profile, block_velocity, psi, block_series, wall_speed, valid, seed,
-    vz_profile=None,
+    *, y, flux_profile, block_flux, velocity_profile, speed_profile, psi, block_series,
+    wall_speed, valid, seed, vz_profile=None,
 ) -> dict[str, Any]:  # fmt: skip
     """Band, density and window metrics of one run (NaN band metrics when not ``valid``).
+
+    The band metrics are measured on the profile of record, the realised mass flux (what the
+    grains did, after the limiters), with bootstrap errors over its time blocks; the main ones
+    are measured on the requested transport rate too (``RATE_METRICS``, suffix ``_rate``).
+    Both judge "at rest" on the mean speed, ``|v|`` averaged over time and the row.
 
     ``vz_mean`` is the cubic lattice's mean z velocity over the interior rows and the averaging
     window, in units of the wall speed (nothing drives z: it measures a sideways drift); NaN on
@@ -428,13 +441,18 @@ def run_metrics(
 
     parts = []
     if valid:
-        parts.append(metrics.band_metrics(y, velocity_profile, wall_speed=wall_speed))
+        speed = speed_profile
+        parts.append(metrics.band_metrics(y, flux_profile, wall_speed=wall_speed, speed=speed))
+        rate = metrics.band_metrics(y, velocity_profile, wall_speed=wall_speed, speed=speed)
+        parts.append({f"{k}_rate": rate[k] for k in RATE_METRICS})
         parts.append(
-            metrics.bootstrap_band(y, block_velocity, n_boot=BOOTSTRAP_SAMPLES, seed=seed % 2**32)
+            metrics.bootstrap_band(y, block_flux, n_boot=BOOTSTRAP_SAMPLES, seed=seed % 2**32)
         )
         parts.append(metrics.stationarity(block_series))
     else:
-        parts.append(metrics.undefined_metrics())
+        undefined = metrics.undefined_metrics()
+        parts.append(undefined)
+        parts.append({f"{k}_rate": undefined[k] for k in RATE_METRICS})
     parts.append(metrics.density_metrics(psi[1:-1]))
     vz_mean = math.nan
     if valid and vz_profile is not None:
@@ -474,8 +492,10 @@ def _result(params, state, block_prof, sizes, series_chunks, diverged, t0) -> Re
         status, message = STATUS_OK, ""
     metrics = run_metrics(
         y=y,
+        flux_profile=mean[arch.PROF_FLUX],
+        block_flux=blocks[:, arch.PROF_FLUX],
         velocity_profile=mean[arch.PROF_V],
-        block_velocity=blocks[:, arch.PROF_V],
+        speed_profile=mean[arch.PROF_SPEED],
         psi=state.psi,
         block_series=_block_series(series, params, sizes),
         wall_speed=wall_speed,
