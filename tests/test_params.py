@@ -18,6 +18,9 @@ def test_presets_fill_c1_c2_unless_given():
     assert (Params(model="simple").c1, Params(model="simple").c2) == (0.0, 0.0)
     assert Params(model="simple", c1=0.05).c1 == 0.05
     assert Params(model="simple") == Params(model="simple", c1=0.0, c2=0.0)
+    # static friction comes with the complete model (section 4b): none in eqs 2-6
+    assert (Params(model="simple").F0, Params().F0) == (0.0, 0.1)
+    assert Params(model="simple", F0=0.2).F0 == 0.2
 
 
 def test_frozen_and_replace_revalidates():

@@ -21,11 +21,14 @@ STATIC_FRICTIONS = ("hold", "printed")
 STATIC_SLIPS = ("reversible", "permanent")
 
 # Coefficients a preset supplies when the user leaves them unset. The simple model (eqs 2-6)
-# has no friction and no density term; the complete model (eqs 7-11) uses the paper's values.
+# has no friction and no density term, and no static friction either: section 4b introduces it
+# with the complete model ("in order to take into account the effects of static friction in
+# the boundaries ... we propose a new model"). The complete model (eqs 7-11) uses the paper's
+# values and F0 = 0.1.
 PRESET_DEFAULTS: dict[str, dict[str, float]] = {
-    "simple": {"c1": 0.0, "c2": 0.0},
-    "complete": {"c1": 0.03, "c2": 0.1},
-    "complete-literal": {"c1": 0.03, "c2": 0.1},
+    "simple": {"c1": 0.0, "c2": 0.0, "F0": 0.0},
+    "complete": {"c1": 0.03, "c2": 0.1, "F0": 0.1},
+    "complete-literal": {"c1": 0.03, "c2": 0.1, "F0": 0.1},
 }
 
 MIN_NX = 3  # j-1 and j+1 must be distinct cells on the periodic axis
@@ -79,8 +82,9 @@ class Params:
             (the paper: "an arbitrary constant ... is not shown"; 1 by default).
         seed : seed of the run's noise (a 64-bit unsigned integer).
 
-    ``c1`` and ``c2`` default to the preset's values (0 for ``simple``, 0.03 and 0.1 for the
-    complete presets); an explicit value overrides the preset.
+    ``c1``, ``c2`` and ``F0`` default to the preset's values (0 for ``simple``, which has no
+    friction of either kind; 0.03, 0.1 and 0.1 for the complete presets); an explicit value
+    overrides the preset.
     """
 
     lattice: str = "square"
@@ -95,7 +99,7 @@ class Params:
     transport: str = "log1p"
     F1: float = 1.0
     F2: float = 1.0
-    F0: float = 0.1
+    F0: float | None = None
     static_friction: str = "hold"
     static_slip: str = "reversible"
     sigma: float = 0.01
