@@ -24,28 +24,48 @@ import numpy as np
 from bandsweep.agglomeration import SAMPLE_EVERY
 from bandsweep.params import PRESET_DEFAULTS, Params
 
-#: The readings of the model the verdicts are given for: name -> required column values.
-READINGS: dict[str, dict[str, str]] = {
-    "simple": {"model": "simple", "transport": "log1p"},
-    "complete": {"model": "complete", "penalty": "gradient", "transport": "log1p"},
-    "complete-literal": {"model": "complete-literal", "penalty": "gradient", "transport": "log1p"},
-    "penalty=printed": {"model": "complete", "penalty": "printed", "transport": "log1p"},
-    "transport=threshold": {"model": "complete", "penalty": "gradient", "transport": "threshold"},
+#: The readings of the model the verdicts are given for: name -> required column values. Every
+#: complete reading but "static=printed" uses the static friction that holds (docs/model.md,
+#: departure 10); the epsilon readings are the paper's "small" epsilon (departure 5).
+_COMPLETE = {
+    "model": "complete", "penalty": "gradient", "transport": "log1p",
+    "static_friction": "hold", "epsilon": 1.0,
+}  # fmt: skip
+READINGS: dict[str, dict[str, str | float]] = {
+    "simple": {"model": "simple", "transport": "log1p", "epsilon": 1.0},
+    "complete": _COMPLETE,
+    "complete-literal": {**_COMPLETE, "model": "complete-literal"},
+    "penalty=printed": {**_COMPLETE, "penalty": "printed"},
+    "transport=threshold": {**_COMPLETE, "transport": "threshold"},
+    "static=printed": {**_COMPLETE, "static_friction": "printed"},
+    "epsilon=0.1": {**_COMPLETE, "epsilon": 0.1},
+    "epsilon=0.01": {**_COMPLETE, "epsilon": 0.01},
+    "epsilon=0.001": {**_COMPLETE, "epsilon": 0.001},
 }
 #: The paper's three wall cases (Figures 5-7), by F2 / F1.
 WALL_CASES = {"F1 = F2": 1.0, "F1 = 2 F2": 0.5, "F2 = 0": 0.0}
 #: Parameters that define a reading or a wall case; every other one is at its default in the
 #: runs "at the paper's values".
-READING_COLUMNS = ("model", "penalty", "transport")
+READING_COLUMNS = ("model", "penalty", "transport", "static_friction", "epsilon")
+#: Columns that came after the first tables, with the value those tables were computed with.
+LEGACY_COLUMNS = {"static_friction": "printed", "static_slip": "reversible", "kappa": 1.0}
 WALL_COLUMNS = ("F1", "F2")
-#: A row is stagnant when |v| is below this fraction of the moving wall's speed (the same level
-#: as the ``stagnant_fraction`` metric).
+#: A row is stagnant when its mean speed (|v| averaged over time and the row, so that cells
+#: that chatter in place do not count as at rest) is below this fraction of the moving wall's
+#: speed (the level of the ``stagnant_fraction`` metric).
 STAGNANT_LEVEL = 0.05
-#: A band is a transition narrower than half the gap (``width_10_90``): a linear, Couette-like
-#: profile spans 0.8 of it, an erf of width w spans 1.81 w. Together with an erf fit that
-#: explains at least 90 percent of the profile's variance (``fit_r2``).
-BAND_MAX_WIDTH = 0.5
+#: A band is a localised transition: an erf fit that converged inside the gap (not on a bound)
+#: and explains at least 90 percent of the profile's variance (``fit_r2``), and a 10-90
+#: transition narrower than a third of the gap, so that at least two thirds of the gap move
+#: with one wall or the other to within 10 percent: most of the material moves as blocks and
+#: the shear is confined to a minority of it. (A linear, Couette-like profile spans 0.8 of the
+#: gap; the default complete model at 32 x 32 spans 0.45.)
+BAND_MAX_WIDTH = 1.0 / 3.0
 BAND_MIN_R2 = 0.9
+#: "A few granular diameters": the band's 10-90 width in cells stays bounded as the gap grows
+#: when doubling the gap at the largest heights widens it by no more than this many combined
+#: standard errors of the two widths (replicate scatter), or one cell (the resolution).
+BOUNDED_SE = 2.0
 #: Density "uniform": the time-averaged row densities stay within this range (max - min over
 #: the interior rows), 5 percent of a cell's capacity, a twelfth of the 0.6 agglomeration level.
 DENSITY_MAX_RANGE = 0.05
@@ -82,6 +102,8 @@ class Tables:
     snapshots: object
     #: The parameter values that count as "the paper's" (default: the Params defaults).
     reference: Params = field(default_factory=Params)
+    #: The readings judged (default :data:`READINGS`).
+    readings: dict = field(default_factory=lambda: dict(READINGS))
 
 
 def load_tables(directories: Iterable[str | Path], reference: Params | None = None) -> Tables:
@@ -104,8 +126,13 @@ def load_tables(directories: Iterable[str | Path], reference: Params | None = No
     # tables written before the cubic lattice have no lattice columns: they are square
     for column, default in LATTICE_DEFAULTS.items():
         frame[column] = frame[column].fillna(default) if column in frame else default
+    for column, legacy in LEGACY_COLUMNS.items():
+        frame[column] = frame[column].fillna(legacy) if column in frame else legacy
     frame["nz"] = frame["nz"].astype(int)
-    for column in ("model", "penalty", "transport", "status", "lattice", "components"):
+    for column in (
+        "model", "penalty", "transport", "status", "lattice", "components", "static_friction",
+        "static_slip",
+    ):  # fmt: skip
         frame[column] = frame[column].astype(str)
     frame["wall_ratio"] = frame["F2"] / frame["F1"]
     return Tables(
@@ -131,26 +158,38 @@ def reading_of(run) -> str:
     """The reading (a key of :data:`READINGS`) one run (a row of the runs table) belongs to,
     or its model, penalty and transport when it is none of them."""
     for name, values in READINGS.items():
-        if all(run[column] == value for column, value in values.items()):
+        if all(_same(run[column], value) for column, value in values.items()):
             return name
-    return f"{run['model']}, penalty={run['penalty']}, transport={run['transport']}"
+    return ", ".join(f"{c}={run[c]}" for c in READING_COLUMNS)
 
 
-def reading_mask(runs, reading: str):
-    """Rows of ``runs`` that are the given reading (a key of :data:`READINGS`)."""
+def _same(a, b) -> bool:
+    return bool(np.isclose(a, b)) if isinstance(b, float) else a == b
+
+
+def reading_mask(runs, reading: str, readings: dict | None = None):
+    """Rows of ``runs`` that are the given reading (a key of ``readings``, default
+    :data:`READINGS`)."""
     mask = np.ones(len(runs), dtype=bool)
-    for column, value in READINGS[reading].items():
-        mask &= (runs[column] == value).to_numpy()
+    for column, value in (readings or READINGS)[reading].items():
+        if isinstance(value, float):
+            mask &= np.isclose(runs[column].to_numpy(dtype=float), value)
+        else:
+            mask &= (runs[column] == value).to_numpy()
     return mask
 
 
 def at_paper_values(runs, reference: Params | None = None, free: Sequence[str] = ()):
     """Rows whose parameters, other than the reading, the wall forces and ``free``, are those
-    of ``reference`` (default: the Params defaults; c1 and c2 at the model preset's values)."""
-    defaults = (reference or Params()).to_dict()
+    of ``reference`` (default: the Params defaults). The preset's coefficients (c1, c2, F0)
+    are the reference's for the complete presets and the simple preset's own (zero) for the
+    simple model, which has no friction and no density term."""
+    reference = reference or Params()
+    defaults = reference.to_dict()
+    preset = PRESET_DEFAULTS["complete"]
     mask = np.ones(len(runs), dtype=bool)
     for name, value in defaults.items():
-        if name in (*READING_COLUMNS, *WALL_COLUMNS, "seed", "c1", "c2", *free):
+        if name in (*READING_COLUMNS, *WALL_COLUMNS, "seed", *preset, *free):
             continue
         if name not in runs:  # tables written before the field existed hold its default
             continue
@@ -158,17 +197,22 @@ def at_paper_values(runs, reference: Params | None = None, free: Sequence[str] =
             mask &= (runs[name].astype(str) == value).to_numpy()
         else:
             mask &= np.isclose(runs[name].to_numpy(dtype=float), value)
-    for coefficient in (c for c in ("c1", "c2") if c not in free):
-        preset = runs["model"].map(lambda m, c=coefficient: PRESET_DEFAULTS[m][c])
-        mask &= np.isclose(runs[coefficient].to_numpy(dtype=float), preset.to_numpy(dtype=float))
+    simple = (runs["model"] == "simple").to_numpy()
+    for coefficient in (c for c in preset if c not in free):
+        # the simple model has no friction and no penalty whatever the reference
+        expected = np.where(simple, PRESET_DEFAULTS["simple"][coefficient], defaults[coefficient])
+        mask &= np.isclose(runs[coefficient].to_numpy(dtype=float), expected)
     return mask
 
 
 def has_band(runs):
-    """The band criterion of a run: ok, erf fit converged with R^2 >= BAND_MIN_R2, and a
-    transition (``width_10_90``) narrower than BAND_MAX_WIDTH of the gap."""
+    """The band criterion of a run: ok, erf fit converged inside the gap (not on a bound) with
+    R^2 >= BAND_MIN_R2, and a transition (``width_10_90``) narrower than BAND_MAX_WIDTH of the
+    gap. All on the profile of record, the realised mass flux."""
     ok = (runs["status"] == "ok").to_numpy()
     fit = runs["fit_converged"].fillna(False).astype(bool).to_numpy()
+    if "fit_on_bound" in runs:
+        fit &= ~runs["fit_on_bound"].fillna(False).astype(bool).to_numpy()
     r2 = runs["fit_r2"].to_numpy(dtype=float)
     width = runs["width_10_90"].to_numpy(dtype=float)
     return ok & fit & (r2 >= BAND_MIN_R2) & (width <= BAND_MAX_WIDTH)
@@ -176,26 +220,27 @@ def has_band(runs):
 
 # -- measures from the profiles -------------------------------------------------------------------
 def profile_measures(tables: Tables):
-    """Per run (``sweep``, ``run_id``): ``density_range`` (max - min of the interior rows'
-    density), ``stagnant_rows`` (interior rows, contiguous from the bottom wall, with |v| <
-    STAGNANT_LEVEL of the top wall's speed), ``wall_step`` (share of the velocity change across
-    the gap taken between the bottom wall row and the first interior row) and
-    ``steepest_at_wall`` (that step is the largest of the profile) and ``band_position``
-    (:func:`_zero_crossing`)."""
+    """Per run (``sweep``, ``run_id``), on the profile of record (the realised mass flux):
+    ``density_range`` (max - min of the interior rows' density), ``stagnant_rows`` (interior
+    rows, contiguous from the bottom wall, whose mean speed is below STAGNANT_LEVEL of the top
+    wall's), ``wall_step`` (share of the velocity change across the gap taken between the
+    bottom wall row and the first interior row) and ``steepest_at_wall`` (that step is the
+    largest of the profile) and ``band_position`` (:func:`_zero_crossing`)."""
     import pandas as pd
 
     rows = []
     for (sweep, rid), group in tables.profiles.groupby(["sweep", "run_id"], sort=False):
-        v = group["velocity"].to_numpy()
+        v = group["flux"].to_numpy()
+        speed = group["speed"].to_numpy()
         density = group["density"].to_numpy()[1:-1]
         if not np.all(np.isfinite(v)):
-            rows.append((sweep, rid, math.nan, math.nan, math.nan, False, math.nan))
+            rows.append((sweep, rid, math.nan, math.nan, math.nan, False, math.nan, math.nan))
             continue
         span = v[-1] - v[0]
         steps = np.abs(np.diff(v))
         # where the velocity changes sign, else (F2 = 0: no sign change) where |v| is least
         position = _zero_crossing(group["y"].to_numpy(), v)
-        slow = np.abs(v[1:-1]) < STAGNANT_LEVEL * abs(v[-1])
+        slow = speed[1:-1] < STAGNANT_LEVEL * speed[-1]
         stagnant = int(np.argmin(slow)) if not slow.all() else slow.size
         rows.append(
             (
@@ -206,6 +251,7 @@ def profile_measures(tables: Tables):
                 float((v[1] - v[0]) / span) if span else math.nan,
                 bool(np.argmax(steps) == 0),
                 position,
+                float(v[1] / v[-1]) if v[-1] else math.nan,
             )
         )
     columns = [
@@ -216,6 +262,7 @@ def profile_measures(tables: Tables):
         "wall_step",
         "steepest_at_wall",
         "band_position",
+        "first_row_velocity",
     ]
     return pd.DataFrame(rows, columns=columns)
 
@@ -288,15 +335,17 @@ def _per_reading(
     judge: Callable[[object], tuple[str, str, object]],
     *,
     reference: Params,
+    readings: dict | None = None,
     paper_values: bool = True,
     count_diverged: bool = True,
 ) -> list[Verdict]:
     """Apply ``judge`` to the ok runs of each reading; it returns (verdict, evidence, the rows
     it used). A reading whose runs all diverged fails, from the status column."""
     verdicts = []
+    readings = readings or READINGS
     base = at_paper_values(runs, reference) if paper_values else np.ones(len(runs), dtype=bool)
-    for reading in READINGS:
-        rows = runs[base & reading_mask(runs, reading)]
+    for reading in readings:
+        rows = runs[base & reading_mask(runs, reading, readings)]
         if rows.empty:
             verdicts.append(Verdict(reading, NO_DATA, "no runs of this reading in the tables"))
             continue
@@ -357,7 +406,7 @@ def claim_1(tables: Tables) -> Claim:
     return Claim(
         1,
         "F1 = F2: the band forms at the centre.",
-        _per_reading(tables.runs, judge, reference=tables.reference),
+        _per_reading(tables.runs, judge, reference=tables.reference, readings=tables.readings),
     )
 
 
@@ -386,7 +435,11 @@ def claim_2(tables: Tables) -> Claim:
         "The band position follows the wall forces; it moves toward the weaker wall as F2/F1 "
         "falls."
     )
-    return Claim(2, text, _per_reading(tables.runs, judge, reference=tables.reference))
+    return Claim(
+        2,
+        text,
+        _per_reading(tables.runs, judge, reference=tables.reference, readings=tables.readings),
+    )
 
 
 def _resting_wall(ok, runs_measures):
@@ -418,7 +471,7 @@ def claim_3(tables: Tables) -> Claim:
     return Claim(
         3,
         "Simple model, F2 = 0: the band sits at the stationary wall.",
-        _per_reading(tables.runs, judge, reference=tables.reference),
+        _per_reading(tables.runs, judge, reference=tables.reference, readings=tables.readings),
     )
 
 
@@ -448,21 +501,33 @@ def claim_4(tables: Tables) -> Claim:
         "Complete model, F2 = 0: the band forms close to the stationary wall but not at it, "
         "and a large mass next to that wall does not move."
     )
-    return Claim(4, text, _per_reading(tables.runs, judge, reference=tables.reference))
+    return Claim(
+        4,
+        text,
+        _per_reading(tables.runs, judge, reference=tables.reference, readings=tables.readings),
+    )
 
 
 def claim_4_static_friction(tables: Tables) -> list[str]:
-    """Claim 4 against F0 (complete model, F2 = 0): one line per F0 value in the tables."""
+    """Claim 4 against F0 (complete model, F2 = 0): one line per static-friction rule, slip
+    mode and F0 value in the tables; the held row's velocity is the first interior row's, in
+    units of the moving wall's."""
     runs = with_profile_measures(tables)
-    mask = reading_mask(runs, "complete") & np.isclose(runs["wall_ratio"], 0.0)
-    mask &= at_paper_values(runs, tables.reference, free=("F0",))
+    mask = (runs["model"] == "complete").to_numpy() & np.isclose(runs["wall_ratio"], 0.0)
+    mask &= at_paper_values(runs, tables.reference, free=("F0", "static_friction"))
+    mask &= (runs["penalty"] == "gradient").to_numpy() & (runs["transport"] == "log1p").to_numpy()
+    mask &= np.isclose(runs["epsilon"].to_numpy(dtype=float), 1.0)
     rows = runs[mask & (runs["status"] == "ok")]
     lines = []
-    for f0, group in rows.groupby("F0"):
+    keys = ["static_friction", "static_slip", "F0"]
+    for (rule, slip, f0), group in rows.groupby(keys, sort=True):
         stag = _mean_sem(group["stagnant_rows"])
-        step = _mean_sem(group["wall_step"])
+        held = _mean_sem(group["first_row_velocity"])
+        decay = _mean_sem(group["wall_decay_length"]) if "wall_decay_length" in group else None
         lines.append(
-            f"F0 = {f0:g}: stagnant rows {_fmt(*stag, 1)}, first-row step {_fmt(*step, 2)}"
+            f"static_friction = {rule}, {slip}, F0 = {f0:g}: first interior row at "
+            f"{_fmt(*held, 3)} of the wall speed, stagnant rows {_fmt(*stag, 1)}"
+            + (f", wall decay length {_fmt(*decay, 1)} rows" if decay else "")
         )
     return lines
 
@@ -499,7 +564,11 @@ def claim_5(tables: Tables) -> Claim:
         "The density stays uniform; agglomerations above 60 percent of capacity appear only "
         "briefly and dissolve."
     )
-    return Claim(5, text, _per_reading(tables.runs, judge, reference=tables.reference))
+    return Claim(
+        5,
+        text,
+        _per_reading(tables.runs, judge, reference=tables.reference, readings=tables.readings),
+    )
 
 
 def claim_6(tables: Tables) -> Claim:
@@ -541,7 +610,9 @@ def claim_6(tables: Tables) -> Claim:
         return verdict, evidence, rows
 
     text = "The complete model gives a more pronounced band and no agglomerations."
-    return Claim(6, text, _per_reading(runs, judge, reference=tables.reference))
+    return Claim(
+        6, text, _per_reading(runs, judge, reference=tables.reference, readings=tables.readings)
+    )
 
 
 #: A band is "centred" at F1 = F2 when its erf centre is within this of mid-gap (1.5 rows).
@@ -577,8 +648,8 @@ def phase_sweeps(tables: Tables) -> list[tuple[str, str, str, object]]:
     least 3 x 3 values at F1 = F2, every other parameter but sigma_psi fixed."""
     found = []
     others = (
-        "model", "penalty", "transport", "c1", "c2", "k_f", "sigma", "F0", "ny", "nx", "nz",
-        "lattice", "steps",
+        "model", "penalty", "transport", "static_friction", "epsilon", "c1", "c2", "k_f",
+        "sigma", "F0", "ny", "nx", "nz", "lattice", "steps",
     )  # fmt: skip
     for name, rows in tables.runs.groupby("sweep", sort=True):
         rows = rows[np.isclose(rows["wall_ratio"], 1.0)]
@@ -646,6 +717,7 @@ def claim_7(tables: Tables) -> Claim:
             tables.runs,
             judge,
             reference=tables.reference,
+            readings=tables.readings,
             paper_values=False,
             count_diverged=False,
         ),
@@ -710,10 +782,96 @@ def claim_8(tables: Tables) -> Claim:
         return _combine(parts), evidence, used
 
     text = "Figure 1: rows of equal velocity organise until about half move each way."
-    return Claim(8, text, _per_reading(tables.runs, judge, reference=tables.reference))
+    return Claim(
+        8,
+        text,
+        _per_reading(tables.runs, judge, reference=tables.reference, readings=tables.readings),
+    )
 
 
-CLAIMS = (claim_1, claim_2, claim_3, claim_4, claim_5, claim_6, claim_7, claim_8)
+def width_in_cells(runs) -> dict[int, tuple[float, float, int]]:
+    """10-90 width in cells (mean, s.e., n over ok runs) per gap height ny, F1 = F2."""
+    rows = _wall(runs, 1.0)
+    return {
+        int(ny): _mean_sem(group["width_10_90_cells"])
+        for ny, group in rows.groupby("ny", sort=True)
+    }
+
+
+def claim_9(tables: Tables) -> Claim:
+    """A band is a few granular diameters wide: its width in cells stays bounded as the gap
+    grows (what the paper implies of "a few granular diameters", section 1)."""
+
+    def judge(ok):
+        if "width_10_90_cells" not in ok:
+            return NO_DATA, "no width_10_90_cells column (tables older than the metric)", ok
+        free = at_paper_values(ok, tables.reference, free=("ny", "steps", "warmup"))
+        rows = ok[free & np.isclose(ok["wall_ratio"], 1.0)]
+        widths = width_in_cells(rows)
+        if len(widths) < 3:
+            return NO_DATA, "fewer than three gap heights at F1 = F2", rows
+        heights = sorted(widths)
+        (w1, e1, _), (w2, e2, _) = widths[heights[-2]], widths[heights[-1]]
+        combined = math.hypot(np.nan_to_num(e1), np.nan_to_num(e2))
+        growth = w2 - w1
+        bounded = growth <= max(BOUNDED_SE * combined, 1.0)
+        listed = ", ".join(f"{ny}: {w:.1f}" for ny, (w, _, _) in widths.items())
+        try:
+            law = fit_power_law(
+                heights,
+                [widths[h][0] for h in heights],
+                [widths[h][1] for h in heights],
+                "ny",
+            )
+            exponent = f"; w ∝ ny^({law.exponent:.2f} ± {law.exponent_err:.1g})"
+        except (ValueError, np.linalg.LinAlgError) as exc:
+            exponent = f"; no power-law fit ({exc})"
+        evidence = (
+            f"10-90 width in cells by ny ({listed}){exponent}; ny {heights[-2]} -> "
+            f"{heights[-1]} adds {growth:+.1f} cells (bounded: <= "
+            f"{max(BOUNDED_SE * combined, 1.0):.1f})"
+        )
+        return (HOLDS if bounded else FAILS), evidence, rows
+
+    text = (
+        "A shear band is a few granular diameters wide: its width in cells stays bounded as "
+        "the gap grows (implied, section 1)."
+    )
+    return Claim(
+        9,
+        text,
+        _per_reading(
+            tables.runs,
+            judge,
+            reference=tables.reference,
+            readings=tables.readings,
+            paper_values=False,
+        ),
+    )
+
+
+def width_cells_markdown(tables: Tables) -> list[str]:
+    """The 10-90 width in cells against ny, one row per reading (F1 = F2, paper's values but
+    the gap height and the run length)."""
+    runs = tables.runs[tables.runs["status"] == "ok"]
+    if "width_10_90_cells" not in runs:
+        return []
+    base = at_paper_values(runs, tables.reference, free=("ny", "steps", "warmup"))
+    table = {r: width_in_cells(runs[base & reading_mask(runs, r)]) for r in READINGS}
+    heights = sorted({ny for w in table.values() for ny in w})
+    if len(heights) < 3:
+        return []
+    lines = [
+        "| reading | " + " | ".join(f"ny = {h}" for h in heights) + " |",
+        "| --- |" + " --- |" * len(heights),
+    ]
+    for reading, widths in table.items():
+        cells = [_fmt(*widths[h], digits=1) if h in widths else "—" for h in heights]
+        lines.append(f"| {reading} | " + " | ".join(cells) + " |")
+    return lines
+
+
+CLAIMS = (claim_1, claim_2, claim_3, claim_4, claim_5, claim_6, claim_7, claim_8, claim_9)
 
 
 def all_claims(tables: Tables) -> list[Claim]:
@@ -846,7 +1004,7 @@ def erf_shape(tables: Tables) -> dict[str, float]:
     profiles = tables.profiles.merge(rows[["sweep", "run_id"]], on=["sweep", "run_id"])
     tanh_rms = []
     for _, g in profiles.groupby(["sweep", "run_id"]):
-        y, v = g["y"].to_numpy(), g["velocity"].to_numpy()
+        y, v = g["y"].to_numpy(), g["flux"].to_numpy()
         amp = 0.5 * abs(v[-1] - v[0])
 
         def tanh(y, a, b, c, w):
@@ -950,6 +1108,14 @@ def report_markdown(tables: Tables) -> str:
     if f0:
         parts += ["### Claim 4 against the static friction F0 (complete, F2 = 0)", ""]
         parts += [f"- {line}" for line in f0] + [""]
+    cells = width_cells_markdown(tables)
+    if cells:
+        parts += [
+            "### Band width in cells against the gap height (10-90 width, F1 = F2)",
+            "",
+            *cells,
+            "",
+        ]
     shape = erf_shape(tables)
     if shape:
         parts += [
@@ -974,6 +1140,11 @@ def report_markdown(tables: Tables) -> str:
             *lattice_markdown(lattices),
             "",
         ]
+    from bandsweep import search
+
+    found = search.search_markdown(tables)
+    if found:
+        parts += ["### Do all the claims hold anywhere? (the claims search)", "", *found, ""]
     laws = width_laws(tables)
     if laws:
         parts += ["### Width laws (erf width w in rows, complete model, F1 = F2)", ""]
