@@ -56,7 +56,7 @@ def test_tables_carry_every_run_and_the_sweep(tables):
 
 def test_verdicts_come_from_the_tables(tables):
     results = {c.number: c for c in claims.all_claims(tables)}
-    assert len(results) == 8
+    assert len(results) == 9
     for claim in results.values():
         assert [v.reading for v in claim.verdicts] == list(claims.READINGS)
     # the literal model diverges within 600 steps? Either way the verdict follows the status
@@ -111,15 +111,17 @@ def test_claim_4_needs_a_resting_mass(tables):
     runs = tables.runs
     resting = runs[(runs["model"] == "complete") & (runs["wall_ratio"] == 0)]["run_id"]
     at_rest = profiles["run_id"].isin(set(resting)) & profiles["row"].between(1, 4)
-    profiles.loc[at_rest, "velocity"] = 0.0  # four still rows, then a jump off the wall
-    profiles.loc[profiles["run_id"].isin(set(resting)) & (profiles["row"] == 5), "velocity"] = 0.3
+    # four rows at rest (realised flux and mean speed), then a jump off the wall
+    profiles.loc[at_rest, ["flux", "speed"]] = 0.0
+    jump = profiles["run_id"].isin(set(resting)) & (profiles["row"] == 5)
+    profiles.loc[jump, ["flux", "speed"]] = 0.3
     stuck = claims.Tables(runs, profiles, tables.snapshots, tables.reference)
     assert claims.claim_4(stuck).verdict_of("complete") == claims.HOLDS
 
 
 def test_claims_markdown_has_one_row_per_claim_and_reading(tables):
     text = claims.claims_markdown(claims.all_claims(tables))
-    assert text.count("\n") == 1 + 8 * len(claims.READINGS)
+    assert text.count("\n") == 1 + 9 * len(claims.READINGS)
     embedded = claims.embed("NEW", f"intro\n{claims.BEGIN}\nOLD\n{claims.END}\nend")
     assert "NEW" in embedded and "OLD" not in embedded and embedded.endswith("end")
 

@@ -210,7 +210,7 @@ def has_band(runs):
     R^2 >= BAND_MIN_R2, and a transition (``width_10_90``) narrower than BAND_MAX_WIDTH of the
     gap. All on the profile of record, the realised mass flux."""
     ok = (runs["status"] == "ok").to_numpy()
-    fit = runs["fit_converged"].fillna(False).astype(bool).to_numpy()
+    fit = runs["fit_converged"].fillna(False).astype(bool).to_numpy().copy()
     if "fit_on_bound" in runs:
         fit &= ~runs["fit_on_bound"].fillna(False).astype(bool).to_numpy()
     r2 = runs["fit_r2"].to_numpy(dtype=float)
