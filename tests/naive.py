@@ -1,9 +1,18 @@
-"""Plain NumPy reference of the arch model, written from the paper's equations.
+"""Plain NumPy reference of the arch model, written from the paper and docs/model.md alone.
 
-Slow and obvious on purpose: whole-array expressions with ``np.roll`` for the periodic axis, one
-function per equation. It consumes the noise it is given, so the tests feed it exactly the draws
-the Numba kernel makes (``bandsweep.kernels.rng.fill_step_noise``) and the benchmarks feed it
-``numpy.random.Generator`` draws, as a user without Numba would.
+Slow and obvious on purpose: whole-array expressions with ``np.roll`` for the periodic axes,
+each equation written as the paper prints it, over named neighbours. It is an oracle for the
+Numba kernels, so it imports nothing from bandsweep that it is meant to check: its weights
+(eqs 2-5, 7-10), initial state (section 5), wall velocity ("Walls" in docs/model.md) and
+static friction (end of section 4b) are its own. What it does import is the noise generator
+(``bandsweep.kernels.rng``), so that the tests can feed it exactly the draws the kernel makes,
+and the exp / log functions (``bandsweep.kernels.mathfn``), which agreement to 1e-12 needs
+(the complete model amplifies a last-bit difference; docs/model.md, "Numerics"). The benchmarks
+feed it ``numpy.random.Generator`` draws and NumPy's exp and log, as a user without Numba would.
+
+The parameters are duck-typed: any object with the fields of docs/model.md's table (``model``,
+``alpha``, ``beta``, ``c1``, ... ``static_friction``, ``static_slip``, ``kappa``) will do; the
+three newest fields default to their documented defaults when absent.
 
 Lattice order: row 0 is glued to the top wall, row ny-1 to the bottom wall, +y points up.
 
@@ -42,11 +51,13 @@ from bandsweep.kernels.rng import (
     fill_step_noise_cubic,
     seed_key,
 )
-from bandsweep.params import Params
-from bandsweep.simulate import force_weights, initial_state, wall_velocity
 
 INTERIOR = slice(1, -1)
 
+#: Presets and readings (docs/model.md, "Parameters").
+MODELS = ("complete", "complete-literal", "simple")
+STATIC_FRICTIONS = ("hold", "printed")
+STATIC_SLIPS = ("reversible", "permanent")
 
 # The kernels compute exp and log with bandsweep's vectorisable versions (within 1 ulp of
 # NumPy's). The complete model amplifies a last-bit difference (the penalty's slope is
@@ -76,13 +87,15 @@ def below(a):
 
 @dataclass
 class Coefficients:
-    a_line: float
-    a_opp: float
-    a_touch: float
-    a_self: float
+    """The inputs of the equations, read off a parameter object (duck typing)."""
+
+    model: str
+    alpha: float
+    beta: float
     c1: float
     c2: float
     epsilon: float
+    kappa: float
     K: float
     k_f: float
     sigma: float
@@ -90,88 +103,175 @@ class Coefficients:
     F0: float
     gradient: bool
     threshold: bool
-    static_top: bool
-    static_bottom: bool
+    static_top: bool  # F1 == 0: static friction in row 1
+    static_bottom: bool  # F2 == 0: static friction in row ny-2
+    hold: bool  # static_friction == "hold" (else "printed")
+    permanent: bool  # static_slip == "permanent" (else "reversible")
 
     @classmethod
-    def from_params(cls, p: Params) -> Coefficients:
-        a_line, a_opp, a_touch, a_self = force_weights(p)
+    def from_params(cls, p) -> Coefficients:
+        reading = getattr(p, "static_friction", "hold")
+        slip = getattr(p, "static_slip", "reversible")
+        for name, value, allowed in (
+            ("model", p.model, MODELS),
+            ("static_friction", reading, STATIC_FRICTIONS),
+            ("static_slip", slip, STATIC_SLIPS),
+        ):
+            if value not in allowed:
+                raise ValueError(f"{name}={value!r}: the reference knows {allowed}")
         return cls(
-            a_line, a_opp, a_touch, a_self, p.c1, p.c2, p.epsilon, p.K, p.k_f, p.sigma,
-            p.sigma_psi, p.F0, p.penalty == "gradient", p.transport == "threshold",
-            p.F1 == 0, p.F2 == 0,
+            p.model, p.alpha, p.beta, p.c1, p.c2, p.epsilon, getattr(p, "kappa", 1.0), p.K,
+            p.k_f, p.sigma, p.sigma_psi, p.F0, p.penalty == "gradient",
+            p.transport == "threshold", p.F1 == 0, p.F2 == 0, reading == "hold",
+            slip == "permanent",
         )  # fmt: skip
 
 
-def heaviside(x):
-    return np.heaviside(x, 0.5)
+# -- eqs 2-5 and 7-10, term by term -------------------------------------------------------------
+# Every edge force S is updated from its two neighbours along the same straight line L1, L2,
+# the force on the opposite wall of the same cell O, the force T on the touching edge of the
+# adjacent cell (the kinetic friction partner) and itself (docs/model.md, table of neighbours).
+#
+# Each average is the paper's fraction with its denominator distributed over the terms, which
+# are summed in a fixed order: (L1 + L2) first, then O, then S. The kernels sum in that order
+# too, and they must: the complete model amplifies a last-bit difference (as for exp and log,
+# "Numerics"): with the stabilised eq 7 written as printed, (alpha (L1 + S + L2)/3 + beta O) /
+# (alpha + beta), kernel and reference end up O(1) apart after 100 steps on the small lattice
+# of tests/test_kernels.py (epsilon = 0.01), instead of 0.
+# tests/test_reference_weights.py checks these forms against the fractions as printed.
 
 
-def s_exp(d, eps):
-    """One neighbour's penalty factor of eqs 7-10: d / (|d| + eps) * exp(|d|)."""
-    return d / (np.abs(d) + eps) * exp_unit_ufunc(np.abs(d))
+def simple_average(line1, line2, opposite, touching, itself):
+    """Eqs 2-5 (simple model): the plain average of five forces. Eq 2, for F^{x+}_{i,j}:
+    (F^{x+}_{i,j+1} + F^{x+}_{i,j-1} + F^{x-}_{i,j} + F^{x-}_{i-1,j} + F^{x+}_{i,j}) / 5, with
+    the second term F^{x+} (docs/model.md, departure 1; the print has F^{x-}_{i,j-1})."""
+    fifth = 1.0 / 5.0
+    return fifth * (line1 + line2) + fifth * opposite + fifth * touching + fifth * itself
+
+
+def literal_average(c: Coefficients, line1, line2, opposite):
+    """Eqs 7-10 as printed: {alpha [(L1 + L2)/2] + beta O} / (alpha + beta). Eq 7, for
+    F^{x+}_{i,j}: alpha [(F^{x+}_{i,j+1} + F^{x+}_{i,j-1})/2] + beta F^{x-}_{i,j}, over
+    alpha + beta."""
+    total = c.alpha + c.beta
+    return c.alpha / (2.0 * total) * (line1 + line2) + c.beta / total * opposite
+
+
+def stabilised_average(c: Coefficients, line1, line2, opposite, itself):
+    """Eqs 7-10 stabilised (docs/model.md, departure 2): the edge itself joins its line,
+    {alpha [(L1 + S + L2)/3] + beta O} / (alpha + beta)."""
+    total = c.alpha + c.beta
+    third = c.alpha / (3.0 * total)
+    return third * (line1 + line2) + c.beta / total * opposite + third * itself
+
+
+def friction(c: Coefficients, touching, itself):
+    """Eqs 7-10, c1 term: c1 [theta(T - S) - 1/2], theta(0) = 1/2 (docs/model.md, departure 3)."""
+    return c.c1 * (np.heaviside(touching - itself, 0.5) - 0.5)
+
+
+def new_force(c: Coefficients, line1, line2, opposite, touching, itself, pen, eta):
+    """S(t + tau) of eqs 2-5 / 7-10: the preset's average, the c1 friction, the c2 term ``pen``
+    (``penalty_*``) and the noise sigma eta. (c1 = c2 = 0 for ``simple`` unless set.)"""
+    if c.model == "simple":
+        average = simple_average(line1, line2, opposite, touching, itself)
+    elif c.model == "complete-literal":
+        average = literal_average(c, line1, line2, opposite)
+    else:
+        average = stabilised_average(c, line1, line2, opposite, itself)
+    return average + friction(c, touching, itself) + pen + c.sigma * eta
+
+
+def s_exp(d, c: Coefficients):
+    """One neighbour's factor of the c2 term of eqs 7-10, d / (|d| + epsilon) e^(kappa |d|):
+    kappa is the paper's "arbitrary constant in the argument of the exponential"."""
+    a = np.abs(d)
+    grow = exp_unit_ufunc(a) if c.kappa == 1.0 else np.exp(c.kappa * a)
+    return d / (a + c.epsilon) * grow
+
+
+def penalty(d_plus, d_minus, c: Coefficients):
+    """c2 {s(d+) + s(d-)} as printed in eqs 7-10, or c2 {s(d-) - s(d+)} (``gradient``,
+    docs/model.md departure 4); d+- = psi[neighbour on the +- side] - psi."""
+    if c.gradient:
+        return c.c2 * (s_exp(d_minus, c) - s_exp(d_plus, c))
+    return c.c2 * (s_exp(d_plus, c) + s_exp(d_minus, c))
 
 
 def penalty_x(psi, c: Coefficients):
-    """c2 term of eqs 7-8 for interior rows (neighbours along the walls)."""
+    """c2 term of eqs 7-8 for the interior rows (d+- = psi_{i,j+-1} - psi_{i,j})."""
     p = psi[INTERIOR]
-    d_plus, d_minus = right(p) - p, left(p) - p
-    if c.gradient:
-        return c.c2 * (s_exp(d_minus, c.epsilon) - s_exp(d_plus, c.epsilon))
-    return c.c2 * (s_exp(d_plus, c.epsilon) + s_exp(d_minus, c.epsilon))
+    return penalty(right(p) - p, left(p) - p, c)
 
 
 def penalty_y(psi, c: Coefficients):
     """c2 term of eqs 9-10 (neighbours across the gap; + is up, toward row i-1)."""
     p = psi[INTERIOR]
-    d_plus, d_minus = above(psi) - p, below(psi) - p
-    if c.gradient:
-        return c.c2 * (s_exp(d_minus, c.epsilon) - s_exp(d_plus, c.epsilon))
-    return c.c2 * (s_exp(d_plus, c.epsilon) + s_exp(d_minus, c.epsilon))
+    return penalty(above(psi) - p, below(psi) - p, c)
 
 
-def edge(line1, line2, opposite, touching, itself, c: Coefficients, pen, eta):
-    """The generalized update of one edge force (eqs 2-5 and 7-10)."""
-    return (
-        c.a_line * (line1 + line2)
-        + c.a_opp * opposite
-        + c.a_touch * touching
-        + c.a_self * itself
-        + c.c1 * (heaviside(touching - itself) - 0.5)
-        + pen
-        + c.sigma * eta
-    )
-
-
-def force_update(force, psi, c: Coefficients, noise):
-    """F(t) -> F(t + tau) for the interior rows; the glued wall rows are copied."""
+def force_update(force, psi, c: Coefficients, noise, slip=None):
+    """F(t) -> F(t + tau) for the interior rows (eqs 2-5 / 7-10), then static friction; the
+    glued wall rows are copied. ``slip``: the stuck cells, carried between steps when
+    ``static_slip = "permanent"`` (``static_friction``)."""
     xp, xm, yp, ym = force
     n = noise[:, INTERIOR]
     I = INTERIOR
     px, py = penalty_x(psi, c), penalty_y(psi, c)
     new = force.copy()
-    # eq 2/7: x+ edge; touches the x- edge of the cell above
-    new[0, I] = edge(left(xp[I]), right(xp[I]), xm[I], above(xm), xp[I], c, px, n[0])
-    # eq 3/8: x- edge; touches the x+ edge of the cell below
-    new[1, I] = edge(left(xm[I]), right(xm[I]), xp[I], below(xp), xm[I], c, px, n[1])
-    # eq 4/9: y+ (right) edge; along-line neighbours above and below; touches y- of (i, j+1)
-    new[2, I] = edge(above(yp), below(yp), ym[I], right(ym[I]), yp[I], c, py, n[2])
-    # eq 5/10: y- (left) edge; touches y+ of (i, j-1)
-    new[3, I] = edge(above(ym), below(ym), yp[I], left(yp[I]), ym[I], c, py, n[3])
-    _static_friction(new, c)
+    # eq 2 / 7, F^{x+}_{i,j}: line F^{x+}_{i,j+1}, F^{x+}_{i,j-1}; opposite F^{x-}_{i,j};
+    # touching F^{x-}_{i-1,j} (the lower edge of the cell above)
+    new[0, I] = new_force(c, right(xp[I]), left(xp[I]), xm[I], above(xm), xp[I], px, n[TERM_XP])
+    # eq 3 / 8, F^{x-}_{i,j}: line F^{x-}_{i,j+1}, F^{x-}_{i,j-1}; opposite F^{x+}_{i,j};
+    # touching F^{x+}_{i+1,j}
+    new[1, I] = new_force(c, right(xm[I]), left(xm[I]), xp[I], below(xp), xm[I], px, n[TERM_XM])
+    # eq 4 / 9, F^{y+}_{i,j} (right edge): line F^{y+}_{i-1,j}, F^{y+}_{i+1,j}; opposite
+    # F^{y-}_{i,j}; touching F^{y-}_{i,j+1}
+    new[2, I] = new_force(c, above(yp), below(yp), ym[I], right(ym[I]), yp[I], py, n[TERM_YP])
+    # eq 5 / 10, F^{y-}_{i,j} (left edge): line F^{y-}_{i-1,j}, F^{y-}_{i+1,j}; opposite
+    # F^{y+}_{i,j}; touching F^{y+}_{i,j-1}
+    new[3, I] = new_force(c, above(ym), below(ym), yp[I], left(yp[I]), ym[I], py, n[TERM_YM])
+    static_friction(new, c, slip)
     return new
 
 
-def _static_friction(new, c: Coefficients):
-    """End of section 4b: next to a wall with zero force, the wall-side force equals the
-    opposite one while |F| < F0."""
+# -- static friction (end of section 4b; docs/model.md, "Static friction") ----------------------
+# Next to a wall whose force is exactly zero (F2 = 0: row ny-2; F1 = 0: row 1), after the
+# update and before the transport rates, on the new forces. The wall-side force is "forced to
+# be exactly equal to the force on the opposite border until this force reaches a threshold
+# F0", which "forces a condition of no transportation of grains laterally":
+#   printed: wall side := opposite side (the sentence as printed; F_R = 2 x opposite);
+#   hold:    wall side := -(the rest of the cell's force along that direction), so that the
+#            resultant F_R is zero (the stated purpose).
+# static_slip = "reversible": checked at every step; "permanent": a cell starts stuck and is
+# released for good at the first step its condition fails (|force| >= F0).
+
+
+def _stuck(c: Coefficients, slip, key, condition):
+    """Where the rule acts this step: the condition itself, or (permanent) the cells whose
+    condition has held at every step so far (``slip[key]``, updated in place)."""
+    if not c.permanent:
+        return condition
+    if slip is None:
+        raise ValueError("static_slip='permanent' needs the slip state carried between steps")
+    if key not in slip:
+        slip[key] = np.ones(condition.shape, dtype=bool)
+    slip[key] &= condition
+    return slip[key].copy()
+
+
+def static_friction(new, c: Coefficients, slip=None):
+    """Square lattice: bottom (row ny-2) printed x- := x+, hold x- := -x+ where |x+| < F0; top
+    (row 1) printed x+ := x-, hold x+ := -x- where |x-| < F0. In place."""
     if c.static_bottom:
         i = new.shape[1] - 2
-        stuck = np.abs(new[0, i]) < c.F0
-        new[1, i] = np.where(stuck, new[0, i], new[1, i])
+        xp = new[0, i]
+        stuck = _stuck(c, slip, ("bottom", "x"), np.abs(xp) < c.F0)
+        new[1, i] = np.where(stuck, -xp if c.hold else xp, new[1, i])
     if c.static_top:
-        stuck = np.abs(new[1, 1]) < c.F0
-        new[0, 1] = np.where(stuck, new[1, 1], new[0, 1])
+        xm = new[1, 1]
+        stuck = _stuck(c, slip, ("top", "x"), np.abs(xm) < c.F0)
+        new[0, 1] = np.where(stuck, -xm if c.hold else xm, new[0, 1])
 
 
 def transport_rate(f, c: Coefficients):
@@ -184,12 +284,33 @@ def transport_rate(f, c: Coefficients):
     return np.where(f >= 0, r, -r)
 
 
+def wall_velocity(c: Coefficients, wall_force: float) -> float:
+    """docs/model.md, "Walls": the transport rate of a glued row whose two x edges both carry
+    the wall force, F_R = 2 F: sign(F) K ln(1 + 2 k_f |F|) (or the threshold law)."""
+    return float(transport_rate(np.array([2.0 * wall_force]), c)[0])
+
+
+def initial_state(p):
+    """(force, psi, rate) at t = 0 (sections 4a and 5, docs/model.md "Lattice, walls and
+    units"): psi = 0.5 everywhere, interior forces 0, the glued rows carry +F1 on both x edges
+    (top, row 0) and -F2 (bottom, row ny-1), their y edges 0, and move at the wall velocity."""
+    c = Coefficients.from_params(p)
+    force = np.zeros((4, p.ny, p.nx))
+    force[[0, 1], 0] = p.F1
+    force[[0, 1], p.ny - 1] = -p.F2
+    psi = np.full((p.ny, p.nx), 0.5)
+    rate = np.zeros((2, p.ny, p.nx))
+    rate[0, 0] = wall_velocity(c, p.F1)
+    rate[0, p.ny - 1] = wall_velocity(c, -p.F2)
+    return force, psi, rate
+
+
 def psi_update(force, psi, rate, c: Coefficients, noise):
     """Mass transport with conservative, limited face fluxes. Returns (psi, realised x flux)."""
     I = INTERIOR
     ny = psi.shape[0]
-    vx = transport_rate(force[0, I] + force[1, I], c) + c.sigma_psi * noise[4, I]
-    vy = transport_rate(force[2, I] + force[3, I], c) + c.sigma_psi * noise[5, I]
+    vx = transport_rate(force[0, I] + force[1, I], c) + c.sigma_psi * noise[TERM_PSI_X, I]
+    vy = transport_rate(force[2, I] + force[3, I], c) + c.sigma_psi * noise[TERM_PSI_Y, I]
     rate[0, I], rate[1, I] = vx, vy
     # walls are impermeable: no y flux into the glued rows
     rows = np.arange(1, ny - 1)[:, None]
@@ -219,29 +340,29 @@ def psi_update(force, psi, rate, c: Coefficients, noise):
     return new, realised
 
 
-def step(force, psi, rate, c: Coefficients, noise):
-    """One time step: forces (eqs 2-5 / 7-10), then mass (eq 6 / 11)."""
-    force = force_update(force, psi, c, noise)
+def step(force, psi, rate, c: Coefficients, noise, slip=None):
+    """One time step: forces (eqs 2-5 / 7-10) and static friction, then mass (eq 6 / 11)."""
+    force = force_update(force, psi, c, noise, slip)
     psi, realised = psi_update(force, psi, rate, c, noise)
     return force, psi, realised
 
 
-def kernel_noise(params: Params, step_index: int) -> np.ndarray:
+def kernel_noise(params, step_index: int) -> np.ndarray:
     """The draws the Numba kernel makes at ``step_index``."""
     out = np.empty((NDRAW, params.ny, params.nx))
     fill_step_noise(seed_key(params.seed), step_index, out)
     return out
 
 
-def run(params: Params, n_steps: int, noise=kernel_noise):
+def run(params, n_steps: int, noise=kernel_noise):
     """Run ``n_steps`` from the initial state; returns the final state and the row sums of
     velocity, speed, psi, realised flux and resultant x force accumulated over all steps."""
-    state = initial_state(params)
-    force, psi, rate = state.force, state.psi, state.rate
+    force, psi, rate = initial_state(params)
     c = Coefficients.from_params(params)
+    slip = {}
     prof = np.zeros((5, params.ny))
     for t in range(n_steps):
-        force, psi, realised = step(force, psi, rate, c, noise(params, t))
+        force, psi, realised = step(force, psi, rate, c, noise(params, t), slip)
         resultant = force[0] + force[1]
         prof += [
             rate[0].sum(1),
@@ -255,9 +376,9 @@ def run(params: Params, n_steps: int, noise=kernel_noise):
 
 # ---------------------------------------------------------------------------------------------
 # The cubic lattice (docs/model.md, "The cubic lattice"): cells (i, k, j), arrays
-# [component, i, k, j]. The square-lattice helpers above (left, right, above, below, edge,
-# penalty_x, penalty_y, transport_rate, _static_friction) act on the i and j axes of such
-# arrays unchanged; front and back add the k axis.
+# [component, i, k, j]. The square-lattice helpers above (left, right, above, below, new_force,
+# penalty_x, penalty_y, transport_rate) act on the i and j axes of such arrays unchanged; front
+# and back add the k axis.
 
 #: The twelve face components, in the docs' index order (the four of 2D first).
 XP, XM, YP, YM, XF, XB, YF, YB, ZU, ZD, ZR, ZL = range(12)
@@ -283,90 +404,127 @@ def penalty_z(psi, c: Coefficients):
     """c2 term of the z components ("The cubic lattice", *penalty*): as ``penalty_x`` with the
     neighbours along z, d+ toward k+1 and d- toward k-1."""
     p = psi[INTERIOR]
-    d_plus, d_minus = front(p) - p, back(p) - p
-    if c.gradient:
-        return c.c2 * (s_exp(d_minus, c.epsilon) - s_exp(d_plus, c.epsilon))
-    return c.c2 * (s_exp(d_plus, c.epsilon) + s_exp(d_minus, c.epsilon))
+    return penalty(front(p) - p, back(p) - p, c)
 
 
-def initial_state_cubic(params: Params):
+def initial_state_cubic(params):
     """(force, psi, rate) at t = 0 ("The cubic lattice", *Walls*; sections 4a and 5).
 
     Interior forces 0 and psi 0.5; the glued rows carry XP = XM = F1 (top) and -F2 (bottom),
     their other ten components 0, and the 2D wall velocity as vx (vy = vz = 0).
     """
+    c = Coefficients.from_params(params)
     ny, nz, nx = params.ny, params.nz, params.nx
     force = np.zeros((N_COMPONENTS_CUBIC, ny, nz, nx))
     force[[XP, XM], 0] = params.F1
     force[[XP, XM], ny - 1] = -params.F2
     psi = np.full((ny, nz, nx), 0.5)
     rate = np.zeros((3, ny, nz, nx))
-    rate[0, 0] = wall_velocity(params, params.F1)
-    rate[0, ny - 1] = wall_velocity(params, -params.F2)
+    rate[0, 0] = wall_velocity(c, params.F1)
+    rate[0, ny - 1] = wall_velocity(c, -params.F2)
     return force, psi, rate
 
 
 def plane_pair(a, before, after):
     """The along-line terms of a component whose line and touching face stay in its row (x on
-    the front and back faces, z on the right and left ones): half the pair along its own
-    direction and half the pair across the gap, so that a_line (L1 + L2) becomes
-    a_line (L1 + L2 + L3 + L4) / 2 over the four in-plane neighbours, as two terms."""
+    the front and back faces, z on the right and left ones): the mean of the face's four
+    in-plane neighbours stands for the pair, (L1 + L2 + L3 + L4) / 2, given as two terms, half
+    the pair along the component's own direction and half the pair across the gap."""
     I = INTERIOR
     return 0.5 * (before(a[I]) + after(a[I])), 0.5 * (above(a) + below(a))
 
 
-def force_update_cubic(force, psi, c: Coefficients, noise, planar: bool = False):
+def force_update_cubic(force, psi, c: Coefficients, noise, planar: bool = False, slip=None):
     """F(t) -> F(t + tau) on the cubic lattice ("The cubic lattice", *The update*, table).
 
-    Every component follows the generalized update of section 1 (``edge``): along-line
-    neighbours along the component's own direction, the opposite face of the same cell, the
-    touching face of the neighbour sharing the face; c2 term of the component's direction.
-    The square lattice's four come first, computed exactly as in ``force_update``. ``planar``:
-    the other eight stay as they are (0). Static friction (section 2) on XP/XM, every k.
+    Every component follows eqs 2-5 / 7-10 (``new_force``): along-line neighbours along the
+    component's own direction, the opposite face of the same cell, the touching face of the
+    neighbour sharing the face; c2 term of the component's direction. The square lattice's four
+    come first, computed exactly as in ``force_update``. ``planar``: the other eight stay as
+    they are (0). Then static friction (``static_friction_cubic``), every k.
     """
     I = INTERIOR
     n = noise[:, I]
     px, py = penalty_x(psi, c), penalty_y(psi, c)
     new = force.copy()
     xp, xm, yp, ym = force[XP], force[XM], force[YP], force[YM]
-    # the square lattice's edges (eqs 2-5 / 7-10), in every plane k
-    new[XP, I] = edge(left(xp[I]), right(xp[I]), xm[I], above(xm), xp[I], c, px, n[TERM_XP])
-    new[XM, I] = edge(left(xm[I]), right(xm[I]), xp[I], below(xp), xm[I], c, px, n[TERM_XM])
-    new[YP, I] = edge(above(yp), below(yp), ym[I], right(ym[I]), yp[I], c, py, n[TERM_YP])
-    new[YM, I] = edge(above(ym), below(ym), yp[I], left(yp[I]), ym[I], c, py, n[TERM_YM])
+    # the square lattice's faces (eqs 2-5 / 7-10), in every plane k
+    new[XP, I] = new_force(c, right(xp[I]), left(xp[I]), xm[I], above(xm), xp[I], px, n[TERM_XP])
+    new[XM, I] = new_force(c, right(xm[I]), left(xm[I]), xp[I], below(xp), xm[I], px, n[TERM_XM])
+    new[YP, I] = new_force(c, above(yp), below(yp), ym[I], right(ym[I]), yp[I], py, n[TERM_YP])
+    new[YM, I] = new_force(c, above(ym), below(ym), yp[I], left(yp[I]), ym[I], py, n[TERM_YM])
     if not planar:
         xf, xb, yf, yb = force[XF], force[XB], force[YF], force[YB]
         zu, zd, zr, zl = force[ZU], force[ZD], force[ZR], force[ZL]
         pz = penalty_z(psi, c)
-        # x on the front / back faces: along j and i (the face's plane); touch XB of
-        # (i, k+1, j) / XF of (i, k-1, j)
-        new[XF, I] = edge(
-            *plane_pair(xf, left, right), xb[I], front(xb[I]), xf[I], c, px, n[TERM_XF]
+        # x on the front / back faces: line over the face's plane (j and i); opposite XB / XF;
+        # touching XB of (i, k+1, j) / XF of (i, k-1, j)
+        new[XF, I] = new_force(
+            c, *plane_pair(xf, left, right), xb[I], front(xb[I]), xf[I], px, n[TERM_XF]
         )
-        new[XB, I] = edge(
-            *plane_pair(xb, left, right), xf[I], back(xf[I]), xb[I], c, px, n[TERM_XB]
+        new[XB, I] = new_force(
+            c, *plane_pair(xb, left, right), xf[I], back(xf[I]), xb[I], px, n[TERM_XB]
         )
-        # y on the front / back faces: along i; touch YB of (i, k+1, j) / YF of (i, k-1, j)
-        new[YF, I] = edge(above(yf), below(yf), yb[I], front(yb[I]), yf[I], c, py, n[TERM_YF])
-        new[YB, I] = edge(above(yb), below(yb), yf[I], back(yf[I]), yb[I], c, py, n[TERM_YB])
-        # z on the top / bottom faces: along k; touch ZD of (i-1, k, j) / ZU of (i+1, k, j)
-        new[ZU, I] = edge(back(zu[I]), front(zu[I]), zd[I], above(zd), zu[I], c, pz, n[TERM_ZU])
-        new[ZD, I] = edge(back(zd[I]), front(zd[I]), zu[I], below(zu), zd[I], c, pz, n[TERM_ZD])
-        # z on the right / left faces: along k and i (the face's plane); touch ZL of
+        # y on the front / back faces: line along i; touching YB of (i, k+1, j) / YF of
+        # (i, k-1, j)
+        new[YF, I] = new_force(c, above(yf), below(yf), yb[I], front(yb[I]), yf[I], py, n[TERM_YF])
+        new[YB, I] = new_force(c, above(yb), below(yb), yf[I], back(yf[I]), yb[I], py, n[TERM_YB])
+        # z on the top / bottom faces: line along k; touching ZD of (i-1, k, j) / ZU of
+        # (i+1, k, j)
+        new[ZU, I] = new_force(
+            c, front(zu[I]), back(zu[I]), zd[I], above(zd), zu[I], pz, n[TERM_ZU]
+        )
+        new[ZD, I] = new_force(
+            c, front(zd[I]), back(zd[I]), zu[I], below(zu), zd[I], pz, n[TERM_ZD]
+        )
+        # z on the right / left faces: line over the face's plane (k and i); touching ZL of
         # (i, k, j+1) / ZR of (i, k, j-1)
-        new[ZR, I] = edge(
-            *plane_pair(zr, back, front), zl[I], right(zl[I]), zr[I], c, pz, n[TERM_ZR]
+        new[ZR, I] = new_force(
+            c, *plane_pair(zr, back, front), zl[I], right(zl[I]), zr[I], pz, n[TERM_ZR]
         )
-        new[ZL, I] = edge(
-            *plane_pair(zl, back, front), zr[I], left(zr[I]), zl[I], c, pz, n[TERM_ZL]
+        new[ZL, I] = new_force(
+            c, *plane_pair(zl, back, front), zr[I], left(zr[I]), zl[I], pz, n[TERM_ZL]
         )
-    _static_friction(new, c)
+    static_friction_cubic(new, c, planar, slip)
     return new
+
+
+def static_friction_cubic(new, c: Coefficients, planar: bool = False, slip=None):
+    """Static friction on the cubic lattice, in place (see ``static_friction``).
+
+    printed: the square rule on XP / XM. hold: the wall-side face takes minus the rest of the
+    cell's force along x, and along z, so that F_Rx (and F_Rz) vanish: bottom (row ny-2)
+    D = (XP + XF) + XB, XM := -D where |D| < F0, Dz = (ZU + ZR) + ZL, ZD := -Dz where
+    |Dz| < F0; top (row 1) D = (XM + XF) + XB, XP := -D, Dz = (ZD + ZR) + ZL, ZU := -Dz.
+    ``planar``: XF = XB = 0, so D = XP (or XM), the square rule; the z faces stay off.
+    """
+    if not c.hold:
+        static_friction(new, c, slip)  # acts on components 0 and 1, XP and XM, every k
+        return
+    walls = []
+    if c.static_bottom:
+        # (wall, row, the x face on the wall, the x face opposite, same for z)
+        walls.append(("bottom", new.shape[1] - 2, XM, XP, ZD, ZU))
+    if c.static_top:
+        walls.append(("top", 1, XP, XM, ZU, ZD))
+    for wall, i, x_wall, x_opp, z_wall, z_opp in walls:
+        d = (new[x_opp, i] + new[XF, i]) + new[XB, i]
+        stuck = _stuck(c, slip, (wall, "x"), np.abs(d) < c.F0)
+        new[x_wall, i] = np.where(stuck, -d, new[x_wall, i])
+        if not planar:
+            dz = (new[z_opp, i] + new[ZR, i]) + new[ZL, i]
+            stuck = _stuck(c, slip, (wall, "z"), np.abs(dz) < c.F0)
+            new[z_wall, i] = np.where(stuck, -dz, new[z_wall, i])
 
 
 def resultant_x(force):
     """F_Rx = (XP + XM) + (XF + XB) ("The cubic lattice", *Resultants and transport*)."""
     return (force[XP] + force[XM]) + (force[XF] + force[XB])
+
+
+def resultant_z(force):
+    """F_Rz = (ZU + ZD) + (ZR + ZL)."""
+    return (force[ZU] + force[ZD]) + (force[ZR] + force[ZL])
 
 
 def psi_update_cubic(force, psi, rate, c: Coefficients, noise, planar: bool = False):
@@ -417,15 +575,15 @@ def psi_update_cubic(force, psi, rate, c: Coefficients, noise, planar: bool = Fa
     return new, realised
 
 
-def step_cubic(force, psi, rate, c: Coefficients, noise, planar: bool = False):
+def step_cubic(force, psi, rate, c: Coefficients, noise, planar: bool = False, slip=None):
     """One time step of the cubic lattice: forces, then mass. ``noise[term, i, k, j]`` has the
     layout of ``fill_step_noise_cubic`` (15 terms; 6 suffice when ``planar``)."""
-    force = force_update_cubic(force, psi, c, noise, planar)
+    force = force_update_cubic(force, psi, c, noise, planar, slip)
     psi, realised = psi_update_cubic(force, psi, rate, c, noise, planar)
     return force, psi, realised
 
 
-def kernel_noise_cubic(params: Params, step_index: int) -> np.ndarray:
+def kernel_noise_cubic(params, step_index: int) -> np.ndarray:
     """The draws the cubic kernel makes at ``step_index``: 15 terms, 6 when planar."""
     n_terms = NDRAW if params.components == "planar" else NDRAW_CUBIC
     out = np.empty((n_terms, params.ny, params.nz, params.nx))
@@ -438,15 +596,16 @@ def row_sums(a):
     return a.reshape(a.shape[0], -1).sum(1)
 
 
-def run_cubic(params: Params, n_steps: int, noise=kernel_noise_cubic):
+def run_cubic(params, n_steps: int, noise=kernel_noise_cubic):
     """As ``run`` on the cubic lattice: the final (force, psi, rate) and ``prof`` (5, ny), the
     row sums over k and j of vx, |vx|, psi, realised x flux and F_Rx over all steps."""
     force, psi, rate = initial_state_cubic(params)
     c = Coefficients.from_params(params)
     planar = params.components == "planar"
+    slip = {}
     prof = np.zeros((5, params.ny))
     for t in range(n_steps):
-        force, psi, realised = step_cubic(force, psi, rate, c, noise(params, t), planar)
+        force, psi, realised = step_cubic(force, psi, rate, c, noise(params, t), planar, slip)
         prof += [
             row_sums(rate[0]),
             row_sums(np.abs(rate[0])),
