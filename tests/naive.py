@@ -354,12 +354,13 @@ def kernel_noise(params, step_index: int) -> np.ndarray:
     return out
 
 
-def run(params, n_steps: int, noise=kernel_noise):
+def run(params, n_steps: int, noise=kernel_noise, slip=None):
     """Run ``n_steps`` from the initial state; returns the final state and the row sums of
-    velocity, speed, psi, realised flux and resultant x force accumulated over all steps."""
+    velocity, speed, psi, realised flux and resultant x force accumulated over all steps.
+    ``slip`` (an empty dict) receives the permanent-slip masks, for inspection."""
     force, psi, rate = initial_state(params)
     c = Coefficients.from_params(params)
-    slip = {}
+    slip = {} if slip is None else slip
     prof = np.zeros((5, params.ny))
     for t in range(n_steps):
         force, psi, realised = step(force, psi, rate, c, noise(params, t), slip)
@@ -596,13 +597,13 @@ def row_sums(a):
     return a.reshape(a.shape[0], -1).sum(1)
 
 
-def run_cubic(params, n_steps: int, noise=kernel_noise_cubic):
+def run_cubic(params, n_steps: int, noise=kernel_noise_cubic, slip=None):
     """As ``run`` on the cubic lattice: the final (force, psi, rate) and ``prof`` (5, ny), the
     row sums over k and j of vx, |vx|, psi, realised x flux and F_Rx over all steps."""
     force, psi, rate = initial_state_cubic(params)
     c = Coefficients.from_params(params)
     planar = params.components == "planar"
-    slip = {}
+    slip = {} if slip is None else slip
     prof = np.zeros((5, params.ny))
     for t in range(n_steps):
         force, psi, realised = step_cubic(force, psi, rate, c, noise(params, t), planar, slip)
