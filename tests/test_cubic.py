@@ -211,3 +211,20 @@ def test_complete_cubic_band_sits_in_the_middle_for_equal_walls(seed):
     r = simulate(params)
     assert r.ok and r.metrics["fit_r2"] > 0.95
     assert abs(r.metrics["band_center"] - 0.5) < HALF_ROW * 2 / 3
+
+
+@pytest.mark.parametrize("kappa", [0.5, 3.0])
+@pytest.mark.parametrize("components", ["all", "planar"])
+def test_kernel_matches_reference_cubic_with_kappa(components, kappa):
+    # a few steps from a developed state: see test_kernels.KAPPA_STEPS
+    from test_kernels import KAPPA_STEPS, compare_from_developed
+
+    base = small_params("complete", "gradient", "log1p", "both", nx=6, ny=9, kappa=kappa)
+    params = cubic(base, nz=4, components=components)
+    state, (force, psi, rate) = compare_from_developed(params, 60, KAPPA_STEPS)
+    close = dict(rtol=KERNEL_RTOL, atol=KERNEL_ATOL)
+    np.testing.assert_allclose(state.force, force, **close)
+    np.testing.assert_allclose(state.psi, psi, **close)
+    np.testing.assert_allclose(state.rate, rate, **close)
+    unit, _ = compare_from_developed(params.replace(kappa=1.0), 60, KAPPA_STEPS)
+    assert np.abs(unit.force - state.force).max() > 1e-3

@@ -86,3 +86,58 @@ def test_glued_wall_rows_never_change():
     advance(state, params, 50)
     np.testing.assert_array_equal(state.force[:, [0, -1]], before[0])
     np.testing.assert_array_equal(state.psi[[0, -1]], before[1])
+
+
+# -- kappa, the constant in the penalty's exponential ---------------------------------------------
+KAPPAS = (0.5, 3.0)
+#: For kappa != 1 kernel and reference take e^(kappa |d|) from different exp implementations
+#: (the reference NumPy's), whose last bits differ; at epsilon = 0.01 the density feedback
+#: amplifies that about tenfold per step (measured from the initial state: 1e-13 after 10
+#: steps, O(1) after 40). So they are compared over a few steps, from a developed state where
+#: the density differences, and with them kappa, matter.
+KAPPA_DEVELOP, KAPPA_STEPS = 100, 5
+
+
+def compare_from_developed(params, develop, steps):
+    """The kernel advanced ``develop`` steps, then ``steps`` more by the kernel and by the
+    reference from that state; returns (kernel state, reference (force, psi, rate))."""
+    state = initial_state(params)
+    advance(state, params, develop)
+    force, psi, rate = state.force.copy(), state.psi.copy(), state.rate.copy()
+    advance(state, params, steps)
+    c = naive.Coefficients.from_params(params)
+    for t in range(develop, develop + steps):
+        if params.cubic:
+            noise = naive.kernel_noise_cubic(params, t)
+            planar = params.components == "planar"
+            force, psi, _ = naive.step_cubic(force, psi, rate, c, noise, planar)
+        else:
+            force, psi, _ = naive.step(force, psi, rate, c, naive.kernel_noise(params, t))
+    return state, (force, psi, rate)
+
+
+@pytest.mark.parametrize("penalty", PENALTIES)
+@pytest.mark.parametrize("kappa", KAPPAS)
+def test_kernel_matches_reference_with_kappa(kappa, penalty):
+    params = small_params("complete", penalty, "log1p", "both", kappa=kappa)
+    state, (force, psi, rate) = compare_from_developed(params, KAPPA_DEVELOP, KAPPA_STEPS)
+    assert_close(state.force, force)
+    assert_close(state.psi, psi)
+    assert_close(state.rate, rate)
+    assert state.psi[1:-1].std() > 0.1  # density differences of 0.1 and more: e^kappa|d| bites
+    # and kappa is seen: the same steps with kappa = 1 end elsewhere
+    unit, _ = compare_from_developed(params.replace(kappa=1.0), KAPPA_DEVELOP, KAPPA_STEPS)
+    assert np.abs(unit.force - state.force).max() > 1e-3
+
+
+@pytest.mark.parametrize("kappa", [*KAPPAS, 1.0])
+def test_reference_penalty_factor_is_printed_with_kappa(kappa):
+    # eqs 7-10: d / (|d| + epsilon) e^(kappa |d|); kappa = 1 through the kernels' exp_unit
+    params = small_params("complete", "gradient", "log1p", "both", kappa=kappa, epsilon=0.3)
+    c = naive.Coefficients.from_params(params)
+    d = np.linspace(-1.0, 1.0, 41)
+    expected = d / (np.abs(d) + 0.3) * np.exp(kappa * np.abs(d))
+    np.testing.assert_allclose(naive.s_exp(d, c), expected, rtol=1e-15, atol=0)
+    if kappa == 1.0:
+        exact = d / (np.abs(d) + 0.3) * naive.exp_unit_ufunc(np.abs(d))
+        np.testing.assert_array_equal(naive.s_exp(d, c), exact)
