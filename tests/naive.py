@@ -136,8 +136,9 @@ class Coefficients:
 # are summed in a fixed order: (L1 + L2) first, then O, then S. The kernels sum in that order
 # too, and they must: the complete model amplifies a last-bit difference (as for exp and log,
 # "Numerics"): with the stabilised eq 7 written as printed, (alpha (L1 + S + L2)/3 + beta O) /
-# (alpha + beta), kernel and reference end up O(1) apart after 100 steps on the small lattice
-# of tests/test_kernels.py (epsilon = 0.01), instead of 0.
+# (alpha + beta), kernel and reference end up 0.1 to 400 apart after 100 steps on the small
+# lattice of tests/test_kernels.py (epsilon = 0.01), instead of 0 (the simple model's printed
+# sum / 5, without the density feedback, stayed within 1.4e-12).
 # tests/test_reference_weights.py checks these forms against the fractions as printed.
 
 
