@@ -77,11 +77,21 @@ def test_verdicts_come_from_the_tables(tables):
 
 
 def test_claim_1_flips_when_the_band_moves(tables):
-    assert claims.claim_1(tables).verdict_of("simple") == claims.HOLDS
     runs = tables.runs.copy()
-    moved = (runs["model"] == "simple") & (runs["wall_ratio"] == 1.0)
-    runs.loc[moved, "band_center"] = 0.3
-    flipped = claims.Tables(runs, tables.profiles, tables.snapshots, tables.reference)
+    simple = (runs["model"] == "simple") & (runs["wall_ratio"] == 1.0)
+    # a localised, centred band in every simple F1 = F2 run ...
+    runs.loc[simple, ["band_center", "width_10_90", "fit_r2"]] = [0.5, 0.2, 0.99]
+    runs.loc[simple, ["fit_converged", "fit_on_bound"]] = [True, False]
+    banded = claims.Tables(runs, tables.profiles, tables.snapshots, tables.reference)
+    assert claims.claim_1(banded).verdict_of("simple") == claims.HOLDS
+    # ... that moves off centre, or spans half the gap (no band)
+    moved = runs.copy()
+    moved.loc[simple, "band_center"] = 0.3
+    flipped = claims.Tables(moved, tables.profiles, tables.snapshots, tables.reference)
+    assert claims.claim_1(flipped).verdict_of("simple") == claims.FAILS
+    wide = runs.copy()
+    wide.loc[simple, "width_10_90"] = 0.5
+    flipped = claims.Tables(wide, tables.profiles, tables.snapshots, tables.reference)
     assert claims.claim_1(flipped).verdict_of("simple") == claims.FAILS
 
 
@@ -243,13 +253,20 @@ def test_tables_without_lattice_columns_are_square(lattices):
 
 
 def test_reading_of_a_run_names_its_reading():
-    run = {"model": "complete", "penalty": "printed", "transport": "log1p"}
+    run = {
+        "model": "complete", "penalty": "printed", "transport": "log1p",
+        "static_friction": "hold", "epsilon": 1.0,
+    }  # fmt: skip
     assert claims.reading_of(run) == "penalty=printed"
     assert claims.reading_of({**run, "model": "simple", "penalty": "gradient"}) == "simple"
-    simple = {"model": "simple", "penalty": "printed", "transport": "log1p"}
+    simple = {**run, "model": "simple"}
     assert claims.reading_of(simple) == "simple"  # the simple model has no penalty (c2 = 0)
+    assert claims.reading_of({**run, "penalty": "gradient", "epsilon": 0.01}) == "epsilon=0.01"
+    assert claims.reading_of({**run, "penalty": "gradient", "static_friction": "printed"}) == (
+        "static=printed"
+    )
     assert claims.reading_of({**simple, "transport": "threshold"}) == (
-        "simple, penalty=printed, transport=threshold"
+        "model=simple, penalty=printed, transport=threshold, static_friction=hold, epsilon=1.0"
     )
 
 

@@ -75,8 +75,10 @@ DENSITY_MAX_RANGE = 0.05
 BRIEF_P95_STEPS = 200.0
 BRIEF_MAX_CENSORED = 0.05
 #: "A large mass next to the wall does not move": at least this share of the interior rows,
-#: contiguous from the resting wall, stagnant.
+#: contiguous from the resting wall, stagnant, and more than the one row that static friction
+#: holds (that row is at rest by construction: it is the friction, not a resting mass).
 LARGE_STAGNANT_SHARE = 0.1
+LARGE_STAGNANT_MIN_ROWS = 2
 #: Claim 8: "about half" of the rows move each way when the +x share is within this of 1/2
 #: (3 rows of 30), and rows are "organised" when this share of cells moves with its row.
 HALF_TOLERANCE = 0.1
@@ -486,14 +488,17 @@ def claim_4(tables: Tables) -> Claim:
         interior = float(rows["ny"].iloc[0]) - 2
         stag, stag_sem, n = _mean_sem(rows["stagnant_rows"])
         steepest = rows["steepest_at_wall"].astype(bool)
+        large = max(math.ceil(LARGE_STAGNANT_SHARE * interior), LARGE_STAGNANT_MIN_ROWS)
         parts = [
-            ("a large resting mass", stag >= LARGE_STAGNANT_SHARE * interior),
+            ("a large resting mass", stag >= large),
             ("band off the wall", not steepest.any()),
         ]
+        decay = _mean_sem(rows["wall_decay_length"]) if "wall_decay_length" in rows else None
         evidence = (
             f"stagnant rows next to the wall {_fmt(stag, stag_sem, n, 1)} of {interior:.0f} "
-            f"(large: >= {LARGE_STAGNANT_SHARE * interior:.0f}); steepest step at the wall in "
+            f"(large: >= {large}); steepest step at the wall in "
             f"{int(steepest.sum())}/{len(rows)} runs"
+            + (f"; wall decay length {_fmt(*decay, 1)} rows" if decay and decay[2] else "")
         )
         return _combine(parts), evidence, rows
 
