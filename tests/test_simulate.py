@@ -99,3 +99,15 @@ def test_literal_complete_model_diverges_as_a_status_not_a_crash():
 def test_stabilised_complete_model_does_not_diverge_there():
     r = simulate(Params(model="complete", nx=8, ny=8, steps=3000, warmup=100, c1=0.3))
     assert r.status == STATUS_OK
+
+
+def test_importing_bandsweep_leaves_the_numba_cache_of_the_user_alone():
+    import os
+    import subprocess
+    import sys
+
+    env = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}
+    code = "import os, bandsweep; print(os.environ.get('NUMBA_CACHE_DIR', 'unset'))"
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "unset"

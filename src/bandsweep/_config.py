@@ -1,28 +1,14 @@
-"""Numba settings in one place, and a writable on-disk cache for compiled kernels.
+"""Numba settings in one place.
 
-Importing this module before Numba points Numba's cache at a per-user directory unless the user
-chose one (``NUMBA_CACHE_DIR``): an installed package's ``__pycache__`` may not be writable, and
-every worker process of a sweep should load the kernels compiled once rather than compile them.
+Where compiled kernels are cached is left to Numba (``cache=True``): next to the kernels'
+sources in ``__pycache__`` when that is writable (an editable or user install), else Numba's
+per-user cache directory (``numba.core.caching.UserWideCacheLocator``), or ``NUMBA_CACHE_DIR``
+when the user sets it. bandsweep itself sets no environment variable: importing it must not
+move the cache of the user's own Numba functions. Sweeps compile (or load) the kernels once in
+the parent before starting workers, so workers only ever load the cache.
 """
 
 from __future__ import annotations
-
-import os
-from pathlib import Path
-
-
-def _default_cache_dir() -> Path:
-    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
-    return Path(base) / "bandsweep" / "numba"
-
-
-if "NUMBA_CACHE_DIR" not in os.environ:
-    try:
-        _cache = _default_cache_dir()
-        _cache.mkdir(parents=True, exist_ok=True)
-        os.environ["NUMBA_CACHE_DIR"] = str(_cache)
-    except OSError:  # read-only home: Numba falls back to its own default
-        pass
 
 # Options for every kernel. fastmath stays off: the kernels must agree with the NumPy reference
 # to 1e-12 and give bit-identical results on every worker; error_model="numpy" drops the
