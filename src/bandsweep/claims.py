@@ -320,6 +320,8 @@ def _mean_sem(values) -> tuple[float, float, int]:
 def _fmt(mean: float, sem: float, n: int, digits: int = 3) -> str:
     if not math.isfinite(mean):
         return "n/a"
+    if abs(mean) < 0.5 * 10.0**-digits:  # no "-0.000"
+        mean = 0.0
     text = f"{mean:.{digits}f}"
     return (text if not math.isfinite(sem) else f"{text} ± {sem:.{digits}f}") + f" (n={n})"
 
@@ -519,7 +521,7 @@ def claim_4_static_friction(tables: Tables) -> list[str]:
     units of the moving wall's."""
     runs = with_profile_measures(tables)
     mask = (runs["model"] == "complete").to_numpy() & np.isclose(runs["wall_ratio"], 0.0)
-    mask &= at_paper_values(runs, tables.reference, free=("F0", "static_friction"))
+    mask &= at_paper_values(runs, tables.reference, free=("F0", "static_friction", "static_slip"))
     mask &= (runs["penalty"] == "gradient").to_numpy() & (runs["transport"] == "log1p").to_numpy()
     mask &= np.isclose(runs["epsilon"].to_numpy(dtype=float), 1.0)
     rows = runs[mask & (runs["status"] == "ok")]
