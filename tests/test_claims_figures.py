@@ -300,3 +300,15 @@ penalty = ["gradient", "printed"]
     tables = claims.load_tables([tmp_path / "two"])
     names = {p.name for p in figures.draw_all(tables, tmp_path / "figs")}
     assert {"two-complete.png", "two-complete-printed.png"} <= names
+
+
+def test_a_failed_width_law_is_reported_not_raised(tables):
+    failures: list[str] = []
+    runs = tables.runs.copy()
+    runs["band_width"] = float("nan")  # no usable width anywhere: every law has < 3 points
+    laws = claims.width_laws(
+        claims.Tables(runs, tables.profiles, tables.snapshots, tables.reference), failures
+    )
+    assert laws == [] and failures == []  # nothing to fit is not a failure either
+    with pytest.raises(ValueError, match="at least three points"):
+        claims.fit_power_law([1.0, 2.0], [1.0, 2.0], [0.1, 0.1], "ny")

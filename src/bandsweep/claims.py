@@ -927,7 +927,9 @@ class PowerLaw:
 
 
 def fit_power_law(x, w, w_err, parameter: str = "x", sweep: str = "") -> PowerLaw:
-    """Weighted least squares of log w = log A + b log x (errors: w_err / w)."""
+    """Weighted least squares of log w = log A + b log x (errors: w_err / w), with
+    ``np.polyfit(..., w=1/sigma, cov="unscaled")``; the exponent's error is inflated by the
+    scatter when chi^2/dof > 1. Raises ValueError with fewer than three usable points."""
     x, w, w_err = (np.asarray(a, dtype=float) for a in (x, w, w_err))
     keep = np.isfinite(x) & np.isfinite(w) & (w > 0) & (x > 0)
     x, w, w_err = x[keep], w[keep], w_err[keep]
@@ -936,37 +938,27 @@ def fit_power_law(x, w, w_err, parameter: str = "x", sweep: str = "") -> PowerLa
     lx, lw = np.log(x), np.log(w)
     sig = np.where(np.isfinite(w_err) & (w_err > 0), w_err / w, np.nanmedian(w_err / w))
     sig = np.where(np.isfinite(sig) & (sig > 0), sig, 0.05)
-    design = np.column_stack([np.ones_like(lx), lx])
-    weights = 1.0 / sig**2
-    cov = np.linalg.inv(design.T @ (design * weights[:, None]))
-    coef = cov @ design.T @ (weights * lw)
-    resid = lw - design @ coef
+    (slope, intercept), cov = np.polyfit(lx, lw, 1, w=1.0 / sig, cov="unscaled")
+    resid = lw - (slope * lx + intercept)
     dof = max(x.size - 2, 1)
-    chi2 = float(np.sum(weights * resid**2) / dof)
+    chi2 = float(np.sum((resid / sig) ** 2) / dof)
     ss_tot = float(np.sum((lw - lw.mean()) ** 2))
     r2 = 1.0 - float(np.sum(resid**2)) / ss_tot if ss_tot > 0 else math.nan
-    err = math.sqrt(cov[1, 1] * max(chi2, 1.0))  # inflate by the scatter when chi2 > 1
+    err = math.sqrt(cov[0, 0] * max(chi2, 1.0))
     return PowerLaw(
-        parameter,
-        float(coef[1]),
-        err,
-        float(math.exp(coef[0])),
-        r2,
-        chi2,
-        int(x.size),
-        x,
-        w,
-        w_err,
-        sweep,
-    )
+        parameter, float(slope), err, float(math.exp(intercept)), r2, chi2, int(x.size),
+        x, w, w_err, sweep,
+    )  # fmt: skip
 
 
-def width_laws(tables: Tables) -> list[PowerLaw]:
+def width_laws(tables: Tables, failures: list[str] | None = None) -> list[PowerLaw]:
     """Band width (the erf width w, in rows: the quantity Fenistein and van Hecke fit) against
     k_f, sigma and the gap height ny, at F1 = F2 (complete model, other parameters at the
     paper's values). Each law comes from the sweep with the most values. Runs count when their
     erf fit is good (R^2 >= BAND_MIN_R2) and resolves the band (w at least half a row): the
-    width is what is measured, so the band criterion's width limit does not apply."""
+    width is what is measured, so the band criterion's width limit does not apply. A law whose
+    fit fails is left out and described in ``failures`` (when given), never raised."""
+    failures = [] if failures is None else failures
     runs = tables.runs
     runs = runs[reading_mask(runs, "complete") & np.isclose(runs["wall_ratio"], 1.0)]
     good = (runs["status"] == "ok") & runs["fit_converged"].fillna(False).astype(bool)
@@ -991,7 +983,11 @@ def width_laws(tables: Tables) -> list[PowerLaw]:
         stats = rows.groupby(parameter)["width_rows"].agg(["mean", "std", "count"])
         sem = stats["std"] / np.sqrt(stats["count"])
         wide = (stats["mean"] >= MIN_LAW_WIDTH_ROWS).to_numpy()
-        law = fit_power_law(stats.index[wide], stats["mean"][wide], sem[wide], parameter, name)
+        try:
+            law = fit_power_law(stats.index[wide], stats["mean"][wide], sem[wide], parameter, name)
+        except (ValueError, np.linalg.LinAlgError) as exc:  # one failed fit is a finding
+            failures.append(f"{parameter} (`{name}`): no fit ({exc})")
+            continue
         law.excluded = (stats.index[~wide].to_numpy(), stats["mean"][~wide].to_numpy())
         laws.append(law)
     return laws
@@ -1152,12 +1148,14 @@ def report_markdown(tables: Tables) -> str:
     found = search.search_markdown(tables)
     if found:
         parts += ["### Do all the claims hold anywhere? (the claims search)", "", *found, ""]
-    laws = width_laws(tables)
-    if laws:
+    failed: list[str] = []
+    laws = width_laws(tables, failed)
+    if laws or failed:
         parts += ["### Width laws (erf width w in rows, complete model, F1 = F2)", ""]
         for law in laws:
             points = ", ".join(f"{x:g}: {w:.2f}" for x, w in zip(law.xs, law.widths, strict=True))
             parts.append(f"- {law.parameter} (`{law.sweep}`): {law.describe()}; points {points}")
+        parts += [f"- {line}" for line in failed]
         parts.append("")
     return "\n".join(parts)
 
