@@ -302,7 +302,7 @@ penalty = ["gradient", "printed"]
     assert {"two-complete.png", "two-complete-printed.png"} <= names
 
 
-def test_a_failed_width_law_is_reported_not_raised(tables):
+def test_width_laws_without_usable_widths_are_empty_and_a_short_fit_raises(tables):
     failures: list[str] = []
     runs = tables.runs.copy()
     runs["band_width"] = float("nan")  # no usable width anywhere: every law has < 3 points
