@@ -181,9 +181,14 @@ def test_zero_crossing():
     # exact zeros are passed through, and touching zero is no crossing
     assert band_metrics(y, [-1, 0, 0, 1, 1, 1])["zero_crossing"] == pytest.approx(1.5)
     assert math.isnan(band_metrics(y, [-1, 0, 0, -1, -1, -1])["zero_crossing"])
-    # several crossings (3.5, ~6, 6.5): the one nearest the shear-rate centre (~4.2)
+    # several crossings (3.5, ~6, 6.5): no single band position, and the count says why
     v = [-1, -1, -1, -1, 1, 1, -0.01, 0.01]
-    assert band_metrics(np.arange(8.0), v)["zero_crossing"] == pytest.approx(3.5)
+    m = band_metrics(np.arange(8.0), v)
+    assert math.isnan(m["zero_crossing"]) and m["zero_crossings"] == 3
+    # a sign flip below 1e-3 of the end speeds is noise (a row held at rest), not a crossing
+    v = [2e-4, -1e-4, 0.3, 0.6, 0.8, 1.0]
+    m = band_metrics(y, v)
+    assert m["zero_crossings"] == 0 and math.isnan(m["zero_crossing"])
 
 
 def test_stagnant_fraction():
@@ -404,7 +409,7 @@ def test_stagnant_is_judged_on_the_mean_speed_not_the_signed_mean():
     v = np.where(y < 0.3, 0.0, 1.0)  # signed mean 0 in the six bottom rows
     chatter = np.where(y < 0.3, 0.5, 1.0)  # ... where the cells move back and forth
     at_rest = band_metrics(y, v, wall_speed=1.0)
-    assert at_rest["stagnant_rows_bottom"] == 5  # interior rows 1-5, the wall row excluded
+    assert at_rest["stagnant_rows_bottom"] == 6  # rows 0-5
     assert at_rest["stagnant_rows_top"] == 0
     moving = band_metrics(y, v, wall_speed=1.0, speed=chatter)
     assert moving["stagnant_rows_bottom"] == 0 and moving["stagnant_fraction"] == 0.0

@@ -39,7 +39,9 @@ def test_fields_series_blocks(result):
     assert set(result.series) == {"step", "mean_speed", "psi_spread", "total_mass"}
     assert result.runtime > 0
     frame = result.profiles_frame()
-    assert list(frame.columns) == ["y", "velocity", "speed", "density", "flux", "force"]
+    assert list(frame.columns) == [
+        "y", "velocity", "speed", "density", "flux", "force", "mass_velocity",
+    ]  # fmt: skip
 
 
 def test_metrics_are_reported(result):

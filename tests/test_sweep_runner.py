@@ -67,7 +67,10 @@ def reference(tiny_file, tmp_path_factory) -> Path:
 def test_serial_reference_is_complete(reference):
     runs = store.load(reference)
     assert len(runs) == N_RUNS and (runs["status"] == "ok").all()
-    assert runs["band_center"].notna().all()
+    # a centre is a measurement or missing for a stated reason (a band at a wall, a fit bound)
+    explained = runs["fit_on_bound"].astype(bool) | (runs["band_at_wall"] != "")
+    assert (runs["band_center"].notna() | explained).all()
+    assert runs.loc[runs["F2_over_F1"] > 0, "band_center"].notna().all()
     assert len(store.load_profiles(reference)) == N_RUNS * 8
 
 

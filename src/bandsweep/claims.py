@@ -222,7 +222,8 @@ def has_band(runs):
 
 # -- measures from the profiles -------------------------------------------------------------------
 def profile_measures(tables: Tables):
-    """Per run (``sweep``, ``run_id``), on the profile of record (the realised mass flux):
+    """Per run (``sweep``, ``run_id``), on the profile of record (the realised mass-flux
+    velocity, flux / density):
     ``density_range`` (max - min of the interior rows' density), ``stagnant_rows`` (interior
     rows, contiguous from the bottom wall, whose mean speed is below STAGNANT_LEVEL of the top
     wall's), ``wall_step`` (share of the velocity change across the gap taken between the
@@ -231,8 +232,16 @@ def profile_measures(tables: Tables):
     import pandas as pd
 
     rows = []
+    noise = {
+        (sweep, rid): sigma_psi * math.sqrt(2.0 / math.pi)
+        for sweep, rid, sigma_psi in tables.runs[["sweep", "run_id", "sigma_psi"]].itertuples(
+            index=False
+        )
+    }
     for (sweep, rid), group in tables.profiles.groupby(["sweep", "run_id"], sort=False):
-        v = group["flux"].to_numpy()
+        # the profile of record, the mass-flux velocity <flux> / <psi> (Result.profiles_frame's
+        # "mass_velocity"; the tables keep flux and density)
+        v = (group["flux"] / group["density"]).to_numpy()
         speed = group["speed"].to_numpy()
         density = group["density"].to_numpy()[1:-1]
         if not np.all(np.isfinite(v)):
@@ -242,7 +251,8 @@ def profile_measures(tables: Tables):
         steps = np.abs(np.diff(v))
         # where the velocity changes sign, else (F2 = 0: no sign change) where |v| is least
         position = _zero_crossing(group["y"].to_numpy(), v)
-        slow = speed[1:-1] < STAGNANT_LEVEL * speed[-1]
+        # at rest: below 5 percent of the wall's speed above what the noise alone gives
+        slow = speed[1:-1] < STAGNANT_LEVEL * speed[-1] + noise.get((sweep, rid), 0.0)
         stagnant = int(np.argmin(slow)) if not slow.all() else slow.size
         rows.append(
             (
@@ -1007,7 +1017,7 @@ def erf_shape(tables: Tables) -> dict[str, float]:
     profiles = tables.profiles.merge(rows[["sweep", "run_id"]], on=["sweep", "run_id"])
     tanh_rms = []
     for _, g in profiles.groupby(["sweep", "run_id"]):
-        y, v = g["y"].to_numpy(), g["flux"].to_numpy()
+        y, v = g["y"].to_numpy(), (g["flux"] / g["density"]).to_numpy()
         amp = 0.5 * abs(v[-1] - v[0])
 
         def tanh(y, a, b, c, w):

@@ -86,7 +86,7 @@ def _replicate_profiles(tables: Tables, rows):
     if prof.empty:
         return None
     ny = int(ok["ny"].iloc[0])
-    speed = np.abs(prof["flux"].to_numpy()).reshape(-1, ny)
+    speed = np.abs((prof["flux"] / prof["density"]).to_numpy()).reshape(-1, ny)
     density = prof["density"].to_numpy().reshape(-1, ny)
     return prof["y"].to_numpy()[:ny], speed, density
 
@@ -117,13 +117,15 @@ def profile_figure(tables: Tables, sweep: str, path: Path, title: str | None = N
             _draw_average(tables, at_case, configs, ax_v, ax_d, len(groups))
         else:
             _draw_configs(tables, at_case, configs, ax_v, ax_d)
-        ax_v.set_ylabel(f"{case}\n|v| (realised flux, capacity / step)")
+        ax_v.set_ylabel(f"{case}\n|v| (mass-flux velocity, cells / step)")
         ax_d.set_ylabel("density ψ")
         for ax in (ax_v, ax_d):
             ax.grid(alpha=0.3)
     for ax in axes[-1]:
         ax.set_xlabel("y across the gap (0: F2 wall, 1: F1 wall)")
-    axes[0, 0].set_title("velocity magnitude |v| (realised mass flux)", fontsize="medium")
+    axes[0, 0].set_title(
+        "velocity magnitude |v| (realised mass flux / density)", fontsize="medium"
+    )
     axes[0, 1].set_title("density", fontsize="medium")
     axes[0, 0].legend(fontsize="x-small", loc="best")
     n_rep = int(runs.groupby([*configs, "wall_ratio"]).size().min()) if len(runs) else 0
@@ -453,7 +455,7 @@ def erf_figure(tables: Tables, path: Path) -> Path:
         on=["sweep", "run_id"],
     )
     s = (prof["y"] - prof["band_center"]) / prof["band_width"]
-    u = (prof["flux"] - prof["erf_offset"]) / prof["erf_amplitude"]
+    u = (prof["flux"] / prof["density"] - prof["erf_offset"]) / prof["erf_amplitude"]
     fig = _figure(9.0, 3.8)
     ax, ax_r = fig.subplots(1, 2)
     ax.plot(s, u, ".", ms=3, alpha=0.5, label=f"{len(rows)} runs")
@@ -504,7 +506,7 @@ def lattice_figure(tables: Tables, sweep: str, path: Path) -> Path:
             if data is not None:
                 y, _, _ = data
                 prof = tables.profiles.merge(at[["sweep", "run_id"]], on=["sweep", "run_id"])
-                v = prof["flux"].to_numpy().reshape(-1, y.size).mean(axis=0)
+                v = (prof["flux"] / prof["density"]).to_numpy().reshape(-1, y.size).mean(axis=0)
                 ax_v.plot(v, y, color=color, ls=ls, alpha=0.4 + 0.6 * (k + 1) / len(ratios),
                           label=label if k == len(ratios) - 1 else None)  # fmt: skip
     line = np.linspace(0, 1, 50)
@@ -516,7 +518,7 @@ def lattice_figure(tables: Tables, sweep: str, path: Path) -> Path:
         ax.grid(alpha=0.3)
         ax.legend(fontsize="small")
     ax_v.axvline(0, color="0.6", lw=0.8)
-    ax_v.set_xlabel("mean velocity vx (realised flux, capacity / step)")
+    ax_v.set_xlabel("mass-flux velocity vx (cells / step)")
     ax_v.set_ylabel("y across the gap")
     ax_v.set_title(f"profiles at F2/F1 = {', '.join(f'{r:g}' for r in ratios)}", fontsize="small")
     ax_v.legend(fontsize="small")

@@ -281,12 +281,15 @@ WALL_NAMES = ("bottom", "top")  # y = 0 (the F2 wall) and y = 1 (the F1 wall)
 _ERF_PARAMS = ("band_center", "band_width", "erf_offset", "erf_amplitude")
 
 
-def _measured_only(fit: dict, y: np.ndarray) -> dict:
-    """Replace fitted values that sit on a bound of the fit by NaN, and say why.
+def _measured_only(fit: dict, y: np.ndarray, crosses_inside: bool = False) -> dict:
+    """Replace fitted values that are not measurements by NaN, and say why.
 
-    - centre on the bound at a wall (y[0] or y[-1]): the band is at that wall;
-      ``band_at_wall`` names it and centre, width, offset and amplitude become NaN (the erf
-      fitted half a band; its width is not the band's);
+    - centre on its bound at a wall (y[0] or y[-1]) or within half a row of that wall's row
+      (closer than the lattice resolves): when the profile does not change sign among the
+      interior rows, the band is at that wall, ``band_at_wall`` names it; when it does
+      (``crosses_inside``: a band close to the wall, with rows running backwards beside it, that
+      the erf's equal plateaus cannot follow) the position is ``zero_crossing``'s. Either way
+      centre, width, offset and amplitude become NaN: the erf fitted half a band;
     - width on its upper bound: a profile with no localised band (a linear, Couette-like one);
     - width below half a row (``band_resolved`` False): the band is a step between two rows and
       the width is where the optimiser stopped, so it is NaN; the centre lies between the rows.
@@ -298,8 +301,12 @@ def _measured_only(fit: dict, y: np.ndarray) -> dict:
         return out
     gap = y[-1] - y[0]
     center, width = fit["band_center"], fit["band_width"]
-    at = [abs(center - y[0]) <= ON_BOUND_TOL * gap, abs(center - y[-1]) <= ON_BOUND_TOL * gap]
-    if any(at):
+    reach = (0.5 * (y[1] - y[0]), 0.5 * (y[-1] - y[-2]))
+    at = [
+        center - y[0] <= max(reach[0], ON_BOUND_TOL * gap),
+        y[-1] - center <= max(reach[1], ON_BOUND_TOL * gap),
+    ]
+    if any(at) and not crosses_inside:
         out["band_at_wall"] = WALL_NAMES[at.index(True)]
     if any(at) or width >= WIDTH_BOUNDS[1] * (1 - ON_BOUND_TOL):
         out["fit_on_bound"] = True
@@ -322,21 +329,36 @@ def _wall_decay_length(y: np.ndarray, v: np.ndarray, wall: str) -> float:
     return float(_rise_from_end(rows, u, 1.0 - math.exp(-1.0)))
 
 
+#: A row's mean velocity counts as zero when below this fraction of the wall speed: the time
+#: mean of a row held at rest by static friction is its transport noise averaged over nx
+#: (steps - warmup) draws, ~1e-4 of the wall speed at the defaults (docs/model.md).
+ZERO_LEVEL = 1e-3
+
+
+def _crossings(y: np.ndarray, v: np.ndarray, floor: float) -> np.ndarray:
+    """Where ``v`` changes sign (linear interpolation), rows with |v| <= ``floor`` skipped."""
+    moving = np.abs(v) > floor
+    y, v = y[moving], v[moving]
+    k = np.flatnonzero(v[:-1] * v[1:] < 0)
+    return y[k] - v[k] * (y[k + 1] - y[k]) / (v[k + 1] - v[k])
+
+
 def _stagnant_rows_from(speed: np.ndarray, level: float) -> int:
-    """Contiguous interior rows from the first one (index 1) whose speed is below ``level``."""
-    moving = speed[1:-1] >= level
+    """Contiguous rows from the first one whose speed is below ``level``."""
+    moving = speed >= level
     return int(np.argmax(moving)) if moving.any() else int(moving.size)
 
 
 def band_metrics(
-    y, v, wall_speed: float | None = None, speed=None
+    y, v, wall_speed: float | None = None, speed=None, noise_speed: float = 0.0
 ) -> dict[str, float | bool | str]:
     """Position and width of the shear band in a velocity profile.
 
     Parameters
     ----------
     y : array_like, shape (n,)
-        Row positions across the gap, strictly increasing, n >= 5.
+        Row positions across the gap, strictly increasing, n >= 5. A run passes its interior
+        rows (the glued wall rows are boundary conditions, not measurements).
     v : array_like, shape (n,)
         Signed x velocity of each row (time- and wall-averaged).
     wall_speed : float, optional
@@ -367,22 +389,27 @@ def band_metrics(
         ``center_moment``, ``width_moment``
             Mean and standard deviation of ``y`` weighted by the shear rate ``|dv/dy|``
             between rows. ``y_c`` and ``w / sqrt(2)`` for an erf.
-        ``zero_crossing``
-            Sign change of ``v`` nearest ``center_moment`` (linear interpolation; NaN if none).
+        ``zero_crossing``, ``zero_crossings``
+            The sign change of ``v`` (linear interpolation, rows with |v| below 1e-3 of the wall
+            speed skipped), NaN when there is none or more than one (their count: a profile
+            that changes sign several times has no single band position).
         ``stagnant_fraction``
-            Fraction of rows whose mean speed is below ``0.05 wall_speed`` (NaN when the wall
-            speed is 0). The mean speed is ``speed`` when given (``|v|`` averaged over time and
-            the row, so that cells that chatter in place do not count as at rest), else |v|.
+            Fraction of the rows at rest: mean speed below
+            ``0.05 wall_speed + noise_speed`` (NaN when the wall speed is 0). The mean speed is
+            ``speed`` when given (``|v|`` averaged over time and the row, so that cells that
+            chatter in place do not count as at rest), else |v|; ``noise_speed`` is the mean
+            speed that the transport noise alone gives a cell at rest (sigma_psi sqrt(2/pi)).
         ``stagnant_rows_bottom``, ``stagnant_rows_top``
-            Interior rows at rest by the same test, contiguous from the bottom (top) wall.
+            Rows at rest by the same test, contiguous from the first (last) row.
         ``width_10_90_cells``
             ``width_10_90`` in rows (lattice cells), for comparing gaps of different height.
         ``band_at_wall``, ``fit_on_bound``, ``wall_decay_length``
             ``"bottom"`` or ``"top"`` when the fitted centre sits on the bound at that wall
             (else ``""``); ``fit_on_bound`` when the centre or the width sits on a bound (the
             erf parameters are then NaN: no metric is a value pinned to a bound). For a band at
-            a wall, ``wall_decay_length`` is the distance in rows from that wall's row to where
-            the velocity has covered 1 - 1/e of its change across the gap (NaN otherwise).
+            a wall, ``wall_decay_length`` is the distance in rows from the profile's row next to
+            that wall to where the velocity has covered 1 - 1/e of its change across the
+            profile (NaN otherwise).
 
     Raises
     ------
@@ -410,15 +437,16 @@ def band_metrics(
     mean_speed = np.abs(v) if speed is None else _as_profile("speed", speed, n=y.size)
     scale = _wall_speed(v, wall_speed)
     center_m, width_m = _shear_rate_moments(y, v)
-    near = center_m if math.isfinite(center_m) else 0.5 * (y[0] + y[-1])
-    level = STAGNANT_LEVEL * scale
+    level = STAGNANT_LEVEL * scale + float(noise_speed)
     if scale > 0:
         stagnant = float(np.mean(mean_speed < level))
         rows_bottom = _stagnant_rows_from(mean_speed, level)
         rows_top = _stagnant_rows_from(mean_speed[::-1], level)
     else:
         stagnant, rows_bottom, rows_top = math.nan, math.nan, math.nan
-    fit = _measured_only(_fit_erf(y, v), y)
+    crossings = _crossings(y, v, ZERO_LEVEL * float(max(abs(v[0]), abs(v[-1]))))
+    inside = bool(np.any((crossings > y[0]) & (crossings < y[-1])))
+    fit = _measured_only(_fit_erf(y, v), y, crosses_inside=inside)
     wall = fit["band_at_wall"]
     width = _width_10_90(y, v)
     return fit | {
@@ -426,7 +454,8 @@ def band_metrics(
         "width_10_90_cells": width / float(np.mean(np.diff(y))),
         "center_moment": center_m,
         "width_moment": width_m,
-        "zero_crossing": _zero_crossing(y, v, near=near),
+        "zero_crossing": float(crossings[0]) if crossings.size == 1 else math.nan,
+        "zero_crossings": int(crossings.size),
         "stagnant_fraction": stagnant,
         "stagnant_rows_bottom": rows_bottom,
         "stagnant_rows_top": rows_top,

@@ -36,9 +36,9 @@ MIN_NY = 8  # two glued wall rows plus enough interior rows to fit a band profil
 MIN_NZ = 3  # k-1 and k+1 distinct, as for nx (planar cubic lattices may be 1 cell thick)
 MAX_CELLS = 1 << 26
 MAX_SEED = (1 << 64) - 1
-#: Largest kappa: c2 e^kappa must stay below the divergence limit (100 wall forces) for a
-#: density step of one cell capacity, and e^10 c2 = 2200 at the paper's c2 is already far past.
-MAX_KAPPA = 10.0
+#: Largest kappa: the penalty of a full density step, c2 e^kappa, is already 15 paper wall
+#: forces at kappa = 5 (c2 = 0.1), and runs at kappa = 8 and 10 diverge (16 x 16).
+MAX_KAPPA = 5.0
 
 
 @dataclass(frozen=True)
@@ -180,12 +180,13 @@ class Params:
             )
         for name in ("F1", "F2", "F0", "sigma", "sigma_psi", "K", "c1", "c2"):
             _non_negative(name, getattr(self, name))
-        for name in ("k_f", "alpha", "beta", "epsilon", "kappa"):
+        for name in ("k_f", "alpha", "beta", "epsilon"):
             _positive(name, getattr(self, name))
+        _non_negative("kappa", self.kappa)  # kappa = 0 drops the exponential
         if self.kappa > MAX_KAPPA:
             raise ValueError(
-                f"kappa={self.kappa!r} must be at most {MAX_KAPPA:g}: c2 e^kappa would exceed "
-                "the divergence limit for any density step"
+                f"kappa={self.kappa!r} must be at most {MAX_KAPPA:g}: the penalty of a full "
+                f"density step, c2 e^kappa, grows past the wall forces and runs diverge"
             )
         if self.F1 == 0 and self.F2 == 0:
             raise ValueError("F1=0 and F2=0: at least one wall must be driven")

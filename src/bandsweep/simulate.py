@@ -19,7 +19,7 @@ from bandsweep.kernels.rng import NDRAW, NDRAW_CUBIC, seed_key
 from bandsweep.params import Params
 
 #: A run is declared diverged when any edge force exceeds this multiple of the largest of the
-#: wall forces, F0 and the force scale 1/k_f. Stable presets stay within a few wall forces.
+#: wall forces and the force scale 1/k_f. Stable presets stay within a few wall forces.
 FORCE_LIMIT_FACTOR = 100.0
 #: Time blocks of the averaging window (bootstrap errors, stationarity check).
 MAX_BLOCKS = 20
@@ -84,7 +84,8 @@ def wall_velocity(params: Params, wall_force: float) -> float:
 
 
 def force_limit(params: Params) -> float:
-    return FORCE_LIMIT_FACTOR * max(params.F1, params.F2, params.F0, 1.0 / params.k_f)
+    # F0 is a threshold, not a force the lattice carries: it must not move the divergence test
+    return FORCE_LIMIT_FACTOR * max(params.F1, params.F2, 1.0 / params.k_f)
 
 
 def n_profiles(params: Params) -> int:
@@ -262,6 +263,13 @@ class Result:
     vz_profile: np.ndarray | None = None
 
     @property
+    def mass_velocity_profile(self) -> np.ndarray:
+        """The profile of record: the realised mass flux of each row over its mass, <flux> /
+        <psi> (the mass-weighted mean velocity of the grains, in cells per step); the band
+        metrics are measured on it."""
+        return mass_velocity(self.flux_profile, self.density_profile)
+
+    @property
     def ok(self) -> bool:
         return self.status == STATUS_OK
 
@@ -277,6 +285,7 @@ class Result:
                 "density": self.density_profile,
                 "flux": self.flux_profile,
                 "force": self.force_profile,
+                "mass_velocity": self.mass_velocity_profile,
             }
         )
 
@@ -423,15 +432,19 @@ RATE_METRICS = (
 
 
 def run_metrics(
-    *, y, flux_profile, block_flux, velocity_profile, speed_profile, psi, block_series,
-    wall_speed, valid, seed, vz_profile=None,
+    *, y, mass_velocity_profile, block_mass_velocity, velocity_profile, speed_profile, psi,
+    block_series, wall_speed, valid, seed, noise_speed=0.0, vz_profile=None,
 ) -> dict[str, Any]:  # fmt: skip
     """Band, density and window metrics of one run (NaN band metrics when not ``valid``).
 
-    The band metrics are measured on the profile of record, the realised mass flux (what the
-    grains did, after the limiters), with bootstrap errors over its time blocks; the main ones
-    are measured on the requested transport rate too (``RATE_METRICS``, suffix ``_rate``).
-    Both judge "at rest" on the mean speed, ``|v|`` averaged over time and the row.
+    The band metrics are measured on the profile of record, the realised mass-flux velocity
+    (<flux> / <psi> per row: what the grains did, after the limiters), with bootstrap errors
+    over its time blocks; the main ones are measured on the requested transport rate too
+    (``RATE_METRICS``, suffix ``_rate``). Both judge "at rest" on the mean speed, ``|v|``
+    averaged over time and the row, above the speed the transport noise alone gives
+    (``noise_speed``). ``interior_overshoot`` is the largest mean |v| of an interior row over
+    the wall speed: above 1, the interior moves faster than the wall that drives it (the fixed
+    force scales c1 and c2 inject force of their own; docs/model.md).
 
     ``vz_mean`` is the cubic lattice's mean z velocity over the interior rows and the averaging
     window, in units of the wall speed (nothing drives z: it measures a sideways drift); NaN on
@@ -441,18 +454,32 @@ def run_metrics(
 
     parts = []
     if valid:
-        speed = speed_profile
-        parts.append(metrics.band_metrics(y, flux_profile, wall_speed=wall_speed, speed=speed))
-        rate = metrics.band_metrics(y, velocity_profile, wall_speed=wall_speed, speed=speed)
+        # the band is measured on the interior rows: the glued wall rows are boundary
+        # conditions, their velocity imposed rather than measured (and not comparable with
+        # the interior's once the limiters saturate it, e.g. k_f = 200)
+        inner = slice(1, -1)
+        at_rest = {
+            "wall_speed": wall_speed, "speed": speed_profile[inner], "noise_speed": noise_speed,
+        }  # fmt: skip
+        parts.append(metrics.band_metrics(y[inner], mass_velocity_profile[inner], **at_rest))
+        rate = metrics.band_metrics(y[inner], velocity_profile[inner], **at_rest)
         parts.append({f"{k}_rate": rate[k] for k in RATE_METRICS})
         parts.append(
-            metrics.bootstrap_band(y, block_flux, n_boot=BOOTSTRAP_SAMPLES, seed=seed % 2**32)
+            metrics.bootstrap_band(
+                y[inner],
+                block_mass_velocity[:, inner],
+                n_boot=BOOTSTRAP_SAMPLES,
+                seed=seed % 2**32,
+            )  # fmt: skip
         )
+        overshoot = float(np.max(np.abs(velocity_profile[1:-1])) / wall_speed)
+        parts.append({"interior_overshoot": overshoot})
         parts.append(metrics.stationarity(block_series))
     else:
         undefined = metrics.undefined_metrics()
         parts.append(undefined)
         parts.append({f"{k}_rate": undefined[k] for k in RATE_METRICS})
+        parts.append({"interior_overshoot": math.nan})
     parts.append(metrics.density_metrics(psi[1:-1]))
     vz_mean = math.nan
     if valid and vz_profile is not None:
@@ -469,10 +496,26 @@ def run_metrics(
     return out
 
 
+def mass_velocity(flux: np.ndarray, density: np.ndarray) -> np.ndarray:
+    """<flux> / <psi> row by row (NaN where a row holds no mass)."""
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(density > 0, flux / np.where(density > 0, density, 1.0), np.nan)
+
+
+def _cap_wall_flux(prof: np.ndarray) -> None:
+    """A glued wall row moves rigidly at its rate, but like any cell it cannot move more mass
+    in a step than it holds: its realised flux is sign(v) min(|v|, psi) (the kernels record its
+    rate). ``prof`` is [..., profile, row], rows ascending; changed in place."""
+    for row in (0, -1):
+        flux, psi = prof[..., arch.PROF_FLUX, row], prof[..., arch.PROF_PSI, row]
+        prof[..., arch.PROF_FLUX, row] = np.sign(flux) * np.minimum(np.abs(flux), psi)
+
+
 def _result(params, state, block_prof, sizes, series_chunks, diverged, t0) -> Result:
     ny = params.ny
     # lattice row i sits at y = 1 - i/(ny-1): flip rows so that profiles ascend in y
-    blocks = block_prof[:, :, ::-1]
+    blocks = block_prof[:, :, ::-1].copy()
+    _cap_wall_flux(blocks)
     weights = np.asarray(sizes, dtype=float) / params.averaging_steps
     mean = (
         np.tensordot(weights, blocks, axes=1)
@@ -492,10 +535,11 @@ def _result(params, state, block_prof, sizes, series_chunks, diverged, t0) -> Re
         status, message = STATUS_OK, ""
     metrics = run_metrics(
         y=y,
-        flux_profile=mean[arch.PROF_FLUX],
-        block_flux=blocks[:, arch.PROF_FLUX],
+        mass_velocity_profile=mass_velocity(mean[arch.PROF_FLUX], mean[arch.PROF_PSI]),
+        block_mass_velocity=mass_velocity(blocks[:, arch.PROF_FLUX], blocks[:, arch.PROF_PSI]),
         velocity_profile=mean[arch.PROF_V],
         speed_profile=mean[arch.PROF_SPEED],
+        noise_speed=params.sigma_psi * math.sqrt(2.0 / math.pi),
         psi=state.psi,
         block_series=_block_series(series, params, sizes),
         wall_speed=wall_speed,
