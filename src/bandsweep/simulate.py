@@ -466,11 +466,8 @@ def run_metrics(
         parts.append({f"{k}_rate": rate[k] for k in RATE_METRICS})
         parts.append(
             metrics.bootstrap_band(
-                y[inner],
-                block_mass_velocity[:, inner],
-                n_boot=BOOTSTRAP_SAMPLES,
-                seed=seed % 2**32,
-            )  # fmt: skip
+                y[inner], block_mass_velocity[:, inner], n_boot=BOOTSTRAP_SAMPLES, seed=seed
+            )
         )
         overshoot = float(np.max(np.abs(velocity_profile[1:-1])) / wall_speed)
         parts.append({"interior_overshoot": overshoot})
@@ -544,7 +541,7 @@ def _result(params, state, block_prof, sizes, series_chunks, diverged, t0) -> Re
         block_series=_block_series(series, params, sizes),
         wall_speed=wall_speed,
         valid=not diverged,
-        seed=params.seed,
+        seed=params.seed % 2**32,
         vz_profile=mean[arch3d.PROF_VZ] if params.cubic else None,
     )
     return Result(
