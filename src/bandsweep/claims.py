@@ -23,6 +23,7 @@ import numpy as np
 
 from bandsweep.agglomeration import SAMPLE_EVERY
 from bandsweep.params import PRESET_DEFAULTS, Params
+from bandsweep.simulate import mass_velocity
 
 #: The readings of the model the verdicts are given for: name -> required column values. Every
 #: complete reading but "static=printed" uses the static friction that holds (docs/model.md,
@@ -241,7 +242,7 @@ def profile_measures(tables: Tables):
     for (sweep, rid), group in tables.profiles.groupby(["sweep", "run_id"], sort=False):
         # the profile of record, the mass-flux velocity <flux> / <psi> (Result.profiles_frame's
         # "mass_velocity"; the tables keep flux and density)
-        v = (group["flux"] / group["density"]).to_numpy()
+        v = mass_velocity(group["flux"].to_numpy(), group["density"].to_numpy())
         speed = group["speed"].to_numpy()
         density = group["density"].to_numpy()[1:-1]
         if not np.all(np.isfinite(v)):
@@ -1017,7 +1018,7 @@ def erf_shape(tables: Tables) -> dict[str, float]:
     profiles = tables.profiles.merge(rows[["sweep", "run_id"]], on=["sweep", "run_id"])
     tanh_rms = []
     for _, g in profiles.groupby(["sweep", "run_id"]):
-        y, v = g["y"].to_numpy(), (g["flux"] / g["density"]).to_numpy()
+        y, v = g["y"].to_numpy(), mass_velocity(g["flux"].to_numpy(), g["density"].to_numpy())
         amp = 0.5 * abs(v[-1] - v[0])
 
         def tanh(y, a, b, c, w):

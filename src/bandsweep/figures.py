@@ -27,6 +27,7 @@ from matplotlib.ticker import LogLocator, NullFormatter, ScalarFormatter
 from bandsweep import claims
 from bandsweep.claims import WALL_CASES, Tables
 from bandsweep.params import Params
+from bandsweep.simulate import mass_velocity
 
 DPI = 100
 #: Beyond this many configurations a profile figure shows their average (like Figure 7).
@@ -86,7 +87,8 @@ def _replicate_profiles(tables: Tables, rows):
     if prof.empty:
         return None
     ny = int(ok["ny"].iloc[0])
-    speed = np.abs((prof["flux"] / prof["density"]).to_numpy()).reshape(-1, ny)
+    speed = np.abs(mass_velocity(prof["flux"].to_numpy(), prof["density"].to_numpy()))
+    speed = speed.reshape(-1, ny)
     density = prof["density"].to_numpy().reshape(-1, ny)
     return prof["y"].to_numpy()[:ny], speed, density
 
@@ -455,7 +457,8 @@ def erf_figure(tables: Tables, path: Path) -> Path:
         on=["sweep", "run_id"],
     )
     s = (prof["y"] - prof["band_center"]) / prof["band_width"]
-    u = (prof["flux"] / prof["density"] - prof["erf_offset"]) / prof["erf_amplitude"]
+    v = mass_velocity(prof["flux"].to_numpy(), prof["density"].to_numpy())
+    u = (v - prof["erf_offset"]) / prof["erf_amplitude"]
     fig = _figure(9.0, 3.8)
     ax, ax_r = fig.subplots(1, 2)
     ax.plot(s, u, ".", ms=3, alpha=0.5, label=f"{len(rows)} runs")
@@ -506,7 +509,8 @@ def lattice_figure(tables: Tables, sweep: str, path: Path) -> Path:
             if data is not None:
                 y, _, _ = data
                 prof = tables.profiles.merge(at[["sweep", "run_id"]], on=["sweep", "run_id"])
-                v = (prof["flux"] / prof["density"]).to_numpy().reshape(-1, y.size).mean(axis=0)
+                v = mass_velocity(prof["flux"].to_numpy(), prof["density"].to_numpy())
+                v = v.reshape(-1, y.size).mean(axis=0)
                 ax_v.plot(v, y, color=color, ls=ls, alpha=0.4 + 0.6 * (k + 1) / len(ratios),
                           label=label if k == len(ratios) - 1 else None)  # fmt: skip
     line = np.linspace(0, 1, 50)

@@ -493,10 +493,17 @@ def run_metrics(
     return out
 
 
+#: A row whose time-averaged mass is below this holds no grains: it moves none (velocity 0).
+EMPTY_ROW = 1e-9
+
+
 def mass_velocity(flux: np.ndarray, density: np.ndarray) -> np.ndarray:
-    """<flux> / <psi> row by row (NaN where a row holds no mass)."""
+    """<flux> / <psi> row by row; 0 for a row that holds no mass (the printed penalty empties
+    whole rows), which moves none. NaN stays NaN (a diverged run)."""
+    held = density > EMPTY_ROW
     with np.errstate(invalid="ignore", divide="ignore"):
-        return np.where(density > 0, flux / np.where(density > 0, density, 1.0), np.nan)
+        velocity = np.where(held, flux / np.where(held, density, 1.0), 0.0)
+    return np.where(np.isnan(density) | np.isnan(flux), np.nan, velocity)
 
 
 def _cap_wall_flux(prof: np.ndarray) -> None:
