@@ -154,7 +154,8 @@ def test_failures_are_recorded_and_the_rest_completes(tmp_path, monkeypatch):
     outcome = runner.run_sweep(sweep, tmp_path / "out", jobs=2, quiet=True)
     assert outcome.counts == {"ok": 2, "diverged": 1, "failed": 2}
     assert outcome.exit_code == 1
-    table = store.load(tmp_path / "out").set_index("run_id")
+    assert len(store.load(tmp_path / "out")) == 3  # the runs table: ok and diverged runs
+    table = store.load(tmp_path / "out", failed=True).set_index("run_id")
     assert table.loc[raising, "status"] == "failed"
     assert "RuntimeError: injected test fault" in table.loc[raising, "error"]
     assert (
@@ -169,7 +170,8 @@ def test_failures_are_recorded_and_the_rest_completes(tmp_path, monkeypatch):
     monkeypatch.delenv(runner.TEST_FAULTS_ENV)
     again = runner.run_sweep(sweep, tmp_path / "out", jobs=1, quiet=True)
     assert again.skipped == 3 and again.counts == {"ok": 2}  # only the failed runs ran again
-    assert (store.load(tmp_path / "out")["status"] != "failed").all()
+    assert (store.load(tmp_path / "out", failed=True)["status"] != "failed").all()
+    assert set(store.load_failures(tmp_path / "out")["run_id"]) == {raising, dying}
 
 
 @pytest.mark.slow

@@ -47,8 +47,8 @@ def row(replicate: int, status: str = "ok", minutes: int = 0, center: float = 0.
     }
 
 
-def write(out, rows) -> str:
-    return store.write_chunk(out, rows, METRIC_TYPES, provenance={"sweep_name": "t"})
+def write(out, rows, index=None) -> str:
+    return store.write_chunk(out, rows, METRIC_TYPES, provenance={"sweep_name": "t"}, index=index)
 
 
 def test_runs_table_schema_and_plain_readers(tmp_path):
@@ -61,13 +61,16 @@ def test_runs_table_schema_and_plain_readers(tmp_path):
     assert table.schema.field("completed_at").type == pa.timestamp("us", tz="UTC")
     assert table.schema.metadata.keys() == {store.METADATA_KEY}  # no pandas metadata
     plain = pd.read_parquet(tmp_path / "runs")
-    assert len(plain) == 3 and set(METRIC_TYPES) <= set(plain.columns)
+    assert len(plain) == 2 and set(METRIC_TYPES) <= set(plain.columns)
     assert len(pd.read_parquet(tmp_path / "profiles")) == 2 * NY
+    failures = pd.read_parquet(tmp_path / "failures")  # failed attempts: a table of their own
+    assert list(failures["status"]) == ["failed"] and list(failures.columns) == list(plain.columns)
 
 
 def test_failed_only_part_keeps_every_metric_column(tmp_path):
     write(tmp_path, [row(0, status="failed")])
-    (part,) = store.part_files(tmp_path / "runs")
+    assert store.part_files(tmp_path / "runs") == []
+    (part,) = store.part_files(tmp_path / "failures")
     assert set(METRIC_TYPES) <= set(pq.read_schema(part).names)
 
 
@@ -82,7 +85,8 @@ def test_nan_in_a_bool_metric_becomes_null(tmp_path):
 def test_load_dtypes_and_order(tmp_path):
     write(tmp_path, [row(2), row(0)])
     write(tmp_path, [row(1, status="failed")])
-    frame = store.load(tmp_path)
+    assert len(store.load(tmp_path)) == 2  # the runs table: done runs only
+    frame = store.load(tmp_path, failed=True)
     assert list(frame["run_id"]) == sorted(frame["run_id"])
     for name in ("model", "penalty", "transport", "status"):
         assert isinstance(frame[name].dtype, pd.CategoricalDtype)
@@ -130,7 +134,7 @@ def test_atomic_write_leaves_no_temporary(tmp_path, monkeypatch):
     store.write_table_atomic(pa.table({"a": [1]}), target)
     assert [p.name for p in tmp_path.iterdir()] == ["x.parquet"]
 
-    def half_write(table, fh):
+    def half_write(table, fh, **options):
         fh.write(b"PAR1 half a file")
         raise OSError("disk full")
 
@@ -161,29 +165,26 @@ def test_load_of_a_directory_without_runs(tmp_path):
         store.load(tmp_path)
 
 
-def retried_directory(out):
-    """A directory where run 0 failed, then succeeded: plain readers see both rows."""
-    write(out, [row(0, "failed", minutes=0), row(1)])
-    write(out, [row(0, "ok", minutes=1, center=0.2)])
-    return store.load(out)
+def test_a_second_writer_leaves_one_row_per_run(tmp_path):
+    # two sessions that both wrote run 0 (a lock defeated): each knows only its own index
+    first, second = store.reconcile(tmp_path), store.reconcile(tmp_path)
+    write(tmp_path, [row(0, minutes=0), row(1)], index=first)
+    write(tmp_path, [row(0, minutes=1)], index=second)
+    assert sorted(pd.read_parquet(tmp_path / "runs")["replicate"]) == [0, 1]
+    assert sorted(store.load(tmp_path)["replicate"]) == [0, 1]
+    profiles = pd.read_parquet(tmp_path / "profiles")
+    assert len(profiles) == 2 * NY and not profiles.duplicated(["run_id", "row"]).any()
 
 
-def test_duckdb_reads_and_deduplicates_as_documented(tmp_path):
-    duckdb = pytest.importorskip("duckdb")
-    expected = retried_directory(tmp_path)
-    query = f"""
-        SELECT * FROM read_parquet('{tmp_path}/runs/*.parquet', union_by_name = true)
-        QUALIFY row_number() OVER (
-            PARTITION BY run_id ORDER BY (status <> 'failed') DESC, completed_at DESC) = 1
-        ORDER BY run_id
-    """  # the query of docs/sweeps.md
-    frame = duckdb.sql(query).df()
-    assert list(frame["run_id"]) == list(expected["run_id"])
-    assert list(frame["status"]) == ["ok", "ok"]
-
-
-def test_polars_reads_the_parts_as_documented(tmp_path):
-    pl = pytest.importorskip("polars")
-    retried_directory(tmp_path)
-    frame = pl.read_parquet(f"{tmp_path}/runs/*.parquet")
-    assert frame.height == 3 and frame.schema["seed"] == pl.UInt64
+def test_reconcile_repairs_duplicates_and_orphans_left_by_a_crash(tmp_path):
+    write(tmp_path, [row(0, minutes=0), row(1, minutes=0)])  # no index: as if killed before
+    write(tmp_path, [row(0, minutes=1, center=0.9)])  # ... the older row was removed
+    orphan = store.part_name(["ffff"])
+    store.write_table_atomic(store.profiles_table([row(5)], {}), tmp_path / "profiles" / orphan)
+    assert len(pd.read_parquet(tmp_path / "runs")) == 3
+    index = store.reconcile(tmp_path)
+    runs = pd.read_parquet(tmp_path / "runs").set_index("replicate")
+    assert len(runs) == 2 and runs.loc[0, "band_center"] == 0.9
+    assert index.keys() == set(runs["run_id"])
+    profiles = pd.read_parquet(tmp_path / "profiles")
+    assert len(profiles) == 2 * NY and set(profiles["run_id"]) == set(runs["run_id"])

@@ -8,13 +8,16 @@ invocation recomputes bit for bit (seeds come from run_ids, not from the order).
 
 from __future__ import annotations
 
+import contextlib
+import datetime as dt
 import math
 import os
 import sys
+import threading
 import time
 import traceback
 from collections import Counter
-from collections.abc import Callable, Iterable, Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -37,6 +40,10 @@ TEST_FAULTS_ENV = "BANDSWEEP_TEST_FAULTS"
 SCHEDULER_ENV = "DASK_SCHEDULER_ADDRESS"
 #: Seconds to wait for a Dask scheduler to answer and for its first worker.
 WAIT_FOR_WORKERS = 30.0
+#: Without workers, a Dask sweep says so this often (seconds).
+NO_WORKERS_NOTE_SECONDS = 30.0
+#: A local worker process checks this often (seconds) that the sweep's process still lives.
+PARENT_POLL_SECONDS = 0.5
 
 _worker_ready: set[str] = set()  # per process: lattices whose kernels are loaded
 
@@ -53,6 +60,25 @@ def _prepare_worker(lattice: str = "square") -> None:
 
         warm_up(lattice=lattice)
         _worker_ready.add(lattice)
+
+
+def _follow_parent(parent_pid: int) -> None:
+    """In a local worker process (a child of the sweep's process), exit as soon as the parent
+    is gone (kill -9, SIGTERM): an orphaned worker would hold ~250 MB and the parent's pipes
+    for minutes. Dask workers are not the sweep's children and are left alone."""
+    if os.getpid() == parent_pid or os.getppid() != parent_pid or _worker_ready_parent:
+        return
+    _worker_ready_parent.append(parent_pid)
+
+    def watch() -> None:
+        while os.getppid() == parent_pid:
+            time.sleep(PARENT_POLL_SECONDS)
+        os._exit(0)
+
+    threading.Thread(target=watch, name="bandsweep-parent-watch", daemon=True).start()
+
+
+_worker_ready_parent: list[int] = []  # per process: the parent being watched, once
 
 
 def _inject_fault(fault: str | None, parent_pid: int) -> None:
@@ -93,6 +119,7 @@ def run_task(
     """
     from bandsweep.simulate import simulate
 
+    _follow_parent(parent_pid)
     _prepare_worker(params.get("lattice", "square"))
     t0 = time.perf_counter()
     try:
@@ -145,7 +172,8 @@ def _injected_faults() -> dict[str, str]:
     faults = {}
     for item in filter(None, os.environ.get(TEST_FAULTS_ENV, "").split(",")):
         kind, _, rid = item.strip().partition("=")
-        faults[rid] = kind
+        if kind in ("raise", "exit"):  # the others are the parent's (store.KILL_POINTS)
+            faults[rid] = kind
     return faults
 
 
@@ -260,51 +288,96 @@ def _death_message(exc: BaseException) -> str:
 
 
 def execute(
-    runs: Sequence[Run], *, jobs: int = DEFAULT_JOBS, client=None, snapshot_steps=()
+    runs: Sequence[Run],
+    *,
+    jobs: int = DEFAULT_JOBS,
+    client=None,
+    snapshot_steps=(),
+    worker_timeout: float | None = None,
+    stream=None,
 ) -> Iterator[dict]:
     """Records of ``runs`` in completion order, on the chosen backend.
 
-    With a Dask ``client`` the runs go to its cluster's workers; otherwise ``jobs`` local
-    processes (loky), and ``jobs=1`` runs in this process without joblib. Every run records
-    its fields at ``snapshot_steps``.
+    With a Dask ``client`` the runs go to its cluster's workers (``worker_timeout``: give up
+    after that many seconds without any worker; progress notes go to ``stream``); otherwise
+    ``jobs`` local processes (loky), and ``jobs=1`` runs in this process without joblib. Every
+    run records its fields at ``snapshot_steps``.
     """
     tasks = _tasks(runs, snapshot_steps)
     if client is not None:
-        yield from _on_dask(tasks, client)
+        yield from _on_dask(tasks, client, worker_timeout=worker_timeout, stream=stream)
     elif jobs == 1:
         yield from _serial(tasks)
     else:
         yield from _surviving_worker_deaths(tasks, lambda batch: _on_loky(batch, jobs))
 
 
-def _on_dask(tasks: Sequence[Task], client) -> Iterator[dict]:
+def _on_dask(
+    tasks: Sequence[Task], client, *, worker_timeout: float | None = None, stream=None
+) -> Iterator[dict]:
     """The tasks as Dask futures, a bounded window of them in flight, in completion order.
 
     joblib's Dask backend would run the same tasks, but it never reports a task the scheduler
     gives up on (a ``KilledWorker`` after repeated worker deaths): joblib 1.6 waits for it
-    forever. Futures report it, so that run alone is recorded as failed.
+    forever. Futures report it, so that run alone is recorded as failed. When no worker is
+    left, a note says so every ``NO_WORKERS_NOTE_SECONDS``, and after ``worker_timeout``
+    seconds without workers a :class:`SchedulerError` ends the sweep (completed runs are
+    saved by the caller).
     """
     import uuid
 
-    from distributed import as_completed
+    from distributed import wait
 
     pending = iter(tasks)
-    run_ids: dict[str, str] = {}  # future key -> run_id of the runs in flight
-    completed = as_completed()
+    in_flight: dict[str, tuple[Any, str]] = {}  # future key -> (future, run_id)
+    stream = sys.stderr if stream is None else stream
+    alone_since: float | None = None
+    last_note = -math.inf
 
     def top_up() -> None:
         """Keep two runs per worker thread in flight, as workers come and go."""
         window = 2 * max(1, sum(client.nthreads().values()))
-        while len(run_ids) < window and (task := next(pending, None)) is not None:
+        while len(in_flight) < window and (task := next(pending, None)) is not None:
             key = f"bandsweep-{task[0]}-{uuid.uuid4().hex[:8]}"
             future = client.submit(run_task, *task, key=key, pure=False)
-            run_ids[future.key] = task[0]
-            completed.add(future)
+            in_flight[future.key] = (future, task[0])
 
     top_up()
-    for future in completed:
-        yield _future_record(future, run_ids.pop(future.key))
-        future.release()
+    while in_flight:
+        try:
+            done, _ = wait(
+                [f for f, _ in in_flight.values()], timeout=1.0, return_when="FIRST_COMPLETED"
+            )
+        except TimeoutError:
+            done = set()
+        if not done:
+            now = time.monotonic()
+            if client.nthreads():
+                alone_since = None
+                continue
+            alone_since = now if alone_since is None else alone_since
+            waited = now - alone_since
+            if worker_timeout is not None and waited >= worker_timeout:
+                raise SchedulerError(
+                    f"no Dask worker has been connected to {client.scheduler.address} for "
+                    f"{waited:.0f} s (--worker-timeout {worker_timeout:g}): the completed runs "
+                    "are saved; start workers and run the same command again to resume"
+                )
+            if now - last_note >= NO_WORKERS_NOTE_SECONDS:
+                last_note = now
+                limit = "" if worker_timeout is None else f", giving up after {worker_timeout:g} s"
+                print(
+                    f"bandsweep: no Dask worker is connected to {client.scheduler.address}: "
+                    f"{len(in_flight)} runs waiting for one (for {waited:.0f} s{limit}; start "
+                    "workers, or Ctrl-C: the completed runs are saved)",
+                    file=stream,
+                    flush=True,
+                )
+            continue
+        for future in done:
+            _, run_id = in_flight.pop(future.key)
+            yield _future_record(future, run_id)
+            future.release()
         top_up()
 
 
@@ -351,7 +424,8 @@ class SweepOutcome:
 @dataclass
 class ChunkWriter:
     """Collects completed records and writes them as parts: every ``every`` records or when
-    the oldest unwritten one is ``seconds`` old, and on :meth:`flush`."""
+    the oldest unwritten one is ``seconds`` old (checked by a timer thread too, so a done run
+    never waits for the next one to arrive), and on :meth:`flush`."""
 
     out: Path
     table_rows: dict[str, dict]  # run_id -> its row of the run table
@@ -360,28 +434,71 @@ class ChunkWriter:
     provenance: dict
     every: int
     seconds: float
+    index: store.Index | None = None
     buffer: list[dict] = field(default_factory=list)
     oldest: float = 0.0  # monotonic time of the oldest unwritten record
     parts: list[str] = field(default_factory=list)
+    error: OSError | None = None  # a failed write (the timer's too); the sweep then stops
+    _lock: threading.Lock = field(default_factory=threading.Lock)
+    _stop: threading.Event = field(default_factory=threading.Event)
+    _timer: threading.Thread | None = None
 
     def add(self, record: dict) -> None:
         """Buffer one completed run (joined with its run-table row); flush when due."""
         row = {**self.table_rows[record["run_id"]], **record, "completed_at": store.utc_now()}
-        if not self.buffer:
-            self.oldest = time.monotonic()
-        self.buffer.append(row)
-        if len(self.buffer) >= self.every or time.monotonic() - self.oldest >= self.seconds:
-            self.flush()
+        with self._lock:
+            self._raise_error()
+            if not self.buffer:
+                self.oldest = time.monotonic()
+            self.buffer.append(row)
+            if len(self.buffer) >= self.every or self._due():
+                self._write()
 
     def flush(self) -> None:
         """Write the buffered runs as one chunk."""
+        with self._lock:
+            self._raise_error()
+            self._write()
+
+    def start_timer(self) -> None:
+        """Flush a buffer that waits ``seconds`` even when no other result arrives."""
+        self._timer = threading.Thread(target=self._tick, name="bandsweep-flush", daemon=True)
+        self._timer.start()
+
+    def stop_timer(self) -> None:
+        self._stop.set()
+        if self._timer is not None:
+            self._timer.join()
+
+    def _tick(self) -> None:
+        while not self._stop.wait(min(1.0, self.seconds / 4)):
+            with self._lock:
+                if self.error is None and self.buffer and self._due():
+                    try:
+                        self._write()
+                    except OSError as exc:  # reported by the sweep's own thread
+                        self.error = exc
+
+    def _due(self) -> bool:
+        return time.monotonic() - self.oldest >= self.seconds
+
+    def _raise_error(self) -> None:
+        if self.error is not None:
+            raise self.error
+
+    def _write(self) -> None:
         if self.buffer:  # cleared only once written: a failed write can be tried again
-            self.parts.append(
-                store.write_chunk(
-                    self.out, self.buffer, self.metric_types, self.extra_columns, self.provenance
-                )
-            )
+            name = store.write_chunk(
+                self.out, self.buffer, self.metric_types, self.extra_columns, self.provenance,
+                index=self.index,
+            )  # fmt: skip
+            if name is not None:
+                self.parts.append(name)
             self.buffer = []
+
+
+class WriteError(store.StoreError):
+    """Results could not be written during a sweep (a full disk, a read-only directory)."""
 
 
 def chunk_size(n_runs: int) -> int:
@@ -389,9 +506,9 @@ def chunk_size(n_runs: int) -> int:
     return min(MAX_CHUNK_RUNS, max(1, math.ceil(n_runs / TARGET_CHUNKS)))
 
 
-def pending_runs(runs: Sequence[Run], out: Path, exclude_parts: Iterable[str]) -> list[Run]:
-    """The runs not done yet; refuses a directory whose runs were made with other seeds."""
-    done = store.done_runs(out, exclude_parts)
+def pending_runs(runs: Sequence[Run], out: Path, done: dict[str, int]) -> list[Run]:
+    """The runs not in ``done`` (``{run_id: seed}``); refuses a directory whose runs were made
+    with other seeds."""
     for run in runs:
         if run.run_id in done and done[run.run_id] != run.seed:
             raise store.StoreError(
@@ -413,10 +530,13 @@ class SweepOptions:
     flush_every: int | None = None
     flush_seconds: float = FLUSH_SECONDS
     stream: Any = None
+    worker_timeout: float | None = None
 
     def __post_init__(self) -> None:
         if isinstance(self.jobs, bool) or not isinstance(self.jobs, int) or self.jobs < 1:
             raise ValueError(f"jobs={self.jobs!r} must be an integer >= 1")
+        if self.worker_timeout is not None and not self.worker_timeout > 0:
+            raise ValueError(f"worker_timeout={self.worker_timeout!r} must be > 0 seconds")
 
 
 def run_sweep(sweep: Sweep, out: str | Path, **options: Any) -> SweepOutcome:
@@ -433,8 +553,9 @@ def run_sweep(sweep: Sweep, out: str | Path, **options: Any) -> SweepOutcome:
     scheduler : str, optional
         Address of a Dask scheduler (``tcp://host:8786``): run on its workers instead.
     force : bool, default False
-        Recompute runs already done. The old parts are deleted once every run has been
-        recomputed; until then (an interrupted ``--force``) the next invocation carries on.
+        Recompute runs already done. Each old row stays until its replacement is a done
+        result on disk (a failed rerun never replaces it); an interrupted ``--force`` is
+        carried on by the next invocation, with or without the manifest.
     quiet : bool, default False
         No progress bar or progress lines.
     command : sequence of str, optional
@@ -444,6 +565,8 @@ def run_sweep(sweep: Sweep, out: str | Path, **options: Any) -> SweepOutcome:
         :func:`chunk_size`) or ``flush_seconds`` after the oldest unwritten one.
     stream : file, optional
         Where progress goes (default ``sys.stderr``).
+    worker_timeout : float, optional
+        Dask: give up after this many seconds without any worker (default: wait, saying so).
 
     Returns
     -------
@@ -453,8 +576,10 @@ def run_sweep(sweep: Sweep, out: str | Path, **options: Any) -> SweepOutcome:
     Raises
     ------
     SweepError, StoreError, SchedulerError
-        Before anything is written: an invalid run, a directory in use or made with other
-        seeds, a scheduler that cannot be reached or has no workers.
+        Before anything is written: an invalid run, a directory in use, not writable or made
+        with other seeds, a damaged manifest, a scheduler that cannot be reached or has no
+        workers. During the sweep, after saving every completed run: ``WriteError`` (results
+        cannot be written), ``SchedulerError`` (no Dask worker for ``worker_timeout``).
     KeyboardInterrupt
         After saving every completed run.
     """
@@ -462,6 +587,7 @@ def run_sweep(sweep: Sweep, out: str | Path, **options: Any) -> SweepOutcome:
     t0 = time.perf_counter()
     out = Path(out)
     runs = expand(sweep)  # validates every run before the directory exists
+    store.check_writable(out)
     client = connect(opts.scheduler) if opts.scheduler else None
     try:
         with store.locked(out):
@@ -472,41 +598,38 @@ def run_sweep(sweep: Sweep, out: str | Path, **options: Any) -> SweepOutcome:
 
 
 def _session(sweep: Sweep, out: Path, runs: list[Run], opts: SweepOptions, client, t0: float):
-    from bandsweep.simulate import warm_up
-
-    store.remove_temporaries(out)
-    manifest = store.read_manifest(out)
-    if opts.force:  # every current part is replaced once the recomputation completes
-        current = {p.name for p in store.part_files(out / store.RUNS)}
-        manifest["superseded_parts"] = sorted(set(manifest["superseded_parts"]) | current)
-    superseded = list(manifest["superseded_parts"])
-    todo = pending_runs(runs, out, superseded)
+    manifest = store.read_manifest(out)  # a damaged one stops here, before anything changes
+    stream = sys.stderr if opts.stream is None else opts.stream
+    index = store.reconcile(out, stream)
+    (out / store.RUNS).mkdir(exist_ok=True)
+    force_since = _force_since(manifest, index, opts.force)
+    todo = pending_runs(runs, out, index.done(force_since))
     outcome = SweepOutcome(out=out, total=len(runs), skipped=len(runs) - len(todo))
     _warn_if_other_version(manifest, out, opts.stream)
     session = _start_session(manifest, sweep, opts, outcome)
+    manifest["force_since"] = _iso_us(force_since)
+    manifest["superseded_parts"] = []  # an older version's --force, now in force_since
     store.write_manifest(out, manifest)
-    metric_types = {}
-    if todo:
-        # compile or load kernels here, before workers race to load the cache; the tiny run
-        # also gives the metric columns, so that every part has them, even one holding only
-        # failed runs (which carry no metrics)
-        metric_types = store.metric_types(warm_up().metrics)
-        _worker_ready.add("square")  # this process is ready too (serial, in-process Dask)
-        for lattice in sorted({run.params.lattice for run in todo} - {"square"}):
-            warm_up(lattice=lattice)
-            _worker_ready.add(lattice)
+    provenance = _provenance(session)
+    if force_since is not None:  # the parts alone tell a resume which rows are to be redone
+        provenance["force_since"] = _iso_us(force_since)
     writer = ChunkWriter(
         out=out,
         table_rows={run.run_id: {**run.record(), **run.ratios} for run in todo},
-        metric_types=metric_types,
+        metric_types=_prepare_parent(todo),
         extra_columns=sweep.ratio_keys,
-        provenance=_provenance(session),
+        provenance=provenance,
         every=opts.flush_every or chunk_size(len(todo)),
         seconds=opts.flush_seconds,
+        index=index,
     )
     progress = Progress(len(todo), quiet=opts.quiet, stream=opts.stream)
+    writer.start_timer()
     try:
-        records = execute(todo, jobs=opts.jobs, client=client, snapshot_steps=sweep.snapshot_steps)
+        records = execute(
+            todo, jobs=opts.jobs, client=client, snapshot_steps=sweep.snapshot_steps,
+            worker_timeout=opts.worker_timeout, stream=stream,
+        )  # fmt: skip
         for record in records:
             writer.add(record)
             _count(outcome, record)
@@ -514,12 +637,71 @@ def _session(sweep: Sweep, out: Path, runs: list[Run], opts: SweepOptions, clien
     except KeyboardInterrupt:
         outcome.interrupted = True
         raise
+    except OSError as exc:  # a write failed (a full disk, a read-only runs/)
+        writer.error = exc
     finally:
         progress.close()
-        writer.flush()
+        writer.stop_timer()
+        if writer.error is None:
+            with contextlib.suppress(OSError):  # reported below as the session's error
+                writer.flush()
         outcome.wall_time = time.perf_counter() - t0
-        _end_session(out, manifest, session, outcome, superseded)
+        manifest_error = _end_session(out, manifest, session, outcome, writer, force_since, runs)
+    if writer.error is not None:
+        raise _write_error(out, writer, manifest_error) from None
     return outcome
+
+
+def _prepare_parent(todo: Sequence[Run]) -> dict:
+    """Compile or load kernels here, before workers race to load the cache; the tiny run also
+    gives the metric columns, so that every part has them, even one holding only failed runs
+    (which carry no metrics)."""
+    from bandsweep.simulate import warm_up
+
+    if not todo:
+        return {}
+    metric_types = store.metric_types(warm_up().metrics)
+    _worker_ready.add("square")  # this process is ready too (serial, in-process Dask)
+    for lattice in sorted({run.params.lattice for run in todo} - {"square"}):
+        warm_up(lattice=lattice)
+        _worker_ready.add(lattice)
+    return metric_types
+
+
+def _force_since(manifest: dict, index: store.Index, force: bool) -> dt.datetime | None:
+    """Rows recorded before this moment are to be recomputed (a --force under way), or None.
+
+    A new ``--force`` starts now. Otherwise an unfinished one is carried on: from the
+    manifest, or from the parts' provenance when the manifest is lost, or from an older
+    version's ``superseded_parts`` list (its rows are the ones to redo).
+    """
+    if force:
+        return store.utc_now()
+    candidates = [index.force_since]
+    if manifest.get("force_since"):
+        candidates.append(dt.datetime.fromisoformat(manifest["force_since"]))
+    superseded = set(manifest.get("superseded_parts") or ())
+    stale = [e.completed_at for e in index.values() if e.part in superseded and e.completed_at]
+    if stale:
+        candidates.append(max(stale) + dt.timedelta(microseconds=1))
+    candidates = [c for c in candidates if c is not None]
+    return max(candidates) if candidates else None
+
+
+def _iso_us(moment: dt.datetime | None) -> str | None:
+    return None if moment is None else moment.isoformat(timespec="microseconds")
+
+
+def _write_error(out: Path, writer: ChunkWriter, manifest_error: OSError | None) -> WriteError:
+    exc = writer.error
+    where = f" ({exc.filename})" if getattr(exc, "filename", None) else ""
+    lost = len(writer.buffer)
+    note = "; the manifest could not be updated either" if manifest_error else ""
+    return WriteError(
+        f"cannot write the results in {out}: {exc.strerror or exc}{where}; {lost} completed "
+        f"runs were not saved{note}; the sweep can be resumed: fix the cause (free space, "
+        "permissions) and run the same command again"
+    )
 
 
 def _count(outcome: SweepOutcome, record: dict) -> None:
@@ -574,17 +756,47 @@ def _provenance(session: dict) -> dict:
     return {key: session[key] for key in keys}
 
 
-def _end_session(out, manifest, session, outcome, superseded) -> None:
-    """Record the session's end; a finished session deletes the parts a --force superseded."""
+def _end_session(out, manifest, session, outcome, writer, force_since, runs) -> OSError | None:
+    """Record the session's end (also after a failed write: never left ``running``); a
+    ``--force`` whose every run has its new row drops the rows it replaced. Returns the error
+    of a manifest that could not be written."""
     ran = sum(outcome.counts.values())
-    finished = not outcome.interrupted and ran == outcome.total - outcome.skipped
-    if finished and superseded:
-        store.remove_parts(out, superseded)
-        manifest["superseded_parts"] = []
+    failed_write = writer.error is not None
+    all_ran = ran == outcome.total - outcome.skipped
+    finished = not outcome.interrupted and not failed_write and all_ran
+    if force_since is not None and not failed_write and writer.index is not None:
+        stale = {
+            rid for rid, e in writer.index.items()
+            if e.completed_at is None or e.completed_at < force_since
+        }  # fmt: skip
+        if not stale & {run.run_id for run in runs}:  # the --force is complete
+            try:
+                _drop_stale(out, writer.index, stale)
+                manifest["force_since"] = None
+            except OSError as exc:
+                writer.error = exc
+    status = "completed" if finished else "interrupted"
     session.update(
         ended_at=store.isoformat(store.utc_now()),
-        status="completed" if finished else "interrupted",
+        status="failed" if writer.error is not None else status,
         wall_time=round(outcome.wall_time, 3),
         counts={s: outcome.counts[s] for s in store.STATUSES},
     )
-    store.write_manifest(out, manifest)
+    if writer.error is not None:
+        session["error"] = f"{type(writer.error).__name__}: {writer.error}"
+    try:
+        store.write_manifest(out, manifest)
+    except OSError as exc:
+        return exc
+    return None
+
+
+def _drop_stale(out: Path, index: store.Index, stale: set[str]) -> None:
+    """Rows a completed --force did not recompute (runs no longer in the sweep file)."""
+    by_part: dict[str, set[str]] = {}
+    for rid in stale:
+        by_part.setdefault(index[rid].part, set()).add(rid)
+    for part, run_ids in sorted(by_part.items()):
+        store.drop_rows(out, part, run_ids)
+        for rid in run_ids:
+            del index[rid]
