@@ -102,3 +102,39 @@ def test_cubic_lattice_defaults_to_a_square_cross_section():
     assert (p.nz, p.components, p.cells, p.row_cells) == (12, "all", 12 * 32 * 12, 144)
     assert Params(lattice="cubic", nz=1, components="planar").nz == 1
     assert Params().nz == 1 and Params().cells == 32 * 32
+
+
+#: Values that passed validation and then crashed a run, or ran into absurd results (issue 14,
+#: item 5): each must be refused by Params with the field's name.
+OUT_OF_RANGE = [
+    ("K", 0, "K=0.0 must be >= 1e-06"),  # zero wall speed
+    ("K", -0.0, "K=-0.0 must be >= 1e-06"),
+    ("K", 1e308, "K=1e+308 must be <= 10"),
+    ("k_f", 1e-320, "k_f=1e-320 must be >= 0.001"),  # 1/k_f overflows
+    ("sigma_psi", 1e308, "sigma_psi=1e+308 must be <= 1"),
+    ("F1", 10**400, "F1=100000000000...(401 digits) must be finite"),  # was OverflowError
+    ("F1", 1e308, "F1=1e+308 must be <= 1000"),
+    ("alpha", 1e308, "alpha=1e+308 must be <= 1000"),  # a band 10 times the gap
+    ("beta", 1e-9, "beta=1e-09 must be >= 0.001"),
+    ("epsilon", 1e9, "epsilon=1000000000.0 must be <= 1000"),
+]
+
+
+@pytest.mark.parametrize(("field", "value", "message"), OUT_OF_RANGE)
+def test_physically_meaningless_values_are_refused(field, value, message):
+    with pytest.raises(ValueError) as info:
+        Params(**{field: value})
+    assert str(info.value).startswith(message) and "(" in str(info.value)  # with the reason
+
+
+def test_every_bound_has_its_reason_in_the_model_docs():
+    from pathlib import Path
+
+    from bandsweep.params import RANGES
+
+    table = (Path(__file__).parents[1] / "docs" / "model.md").read_text()
+    for name, (low, high, _) in RANGES.items():
+        (line,) = [row for row in table.splitlines() if row.startswith(f"| `{name}` |")]
+        bounds, _, reason = line.split(" | ")[4].partition("]")
+        assert tuple(map(float, bounds.strip("[").split(", "))) == (low, high), line
+        assert len(reason.strip(" :,|")) >= 5, line  # each bound has its reason (or "as F1")

@@ -155,10 +155,8 @@ class Params:
                 f"warmup={self.warmup} must be smaller than steps={self.steps}: "
                 "no step would be left to average"
             )
-        for name in ("F1", "F2", "F0", "sigma", "sigma_psi", "K", "c1", "c2"):
-            _non_negative(name, getattr(self, name))
-        for name in ("k_f", "alpha", "beta", "epsilon"):
-            _positive(name, getattr(self, name))
+        for name, bounds in RANGES.items():
+            _in_range(name, getattr(self, name), *bounds)
         if self.F1 == 0 and self.F2 == 0:
             raise ValueError("F1=0 and F2=0: at least one wall must be driven")
         if not 0 <= self.seed <= MAX_SEED:
@@ -213,22 +211,47 @@ def _as_int(name: str, value: Any) -> int:
 def _as_float(name: str, value: Any) -> float:
     if isinstance(value, bool) or not isinstance(value, numbers.Real):
         raise ValueError(f"{name}={value!r} must be a number")
-    value = float(value)
-    if not math.isfinite(value):
-        raise ValueError(f"{name}={value!r} must be finite")
-    return value
+    try:
+        number = float(value)
+    except OverflowError:  # an int beyond the doubles, e.g. 10**400
+        number = math.inf
+    if not math.isfinite(number):
+        raise ValueError(f"{name}={_short(value)} must be finite")
+    return number
+
+
+def _short(value: Any) -> str:
+    text = repr(value)
+    return text if len(text) <= 24 else f"{text[:12]}...({len(text)} digits)"
+
+
+#: Physically meaningful range of each float field: (lowest, highest, why). The reasons are
+#: those of docs/model.md's Parameters table; a value outside could only overflow, divide by
+#: zero or give a band that is not one (a width larger than the gap).
+RANGES: dict[str, tuple[float, float, str]] = {
+    "F1": (0.0, 1e3, "in units of the paper's F1 = 1"),
+    "F2": (0.0, 1e3, "in units of the paper's F1 = 1"),
+    "F0": (0.0, 1e3, "in units of the paper's F1 = 1"),
+    "sigma": (0.0, 1e3, "in units of the paper's F1 = 1"),
+    "sigma_psi": (0.0, 1.0, "at most a cell's capacity per step"),
+    "K": (1e-6, 10.0, "mass per step: 0 moves nothing, above 10 many cells per step"),
+    "k_f": (1e-3, 1e6, "1/k_f is the force scale f0"),
+    "c1": (0.0, 1e3, "in units of the paper's F1 = 1"),
+    "c2": (0.0, 1e3, "in units of the paper's F1 = 1"),
+    "alpha": (1e-3, 1e3, "only alpha/(alpha+beta) enters"),
+    "beta": (1e-3, 1e3, "only beta/(alpha+beta) enters"),
+    "epsilon": (1e-6, 1e3, "a regulariser of psi differences, which are at most 1"),
+}
+
+
+def _in_range(name: str, value: float, low: float, high: float, why: str) -> None:
+    if value < low or (low > 0 and value == 0):
+        bound = ">= 0" if low == 0 else f">= {low:g}"
+        raise ValueError(f"{name}={value!r} must be {bound} ({why})")
+    if value > high:
+        raise ValueError(f"{name}={value!r} must be <= {high:g} ({why})")
 
 
 def _at_least(name: str, value: int, low: int) -> None:
     if value < low:
         raise ValueError(f"{name}={value} must be at least {low}")
-
-
-def _non_negative(name: str, value: float) -> None:
-    if value < 0:
-        raise ValueError(f"{name}={value!r} must be >= 0")
-
-
-def _positive(name: str, value: float) -> None:
-    if value <= 0:
-        raise ValueError(f"{name}={value!r} must be > 0")
