@@ -135,6 +135,6 @@ def test_every_bound_has_its_reason_in_the_model_docs():
     table = (Path(__file__).parents[1] / "docs" / "model.md").read_text()
     for name, (low, high, _) in RANGES.items():
         (line,) = [row for row in table.splitlines() if row.startswith(f"| `{name}` |")]
-        bounds, _, reason = line.split(" | ")[4].partition("]")
+        bounds, _, reason = line.strip("|").split("|")[4].strip().partition("]")
         assert tuple(map(float, bounds.strip("[").split(", "))) == (low, high), line
         assert len(reason.strip(" :,|")) >= 5, line  # each bound has its reason (or "as F1")
