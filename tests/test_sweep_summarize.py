@@ -55,7 +55,7 @@ def test_swept_parameters_prefer_the_ratio_and_skip_tied_plots():
 
 def test_summarize_prints_a_table_and_writes_plots(tmp_path, monkeypatch):
     runs = runs_table(F1=[1.0, 1.0, 2.0, 2.0], F2=[0.5, 1.0, 1.0, 2.0])
-    monkeypatch.setattr(summarize, "load", lambda path: runs)
+    monkeypatch.setattr(summarize, "load", lambda path, **options: runs)
     text, table, plots = summarize.summarize(tmp_path, tmp_path / "plots")
     assert "band_center" in text and "±" in text and "3/3" in text
     assert len(table) == 4
@@ -65,6 +65,6 @@ def test_summarize_prints_a_table_and_writes_plots(tmp_path, monkeypatch):
 
 def test_single_point_sweep_has_a_row_and_no_plots(tmp_path, monkeypatch):
     runs = runs_table(sigma=[0.01])
-    monkeypatch.setattr(summarize, "load", lambda path: runs)
+    monkeypatch.setattr(summarize, "load", lambda path, **options: runs)
     text, table, plots = summarize.summarize(tmp_path)
     assert len(table) == 1 and plots == [] and "band_center" in text

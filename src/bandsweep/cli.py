@@ -9,15 +9,19 @@ from __future__ import annotations
 
 import argparse
 import os
+import signal
 import sys
 import textwrap
+import warnings
 from collections.abc import Sequence
 from pathlib import Path
 
+from bandsweep import limits
 from bandsweep import params as params_module
 from bandsweep._progress import Progress
 
 EXIT_OK, EXIT_FAILED_RUNS, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
+EXIT_TERMINATED = 128 + signal.SIGTERM
 
 #: Choices of the Params fields that take one of a few strings.
 CHOICES = {
@@ -153,13 +157,13 @@ def _add_simulate(subparsers) -> None:
     output = parser.add_argument_group("output")
     output.add_argument(
         "--out",
-        type=Path,
+        type=_path,
         metavar="RUN.parquet",
         help="write the run's row (and RUN.profiles.parquet) like a sweep does",
     )
     output.add_argument(
         "--plot",
-        type=Path,
+        type=_path,
         metavar="RUN.png",
         help="write a plot of the run (cubic lattice: and its slices to RUN.slices.png)",
     )
@@ -169,6 +173,13 @@ def _add_simulate(subparsers) -> None:
         default=1,
         metavar="N",
         help="Numba threads, for lattices of 256 x 256 cells and more (default: 1)",
+    )
+    output.add_argument(
+        "--max-memory",
+        type=_positive_float,
+        default=limits.DEFAULT_MAX_MEMORY / 1e9,
+        metavar="GB",
+        help="refuse a run whose estimated memory is above this (default: %(default)g)",
     )
     parser.add_argument("--quiet", action="store_true", help="no progress bar or progress lines")
     parser.set_defaults(handler=_simulate)
@@ -189,7 +200,7 @@ def _add_sweep(subparsers) -> None:
     parser.add_argument("file", type=Path, metavar="FILE.toml", help="the sweep file")
     parser.add_argument(
         "--out",
-        type=Path,
+        type=_path,
         metavar="DIR",
         help="results directory (default: results/<file name without .toml>)",
     )
@@ -207,9 +218,30 @@ def _add_sweep(subparsers) -> None:
         f"${SCHEDULER_ENV} if set, else local)",
     )
     parser.add_argument(
+        "--worker-timeout",
+        type=_positive_float,
+        metavar="SECONDS",
+        help="Dask: give up after this long without any worker (default: wait, saying so)",
+    )
+    parser.add_argument(
         "--force",
         action="store_true",
-        help="recompute runs already done (old results are replaced at the end)",
+        help="recompute runs already done (each old result stays until its new one is saved)",
+    )
+    parser.add_argument(
+        "--max-memory",
+        type=_positive_float,
+        default=limits.DEFAULT_MAX_MEMORY / 1e9,
+        metavar="GB",
+        help="refuse runs whose estimated memory, times the runs at once, is above this "
+        "(default: %(default)g)",
+    )
+    parser.add_argument(
+        "--max-runs",
+        type=_positive_int,
+        default=limits.DEFAULT_MAX_RUNS,
+        metavar="N",
+        help="refuse a sweep file of more runs than this (default: %(default)d)",
     )
     parser.add_argument("--quiet", action="store_true", help="no progress bar or progress lines")
     parser.set_defaults(handler=_sweep)
@@ -229,7 +261,7 @@ def _add_summarize(subparsers) -> None:
     )
     parser.add_argument("directory", type=Path, metavar="DIR", help="a sweep's results directory")
     parser.add_argument(
-        "--out", type=Path, metavar="PLOTDIR", help="where the PNG plots go (default: DIR/plots)"
+        "--out", type=_path, metavar="PLOTDIR", help="where the PNG plots go (default: DIR/plots)"
     )
     parser.set_defaults(handler=_summarize)
 
@@ -278,6 +310,23 @@ def _add_claims(subparsers) -> None:
     parser.set_defaults(handler=_claims)
 
 
+def _path(text: str) -> Path:
+    """A path option; an empty one is a mistake, not the current directory."""
+    if not text.strip():
+        raise argparse.ArgumentTypeError("an empty path: give a file or directory name")
+    return Path(text)
+
+
+def _positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"invalid number {text!r}") from None
+    if not 0 < value < float("inf"):
+        raise argparse.ArgumentTypeError(f"{text} must be a positive number")
+    return value
+
+
 def _positive_int(text: str) -> int:
     try:
         value = int(text)
@@ -319,11 +368,10 @@ def _simulate(args: argparse.Namespace) -> int:
     values = {name: getattr(args, name) for name in params_module.field_names()}
     try:
         params = Params(**values)
+        limits.check_run_memory(params, args.max_memory * 1e9)
     except ValueError as exc:
         raise UsageError(str(exc)) from None
-    for path in (args.out, args.plot):
-        if path is not None and not path.parent.is_dir():
-            raise UsageError(f"--out/--plot {path}: directory {path.parent} does not exist")
+    _check_simulate_outputs(args.out, args.plot, params.cubic)
     progress = Progress(params.steps, unit="step", quiet=args.quiet)
     try:
         result = simulate(
@@ -334,6 +382,27 @@ def _simulate(args: argparse.Namespace) -> int:
     _write_simulate_outputs(result, args.out, args.plot)
     print(_describe_result(result))
     return EXIT_OK
+
+
+def _check_simulate_outputs(out: Path | None, plot: Path | None, cubic: bool) -> None:
+    """Before the run: every output can be written (a failure after it would lose it)."""
+    from bandsweep.sweep import store
+
+    targets = []
+    if out is not None:
+        targets += [("--out", out), ("--out", store.single_profiles_path(out))]
+    if plot is not None:
+        targets += [("--plot", plot)] + ([("--plot", slices_path(plot))] if cubic else [])
+    for option, path in targets:
+        if not path.parent.is_dir():
+            raise UsageError(f"{option} {path}: directory {path.parent} does not exist")
+        if path.is_dir():
+            raise UsageError(f"{option} {path} is a directory: give a file name")
+        try:
+            store.check_target(path)
+            store.check_writable(path.parent, option)
+        except store.StoreError as exc:
+            raise UsageError(str(exc)) from None
 
 
 def _write_simulate_outputs(result, out: Path | None, plot: Path | None) -> None:
@@ -415,25 +484,71 @@ def _sweep(args: argparse.Namespace) -> int:
     sweep = _checked(spec.load_sweep, args.file)
     out = args.out or Path("results") / args.file.stem
     scheduler = args.scheduler or os.environ.get(runner.SCHEDULER_ENV) or None
-    try:
-        outcome = runner.run_sweep(
-            sweep, out, jobs=args.jobs, scheduler=scheduler, force=args.force, quiet=args.quiet
+    if scheduler is not None:
+        _check_scheduler_address(scheduler)
+    jobs = args.jobs
+    if scheduler is None and jobs > limits.cores():
+        jobs = limits.cores()
+        print(
+            f"bandsweep: note: --jobs {args.jobs} is more than the {jobs} cores of this "
+            f"machine: using {jobs} worker processes",
+            file=sys.stderr,
         )
+    options = dict(
+        jobs=jobs, scheduler=scheduler, force=args.force, quiet=args.quiet,
+        worker_timeout=args.worker_timeout, max_memory=args.max_memory * 1e9,
+        max_runs=args.max_runs,
+    )  # fmt: skip
+    previous = signal.signal(signal.SIGTERM, _terminate)  # save the completed runs, as Ctrl-C
+    try:
+        outcome = runner.run_sweep(sweep, out, **options)
     except (spec.SweepError, store.StoreError, runner.SchedulerError) as exc:
         raise UsageError(str(exc)) from None
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as exc:
+        how = "terminated" if isinstance(exc, Terminated) else "interrupted"
         print(
-            f"bandsweep: interrupted: the completed runs are saved in {out}; run the same "
+            f"bandsweep: {how}: the completed runs are saved in {out}; run the same "
             "command again to resume",
             file=sys.stderr,
         )
-        return EXIT_INTERRUPTED
+        return EXIT_TERMINATED if isinstance(exc, Terminated) else EXIT_INTERRUPTED
+    finally:
+        signal.signal(signal.SIGTERM, previous)
     for run_id, error in list(outcome.errors.items())[:5]:
         print(f"bandsweep: run {run_id} failed: {error}", file=sys.stderr)
     if len(outcome.errors) > 5:
         print(f"bandsweep: ... and {len(outcome.errors) - 5} more failed runs", file=sys.stderr)
     print(outcome.summary())
     return outcome.exit_code
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM: handled as Ctrl-C is (the completed runs are saved, workers are ended)."""
+
+
+def _terminate(signum, frame):
+    raise Terminated
+
+
+def _check_scheduler_address(address: str) -> None:
+    """A Dask scheduler address: ``tcp://host:port`` (or another scheme Dask knows)."""
+    from distributed.comm import parse_address
+    from distributed.comm.addressing import parse_host_port
+    from distributed.comm.registry import backends
+
+    try:
+        scheme, location = parse_address(address, strict=False)
+        if scheme not in backends:
+            raise ValueError(f"unknown scheme {scheme!r} (Dask knows {', '.join(backends)})")
+        if scheme == "inproc":
+            raise ValueError("an inproc:// scheduler exists only inside the Python process "
+                             "that made it")  # fmt: skip
+        if scheme in ("tcp", "tls"):
+            parse_host_port(location)
+    except ValueError as exc:
+        raise UsageError(
+            f"--scheduler {address}: {exc}; give an address such as tcp://host:8786"
+        ) from None
 
 
 def _checked(function, *args):
@@ -446,15 +561,36 @@ def _checked(function, *args):
 
 
 def _summarize(args: argparse.Namespace) -> int:
+    from bandsweep.sweep import store
     from bandsweep.sweep.summarize import summarize
 
     if not (args.directory / "runs").is_dir():
         raise UsageError(f"{args.directory} is not a sweep directory (no runs/ inside)")
+    parts = store.part_files(args.directory / store.RUNS)
+    if parts and not any(_is_part(path) for path in parts):
+        raise UsageError(
+            f"{args.directory}/runs holds no bandsweep part ({len(parts)} Parquet files "
+            "without bandsweep's schema metadata)"
+        )
+    plot_dir = args.out if args.out is not None else args.directory / "plots"
+    try:
+        store.check_writable(plot_dir, "plot directory")
+    except store.StoreError as exc:
+        raise UsageError(f"{exc} (choose another with --out)") from None
     text, _, plots = summarize(args.directory, args.out)
     print(text)
     for path in plots:
         print(f"wrote {path}")
     return EXIT_OK
+
+
+def _is_part(path: Path) -> bool:
+    from bandsweep.sweep import store
+
+    try:
+        return store.is_part(path)
+    except store.DAMAGE_ERRORS:
+        return True  # ours, damaged: the loader names it and its runs
 
 
 def _load_tables(directories: Sequence[Path]):
@@ -514,6 +650,16 @@ def _claims(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:
+    """bandsweep's own warnings (a damaged or foreign part) as one line each."""
+    from bandsweep.sweep.store import StoreWarning
+
+    if issubclass(category, StoreWarning):
+        print(f"bandsweep: warning: {message}", file=sys.stderr, flush=True)
+    else:
+        sys.stderr.write(warnings.formatwarning(message, category, filename, lineno, line))
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``bandsweep`` command; returns the exit code.
 
@@ -528,7 +674,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except SystemExit as exc:  # --help, --version, or a usage error already printed
         return int(exc.code or 0)
     try:
-        return args.handler(args)
+        with warnings.catch_warnings():
+            warnings.showwarning = _show_warning
+            return args.handler(args)
     except UsageError as exc:
         print(f"bandsweep: error: {exc}", file=sys.stderr)
         return EXIT_USAGE

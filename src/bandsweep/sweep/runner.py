@@ -22,10 +22,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from bandsweep import limits
 from bandsweep._progress import Progress
 from bandsweep.params import Params
 from bandsweep.sweep import store
-from bandsweep.sweep.spec import Run, Sweep, expand
+from bandsweep.sweep.spec import Run, Sweep, SweepError, expand, n_runs
 
 DEFAULT_JOBS = 2
 #: Flush a chunk after this many completions at most ...
@@ -266,8 +267,9 @@ def connect(scheduler: str, wait: float = WAIT_FOR_WORKERS):
 
     try:
         client = Client(scheduler, timeout=f"{wait}s")
-    except OSError as exc:
-        raise SchedulerError(f"cannot reach the Dask scheduler at {scheduler}: {exc}") from None
+    except Exception as exc:  # OSError, or ValueError/KeyError of an address Dask cannot use
+        why = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
+        raise SchedulerError(f"cannot reach the Dask scheduler at {scheduler}: {why}") from None
     try:
         client.wait_for_workers(1, timeout=wait)
     except (OSError, TimeoutError):
@@ -531,6 +533,8 @@ class SweepOptions:
     flush_seconds: float = FLUSH_SECONDS
     stream: Any = None
     worker_timeout: float | None = None
+    max_memory: float = limits.DEFAULT_MAX_MEMORY
+    max_runs: int = limits.DEFAULT_MAX_RUNS
 
     def __post_init__(self) -> None:
         if isinstance(self.jobs, bool) or not isinstance(self.jobs, int) or self.jobs < 1:
@@ -567,6 +571,9 @@ def run_sweep(sweep: Sweep, out: str | Path, **options: Any) -> SweepOutcome:
         Where progress goes (default ``sys.stderr``).
     worker_timeout : float, optional
         Dask: give up after this many seconds without any worker (default: wait, saying so).
+    max_memory, max_runs : float, int, optional
+        Limits checked before anything runs: the estimated memory of one run times the runs
+        in flight at once (bytes, default 4 GB), and the runs of the sweep (default 100000).
 
     Returns
     -------
@@ -586,7 +593,7 @@ def run_sweep(sweep: Sweep, out: str | Path, **options: Any) -> SweepOutcome:
     opts = SweepOptions(**options)
     t0 = time.perf_counter()
     out = Path(out)
-    runs = expand(sweep)  # validates every run before the directory exists
+    runs = _expand_within_limits(sweep, opts)  # every run validated before the directory exists
     store.check_writable(out)
     client = connect(opts.scheduler) if opts.scheduler else None
     try:
@@ -595,6 +602,32 @@ def run_sweep(sweep: Sweep, out: str | Path, **options: Any) -> SweepOutcome:
     finally:
         if client is not None:
             client.close()
+
+
+def _expand_within_limits(sweep: Sweep, opts: SweepOptions) -> list[Run]:
+    """The sweep's runs, refused (``SweepError``) above the size and memory limits; a large
+    file shows progress while it is expanded."""
+    total = n_runs(sweep)
+    try:
+        limits.check_sweep_size(total, opts.max_runs)
+    except limits.LimitError as exc:
+        raise SweepError(f"{sweep.path}: {exc}") from None
+    quiet = opts.quiet or total <= limits.EXPAND_PROGRESS_RUNS
+    progress = Progress(total, unit="expanded run", quiet=quiet, stream=opts.stream)
+    try:
+        runs = expand(sweep, progress=None if quiet else progress.advance_to)
+    finally:
+        progress.close()
+    at_once = 1 if opts.scheduler else min(opts.jobs, max(1, len(runs)))
+    snapshots = len(sweep.snapshot_steps)
+    if runs:
+        largest = max(runs, key=lambda run: limits.run_memory(run.params, snapshots))
+        try:  # on a cluster, each worker's memory is its own: one run at a time
+            limits.check_run_memory(largest.params, opts.max_memory / at_once, snapshots)
+        except limits.LimitError as exc:
+            per = f" ({at_once} runs at once with --jobs {opts.jobs})" if at_once > 1 else ""
+            raise SweepError(f"{sweep.path}: {exc}{per}") from None
+    return runs
 
 
 def _session(sweep: Sweep, out: Path, runs: list[Run], opts: SweepOptions, client, t0: float):

@@ -406,8 +406,16 @@ def points(sweep: Sweep) -> Iterator[dict[str, tuple[Any, str]]]:
         yield point
 
 
-def expand(sweep: Sweep) -> list[Run]:
+def n_runs(sweep: Sweep) -> int:
+    """How many runs a sweep expands to (points x replicates), computed without expanding."""
+    return math.prod(len(axis.points) for axis in sweep.axes) * sweep.replicates
+
+
+def expand(sweep: Sweep, progress=None) -> list[Run]:
     """Expand a sweep into its runs (points x replicates), validating each through Params.
+
+    ``progress``, when given, is called with the number of runs expanded so far (a large
+    sweep file takes a while).
 
     Raises
     ------
@@ -432,6 +440,8 @@ def expand(sweep: Sweep) -> list[Run]:
                 )
             seed = run_seed(sweep.root_seed, rid)
             runs.append(Run(rid, replicate, seed, resolved.replace(seed=seed), ratios))
+            if progress is not None:
+                progress(len(runs))
     return runs
 
 

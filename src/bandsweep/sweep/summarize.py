@@ -180,7 +180,7 @@ def summarize(path: str | Path, out: str | Path | None = None):
         The PNG files written, ``band_vs_<parameter>.png`` for each swept parameter (one of
         a set of parameters that vary in lock-step).
     """
-    runs = load(path)
+    runs = load(path, failed=True)  # the runs still without a result count as failed
     by = swept_parameters(runs)
     table = summary_table(runs, by)
     plots = []
