@@ -2,7 +2,7 @@
 and its loaders (:mod:`.store`), and summaries over replicates (:mod:`.summarize`)."""
 
 from bandsweep.sweep.spec import Run, Sweep, SweepError, expand, load_sweep, run_id, run_table
-from bandsweep.sweep.store import load, load_profiles, load_snapshots
+from bandsweep.sweep.store import load, load_failures, load_profiles, load_snapshots
 
 __all__ = [
     "Run",
@@ -10,6 +10,7 @@ __all__ = [
     "SweepError",
     "expand",
     "load",
+    "load_failures",
     "load_profiles",
     "load_snapshots",
     "load_sweep",

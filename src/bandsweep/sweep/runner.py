@@ -202,16 +202,21 @@ def _serial(tasks: Sequence[Task]) -> Iterator[dict]:
 
 
 def _on_loky(tasks: Sequence[Task], n_jobs: int) -> Iterator[dict]:
-    """Tasks on ``n_jobs`` local worker processes (joblib's loky), in completion order."""
-    from joblib import Parallel, delayed
+    """Tasks on ``n_jobs`` local worker processes (joblib's loky), in completion order.
 
-    parallel = Parallel(
-        n_jobs=n_jobs,
-        backend="loky",  # explicit: a caller's parallel_config must not reroute the sweep
-        return_as="generator_unordered",
-        batch_size=1,  # a result is saved as soon as its run completes
-        pre_dispatch="2*n_jobs",
-    )
+    Each worker starts by watching its parent (:func:`_follow_parent`), so that no worker
+    outlives a sweep killed with kill -9.
+    """
+    from joblib import Parallel, delayed, parallel_config
+
+    # explicit backend: a caller's parallel_config must not reroute the sweep
+    with parallel_config(backend="loky", initializer=_follow_parent, initargs=(os.getpid(),)):
+        parallel = Parallel(
+            n_jobs=n_jobs,
+            return_as="generator_unordered",
+            batch_size=1,  # a result is saved as soon as its run completes
+            pre_dispatch="2*n_jobs",
+        )
     yield from parallel(delayed(run_task)(*task) for task in tasks)
 
 

@@ -344,7 +344,8 @@ def part_name(run_ids: Iterable[str]) -> str:
 
 #: Test-only: ``BANDSWEEP_TEST_FAULTS="kill-at=<point>"`` kills this process (SIGKILL) when a
 #: chunk write reaches that point, ``nospace=<n>`` fails the n-th chunk write (1-based) as a
-#: full disk would. See :data:`KILL_POINTS`.
+#: full disk would, ``term-at=<n>`` sends this process SIGTERM once the n-th chunk is written.
+#: See :data:`KILL_POINTS`.
 TEST_FAULTS_ENV = "BANDSWEEP_TEST_FAULTS"
 KILL_POINTS = (
     "staged",  # every file of the chunk written to its hidden name, none renamed
@@ -457,6 +458,10 @@ def write_chunk(
         (out / FAILURES).mkdir(parents=True, exist_ok=True)
         table = runs_table(failed, metric_types, extra_columns, provenance)
         write_table_atomic(table, out / FAILURES / part_name(r["run_id"] for r in failed))
+    if str(_chunk_writes) == _parent_faults().get("term-at"):
+        import signal
+
+        os.kill(os.getpid(), signal.SIGTERM)
     return name
 
 

@@ -1,0 +1,494 @@
+"""Faults a careless user finds (issue 14) and one row per run for every reader (issue 13).
+
+The fault matrix kills a sweep (SIGKILL through the ``kill-at`` hook of
+``BANDSWEEP_TEST_FAULTS``) at each point of a chunk write, truncates a part, flips a bit, fills
+the disk and fails a ``--force`` rerun, on a tiny sweep. After each fault, the resumed
+directory's tables, read by ``bandsweep.load`` and by ``pd.read_parquet``, equal those of an
+uninterrupted run; a fault that cannot be undone is reported in one line with its runs.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pandas as pd
+import pyarrow.parquet as pq
+import pytest
+
+from bandsweep import cli
+from bandsweep.sweep import runner, store
+from bandsweep.sweep.spec import expand, load_sweep
+
+TINY = """\
+seed = 5
+[base]
+nx = 4
+ny = 8
+steps = 40
+warmup = 20
+F1 = 1.0
+[grid]
+F2_over_F1 = [0.0, 1.0]
+"""
+N_RUNS = 2  # a run costs ~0.4 s, mostly the bootstrap of its erf fit
+NY = 8
+
+
+@pytest.fixture(scope="module")
+def tiny_file(tmp_path_factory) -> Path:
+    path = tmp_path_factory.mktemp("sweeps") / "tiny.toml"
+    path.write_text(TINY)
+    return path
+
+
+@pytest.fixture(scope="module")
+def reference(tiny_file, tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("reference") / "out"
+    outcome = runner.run_sweep(load_sweep(tiny_file), out, jobs=1, quiet=True)
+    assert outcome.counts == {"ok": N_RUNS}
+    return out
+
+
+def copy_of(reference: Path, tmp_path: Path) -> Path:
+    out = tmp_path / "out"
+    shutil.copytree(reference, out)
+    return out
+
+
+def plain(out: Path, table: str) -> pd.DataFrame:
+    """A table as pandas reads the directory (the read docs/sweeps.md shows)."""
+    frame = pd.read_parquet(out / table)
+    keys = ["run_id", "row"] if table == "profiles" else ["run_id"]
+    frame = frame.drop(columns=[c for c in store.TIMING_COLUMNS if c in frame])
+    return frame.sort_values(keys).reset_index(drop=True)
+
+
+def assert_like_reference(out: Path, reference: Path) -> None:
+    """The visible tables equal the uninterrupted run's, for load and for pd.read_parquet."""
+    timing = list(store.TIMING_COLUMNS)
+    pd.testing.assert_frame_equal(
+        store.load(out).drop(columns=timing), store.load(reference).drop(columns=timing)
+    )
+    pd.testing.assert_frame_equal(store.load_profiles(out), store.load_profiles(reference))
+    for table in ("runs", "profiles"):
+        frame = plain(out, table)
+        pd.testing.assert_frame_equal(frame, plain(reference, table), check_exact=True)
+    assert len(plain(out, "runs")) == N_RUNS and len(plain(out, "profiles")) == N_RUNS * NY
+
+
+def resume(tiny_file: Path, out: Path, **options):
+    return runner.run_sweep(load_sweep(tiny_file), out, jobs=1, quiet=True, **options)
+
+
+def sweep_command(tiny_file: Path, out: Path, *extra: str) -> list[str]:
+    return [sys.executable, "-m", "bandsweep", "sweep", str(tiny_file), "--out", str(out),
+            "--quiet", *extra]  # fmt: skip
+
+
+def killed_at(point: str, tiny_file: Path, out: Path, force: bool = False) -> int:
+    """Run the sweep in a forked child (kernels already loaded: fast) that SIGKILLs itself at
+    ``point`` of its first chunk write; returns the child's exit code."""
+
+    def child() -> None:
+        os.environ[store.TEST_FAULTS_ENV] = f"kill-at={point}"
+        runner.run_sweep(load_sweep(tiny_file), out, jobs=1, quiet=True, force=force)
+        os._exit(0)
+
+    process = multiprocessing.get_context("fork").Process(target=child)
+    process.start()
+    process.join(120)
+    return process.exitcode
+
+
+needs_fork = pytest.mark.skipif(
+    "fork" not in multiprocessing.get_all_start_methods(), reason="needs fork"
+)
+
+
+# -- the fault matrix -----------------------------------------------------------------------------
+@needs_fork
+@pytest.mark.parametrize("point", store.KILL_POINTS)
+def test_kill_9_at_each_point_of_a_chunk_write_of_a_force(tiny_file, reference, tmp_path, point):
+    out = copy_of(reference, tmp_path)
+    assert killed_at(point, tiny_file, out, force=True) == -signal.SIGKILL
+    outcome = resume(tiny_file, out)  # no --force: the manifest and the parts carry it on
+    assert outcome.counts["ok"] >= N_RUNS - 1 and outcome.counts["failed"] == 0
+    assert_like_reference(out, reference)
+    forced_at = store.read_manifest(out)["sessions"][1]["started_at"]
+    assert (store.load(out)["completed_at"] >= pd.Timestamp(forced_at)).all()  # all redone
+
+
+@needs_fork
+def test_kill_9_between_profiles_and_runs_leaves_no_row_for_pandas(tiny_file, reference, tmp_path):
+    # issue 13: profiles parts left without a runs part were read by pd.read_parquet
+    out = tmp_path / "out"
+    for _ in range(3):  # every kill leaves an orphan profiles part; each resume removes it
+        assert killed_at("profiles-renamed", tiny_file, out) == -signal.SIGKILL
+        assert len(store.part_files(out / "profiles")) == len(store.part_files(out / "runs")) + 1
+    resume(tiny_file, out)
+    profiles = pd.read_parquet(out / "profiles")
+    assert len(profiles) == N_RUNS * NY and not profiles.duplicated(["run_id", "row"]).any()
+    assert_like_reference(out, reference)
+
+
+def first_part(out: Path, table: str = "runs") -> Path:
+    return store.part_files(out / table)[0]
+
+
+def test_a_truncated_part_is_named_quarantined_and_recomputed(
+    tiny_file, reference, tmp_path, capsys
+):
+    out = copy_of(reference, tmp_path)
+    part = first_part(out)
+    (held,) = pq.read_table(part)["run_id"].to_pylist()
+    part.write_bytes(part.read_bytes()[: part.stat().st_size // 2])
+    with pytest.warns(store.StoreWarning, match=f"damaged.*1 runs: {held}"):
+        assert held not in set(store.load(out)["run_id"])  # load: no traceback, the run named
+    stream = _Stream()
+    outcome = resume(tiny_file, out, stream=stream)
+    (line,) = [line for line in stream.lines if "damaged" in line]
+    assert held in line and "quarantine/" in line and "recomputed" in line
+    assert outcome.counts == {"ok": 1} and outcome.skipped == N_RUNS - 1
+    assert (out / "quarantine" / "runs" / part.name).exists()  # kept aside, not deleted
+    assert (out / "quarantine" / "profiles" / part.name).exists()
+    assert_like_reference(out, reference)
+
+
+@pytest.mark.parametrize("table", ["runs", "profiles"])
+def test_a_bit_flip_in_a_value_is_caught_by_the_page_checksums(
+    tiny_file, reference, tmp_path, table
+):
+    out = copy_of(reference, tmp_path)
+    part = first_part(out, table)
+    column = "band_center" if table == "runs" else "velocity"
+    meta = pq.ParquetFile(part).metadata.row_group(0)
+    (chunk,) = [
+        meta.column(i) for i in range(meta.num_columns) if meta.column(i).path_in_schema == column
+    ]
+    data = bytearray(part.read_bytes())
+    data[chunk.data_page_offset + chunk.total_compressed_size - 2] ^= 0x10  # inside the values
+    part.write_bytes(bytes(data))
+    with pytest.raises(store.DAMAGE_ERRORS):  # never a silently different value
+        store.read_part(part)
+    stream = _Stream()
+    outcome = resume(tiny_file, out, stream=stream)
+    assert outcome.counts == {"ok": 1} and any("damaged" in line for line in stream.lines)
+    assert_like_reference(out, reference)
+
+
+def test_a_full_disk_mid_sweep_is_one_line_the_session_ends_and_resume_completes(
+    tiny_file, reference, tmp_path, capsys, monkeypatch
+):
+    out = tmp_path / "out"
+    monkeypatch.setenv(store.TEST_FAULTS_ENV, "nospace=2")  # the second chunk write fails
+    monkeypatch.setattr(store, "_chunk_writes", 0)
+    code = cli.main(["sweep", str(tiny_file), "--out", str(out), "--jobs", "1", "--quiet"])
+    err = capsys.readouterr().err
+    assert code == 2 and len(err.strip().splitlines()) == 1 and "Traceback" not in err
+    assert "No space left on device" in err and "can be resumed" in err
+    (session,) = store.read_manifest(out)["sessions"]
+    assert session["status"] == "failed" and "No space" in session["error"]
+    runs = {p.name for p in store.part_files(out / "runs")}
+    assert len(runs) == 1 and {p.name for p in store.part_files(out / "profiles")} == runs
+    assert not [p for p in (out / "profiles").iterdir() if p.name.startswith(".")]
+    monkeypatch.delenv(store.TEST_FAULTS_ENV)
+    assert resume(tiny_file, out).skipped == 1
+    assert_like_reference(out, reference)
+
+
+def test_a_failed_force_rerun_never_replaces_a_done_result(
+    tiny_file, reference, tmp_path, monkeypatch
+):
+    out = copy_of(reference, tmp_path)
+    victim = expand(load_sweep(tiny_file))[0].run_id
+    before = store.load(out).set_index("run_id").loc[victim]
+    monkeypatch.setenv(runner.TEST_FAULTS_ENV, f"raise={victim}")
+    outcome = resume(tiny_file, out, force=True)
+    assert outcome.counts == {"ok": N_RUNS - 1, "failed": 1} and outcome.exit_code == 1
+    after = store.load(out).set_index("run_id").loc[victim]
+    assert after["status"] == "ok" and after["completed_at"] == before["completed_at"]
+    assert after["band_center"] == before["band_center"]
+    assert list(store.load_failures(out)["run_id"]) == [victim]
+    assert_like_reference(out, reference)
+    assert store.read_manifest(out)["force_since"] is not None  # the --force is not finished
+    monkeypatch.delenv(runner.TEST_FAULTS_ENV)
+    again = resume(tiny_file, out)  # carries the --force on: only the victim is left to redo
+    assert again.counts == {"ok": 1} and store.read_manifest(out)["force_since"] is None
+    assert (store.load(out)["completed_at"] > before["completed_at"]).all()
+    assert_like_reference(out, reference)
+
+
+class _Stream:
+    """A progress stream that keeps its lines (not a terminal)."""
+
+    def __init__(self) -> None:
+        self.lines: list[str] = []
+        self._text = ""
+
+    def write(self, text: str) -> None:
+        self._text += text
+        *done, self._text = self._text.split("\n")
+        self.lines += done
+
+    def flush(self) -> None:
+        pass
+
+
+# -- --force and the manifest ---------------------------------------------------------------------
+def interrupt_after(monkeypatch, n: int) -> None:
+    """The serial path's task raises KeyboardInterrupt at its (n+1)-th run."""
+    calls = {"n": 0}
+    task = runner.run_task
+
+    def counted(*args, **kwargs):
+        calls["n"] += 1
+        if calls["n"] > n:
+            raise KeyboardInterrupt
+        return task(*args, **kwargs)
+
+    monkeypatch.setattr(runner, "run_task", counted)
+
+
+def test_an_interrupted_force_resumed_without_its_manifest_recomputes_the_rest(
+    tiny_file, reference, tmp_path, monkeypatch
+):
+    out = copy_of(reference, tmp_path)
+    interrupt_after(monkeypatch, 1)
+    with pytest.raises(KeyboardInterrupt):
+        resume(tiny_file, out, force=True, flush_every=1)
+    monkeypatch.undo()
+    (out / "manifest.json").unlink()
+    outcome = resume(tiny_file, out)
+    assert outcome.skipped == 1 and outcome.counts == {"ok": N_RUNS - 1}  # not "all done"
+    assert len(store.part_files(out / "runs")) == N_RUNS  # every old part has been replaced
+    assert_like_reference(out, reference)
+
+
+# -- flushing on a timer --------------------------------------------------------------------------
+def test_a_done_result_is_written_on_the_timer_without_waiting_for_the_next(
+    tiny_file, reference, tmp_path, monkeypatch
+):
+    out = tmp_path / "out"
+    task = runner.run_task
+    seen: list[int] = []
+
+    def second_waits_for_the_first_part(*args, **kwargs):
+        if seen:  # the second run starts only once the first one is on disk
+            deadline = time.monotonic() + 60
+            while not store.part_files(out / "runs"):
+                assert time.monotonic() < deadline, "the first result was not written"
+                time.sleep(0.02)
+        seen.append(1)
+        return task(*args, **kwargs)
+
+    monkeypatch.setattr(runner, "run_task", second_waits_for_the_first_part)
+    resume(tiny_file, out, flush_every=100, flush_seconds=0.2)
+    assert len(seen) == N_RUNS
+    assert_like_reference(out, reference)
+
+
+# -- workers, signals and the lock ----------------------------------------------------------------
+def children_of(pid: int) -> list[int]:
+    kids = []
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                stat = (entry / "stat").read_text()
+            except OSError:
+                continue
+            if int(stat.rpartition(")")[2].split()[1]) == pid:
+                kids.append(int(entry.name))
+    return kids
+
+
+def alive(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rpartition(")")[2].split()[0]
+    except OSError:
+        return False
+    return state != "Z"
+
+
+@pytest.mark.slow  # ~15 s: two loky workers start and load the kernels
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs /proc")
+def test_local_workers_end_with_their_parent_on_kill_9(tmp_path):
+    out, longer = tmp_path / "out", tmp_path / "longer.toml"
+    longer.write_text(TINY.replace("seed = 5", "seed = 5\nreplicates = 8"))  # 16 runs
+    proc = subprocess.Popen(
+        sweep_command(longer, out, "--jobs", "2"),
+        stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, start_new_session=True,
+    )  # fmt: skip
+    deadline = time.monotonic() + 120
+    workers: list[int] = []
+    while len(workers) < 2 or len(store.part_files(out / "runs")) < 2:  # both are working
+        assert proc.poll() is None, f"ended before the kill: {proc.stderr.read().decode()}"
+        assert time.monotonic() < deadline, "no worker within 120 s"
+        workers = [p for p in children_of(proc.pid) if "loky" in _cmdline(p)]
+        time.sleep(0.05)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait(60)
+    proc.stderr.close()
+    deadline = time.monotonic() + 30
+    while any(alive(p) for p in workers) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    survivors = [p for p in workers if alive(p)]
+    for pid in survivors:  # do not leave them behind if the test fails
+        os.kill(pid, signal.SIGKILL)
+    assert not survivors, f"workers {survivors} outlived their parent"
+
+
+@needs_fork
+def test_sigterm_saves_the_completed_runs_and_ends_the_session(tiny_file, reference, tmp_path):
+    out, log = tmp_path / "out", tmp_path / "stderr.txt"
+
+    def child() -> None:  # the command, SIGTERMed by the hook once its first chunk is written
+        with open(log, "w") as fh:
+            os.dup2(fh.fileno(), 2)
+            sys.stderr = os.fdopen(2, "w", closefd=False)
+            os.environ[store.TEST_FAULTS_ENV] = "term-at=1"
+            store._chunk_writes = 0  # the hook counts the chunk writes of this process
+            code = cli.main(["sweep", str(tiny_file), "--out", str(out), "--jobs", "1", "--quiet"])
+            sys.stderr.flush()
+        os._exit(code)
+
+    process = multiprocessing.get_context("fork").Process(target=child)
+    process.start()
+    process.join(120)
+    err = log.read_text()
+    assert process.exitcode == 128 + signal.SIGTERM, err
+    assert "terminated" in err and "Traceback" not in err
+    assert len(err.strip().splitlines()) == 1 and "again to resume" in err
+    (session,) = store.read_manifest(out)["sessions"]
+    assert session["status"] == "interrupted" and session["ended_at"]
+    assert resume(tiny_file, out).skipped == 1
+    assert_like_reference(out, reference)
+
+
+def _cmdline(pid: int) -> str:
+    try:
+        return Path(f"/proc/{pid}/cmdline").read_bytes().decode(errors="replace")
+    except OSError:
+        return ""
+
+
+def test_a_deleted_lock_file_does_not_let_a_second_sweep_in(tmp_path):
+    with store.locked(tmp_path):
+        (tmp_path / ".lock").unlink(missing_ok=True)  # what the probe did: no file to fake
+        with pytest.raises(store.StoreError, match="in use"), store.locked(tmp_path):
+            pass
+    with store.locked(tmp_path):  # released at the end of the session
+        pass
+
+
+def test_a_dask_sweep_whose_workers_died_says_so_and_times_out(tiny_file, tmp_path):
+    distributed = pytest.importorskip("distributed")
+    runs = expand(load_sweep(tiny_file))
+    with distributed.LocalCluster(
+        n_workers=1, threads_per_worker=1, processes=False, dashboard_address=":0"
+    ) as cluster, distributed.Client(cluster) as client:  # fmt: skip
+        stream = _Stream()
+        records = runner.execute(runs, client=client, worker_timeout=1.0, stream=stream)
+        first = next(records)
+        assert first["status"] == "ok"
+        cluster.scale(0)
+        deadline = time.monotonic() + 60
+        while client.nthreads() and time.monotonic() < deadline:
+            time.sleep(0.05)
+        with pytest.raises(runner.SchedulerError, match=r"no Dask worker .* saved"):
+            for _ in records:
+                pass
+    assert any("no Dask worker is connected" in line for line in stream.lines)
+
+
+# -- bandsweep's parts and nobody else's ----------------------------------------------------------
+def test_foreign_parquet_with_run_id_and_status_is_not_a_run(reference, tmp_path):
+    out = copy_of(reference, tmp_path)
+    foreign = pd.DataFrame({"run_id": ["x"], "status": ["ok"], "band_center": [9.0]})
+    foreign.to_parquet(out / "runs" / "zz-theirs.parquet")
+    with pytest.warns(store.StoreWarning, match="not a bandsweep part"):
+        runs = store.load(out)
+    assert len(runs) == N_RUNS and "x" not in set(runs["run_id"])
+    with pytest.raises(store.StoreError, match="not a bandsweep table"):
+        store.load(out / "runs" / "zz-theirs.parquet")
+
+
+# -- one row per run for every reader (issue 13) -------------------------------------------------
+FAULTY = """\
+seed = 3
+[base]
+nx = 4
+ny = 8
+steps = 200
+warmup = 100
+model = "complete-literal"
+[grid]
+c1 = [0.0, 0.01, 2.0]  # c1 = 2 makes the printed equations diverge (in ~100 steps)
+"""
+
+
+@pytest.fixture(scope="module")
+def eventful(tmp_path_factory) -> Path:
+    """A directory with a retried failure, a diverged run and a --force rerun."""
+    root = tmp_path_factory.mktemp("eventful")
+    path = root / "faulty.toml"
+    path.write_text(FAULTY)
+    sweep = load_sweep(path)
+    out = root / "out"
+    failing = expand(sweep)[0].run_id
+    os.environ[runner.TEST_FAULTS_ENV] = f"raise={failing}"
+    try:
+        first = runner.run_sweep(sweep, out, jobs=1, quiet=True)
+    finally:
+        del os.environ[runner.TEST_FAULTS_ENV]
+    assert first.counts == {"ok": 1, "diverged": 1, "failed": 1}
+    assert runner.run_sweep(sweep, out, jobs=1, quiet=True).counts == {"ok": 1}  # the retry
+    forced = runner.run_sweep(sweep, out, jobs=1, quiet=True, force=True, flush_every=2)
+    assert forced.counts == {"ok": 2, "diverged": 1}
+    return out
+
+
+READERS = {
+    "pandas": lambda d, t: pd.read_parquet(d / t),
+    "pyarrow.dataset": lambda d, t: (
+        __import__("pyarrow.dataset")
+        .dataset.dataset(d / t, format="parquet")
+        .to_table()
+        .to_pandas()
+    ),
+    "duckdb": lambda d, t: (
+        __import__("duckdb").sql(f"SELECT * FROM read_parquet('{d / t}/*.parquet')").df()
+    ),
+    "polars": lambda d, t: __import__("polars").read_parquet(f"{d / t}/*.parquet").to_pandas(),
+}
+
+
+@pytest.mark.parametrize("reader", sorted(READERS))
+def test_every_reader_sees_one_row_per_run(eventful, reader):
+    pytest.importorskip(reader.split(".")[0])
+    runs = READERS[reader](eventful, "runs")
+    expected = store.load(eventful)
+    assert len(expected) == 3 and set(expected["status"]) == {"ok", "diverged"}
+    assert sorted(runs["run_id"]) == sorted(expected["run_id"])  # no failed attempt, no dupe
+    assert sorted(runs["status"]) == sorted(expected["status"].astype(str))
+    profiles = READERS[reader](eventful, "profiles")
+    assert len(profiles) == 3 * NY and not profiles.duplicated(["run_id", "row"]).any()
+    failures = READERS[reader](eventful, "failures")
+    assert list(failures["status"]) == ["failed"]  # the attempt, in a table of its own
+
+
+def test_the_documented_reads_are_the_ones_tested():
+    doc = (Path(__file__).parents[1] / "docs" / "sweeps.md").read_text()
+    for line in (
+        'pd.read_parquet("results/quickstart/runs")',
+        'ds.dataset("results/quickstart/runs", format="parquet")',
+        "read_parquet('results/quickstart/runs/*.parquet')",
+        'pl.read_parquet("results/quickstart/runs/*.parquet")',
+    ):
+        assert line in doc, line
