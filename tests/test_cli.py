@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+import stat
 import subprocess
 import sys
 
@@ -43,6 +45,20 @@ def test_help_lists_every_params_field_with_defaults_and_examples(capsys):
         (["--lattice", "hexagonal"], "invalid choice: 'hexagonal'"),
         (["--nz", "4"], "nz=4 applies only to lattice='cubic'"),
         (["--lattice", "cubic", "--nz", "2"], "nz=2 must be at least 3"),
+        # values that passed validation and then crashed, or gave absurd "ok" runs
+        (["--K", "0"], "K=0.0 must be >= 1e-06"),
+        (["--K", "-0"], "K=-0.0 must be >= 1e-06"),
+        (["--k_f", "1e-320"], "k_f=1e-320 must be >= 0.001"),
+        (["--sigma_psi", "1e308"], "sigma_psi=1e+308 must be <= 1"),
+        (["--K", "1e308"], "K=1e+308 must be <= 10"),
+        (["--alpha", "1e308"], "alpha=1e+308 must be <= 1000"),
+        (["--F1", "1e308"], "F1=1e+308 must be <= 1000"),
+        # sizes: refused before anything is allocated
+        (["--nx", "8192", "--ny", "8192"], "needs about 14.5 GB of memory"),
+        (["--lattice", "cubic", "--nx", "406", "--ny", "406", "--nz", "406"], "--max-memory"),
+        (["--steps", "1000000000000"], "steps=1000000000000 needs about"),
+        (["--steps", "1000000000000", "--warmup", "999999999999"], "above the limit of 4 GB"),
+        (["--out", ""], "an empty path"),
     ],
 )
 def test_simulate_bad_option_is_one_line_exit_2_and_writes_nothing(
@@ -165,3 +181,148 @@ def test_simulate_shows_progress_lines_off_a_terminal_and_quiet_silences_them(ca
     assert "eta" in err.splitlines()[0] and err.splitlines()[-1].startswith("bandsweep: 6000/6000")
     code, _, err = run(capsys, "simulate", *long_run, "--quiet")
     assert code == 0 and err == ""
+
+
+# -- outputs that cannot be written are refused before the run (issue 14, items 7 and 11) -------
+@pytest.fixture
+def read_only(tmp_path):
+    """A directory nobody may write in, root included (chattr +i), else skip."""
+    path = tmp_path / "ro"
+    path.mkdir()
+    made = subprocess.run(["chattr", "+i", str(path)], capture_output=True).returncode == 0
+    if not made:
+        path.chmod(0o500)
+        if os.access(path, os.W_OK):
+            pytest.skip("cannot make a directory read-only here (root without chattr)")
+    yield path
+    if made:
+        subprocess.run(["chattr", "-i", str(path)], check=True)
+    path.chmod(0o700)
+
+
+def one_line_error(code: int, err: str, *expected: str) -> None:
+    assert code == 2, err
+    assert len(err.strip().splitlines()) == 1 and err.startswith("bandsweep: error: "), err
+    assert "Traceback" not in err
+    for part in expected:
+        assert part in err, f"{part!r} not in {err!r}"
+
+
+def test_simulate_out_is_checked_before_the_run(capsys, tmp_path, read_only):
+    directory = tmp_path / "existing"
+    directory.mkdir()
+    code, stdout, err = run(capsys, "simulate", *SMALL, "--out", str(directory))
+    one_line_error(code, err, "is a directory")
+    assert stdout == "" and not (tmp_path / "existing.profiles").exists()  # no stray file
+    code, stdout, err = run(capsys, "simulate", *SMALL, "--out", str(read_only / "r.parquet"))
+    one_line_error(code, err, "cannot write in")
+    assert stdout == ""  # refused before the run, not after it
+
+
+def test_simulate_never_writes_into_a_non_regular_file(capsys, tmp_path):
+    fifo = tmp_path / "fifo"
+    os.mkfifo(fifo)
+    code, stdout, err = run(capsys, "simulate", *SMALL, "--out", str(fifo))
+    one_line_error(code, err, "not a regular file")
+    assert stat.S_ISFIFO(os.stat(fifo).st_mode) and stdout == ""
+
+
+def write_sweep(tmp_path, text=SWEEP_OK):
+    path = tmp_path / "s.toml"
+    path.write_text(text)
+    return path
+
+
+def test_sweep_outputs_that_cannot_be_used_are_one_line(capsys, tmp_path, read_only):
+    path = write_sweep(tmp_path)
+    for out, expected in [
+        (str(path), "is not a directory"),  # an existing file
+        ("", "an empty path"),
+        (str(read_only), "cannot write in"),
+        (str(read_only / "sub"), "cannot write in"),
+    ]:
+        code, _, err = run(capsys, "sweep", str(path), "--out", out, "--quiet")
+        one_line_error(code, err, expected)
+    assert list(read_only.iterdir()) == []
+
+
+@pytest.mark.parametrize(
+    ("content", "expected"),
+    [("", "damaged"), ("{not json", "damaged"), ("[1, 2]", "not an object"), (None, "damaged")],
+)
+def test_a_damaged_manifest_is_refused_and_kept(capsys, tmp_path, content, expected):
+    path, out = write_sweep(tmp_path), tmp_path / "out"
+    out.mkdir()
+    manifest = out / "manifest.json"
+    if content is None:
+        manifest.mkdir()  # a directory where the manifest belongs
+    else:
+        manifest.write_text(content)
+    code, _, err = run(capsys, "sweep", str(path), "--out", str(out), "--jobs", "1", "--quiet")
+    one_line_error(code, err, expected, "move it aside")
+    assert content is None or manifest.read_text() == content
+    assert not (out / "runs").exists()
+
+
+@pytest.mark.parametrize("address", ["foo", "http://host:8786", "inproc://x", "tcp://[::1"])
+def test_bad_scheduler_addresses_are_one_line(capsys, tmp_path, address):
+    path, out = write_sweep(tmp_path), tmp_path / "out"
+    code, _, err = run(capsys, "sweep", str(path), "--out", str(out), "--scheduler", address)
+    one_line_error(code, err, address)
+    assert not out.exists()
+
+
+def test_summarize_refuses_foreign_parquet_and_unwritable_plots(capsys, tmp_path, read_only):
+    import pandas as pd
+
+    foreign = tmp_path / "foreign"
+    (foreign / "runs").mkdir(parents=True)
+    pd.DataFrame({"run_id": ["a"], "F2": [1.0]}).to_parquet(foreign / "runs" / "x.parquet")
+    code, _, err = run(capsys, "summarize", str(foreign))
+    one_line_error(code, err, "no bandsweep part")
+    path = write_sweep(tmp_path, SWEEP_OK + "[grid]\nF2 = [0.5, 1.0]\n")
+    done = tmp_path / "done"
+    assert run(capsys, "sweep", str(path), "--out", str(done), "--jobs", "1", "--quiet")[0] == 0
+    code, _, err = run(capsys, "summarize", str(done), "--out", str(read_only / "plots"))
+    one_line_error(code, err, "cannot write in", "--out")
+
+
+def test_sweep_size_limits_and_expansion_progress(capsys, tmp_path, monkeypatch):
+    from bandsweep import limits
+
+    monkeypatch.setattr(limits, "cores", lambda: 2)  # --jobs 2 is never capped here
+
+    huge = write_sweep(tmp_path, SWEEP_OK.replace("seed = 1", "seed = 1\nreplicates = 1000000000"))
+    code, _, err = run(capsys, "sweep", str(huge), "--out", str(tmp_path / "o"))
+    one_line_error(code, err, "1000000000 runs", "--max-runs")
+    big = write_sweep(
+        tmp_path,
+        SWEEP_OK.replace("nx = 8", "nx = 4096").replace("ny = 8", "ny = 4096")
+        + "[grid]\nF2 = [0.5, 1.0]\n",  # two runs of 3.7 GB, at most 2 GB each with 2 jobs
+    )
+    code, _, err = run(capsys, "sweep", str(big), "--out", str(tmp_path / "o"), "--jobs", "2")
+    one_line_error(code, err, "GB of memory", "2 runs at once")
+    assert not (tmp_path / "o").exists()
+    monkeypatch.setattr(limits, "EXPAND_PROGRESS_RUNS", 3)
+    grid = write_sweep(tmp_path, SWEEP_OK + "[grid]\nF2 = [0.1, 0.2, 0.3, 0.4, 0.5]\n")
+    argv = ["sweep", str(grid), "--out", str(tmp_path / "g"), "--max-runs", "4"]
+    one_line_error(*run(capsys, *argv)[::2], "5 runs, above the limit of 4")
+    code, _, err = run(capsys, "sweep", str(grid), "--out", str(tmp_path / "g"), "--jobs", "1")
+    assert code == 0 and "5/5 expanded runs" in err
+
+
+def test_jobs_above_the_cores_are_capped_with_a_note(capsys, tmp_path, monkeypatch):
+    from bandsweep import limits
+    from bandsweep.sweep import runner
+
+    seen = {}
+
+    def record(sweep, out, **options):
+        seen.update(options)
+        raise KeyboardInterrupt  # stop there: only the options matter
+
+    monkeypatch.setattr(limits, "cores", lambda: 2)
+    monkeypatch.setattr(runner, "run_sweep", record)
+    argv = ["sweep", str(write_sweep(tmp_path)), "--jobs", "64", "--out", str(tmp_path / "o")]
+    _, _, err = run(capsys, *argv)
+    assert seen["jobs"] == 2 and "note: --jobs 64 is more than the 2 cores" in err
