@@ -203,6 +203,23 @@ def test_a_full_disk_mid_sweep_is_one_line_the_session_ends_and_resume_completes
     assert_like_reference(out, reference)
 
 
+def test_an_immutable_runs_directory_is_one_line_and_leaves_no_orphan(tiny_file, tmp_path, capsys):
+    out = tmp_path / "out"
+    (out / "runs").mkdir(parents=True)
+    if subprocess.run(["chattr", "+i", str(out / "runs")], capture_output=True).returncode:
+        pytest.skip("chattr +i is not available here")
+    try:
+        code = cli.main(["sweep", str(tiny_file), "--out", str(out), "--jobs", "1", "--quiet"])
+    finally:
+        subprocess.run(["chattr", "-i", str(out / "runs")], check=True)
+    err = capsys.readouterr().err
+    assert code == 2 and len(err.strip().splitlines()) == 1 and "Traceback" not in err
+    assert "Operation not permitted" in err and "can be resumed" in err
+    assert store.read_manifest(out)["sessions"][0]["status"] == "failed"
+    assert store.part_files(out / "profiles") == []  # the chunk's profiles were taken back
+    assert not [p for p in (out / "profiles").iterdir() if p.name.startswith(".tmp-")]
+
+
 def test_a_failed_force_rerun_never_replaces_a_done_result(
     tiny_file, reference, tmp_path, monkeypatch
 ):
