@@ -203,6 +203,14 @@ def test_a_full_disk_mid_sweep_is_one_line_the_session_ends_and_resume_completes
     assert_like_reference(out, reference)
 
 
+def test_a_failure_of_the_last_flush_is_reported_too(tiny_file, tmp_path, monkeypatch):
+    monkeypatch.setenv(store.TEST_FAULTS_ENV, "nospace=1")
+    monkeypatch.setattr(store, "_chunk_writes", 0)
+    with pytest.raises(runner.WriteError, match=f"{N_RUNS} completed runs were not saved"):
+        resume(tiny_file, tmp_path / "out", flush_every=100)  # one write: the final flush
+    assert store.read_manifest(tmp_path / "out")["sessions"][0]["status"] == "failed"
+
+
 def test_an_immutable_runs_directory_is_one_line_and_leaves_no_orphan(tiny_file, tmp_path, capsys):
     out = tmp_path / "out"
     (out / "runs").mkdir(parents=True)

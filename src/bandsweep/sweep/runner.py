@@ -8,7 +8,6 @@ invocation recomputes bit for bit (seeds come from run_ids, not from the order).
 
 from __future__ import annotations
 
-import contextlib
 import datetime as dt
 import math
 import os
@@ -454,10 +453,10 @@ class ChunkWriter:
         """Buffer one completed run (joined with its run-table row); flush when due."""
         row = {**self.table_rows[record["run_id"]], **record, "completed_at": store.utc_now()}
         with self._lock:
-            self._raise_error()
             if not self.buffer:
                 self.oldest = time.monotonic()
-            self.buffer.append(row)
+            self.buffer.append(row)  # first: a failed write still counts it as not saved
+            self._raise_error()
             if len(self.buffer) >= self.every or self._due():
                 self._write()
 
@@ -663,26 +662,31 @@ def _session(sweep: Sweep, out: Path, runs: list[Run], opts: SweepOptions, clien
     )
     progress = Progress(len(todo), quiet=opts.quiet, stream=opts.stream)
     writer.start_timer()
+    records = execute(
+        todo, jobs=opts.jobs, client=client, snapshot_steps=sweep.snapshot_steps,
+        worker_timeout=opts.worker_timeout, stream=stream,
+    )  # fmt: skip
     try:
-        records = execute(
-            todo, jobs=opts.jobs, client=client, snapshot_steps=sweep.snapshot_steps,
-            worker_timeout=opts.worker_timeout, stream=stream,
-        )  # fmt: skip
         for record in records:
-            writer.add(record)
+            try:
+                writer.add(record)
+            except OSError as exc:  # a write failed (a full disk, a read-only runs/)
+                writer.error = exc
+                break
             _count(outcome, record)
             progress.update(record["status"])
     except KeyboardInterrupt:
         outcome.interrupted = True
         raise
-    except OSError as exc:  # a write failed (a full disk, a read-only runs/)
-        writer.error = exc
     finally:
+        records.close()  # stops the workers' remaining runs (after a failed write)
         progress.close()
         writer.stop_timer()
         if writer.error is None:
-            with contextlib.suppress(OSError):  # reported below as the session's error
+            try:
                 writer.flush()
+            except OSError as exc:  # reported below as the session's error
+                writer.error = exc
         outcome.wall_time = time.perf_counter() - t0
         manifest_error = _end_session(out, manifest, session, outcome, writer, force_since, runs)
     if writer.error is not None:
