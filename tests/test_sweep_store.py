@@ -188,3 +188,17 @@ def test_reconcile_repairs_duplicates_and_orphans_left_by_a_crash(tmp_path):
     assert index.keys() == set(runs["run_id"])
     profiles = pd.read_parquet(tmp_path / "profiles")
     assert len(profiles) == 2 * NY and set(profiles["run_id"]) == set(runs["run_id"])
+
+
+def test_reconcile_moves_the_failed_rows_of_older_versions_to_failures(tmp_path):
+    # before failures/ existed, a failed attempt sat in runs/ beside the retry's ok row
+    legacy = store.runs_table([row(0, "failed", minutes=0), row(1)], METRIC_TYPES, (), {})
+    (tmp_path / "runs").mkdir()
+    store.write_table_atomic(legacy, tmp_path / "runs" / store.part_name(["0"]))
+    write(tmp_path, [row(0, "ok", minutes=1)])
+    assert len(store.load(tmp_path)) == 2  # load keeps one row per run even before a repair
+    store.reconcile(tmp_path)
+    runs = pd.read_parquet(tmp_path / "runs")
+    assert sorted(runs["replicate"]) == [0, 1] and set(runs["status"]) == {"ok"}
+    failures = store.load_failures(tmp_path)
+    assert list(failures["replicate"]) == [0] and list(failures["status"]) == ["failed"]

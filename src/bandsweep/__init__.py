@@ -22,11 +22,12 @@ __all__ = [
 ]  # fmt: skip
 
 
-def load(path):
-    """Metrics table of a sweep directory as a DataFrame (one row per run)."""
+def load(path, *, failed=False):
+    """Metrics table of a sweep directory as a DataFrame (one row per run; with ``failed``,
+    also the latest failed attempt of each run without a result)."""
     from bandsweep.sweep.store import load as _load
 
-    return _load(path)
+    return _load(path, failed=failed)
 
 
 def load_profiles(path):
