@@ -13,8 +13,9 @@ Layout of a sweep directory ``DIR``::
 A chunk of completed runs is written as parts of the same name in ``runs/``, ``profiles/``
 (and ``snapshots/``), each to a hidden ``.tmp-*`` name first, then renamed into place, profiles
 first: a run counts as done once its runs row exists. A run is in exactly one runs part: when a
-run is recorded again (``--force``, or a second writer), the older part is rewritten without it
-right after the new part is in place, and a session starts by :func:`reconcile`, which finishes
+run is recorded again (``--force``, or a second writer), the older part's rewrite without it is
+staged with the new part and renamed right after it, and a session starts by :func:`reconcile`,
+which finishes
 whatever a crash left half-done (a duplicate row, profiles without their runs part) and sets
 damaged parts aside. Parquet pages carry CRC checksums, verified on every read.
 """
@@ -466,6 +467,9 @@ def write_chunk(
 
 
 def _write_done(out, done, metric_types, extra_columns, provenance, index) -> str | None:
+    """The chunk's done runs as new parts; their older rows, when ``index`` knows of some, are
+    removed by rewrites staged beside the older parts before any rename, so that the older
+    runs parts are swapped right after the new one is in place (microseconds apart)."""
     if not done:
         return None
     name = part_name(row["run_id"] for row in done)
@@ -476,10 +480,13 @@ def _write_done(out, done, metric_types, extra_columns, provenance, index) -> st
     if any(row.get("snapshots") for row in done):
         tables[SNAPSHOTS] = snapshots_table(done, provenance)
     staged: dict[str, Path] = {}
+    rewrites: list[tuple[str, Path, Path | None]] = []  # (table, older part, its rewrite)
     try:
         for sub, table in tables.items():
             (out / sub).mkdir(parents=True, exist_ok=True)
             staged[sub] = _staged(table, out / sub / name)
+        if index is not None:
+            rewrites = _staged_rewrites(out, index, name, tables[RUNS])
         _fault_point("staged")
         for sub in (PROFILES, SNAPSHOTS, RUNS):  # the runs part last: it makes the runs done
             if sub in staged:
@@ -487,29 +494,52 @@ def _write_done(out, done, metric_types, extra_columns, provenance, index) -> st
                     _fault_point("profiles-renamed")
                 os.replace(staged.pop(sub), out / sub / name)
     except BaseException:
-        for tmp in staged.values():
+        for tmp in [*staged.values(), *(tmp for _, _, tmp in rewrites if tmp is not None)]:
             with contextlib.suppress(FileNotFoundError):
                 tmp.unlink()
         if RUNS in staged:  # the runs part never arrived: no profiles without their runs
             remove_parts(out, [name])
         raise
     _fault_point("runs-renamed")
+    try:
+        for sub, path, tmp in rewrites:  # older runs parts first, then their partners
+            if tmp is None:
+                path.unlink(missing_ok=True)  # every run of it was recorded again
+            else:
+                os.replace(tmp, path)
+            if sub == RUNS:
+                _fault_point("superseding")
+    finally:  # a failure here leaves a duplicate that the next session's reconcile removes
+        for _, _, tmp in rewrites:
+            if tmp is not None:
+                with contextlib.suppress(FileNotFoundError):
+                    tmp.unlink()
     if index is not None:
-        supersede(out, index, name, tables[RUNS])
+        index.add_part(name, tables[RUNS])
     return name
 
 
-def supersede(out: Path, index: Index, name: str, table: pa.Table) -> None:
-    """Record the new runs part ``name`` in ``index`` and remove its runs from older parts."""
+def _staged_rewrites(out: Path, index: Index, name: str, table: pa.Table):
+    """The older parts holding runs of ``table``, each staged without those rows (None: the
+    part is left empty), runs parts first."""
     _learn_new_parts(out, index, exclude=name)
     older: dict[str, set[str]] = {}
     for rid in table["run_id"].to_pylist():
         entry = index.get(rid)
         if entry is not None and entry.part != name:
             older.setdefault(entry.part, set()).add(rid)
-    index.add_part(name, table)
-    for part, run_ids in sorted(older.items()):
-        drop_rows(out, part, run_ids)
+    rewrites = []
+    for sub in PAIRED:
+        for part, run_ids in sorted(older.items()):
+            path = out / sub / part
+            if not path.exists():
+                continue
+            whole = read_part(path)
+            drop = pa.array(sorted(run_ids), pa.string())
+            kept = whole.filter(pc.invert(pc.is_in(whole["run_id"], value_set=drop)))
+            if kept.num_rows < whole.num_rows:
+                rewrites.append((sub, path, _staged(kept, path) if kept.num_rows else None))
+    return rewrites
 
 
 def _learn_new_parts(out: Path, index: Index, exclude: str) -> None:
@@ -538,8 +568,6 @@ def drop_rows(out: Path, name: str, run_ids: Iterable[str]) -> None:
             path.unlink()
         else:
             write_table_atomic(kept, path)
-        if sub == RUNS:
-            _fault_point("superseding")
 
 
 def write_single_run(
