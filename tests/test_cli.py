@@ -326,3 +326,19 @@ def test_jobs_above_the_cores_are_capped_with_a_note(capsys, tmp_path, monkeypat
     argv = ["sweep", str(write_sweep(tmp_path)), "--jobs", "64", "--out", str(tmp_path / "o")]
     _, _, err = run(capsys, *argv)
     assert seen["jobs"] == 2 and "note: --jobs 64 is more than the 2 cores" in err
+
+
+def test_simulate_prints_its_result_when_the_disk_is_full(capsys, tmp_path, monkeypatch):
+    import errno
+
+    from bandsweep.sweep import store
+
+    def full(*args, **kwargs):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(store.pq, "write_table", full)
+    argv = ["simulate", *SMALL, "--quiet", "--out", str(tmp_path / "r.parquet")]
+    code, stdout, err = run(capsys, *argv)
+    one_line_error(code, err, "No space left on device")
+    assert "status          ok" in stdout  # the run is not lost with its file
+    assert list(tmp_path.iterdir()) == []

@@ -379,8 +379,12 @@ def _simulate(args: argparse.Namespace) -> int:
         )
     finally:
         progress.close()
-    _write_simulate_outputs(result, args.out, args.plot)
-    print(_describe_result(result))
+    print(_describe_result(result))  # first: a failed write below must not lose the result
+    try:
+        _write_simulate_outputs(result, args.out, args.plot)
+    except OSError as exc:  # a full disk: the outputs are written atomically, none is half-made
+        where = f" ({exc.filename})" if exc.filename else ""
+        raise UsageError(f"cannot write the run's outputs: {exc.strerror or exc}{where}") from None
     return EXIT_OK
 
 

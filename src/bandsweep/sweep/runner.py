@@ -637,16 +637,23 @@ def _expand_within_limits(sweep: Sweep, opts: SweepOptions) -> list[Run]:
 def _session(sweep: Sweep, out: Path, runs: list[Run], opts: SweepOptions, client, t0: float):
     manifest = store.read_manifest(out)  # a damaged one stops here, before anything changes
     stream = sys.stderr if opts.stream is None else opts.stream
-    index = store.reconcile(out, stream)
-    (out / store.RUNS).mkdir(exist_ok=True)
-    force_since = _force_since(manifest, index, opts.force)
-    todo = pending_runs(runs, out, index.done(force_since))
-    outcome = SweepOutcome(out=out, total=len(runs), skipped=len(runs) - len(todo))
-    _warn_if_other_version(manifest, out, opts.stream)
-    session = _start_session(manifest, sweep, opts, outcome)
-    manifest["force_since"] = _iso_us(force_since)
-    manifest["superseded_parts"] = []  # an older version's --force, now in force_since
-    store.write_manifest(out, manifest)
+    try:
+        index = store.reconcile(out, stream)
+        (out / store.RUNS).mkdir(exist_ok=True)
+        force_since = _force_since(manifest, index, opts.force)
+        todo = pending_runs(runs, out, index.done(force_since))
+        outcome = SweepOutcome(out=out, total=len(runs), skipped=len(runs) - len(todo))
+        _warn_if_other_version(manifest, out, opts.stream)
+        session = _start_session(manifest, sweep, opts, outcome)
+        manifest["force_since"] = _iso_us(force_since)
+        manifest["superseded_parts"] = []  # an older version's --force, now in force_since
+        store.write_manifest(out, manifest)
+    except OSError as exc:  # a full disk or a read-only file system, before any run
+        where = f" ({exc.filename})" if exc.filename else ""
+        raise WriteError(
+            f"cannot prepare {out}: {exc.strerror or exc}{where}; nothing was run, and the "
+            "results already there are intact"
+        ) from None
     provenance = _provenance(session)
     if force_since is not None:  # the parts alone tell a resume which rows are to be redone
         provenance["force_since"] = _iso_us(force_since)
