@@ -6,16 +6,13 @@
 'ok'
 """
 
-from importlib.metadata import PackageNotFoundError, version
-
 from bandsweep import _config  # noqa: F401  (sets Numba's cache directory before numba loads)
 from bandsweep.params import Params
 from bandsweep.simulate import Result, simulate
 
-try:
-    __version__ = version("bandsweep")
-except PackageNotFoundError:  # running from a source tree without installation
-    __version__ = "0.0.0+unknown"
+#: The version, in this one place: setuptools reads it for the package metadata
+#: (``[tool.setuptools.dynamic]`` in pyproject.toml), so ``importlib.metadata.version`` agrees.
+__version__ = "0.1.0"
 
 __all__ = [
     "Params", "Result", "__version__", "load", "load_profiles", "load_snapshots", "simulate"

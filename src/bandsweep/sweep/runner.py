@@ -234,8 +234,12 @@ def connect(scheduler: str, wait: float = WAIT_FOR_WORKERS):
     SchedulerError
         No scheduler at ``scheduler``, or no worker connected to it within ``wait`` seconds.
     """
-    from distributed import Client
-
+    try:
+        from distributed import Client
+    except ImportError:
+        raise SchedulerError(
+            "a Dask scheduler needs dask and distributed: pip install 'bandsweep[cluster]'"
+        ) from None
     try:
         client = Client(scheduler, timeout=f"{wait}s")
     except OSError as exc:

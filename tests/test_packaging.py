@@ -1,0 +1,109 @@
+"""Packaging: one version, declared imports, py.typed, the extras and the Dask hint."""
+
+import ast
+import importlib.metadata
+import re
+import sys
+import tomllib
+from pathlib import Path
+
+import bandsweep
+from bandsweep import cli
+
+ROOT = Path(__file__).resolve().parents[1]
+PACKAGE = ROOT / "src" / "bandsweep"
+PYPROJECT = tomllib.loads((ROOT / "pyproject.toml").read_text())
+
+
+def _requirement_names(requirements) -> set[str]:
+    """Distribution names of requirement strings, extras of other packages included
+    (``dask[distributed]`` declares dask and distributed)."""
+    names = set()
+    for text in requirements:
+        match = re.match(r"\s*([A-Za-z0-9_.-]+)\s*(?:\[([^\]]*)\])?", text)
+        names.add(_normal(match.group(1)))
+        if match.group(1) != "bandsweep" and match.group(2):
+            names |= {_normal(extra) for extra in match.group(2).split(",")}
+    return names
+
+
+def _normal(name: str) -> str:
+    return re.sub(r"[-_.]+", "-", name).lower()
+
+
+def _imported_modules() -> set[str]:
+    """Top-level names of every absolute import in the package's source."""
+    names = set()
+    for path in PACKAGE.rglob("*.py"):
+        for node in ast.walk(ast.parse(path.read_text(), str(path))):
+            if isinstance(node, ast.Import):
+                names |= {alias.name.partition(".")[0] for alias in node.names}
+            elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+                names.add(node.module.partition(".")[0])
+    return names - set(sys.stdlib_module_names) - {"bandsweep", "__future__"}
+
+
+def test_the_version_comes_from_one_place():
+    assert "version" in PYPROJECT["project"]["dynamic"]
+    assert "version" not in PYPROJECT["project"]
+    assert PYPROJECT["tool"]["setuptools"]["dynamic"]["version"] == {
+        "attr": "bandsweep.__version__"
+    }
+    assert importlib.metadata.version("bandsweep") == bandsweep.__version__
+    changelog = (ROOT / "CHANGELOG.md").read_text()
+    assert f"## [{bandsweep.__version__}]" in changelog
+
+
+def test_every_imported_package_is_declared():
+    declared = _requirement_names(PYPROJECT["project"]["dependencies"])
+    for requirements in PYPROJECT["project"]["optional-dependencies"].values():
+        declared |= _requirement_names(requirements)
+    distributions = importlib.metadata.packages_distributions()
+    missing = {
+        module: distributions.get(module, [module])
+        for module in _imported_modules()
+        if not {_normal(d) for d in distributions.get(module, [module])} & declared
+    }
+    assert not missing, f"imported but not declared in pyproject.toml: {missing}"
+
+
+def test_the_extras():
+    extras = PYPROJECT["project"]["optional-dependencies"]
+    assert {"cluster", "xarray", "test", "dev"} <= set(extras)
+    assert {"dask", "distributed"} <= _requirement_names(extras["cluster"])
+    assert "xarray" in _requirement_names(extras["xarray"])
+    assert {"ruff", "mypy"} <= _requirement_names(extras["dev"])
+    # the tests need the cluster and xarray extras, and the core needs neither
+    assert any(text.startswith("bandsweep[") and "cluster" in text for text in extras["test"])
+    assert any(text.startswith("bandsweep[") and "xarray" in text for text in extras["test"])
+    core = _requirement_names(PYPROJECT["project"]["dependencies"])
+    assert not {"dask", "distributed", "xarray"} & core
+
+
+def test_the_package_ships_py_typed():
+    assert (PACKAGE / "py.typed").is_file()
+    assert "py.typed" in PYPROJECT["tool"]["setuptools"]["package-data"]["bandsweep"]
+
+
+TINY = """
+seed = 1
+[base]
+nx = 8
+ny = 8
+steps = 20
+warmup = 10
+"""
+
+
+def test_a_dask_scheduler_without_the_cluster_extra_is_one_clear_line(
+    tmp_path, monkeypatch, capsys
+):
+    monkeypatch.setitem(sys.modules, "distributed", None)  # import distributed -> ImportError
+    sweep = tmp_path / "tiny.toml"
+    sweep.write_text(TINY)
+    out = tmp_path / "out"
+    code = cli.main(["sweep", str(sweep), "--out", str(out), "--scheduler", "tcp://x:8786"])
+    err = capsys.readouterr().err
+    assert code == cli.EXIT_USAGE
+    assert err.count("\n") == 1 and "bandsweep[cluster]" in err, err
+    assert not out.exists()
