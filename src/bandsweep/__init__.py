@@ -15,7 +15,8 @@ from bandsweep.simulate import Result, simulate
 __version__ = "0.1.0"
 
 __all__ = [
-    "Params", "Result", "__version__", "load", "load_profiles", "load_snapshots", "simulate"
+    "Params", "Result", "__version__", "load", "load_dataset", "load_profiles",
+    "load_snapshots", "simulate",
 ]  # fmt: skip
 
 
@@ -38,3 +39,12 @@ def load_snapshots(path):
     from bandsweep.sweep.store import load_snapshots as _load_snapshots
 
     return _load_snapshots(path)
+
+
+def load_dataset(path, table="profiles"):
+    """Profiles (or ``table="snapshots"``) of a sweep directory as an ``xarray.Dataset``:
+    dimensions ``run`` and ``y`` (``step``, ``i``, ``j``), the swept parameters indexing
+    ``run`` (see :func:`bandsweep.dataset.load_dataset`; needs the ``xarray`` extra)."""
+    from bandsweep.dataset import load_dataset as _load_dataset
+
+    return _load_dataset(path, table)

@@ -1,0 +1,268 @@
+"""A sweep's profiles and snapshots as labelled arrays (``xarray.Dataset``).
+
+The tables on disk stay long Parquet tables, the right form for one row per run and for
+pandas, DuckDB or Polars. This module builds the dense, labelled view on top of the public
+loaders (:func:`bandsweep.load`, :func:`bandsweep.load_profiles`,
+:func:`bandsweep.load_snapshots`), never on the files themselves:
+
+* dimension ``run``, indexed by the swept parameters and ``replicate`` (a pandas MultiIndex),
+  so that ``ds.sel(F2_over_F1=0.5)``, ``ds.groupby("c1").mean()`` and ``ds.unstack("run")``
+  (the dense grid) read like the question; ``run_id`` and ``seed`` are coordinates of ``run``;
+* dimension ``y`` for the profiles, ``step``, ``i`` and ``j`` for the snapshots;
+* the per-run columns of the runs table (status, metrics, runtime, ...) as variables of
+  ``run``, the parameters that do not vary as scalar coordinates;
+* units (``units``), names (``long_name``) and descriptions (``description``) in ``attrs``.
+
+xarray is an optional extra: ``pip install "bandsweep[xarray]"``.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+#: Tables :func:`load_dataset` can return.
+TABLES = ("profiles", "snapshots")
+
+_Y = (
+    "position across the gap",
+    "1",
+    "fraction of the gap: 0 at the bottom (F2, -x) wall row, 1 at the top (F1, +x) wall row",
+)
+#: (long_name, units, description) of the variables and coordinates the Dataset may have.
+#: Units as in docs/model.md: forces in the unit of F1, mass in cell capacities, time in steps.
+ATTRS: dict[str, tuple[str, str, str]] = {
+    "y": _Y,
+    "row": ("lattice row of the profile", "1", "0 at the bottom (F2) wall, ascending y"),
+    "velocity": (
+        "x velocity",
+        "capacity / step",
+        "signed x velocity of the row, averaged along the walls and over the averaging window",
+    ),
+    "speed": ("speed", "capacity / step", "mean speed of the row's cells, time-averaged"),
+    "density": ("density psi", "capacity", "mean grain mass of the row's cells, time-averaged"),
+    "flux": ("x mass flux", "capacity / step", "realised x mass flux of the row, time-averaged"),
+    "force": ("resultant x force F_R", "force", "mean resultant x force of the row's cells"),
+    "step": ("time step", "steps", "the step recorded; 0 is the initial state"),
+    "i": ("lattice row", "1", "0 at the top (F1) wall row, ny - 1 at the bottom (F2) one"),
+    "j": ("lattice column", "1", "along the walls (x, periodic)"),
+    "vx": ("x transport rate", "capacity / step", "the cell's x velocity at that step"),
+    "vy": ("y transport rate", "capacity / step", "the cell's y velocity (+y up) at that step"),
+    "psi": ("grain mass psi", "capacity", "the cell's mass at that step, 0 <= psi <= 1"),
+    "run_id": ("run id", "", "content address of the run (docs/sweeps.md)"),
+    "replicate": ("replicate", "1", "replicate index of the grid point, 0-based"),
+    "seed": ("seed", "", "the run's noise seed, derived from the root seed and run_id"),
+    "status": ("status", "", "ok, diverged or failed"),
+    "error": ("error", "", "exception text, worker death or divergence message"),
+    "runtime": ("run time", "s", "seconds the run took on its worker"),
+    "steps_done": ("steps done", "steps", "steps simulated (fewer when diverged)"),
+    "completed_at": ("completed at", "", "when the sweep received the result, UTC"),
+    "band_center": ("band centre y_c", "1", "centre of the erf fit to the velocity profile"),
+    "band_width": ("band width w", "1", "width of the erf fit to the velocity profile"),
+    "band_center_err": ("error of y_c", "1", "bootstrap standard deviation over time blocks"),
+    "band_width_err": ("error of w", "1", "bootstrap standard deviation over time blocks"),
+    "band_at_wall": ("band at a wall", "", "bottom or top when the band sits at that wall"),
+    "width_10_90": ("10-90 width", "1", "distance between the 10 and 90 percent levels"),
+    "zero_crossing": ("zero crossing", "1", "where the velocity profile changes sign"),
+    "stagnant_fraction": ("stagnant fraction", "1", "rows slower than 5% of the wall speed"),
+    "density_spread": ("density spread", "capacity", "spread of psi over the lattice"),
+    "agglomerated_fraction": (
+        "agglomerated fraction",
+        "1",
+        "share of cells above 0.6 in the final state",
+    ),
+    "stationary": ("stationary", "", "the averaging window passed the drift test"),
+}
+#: Units of the Params fields (docs/model.md, "Parameters").
+PARAM_UNITS = {
+    "nx": "cells", "ny": "cells", "nz": "cells", "steps": "steps", "warmup": "steps",
+    "F1": "force", "F2": "force", "F0": "force", "sigma": "force",
+    "sigma_psi": "capacity / step", "K": "capacity / step", "k_f": "1 / force",
+    "c1": "force", "c2": "force", "alpha": "1", "beta": "1", "epsilon": "capacity",
+}  # fmt: skip
+
+
+def _xarray():
+    try:
+        import xarray
+    except ImportError:
+        raise ImportError(
+            "bandsweep.load_dataset needs xarray: pip install 'bandsweep[xarray]'"
+        ) from None
+    return xarray
+
+
+def load_dataset(path: str | Path, table: str = "profiles"):
+    """The profiles or snapshots of a sweep directory as an ``xarray.Dataset``.
+
+    Parameters
+    ----------
+    path
+        A sweep directory (or a runs file written by ``bandsweep simulate --out``).
+    table : {"profiles", "snapshots"}
+        ``"profiles"``: variables ``velocity``, ``speed``, ``density``, ``flux``, ``force`` of
+        dimensions ``(run, y)``. ``"snapshots"``: ``vx``, ``vy``, ``psi`` of dimensions
+        ``(run, step, i, j)``, with ``y`` (``1 - i/(ny-1)``) a coordinate of ``i`` (of
+        ``(run, i)`` when ``ny`` is swept); empty when the sweep recorded none.
+
+    Returns
+    -------
+    xarray.Dataset
+        Dimension ``run`` has one entry per run of :func:`bandsweep.load` (failed runs too,
+        with NaN arrays), indexed by a MultiIndex of the swept parameters (as
+        :func:`bandsweep.sweep.summarize.swept_parameters` names them: ``F2_over_F1`` rather
+        than ``F2``) and ``replicate``. The other columns of the runs table are variables
+        (metrics, ``status``) or coordinates (``run_id``, ``seed``, parameters) of ``run``;
+        parameters that do not vary are scalar coordinates. When the lattice size is swept,
+        the ``y`` (``j``) values are the union of the runs' and a run has NaN at the others.
+
+    Examples
+    --------
+    >>> ds = bandsweep.load_dataset("results/quickstart")  # doctest: +SKIP
+    >>> ds.velocity.sel(F2_over_F1=0.5).mean("run")  # doctest: +SKIP
+    >>> ds.groupby("F2_over_F1").mean().band_center  # doctest: +SKIP
+
+    ``ds.reset_index("run").to_netcdf("quickstart.nc")`` (or ``.to_zarr``) writes it to a file:
+    a MultiIndex is not serialisable as such.
+    """
+    import bandsweep
+
+    if table not in TABLES:
+        raise ValueError(f"table={table!r} must be one of {TABLES}")
+    xr = _xarray()
+    runs = bandsweep.load(path)
+    run_coords, run_vars, scalars, index = _run_variables(runs)
+    if table == "profiles":
+        arrays, coords = _profiles(bandsweep.load_profiles(path), runs["run_id"])
+    else:
+        arrays, coords = _snapshots(bandsweep.load_snapshots(path), runs)
+    ds = xr.Dataset({**run_vars, **arrays}, coords={**coords, **run_coords, **scalars}).set_index(
+        run=index
+    )
+    for name, variable in ds.variables.items():
+        variable.attrs.update(_attrs(str(name)))
+    ds.attrs.update(
+        title=f"bandsweep {table} of {Path(path)}",
+        source=str(Path(path)),
+        bandsweep_version=bandsweep.__version__,
+        swept_parameters=", ".join(index[:-1]),
+        conventions="y = 0 at the bottom (F2) wall row, 1 at the top (F1) row; lattice row "
+        "i = 0 at the top wall; docs/sweeps.md",
+    )
+    return ds
+
+
+def _run_variables(runs) -> tuple[dict, dict, dict, list[str]]:
+    """(coordinates of run, variables of run, scalar coordinates, the run index's levels)."""
+    from bandsweep.params import field_names
+    from bandsweep.sweep.spec import RATIO_SEPARATOR
+    from bandsweep.sweep.summarize import swept_parameters
+
+    swept = swept_parameters(runs)
+    index = [*swept, "replicate"]
+    params = set(field_names()) | {c for c in runs.columns if RATIO_SEPARATOR in c}
+    coords, variables, scalars = {}, {}, {}
+    for name in runs.columns:
+        values = _numpy(runs[name])
+        if name in index or name in ("run_id", "seed"):
+            coords[name] = ("run", values)
+        elif name in params and len(runs) and runs[name].nunique(dropna=False) == 1:
+            scalars[name] = values[0]
+        elif name in params:
+            coords[name] = ("run", values)  # varies with a swept one (F2 with F2_over_F1)
+        else:
+            variables[name] = ("run", values)
+    return coords, variables, scalars, index
+
+
+def _numpy(column) -> np.ndarray:
+    """A runs-table column as a NumPy array xarray takes: strings as objects, nullable ints
+    and bools as float with NaN, timestamps as UTC without a time zone."""
+    import pandas as pd
+
+    if (
+        isinstance(column.dtype, pd.CategoricalDtype)
+        or column.dtype == object
+        or pd.api.types.is_string_dtype(column.dtype)
+    ):
+        return np.array([None if pd.isna(v) else str(v) for v in column], object)
+    if isinstance(column.dtype, pd.DatetimeTZDtype):
+        return column.dt.tz_convert("UTC").dt.tz_localize(None).to_numpy("datetime64[ns]")
+    if isinstance(column.dtype, pd.BooleanDtype | pd.Int64Dtype):
+        if column.isna().any():
+            return column.to_numpy(dtype=float, na_value=math.nan)
+        return column.to_numpy(dtype=bool if column.dtype == "boolean" else np.int64)
+    return column.to_numpy()
+
+
+def _positions(run_ids, keys) -> np.ndarray:
+    import pandas as pd
+
+    return pd.Index(run_ids).get_indexer(keys)
+
+
+def _profiles(frame, run_ids) -> tuple[dict, dict]:
+    """Variables (run, y) from the long profiles table."""
+    from bandsweep.sweep.store import PROFILE_COLUMNS
+
+    ys = np.unique(frame["y"].to_numpy(float))
+    run = _positions(run_ids, frame["run_id"])
+    at = np.searchsorted(ys, frame["y"].to_numpy(float))
+    arrays = {}
+    for name in PROFILE_COLUMNS[1:]:
+        values = np.full((len(run_ids), len(ys)), math.nan)
+        values[run, at] = frame[name].to_numpy(float)
+        arrays[name] = (("run", "y"), values)
+    return arrays, {"y": ys}
+
+
+def _snapshots(frame, runs) -> tuple[dict, dict]:
+    """Variables (run, step, i, j) from the long snapshots table, y as a coordinate of i."""
+    from bandsweep.sweep.store import SNAPSHOT_FIELDS
+
+    steps = np.unique(frame["step"].to_numpy(np.int64))
+    ny = int(frame["i"].max()) + 1 if len(frame) else 0
+    nx = int(frame["j"].max()) + 1 if len(frame) else 0
+    shape = (len(runs), len(steps), ny, nx)
+    where = (
+        _positions(runs["run_id"], frame["run_id"]),
+        np.searchsorted(steps, frame["step"].to_numpy(np.int64)),
+        frame["i"].to_numpy(np.intp),
+        frame["j"].to_numpy(np.intp),
+    )
+    arrays = {}
+    for name in SNAPSHOT_FIELDS:
+        values = np.full(shape, math.nan)
+        values[where] = frame[name].to_numpy(float)
+        arrays[name] = (("run", "step", "i", "j"), values)
+    coords: dict[str, Any] = {"step": steps, "i": np.arange(ny), "j": np.arange(nx)}
+    run_ny = runs["ny"].to_numpy(float) if "ny" in runs else np.array([ny] * len(runs), float)
+    i = np.arange(ny)
+    y = 1.0 - i[None, :] / (run_ny[:, None] - 1.0)
+    y[i[None, :] >= run_ny[:, None]] = math.nan  # rows beyond a smaller run's lattice
+    if len(runs) and np.all(run_ny == run_ny[0]):
+        coords["y"] = ("i", y[0])
+    else:
+        coords["y"] = (("run", "i"), y)
+    return arrays, coords
+
+
+def _attrs(name: str) -> dict[str, str]:
+    from bandsweep.cli import FIELD_HELP
+    from bandsweep.sweep.spec import RATIO_SEPARATOR
+
+    if name in ATTRS:
+        long_name, units, description = ATTRS[name]
+    elif RATIO_SEPARATOR in name:
+        a, _, b = name.partition(RATIO_SEPARATOR)
+        long_name, units, description = f"{a} / {b}", "1", f"{a} = value * {b}"
+    elif name in PARAM_UNITS or name in FIELD_HELP:
+        long_name, units, description = name, PARAM_UNITS.get(name, ""), FIELD_HELP.get(name, "")
+    else:
+        long_name, units, description = name, "", "a metric of the run (bandsweep.metrics)"
+    attrs = {"long_name": long_name, "units": units, "description": description}
+    # no units on strings, flags and times: a time's units are xarray's encoding, not ours
+    return {key: value for key, value in attrs.items() if value}
