@@ -13,7 +13,8 @@ from bandsweep.sweep import summarize
 
 
 def runs_table(**swept) -> pd.DataFrame:
-    """Three replicates per point of the given parameter lists (zipped), band centre known."""
+    """Three replicates per point of the given parameter lists (zipped), band centre known
+    (inside the gap: a centre of 0 or 1 is the fit's bound, a band at a wall)."""
     rows = []
     n_points = len(next(iter(swept.values())))
     for k in range(n_points):
@@ -22,7 +23,7 @@ def runs_table(**swept) -> pd.DataFrame:
             params = Params(nx=8, ny=8, steps=20, warmup=10).replace(**values).to_dict()
             ratios = {name: swept[name][k] for name in swept if "_over_" in name}
             rows.append({**params, **ratios, "replicate": replicate, "status": "ok",
-                         "band_center": 0.1 * k + noise, "band_width": 0.2})  # fmt: skip
+                         "band_center": 0.3 + 0.1 * k + noise, "band_width": 0.2})  # fmt: skip
     return pd.DataFrame(rows)
 
 
@@ -30,7 +31,7 @@ def test_summary_is_mean_and_standard_error_per_point():
     runs = runs_table(sigma=[0.01, 0.02])
     table = summarize.summary_table(runs)
     assert list(table["sigma"]) == [0.01, 0.02]
-    assert table["band_center_mean"].tolist() == pytest.approx([0.0, 0.1])
+    assert table["band_center_mean"].tolist() == pytest.approx([0.3, 0.4])
     assert table["band_center_sem"].tolist() == pytest.approx([0.01 / math.sqrt(3)] * 2)
     assert table[["n_runs", "n_ok", "n_failed"]].values.tolist() == [[3, 3, 0], [3, 3, 0]]
 
@@ -41,7 +42,7 @@ def test_failed_and_diverged_runs_are_counted_not_averaged():
     runs.loc[1, ["status", "band_center"]] = ["diverged", 99.0]
     (row,) = summarize.summary_table(runs).to_dict("records")
     assert (row["n_ok"], row["n_diverged"], row["n_failed"]) == (1, 1, 1)
-    assert row["band_center_mean"] == pytest.approx(0.01) and math.isnan(row["band_center_sem"])
+    assert row["band_center_mean"] == pytest.approx(0.31) and math.isnan(row["band_center_sem"])
 
 
 def test_swept_parameters_prefer_the_ratio_and_skip_tied_plots():

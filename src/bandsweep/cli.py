@@ -387,7 +387,7 @@ def _describe_result(result) -> str:
     if "band_width" in m:
         lines.append(f"band width      {_value(m, 'band_width', 'band_width_err')}")
     if "density_spread" in m:
-        lines.append(f"density spread  {m['density_spread']:.4g}")
+        lines.append(f"density spread  {_value(m, 'density_spread', None)}")
     lines.append(
         f"runtime         {result.runtime:.2f} s  ({result.steps_done} of {p.steps} steps on "
         f"{_lattice_size(p)} cells, model {p.model})"
@@ -403,10 +403,16 @@ def _lattice_size(p) -> str:
     return f"{p.nx} x {p.ny} x {p.nz} cubic{planar}"
 
 
-def _value(metrics: dict, key: str, err_key: str) -> str:
-    err = metrics.get(err_key)
-    text = f"{metrics[key]:.4g}"
-    return text if err is None or err != err else f"{text} ± {err:.2g}"
+def _value(metrics: dict, key: str, err_key: str | None) -> str:
+    """A metric to its fixed decimals with its error, or what it is if not a measurement."""
+    from bandsweep import _display
+
+    if _display.WALL_FLAG in metrics:
+        wall = _display.wall_side(metrics[_display.WALL_FLAG])
+    else:
+        wall = _display.inferred_wall(metrics.get("band_center"))
+    err = metrics.get(err_key) if err_key else None
+    return _display.value_text(key, metrics[key], err, wall)
 
 
 def _sweep(args: argparse.Namespace) -> int:

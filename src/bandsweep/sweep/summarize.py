@@ -6,6 +6,7 @@ import math
 from collections.abc import Sequence
 from pathlib import Path
 
+from bandsweep import _display
 from bandsweep.params import field_names
 from bandsweep.sweep.spec import RATIO_SEPARATOR
 from bandsweep.sweep.store import STATUS_DIVERGED, STATUS_FAILED, STATUS_OK, load
@@ -75,7 +76,12 @@ def summary_table(runs, by: Sequence[str] | None = None):
     pandas.DataFrame
         One row per group: ``n_runs``, ``n_ok``, ``n_diverged``, ``n_failed`` and, for each
         metric of :data:`SUMMARY_METRICS` present, ``<metric>_mean`` and ``<metric>_sem``
-        over the ok runs (standard error ``std / sqrt(n)``; NaN with one replicate).
+        over the ok runs that measured it (standard error ``std / sqrt(n)``; NaN with one
+        value), ``<metric>_n`` the number of those runs and ``<metric>_note`` what the other
+        ok runs' values are (``at bottom wall``, ``no band``, ``no fit``; ``""`` if none).
+        A band at a wall (the ``band_at_wall`` flag, or in older tables a centre pinned to
+        the fit's bound) and a width on the fit's bound are not measurements: they are left
+        out of the means and named in the note.
     """
     import pandas as pd
 
@@ -91,29 +97,67 @@ def summary_table(runs, by: Sequence[str] | None = None):
     table = pd.DataFrame({"n_runs": counts.size()})
     for column in ("n_ok", "n_diverged", "n_failed"):
         table[column] = counts[column].sum().astype(int)
-    ok = runs[status == STATUS_OK].groupby(keys, observed=True, sort=True)
+    ok_runs = runs[status == STATUS_OK]
+    walls = _display.run_walls(ok_runs)
     for metric in (m for m in SUMMARY_METRICS if m in runs):
-        table[f"{metric}_mean"] = ok[metric].mean()
-        table[f"{metric}_sem"] = ok[metric].agg(_sem)
+        labels = [
+            _display.reading(metric, value, wall)
+            for value, wall in zip(ok_runs[metric], walls, strict=True)
+        ]
+        measured = ok_runs.assign(
+            _value=pd.to_numeric(ok_runs[metric], errors="coerce").where(
+                [not label for label in labels]
+            ),
+            _label=labels,
+        ).groupby(keys, observed=True, sort=True)
+        table[f"{metric}_mean"] = measured["_value"].mean()
+        table[f"{metric}_sem"] = measured["_value"].agg(_sem)
+        table[f"{metric}_n"] = measured["_value"].count()
+        table[f"{metric}_note"] = measured["_label"].agg(_display.note)
+    for metric in (m for m in SUMMARY_METRICS if f"{m}_n" in table):
+        table[f"{metric}_n"] = table[f"{metric}_n"].fillna(0).astype(int)
+        table[f"{metric}_note"] = table[f"{metric}_note"].fillna("")
     return table.reset_index(drop=not by).drop(columns="_all", errors="ignore")
 
 
 def format_table(table, by: Sequence[str]) -> str:
-    """The summary as text: ``mean ± sem`` per metric, one line per grid point."""
+    """The summary as text, one line per grid point: the swept parameters, each to one number
+    of decimals per column, and ``mean ± sem`` per metric to the metric's fixed decimals
+    (:data:`bandsweep._display.DECIMALS`). A metric no ok run measured shows what its values
+    are (``at bottom wall``, ``no band``, ``no fit``, ``—``); ``[k/n]`` marks a mean over k of
+    the n ok runs, explained under the table."""
     import pandas as pd
 
-    shown = pd.DataFrame({name: table[name] for name in by})
+    shown = pd.DataFrame({name: _display.parameter_texts(list(table[name])) for name in by})
     shown["runs (ok/all)"] = [f"{ok}/{n}" for ok, n in zip(table.n_ok, table.n_runs, strict=True)]
+    partial = False
     for metric in (m for m in SUMMARY_METRICS if f"{m}_mean" in table):
-        pairs = zip(table[f"{metric}_mean"], table[f"{metric}_sem"], strict=True)
-        shown[metric] = [_plus_minus(mean, sem) for mean, sem in pairs]
-    return shown.to_string(index=False)
+        cells = []
+        for row in table.itertuples(index=False):
+            cell, some = _cell(row._asdict(), metric)
+            cells.append(cell)
+            partial |= some
+        shown[metric] = cells
+    text = shown.to_string(index=False)
+    if partial:
+        text += (
+            "\n[k/n]: mean over the k of the n ok runs that measured it; in the others the band "
+            "is at a wall, the width on the fit's bound, or the value undefined"
+        )
+    return text
 
 
-def _plus_minus(mean: float, sem: float) -> str:
-    if math.isnan(mean):
-        return "nan"
-    return f"{mean:.4g}" if math.isnan(sem) else f"{mean:.4g} ± {sem:.2g}"
+def _cell(row: dict, metric: str) -> tuple[str, bool]:
+    """(the text of one metric of one grid point, whether it is a mean over some runs only)."""
+    n, n_ok = row[f"{metric}_n"], row["n_ok"]
+    if n_ok == 0:
+        return _display.MISSING, False
+    if n == 0:
+        return row[f"{metric}_note"] or _display.MISSING, False
+    text = _display.plus_minus(
+        row[f"{metric}_mean"], row[f"{metric}_sem"], _display.decimals(metric)
+    )
+    return (f"{text} [{n}/{n_ok}]", True) if n < n_ok else (text, False)
 
 
 def _lines(table, x: str, by: Sequence[str]) -> list[tuple[str, object]]:

@@ -1,0 +1,150 @@
+"""How the command line prints numbers: a fixed precision per column, and a value that is not
+a measurement (a band at a wall, a width on the fit's bound, no fit) shown as what it is.
+
+The band metrics may carry a flag column ``band_at_wall`` (``"bottom"``, ``"top"`` or ``""``)
+with NaN centre and width. Tables written before that flag existed report such a band with
+its centre pinned to the fit's bound (``1.09e-29``, or 1): that is read as the same flag.
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+from collections import Counter
+from collections.abc import Iterable, Sequence
+
+import numpy as np
+
+from bandsweep.metrics import CENTER_MARGIN, WIDTH_BOUNDS
+
+#: Decimals of each metric column (its standard error is shown to the same decimals). The band
+#: metrics are positions and widths in units of the gap, the fractions are shares of rows or
+#: cells: three decimals resolve a row of a 512-row lattice. ``density_spread`` is smaller.
+DECIMALS = {
+    "band_center": 3,
+    "band_width": 3,
+    "band_center_err": 3,
+    "band_width_err": 3,
+    "width_10_90": 3,
+    "zero_crossing": 3,
+    "stagnant_fraction": 3,
+    "density_spread": 4,
+    "agglomerated_fraction": 3,
+}
+DEFAULT_DECIMALS = 3
+WALL_FLAG = "band_at_wall"
+#: Metrics of the erf fit: a band at a wall leaves them undefined, a NaN is "no fit".
+FIT_METRICS = ("band_center", "band_width", "band_center_err", "band_width_err")
+MISSING = "—"  # no value: no ok run, or a metric that is undefined for this run
+NO_FIT = "no fit"
+NO_BAND = "no band"  # width on the fit's upper bound: a linear profile, no localised band
+ON_BOUND = "on fit bound"
+_TOL = 1e-9  # a fitted value within this of a bound is the bound
+
+
+def wall_side(flag) -> str:
+    """``"bottom"``, ``"top"``, ``"a"`` (a wall, side not given) or ``""`` from a flag value."""
+    if flag is None or flag is False or (isinstance(flag, float) and math.isnan(flag)):
+        return ""
+    if flag is True:
+        return "a"
+    text = str(flag).strip().lower()
+    if text in ("", "none", "no", "false", "nan", "<na>", "0"):
+        return ""
+    return text if text in ("bottom", "top") else "a"
+
+
+def inferred_wall(center) -> str:
+    """The wall a centre pinned to the fit's bound stands for (y = 0 bottom, 1 top), or ``""``."""
+    center = _as_float(center)
+    if math.isnan(center):
+        return ""
+    if abs(center - (0.0 - CENTER_MARGIN)) <= _TOL:
+        return "bottom"
+    if abs(center - (1.0 + CENTER_MARGIN)) <= _TOL:
+        return "top"
+    return ""
+
+
+def run_walls(runs) -> list[str]:
+    """The wall side of each run of a runs table: its flag column, else its pinned centre."""
+    if WALL_FLAG in runs:
+        return [wall_side(flag) for flag in runs[WALL_FLAG]]
+    if "band_center" in runs:
+        return [inferred_wall(c) for c in runs["band_center"]]
+    return [""] * len(runs)
+
+
+def reading(metric: str, value, wall: str = "") -> str:
+    """``""`` if ``value`` is a measurement of ``metric``, else what it is, in words."""
+    if wall and metric in FIT_METRICS:
+        return "at a wall" if wall == "a" else f"at {wall} wall"
+    value = _as_float(value)
+    if math.isnan(value):
+        return NO_FIT if metric in FIT_METRICS else MISSING
+    if metric == "band_width":
+        if abs(value - WIDTH_BOUNDS[1]) <= _TOL * WIDTH_BOUNDS[1]:
+            return NO_BAND
+        if abs(value - WIDTH_BOUNDS[0]) <= _TOL:
+            return ON_BOUND
+    return ""
+
+
+def decimals(metric: str) -> int:
+    return DECIMALS.get(metric, DEFAULT_DECIMALS)
+
+
+def fixed(value: float, places: int) -> str:
+    """``value`` with ``places`` decimals; never scientific notation, no ``-0.000``."""
+    text = f"{value:.{places}f}"
+    return text[1:] if text.startswith("-") and float(text) == 0.0 else text
+
+
+def plus_minus(mean: float, sem: float, places: int) -> str:
+    """``mean ± sem`` to the same decimals (just ``mean`` when ``sem`` is NaN)."""
+    if math.isnan(sem):
+        return fixed(mean, places)
+    return f"{fixed(mean, places)} ± {fixed(sem, places)}"
+
+
+def value_text(metric: str, value, err=None, wall: str = "") -> str:
+    """One run's metric as printed: ``0.352 ± 0.012``, or ``at bottom wall``, ``no fit``, ..."""
+    label = reading(metric, value, wall)
+    if label:
+        return label
+    err = math.nan if err is None or err != err else float(err)
+    return plus_minus(float(value), err, decimals(metric))
+
+
+def note(labels: Iterable[str]) -> str:
+    """The words for a group whose values are not measurements: ``at bottom wall``, or
+    ``at bottom wall (2), no fit (1)`` when they differ."""
+    counts = Counter(label for label in labels if label)
+    if len(counts) == 1:
+        return next(iter(counts))
+    return ", ".join(f"{label} ({n})" for label, n in counts.most_common())
+
+
+def parameter_texts(values: Sequence) -> list[str]:
+    """A parameter column: ints as ints, floats to the fewest decimals (at most 6) that show
+    every value exactly, the same for the whole column; other values as text."""
+    if not all(_is_number(v) for v in values):
+        return [str(v) for v in values]
+    if all(isinstance(v, numbers.Integral) for v in values):
+        return [str(int(v)) for v in values]
+    values = [float(v) for v in values]
+    for places in range(1, 7):
+        if all(abs(float(fixed(v, places)) - v) <= 1e-12 * max(1.0, abs(v)) for v in values):
+            return [fixed(v, places) for v in values]
+    return [f"{v:.6g}" for v in values]
+
+
+def _is_number(value) -> bool:
+    return isinstance(value, numbers.Real) and not isinstance(value, bool | np.bool_)
+
+
+def _as_float(value) -> float:
+    try:
+        return float(value)
+    except (TypeError, ValueError):
+        return math.nan
