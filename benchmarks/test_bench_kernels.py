@@ -10,26 +10,12 @@ import importlib
 import numpy as np
 import pytest
 
+from bandsweep.bench import SIZES, SPINUP, developed_state, noise_draws, record
 from bandsweep.params import Params
 
 import naive
 
 sim = importlib.import_module("bandsweep.simulate")
-
-SIZES = {32: 1200, 64: 300, 256: 20, 512: 5}
-SPINUP = 200
-
-
-def developed_state(params, spinup=SPINUP):
-    state = sim.initial_state(params)
-    sim.advance(state, params, spinup)
-    return state
-
-
-def record(benchmark, cells, steps):
-    benchmark.extra_info["cells"] = cells
-    benchmark.extra_info["steps"] = steps
-    benchmark.extra_info["cell_updates_per_s"] = cells * steps / benchmark.stats.stats.min
 
 
 @pytest.mark.parametrize("model", ["complete", "simple"])
@@ -156,3 +142,13 @@ def test_row_parallel_1024(benchmark, threads):
         warmup_rounds=1,
     )  # fmt: skip
     record(benchmark, 1024 * 1024, steps)
+
+
+def test_noise_generator(benchmark):
+    """ns per draw of the kernel's generator, as ``bandsweep bench`` times it (64 x 64)."""
+    benchmark.group = "noise"
+    draw, per_step = noise_draws()
+    steps = 200
+    benchmark.pedantic(draw, args=(steps,), rounds=5, warmup_rounds=1)
+    benchmark.extra_info["draws"] = per_step * steps
+    benchmark.extra_info["ns_per_draw"] = benchmark.stats.stats.min / (per_step * steps) * 1e9

@@ -85,3 +85,21 @@ def test_memory_512(benchmark):
         "cells"
     ]
     benchmark.extra_info.update(info)
+
+
+def test_avx512_against_avx2(benchmark):
+    """The noise generator and the 64 x 64 kernel in fresh processes, compiled for the host
+    and for haswell (AVX2), as ``bandsweep bench`` reports them (bandsweep/bench.py)."""
+    from bandsweep import bench
+
+    benchmark.group = "cpu-target"
+    if "avx512f" not in bench.numba_target()["vector_features"]:
+        pytest.skip("Numba does not target AVX-512 here")
+    found = {}
+    benchmark.pedantic(lambda: found.update(c=bench.compare_targets()), rounds=1)
+    c = found["c"]
+    benchmark.extra_info.update(
+        noise_ns_default=c.default["noise_ns"], noise_ns_avx2=c.avx2["noise_ns"],
+        kernel_rate_default=c.default["kernel_rate"], kernel_rate_avx2=c.avx2["kernel_rate"],
+        cpu_name=c.default["target"]["cpu_name"],
+    )  # fmt: skip

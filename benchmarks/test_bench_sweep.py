@@ -10,24 +10,11 @@ from pathlib import Path
 
 import pytest
 
+from bandsweep.bench import SWEEP_16
 from bandsweep.sweep.runner import run_sweep
 from bandsweep.sweep.spec import parse_sweep
 
-SWEEP = """
-name = "bench16"
-seed = 7
-replicates = 4
-
-[base]
-model = "complete"
-nx = 64
-ny = 64
-steps = 12000
-warmup = 6000
-
-[grid]
-F2_over_F1 = [0.25, 0.5, 0.75, 1.0]
-"""
+SWEEP = SWEEP_16  # shared with bandsweep bench (bandsweep/bench.py)
 
 
 @pytest.mark.parametrize("jobs", [1, 2])

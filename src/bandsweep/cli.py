@@ -70,6 +70,7 @@ examples:
   bandsweep summarize results/quickstart            # table + plots/band_vs_*.png
   bandsweep figures results/paper-* --out docs/figures  # the paper's figures
   bandsweep claims results/paper-* --into docs/results.md  # verdicts on its claims
+  bandsweep bench --sweep sweeps/c1.toml            # speed here, and the sweep's cost
   bandsweep <command> --help                        # the options of one command
 
 exit codes: 0 ok, 1 some run failed, 2 usage error (nothing written), 130 interrupted."""
@@ -304,6 +305,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_summarize(subparsers)
     _add_figures(subparsers)
     _add_claims(subparsers)
+    _add_bench(subparsers)
     return parser
 
 
@@ -517,6 +519,56 @@ def _claims(args: argparse.Namespace) -> int:
     finally:
         tmp.unlink(missing_ok=True)
     print(f"wrote {target}")
+    return EXIT_OK
+
+
+# -- bench: self-contained (parser and handler) ---------------------------------------------------
+def _add_bench(subparsers) -> None:
+    from bandsweep.sweep.runner import DEFAULT_JOBS
+
+    parser = subparsers.add_parser(
+        "bench",
+        help="how fast bandsweep runs here, and what a sweep file will cost",
+        description=_paragraph(
+            "Measure on this machine, in about a minute: the kernel's cell-update rate on both "
+            "lattices at a few sizes, a sweep's 1 -> 2 worker speed-up, the CPU features Numba "
+            "compiles for, and (on an x86 host with AVX-512) the noise generator and kernel "
+            "compiled for AVX2 (NUMBA_CPU_NAME=haswell) against the default; with --sweep, the "
+            "wall time of that sweep file's runs. The same code as benchmarks/ (pytest-"
+            "benchmark); see docs/performance.md."
+        ),
+        epilog="examples:\n  bandsweep bench\n  bandsweep bench --sweep sweeps/c1.toml --jobs 2\n"
+        "  bandsweep bench --quick            # a few seconds: small lattices only",
+        formatter_class=_Formatter,
+    )
+    parser.add_argument(
+        "--sweep", type=Path, metavar="FILE.toml", help="estimate the wall time of this sweep"
+    )
+    parser.add_argument(
+        "--jobs", type=_positive_int, default=DEFAULT_JOBS, metavar="N",
+        help=f"workers the estimate is for (default: {DEFAULT_JOBS})",
+    )  # fmt: skip
+    parser.add_argument(
+        "--quick", action="store_true",
+        help="small lattices, one measurement each, no worker speed-up or AVX2 comparison",
+    )  # fmt: skip
+    parser.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
+    parser.set_defaults(handler=_bench)
+
+
+def _bench(args: argparse.Namespace) -> int:
+    from bandsweep import bench
+    from bandsweep.sweep import spec
+
+    if args.sweep is not None:
+        spec.expand(_checked(spec.load_sweep, args.sweep))  # a bad file fails before timing
+
+    def progress(message: str) -> None:
+        if not args.quiet:
+            print(f"bandsweep bench: {message}", file=sys.stderr, flush=True)
+
+    report = bench.run_bench(quick=args.quick, sweep=args.sweep, jobs=args.jobs, progress=progress)
+    print(bench.format_report(report))
     return EXIT_OK
 
 
