@@ -174,3 +174,18 @@ def test_without_xarray_the_error_names_the_extra(sweep_dir, monkeypatch):
 def test_unknown_table(sweep_dir):
     with pytest.raises(ValueError, match="profiles"):
         bandsweep.load_dataset(sweep_dir, "fields")
+
+
+def test_a_single_run_file_has_replicate_as_its_index(tmp_path):
+    from bandsweep import cli
+
+    out = tmp_path / "run.parquet"
+    args = ["simulate", "--nx", "8", "--ny", "8", "--steps", "40", "--warmup", "20"]
+    assert cli.main([*args, "--quiet", "--out", str(out)]) == 0
+    ds = bandsweep.load_dataset(out)
+    assert dict(ds.sizes) == {"run": 1, "y": 8}
+    assert list(ds.indexes["run"].names) == ["replicate"]
+    assert ds.sel(replicate=0).velocity.shape == (8,)
+    assert dict(bandsweep.load_dataset(out, "snapshots").sizes) == {
+        "run": 1, "step": 0, "i": 0, "j": 0
+    }  # fmt: skip

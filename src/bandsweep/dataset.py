@@ -125,8 +125,8 @@ def load_dataset(path: str | Path, table: str = "profiles"):
     >>> ds.velocity.sel(F2_over_F1=0.5).mean("run")  # doctest: +SKIP
     >>> ds.groupby("F2_over_F1").mean().band_center  # doctest: +SKIP
 
-    ``ds.reset_index("run").to_netcdf("quickstart.nc")`` (or ``.to_zarr``) writes it to a file:
-    a MultiIndex is not serialisable as such.
+    ``ds.reset_index("run").to_zarr("quickstart.zarr")`` (or ``.to_netcdf(...,
+    engine="h5netcdf")``) writes it to a file: a MultiIndex cannot be stored as such.
     """
     import bandsweep
 
@@ -139,9 +139,13 @@ def load_dataset(path: str | Path, table: str = "profiles"):
         arrays, coords = _profiles(bandsweep.load_profiles(path), runs["run_id"])
     else:
         arrays, coords = _snapshots(bandsweep.load_snapshots(path), runs)
-    ds = xr.Dataset({**run_vars, **arrays}, coords={**coords, **run_coords, **scalars}).set_index(
-        run=index
-    )
+    import pandas as pd
+
+    # always a MultiIndex, even of replicate alone: sel, groupby and unstack work the same way
+    levels = pd.MultiIndex.from_arrays([run_coords.pop(name)[1] for name in index], names=index)
+    ds = xr.Dataset(
+        {**run_vars, **arrays}, coords=xr.Coordinates.from_pandas_multiindex(levels, "run")
+    ).assign_coords({**coords, **run_coords, **scalars})
     for name, variable in ds.variables.items():
         variable.attrs.update(_attrs(str(name)))
     ds.attrs.update(
