@@ -105,8 +105,17 @@ def test_fixed_decimals_per_column():
     )
     first, second = lines(table_text(frame))[1:3]
     assert "0.404 ± 0.004" in first and "0.0123 ± 0.0001" in first
-    assert "0.603 ± 0.003" in second and "0.1000 ± 0.0000" in second
-    assert "0.400 ± 0.000" in first  # zero_crossing
+    assert "0.603 ± 0.003" in second and "0.1000 ± 0.0000" in second  # exactly 0
+    assert "0.400 ± 0.000" in first  # zero_crossing: the same in every run
+    assert _display.plus_minus(0.183, 0.0004, 3) == "0.183 ± <0.001"  # not 0, rounds to it
+
+
+def test_plots_mark_a_band_at_a_wall(tmp_path, monkeypatch):
+    frame = runs([1e-29, 0.0, 1e-30, 0.35, 0.36, 0.37, 1.0, 1.0, 1.0], [0.1] * 9)
+    monkeypatch.setattr(summarize, "load", lambda path: frame)
+    _, table, plots = summarize.summarize(tmp_path, tmp_path / "plots")
+    assert table["band_center_note"].tolist() == ["at bottom wall", "", "at top wall"]
+    assert [p.name for p in plots] == ["band_vs_F2_over_F1.png"]
 
 
 def test_no_ok_run_and_failed_runs():

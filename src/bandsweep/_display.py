@@ -101,9 +101,12 @@ def fixed(value: float, places: int) -> str:
 
 
 def plus_minus(mean: float, sem: float, places: int) -> str:
-    """``mean ± sem`` to the same decimals (just ``mean`` when ``sem`` is NaN)."""
+    """``mean ± sem`` to the same decimals (just ``mean`` when ``sem`` is NaN); an error that
+    is not 0 but rounds to it is ``<0.001`` (at 3 decimals), not ``0.000``."""
     if math.isnan(sem):
         return fixed(mean, places)
+    if 1e-12 * max(1.0, abs(mean)) < abs(sem) < 0.5 * 10.0**-places:  # not rounding noise
+        return f"{fixed(mean, places)} ± <{fixed(10.0**-places, places)}"
     return f"{fixed(mean, places)} ± {fixed(sem, places)}"
 
 

@@ -190,8 +190,10 @@ def plot_against(table, x: str, by: Sequence[str], path: Path) -> Path:
             xs = rows[x] if numeric else [categories.index(str(v)) for v in rows[x]]
             if f"{metric}_mean" in rows:
                 yerr = rows[f"{metric}_sem"].fillna(0.0)
-                ax.errorbar(xs, rows[f"{metric}_mean"], yerr=yerr, marker="o", capsize=3,
-                            label=line_label or None)  # fmt: skip
+                line = ax.errorbar(xs, rows[f"{metric}_mean"], yerr=yerr, marker="o",
+                                   capsize=3, label=line_label or None)  # fmt: skip
+                if metric == "band_center":
+                    _mark_walls(ax, list(xs), rows, line.lines[0].get_color())
         if not numeric:
             ax.set_xticks(range(len(categories)), categories)
         ax.set_xlabel(_axis_label(x))
@@ -202,6 +204,25 @@ def plot_against(table, x: str, by: Sequence[str], path: Path) -> Path:
     fig.suptitle(f"shear band against {_axis_label(x)}  (mean ± standard error over replicates)")
     fig.savefig(path, dpi=120)
     return path
+
+
+#: Where a band at a wall is drawn in the centre panel: (y, marker) of each wall.
+WALL_MARKS = {"at bottom wall": (0.0, "v"), "at top wall": (1.0, "^")}
+
+
+def _mark_walls(ax, xs: list, rows, color) -> None:
+    """Grid points where every ok run has the band at one wall: an open triangle on that
+    wall (they have no centre to plot, and leaving them out would hide them)."""
+    notes = list(rows["band_center_note"]) if "band_center_note" in rows else []
+    counts = list(rows["band_center_n"]) if "band_center_n" in rows else []
+    for note, (y, marker) in WALL_MARKS.items():
+        at = [x for x, n, text in zip(xs, counts, notes, strict=True) if n == 0 and text == note]
+        if at:
+            label = f"band {note}"
+            seen = ax.get_legend_handles_labels()[1]
+            ax.plot(at, [y] * len(at), linestyle="none", marker=marker, markersize=8,
+                    markerfacecolor="none", color=color,
+                    label=None if label in seen else label)  # fmt: skip
 
 
 def summarize(path: str | Path, out: str | Path | None = None):
