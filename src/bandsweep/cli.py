@@ -1,5 +1,6 @@
 """The ``bandsweep`` command: ``simulate`` one run, run a ``sweep`` file, ``summarize`` a sweep,
-draw the paper's ``figures`` and give verdicts on its ``claims`` from sweep results.
+draw the paper's ``figures`` and give verdicts on its ``claims`` from sweep results, and
+``bench`` this machine.
 
 Exit codes: 0 success, 1 some run of a sweep failed, 2 a usage error (bad option, bad sweep
 file: reported in one line, nothing written), 130 interrupted (completed runs are saved).
@@ -550,7 +551,7 @@ def _add_bench(subparsers) -> None:
     )  # fmt: skip
     parser.add_argument(
         "--quick", action="store_true",
-        help="small lattices, one measurement each, no worker speed-up or AVX2 comparison",
+        help="small lattices, two rounds each, no worker speed-up or AVX2 comparison",
     )  # fmt: skip
     parser.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
     parser.set_defaults(handler=_bench)
