@@ -7,7 +7,7 @@ import pandas as pd
 import pytest
 
 import bandsweep
-from bandsweep.dataset import _profiles, _snapshots
+from bandsweep.dataset import _profiles, _snapshots, as_grid, to_frame
 from bandsweep.sweep import expand, load_sweep, runner
 
 xr = pytest.importorskip("xarray")
@@ -63,7 +63,8 @@ def _row(ds, run_id):
 def test_dimensions_coordinates_and_run_variables(ds, tables):
     runs, _ = tables
     assert dict(ds.sizes) == {"run": N_RUNS, "y": 8}
-    assert list(ds.indexes["run"].names) == ["F2_over_F1", "c1", "replicate"]
+    assert {"F2_over_F1", "c1", "replicate", "run_id"} <= set(ds.xindexes)
+    assert all(ds[name].dims == ("run",) for name in ("F2_over_F1", "c1", "replicate"))
     assert sorted(ds.run_id.values) == sorted(runs["run_id"])
     np.testing.assert_array_equal(ds.y, np.linspace(0.0, 1.0, 8))
     assert ds.nx.item() == 8 and ds.model.item() == "complete"  # fixed: scalar coordinates
@@ -84,7 +85,8 @@ def test_profiles_round_trip(ds, tables):
         for name in ("velocity", "speed", "density", "flux", "force"):
             np.testing.assert_array_equal(ds[name].values[_row(ds, run_id)], rows[name])
     # and back to the long table
-    back = ds[["velocity"]].reset_index("run").to_dataframe().reset_index()
+    back = to_frame(ds[["velocity"]])
+    assert {"run_id", "F2_over_F1", "c1", "replicate", "y", "velocity"} <= set(back.columns)
     back = back.dropna(subset=["velocity"]).sort_values(["run_id", "y"])
     np.testing.assert_array_equal(back["velocity"], profiles["velocity"])
 
@@ -94,12 +96,26 @@ def test_sel_on_a_swept_parameter(ds, tables):
     half = ds.sel(F2_over_F1=0.5)
     expected = runs.loc[runs["F2_over_F1"] == 0.5, "run_id"]
     assert sorted(half.run_id.values) == sorted(expected)
-    assert half.F2_over_F1.item() == 0.5
-    one = ds.sel(F2_over_F1=0.5, c1=0.05, replicate=1)
+    assert half.velocity.dims == ("run", "y")  # still along run, whatever is left
+    assert (half.F2_over_F1 == 0.5).all()
+    np.testing.assert_array_equal(half.velocity.mean("run"), ds.velocity[
+        np.flatnonzero(ds.F2_over_F1.values == 0.5)].mean("run"))  # fmt: skip
+    one = ds.sel(F2_over_F1=0.5).sel(c1=0.05).sel(replicate=1)
     rows = runs[(runs.F2_over_F1 == 0.5) & (runs.c1 == 0.05) & (runs.replicate == 1)]
     assert one.run_id.item() == rows["run_id"].item()
-    grid = ds.unstack("run")
+    assert ds.sel(run_id=rows["run_id"].item()).band_center.item() == pytest.approx(
+        rows["band_center"].item(), nan_ok=True
+    )
+
+
+def test_the_grid(ds, tables):
+    runs, _ = tables
+    grid = as_grid(ds)
     assert dict(grid.band_center.sizes) == {"F2_over_F1": 2, "c1": 2, "replicate": 2}
+    assert dict(grid.velocity.sizes) == {"F2_over_F1": 2, "c1": 2, "replicate": 2, "y": 8}
+    row = runs.iloc[0]
+    cell = grid.sel(F2_over_F1=row.F2_over_F1, c1=row.c1, replicate=row.replicate)
+    assert cell.run_id.item() == row.run_id
 
 
 def test_groupby_a_swept_parameter(ds, tables):
@@ -176,7 +192,7 @@ def test_unknown_table(sweep_dir):
         bandsweep.load_dataset(sweep_dir, "fields")
 
 
-def test_a_single_run_file_has_replicate_as_its_index(tmp_path):
+def test_a_single_run_file(tmp_path):
     from bandsweep import cli
 
     out = tmp_path / "run.parquet"
@@ -184,8 +200,8 @@ def test_a_single_run_file_has_replicate_as_its_index(tmp_path):
     assert cli.main([*args, "--quiet", "--out", str(out)]) == 0
     ds = bandsweep.load_dataset(out)
     assert dict(ds.sizes) == {"run": 1, "y": 8}
-    assert list(ds.indexes["run"].names) == ["replicate"]
-    assert ds.sel(replicate=0).velocity.shape == (8,)
+    assert ds.sel(replicate=0).velocity.shape == (8,)  # a unique label: like isel(run=0)
+    assert dict(as_grid(ds).velocity.sizes) == {"replicate": 1, "y": 8}
     assert dict(bandsweep.load_dataset(out, "snapshots").sizes) == {
         "run": 1, "step": 0, "i": 0, "j": 0
     }  # fmt: skip

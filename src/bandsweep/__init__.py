@@ -43,8 +43,9 @@ def load_snapshots(path):
 
 def load_dataset(path, table="profiles"):
     """Profiles (or ``table="snapshots"``) of a sweep directory as an ``xarray.Dataset``:
-    dimensions ``run`` and ``y`` (``step``, ``i``, ``j``), the swept parameters indexing
-    ``run`` (see :func:`bandsweep.dataset.load_dataset`; needs the ``xarray`` extra)."""
+    dimensions ``run`` and ``y`` (``step``, ``i``, ``j``), the swept parameters indexed
+    coordinates of ``run`` (see :func:`bandsweep.dataset.load_dataset`; needs the ``xarray``
+    extra)."""
     from bandsweep.dataset import load_dataset as _load_dataset
 
     return _load_dataset(path, table)

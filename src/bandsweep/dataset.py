@@ -5,9 +5,10 @@ pandas, DuckDB or Polars. This module builds the dense, labelled view on top of 
 loaders (:func:`bandsweep.load`, :func:`bandsweep.load_profiles`,
 :func:`bandsweep.load_snapshots`), never on the files themselves:
 
-* dimension ``run``, indexed by the swept parameters and ``replicate`` (a pandas MultiIndex),
-  so that ``ds.sel(F2_over_F1=0.5)``, ``ds.groupby("c1").mean()`` and ``ds.unstack("run")``
-  (the dense grid) read like the question; ``run_id`` and ``seed`` are coordinates of ``run``;
+* dimension ``run``, with the swept parameters, ``replicate`` and ``run_id`` as coordinates
+  of it, each with its own index, so that ``ds.sel(F2_over_F1=0.5)`` (the runs of that value,
+  still along ``run``) and ``ds.groupby("c1").mean()`` read like the question, and
+  :func:`as_grid` lays the runs out on the grid; ``seed`` is a coordinate of ``run`` too;
 * dimension ``y`` for the profiles, ``step``, ``i`` and ``j`` for the snapshots;
 * the per-run columns of the runs table (status, metrics, runtime, ...) as variables of
   ``run``, the parameters that do not vary as scalar coordinates;
@@ -112,21 +113,24 @@ def load_dataset(path: str | Path, table: str = "profiles"):
     -------
     xarray.Dataset
         Dimension ``run`` has one entry per run of :func:`bandsweep.load` (failed runs too,
-        with NaN arrays), indexed by a MultiIndex of the swept parameters (as
+        with NaN arrays). The swept parameters (as
         :func:`bandsweep.sweep.summarize.swept_parameters` names them: ``F2_over_F1`` rather
-        than ``F2``) and ``replicate``. The other columns of the runs table are variables
-        (metrics, ``status``) or coordinates (``run_id``, ``seed``, parameters) of ``run``;
-        parameters that do not vary are scalar coordinates. When the lattice size is swept,
-        the ``y`` (``j``) values are the union of the runs' and a run has NaN at the others.
+        than ``F2``), ``replicate`` and ``run_id`` are coordinates of ``run``, each indexed
+        (select on one per ``sel`` call: ``ds.sel(F2_over_F1=0.5).sel(c1=0.05)``). The other
+        columns of the runs table are variables (metrics, ``status``) or coordinates
+        (``seed``, parameters tied to a swept one) of ``run``; parameters that do not vary
+        are scalar coordinates. When the lattice size is swept, the ``y`` (``j``) values are
+        the union of the runs' and a run has NaN at the others.
 
     Examples
     --------
     >>> ds = bandsweep.load_dataset("results/quickstart")  # doctest: +SKIP
     >>> ds.velocity.sel(F2_over_F1=0.5).mean("run")  # doctest: +SKIP
     >>> ds.groupby("F2_over_F1").mean().band_center  # doctest: +SKIP
+    >>> as_grid(ds).band_center  # (F2_over_F1, replicate)  # doctest: +SKIP
 
-    ``ds.reset_index("run").to_zarr("quickstart.zarr")`` (or ``.to_netcdf(...,
-    engine="h5netcdf")``) writes it to a file: a MultiIndex cannot be stored as such.
+    ``ds.to_zarr("quickstart.zarr")`` (needs ``zarr``) or ``ds.to_netcdf("quickstart.nc",
+    engine="h5netcdf")`` (needs ``h5netcdf``) writes it to a file.
     """
     import bandsweep
 
@@ -139,13 +143,11 @@ def load_dataset(path: str | Path, table: str = "profiles"):
         arrays, coords = _profiles(bandsweep.load_profiles(path), runs["run_id"])
     else:
         arrays, coords = _snapshots(bandsweep.load_snapshots(path), runs)
-    import pandas as pd
-
-    # always a MultiIndex, even of replicate alone: sel, groupby and unstack work the same way
-    levels = pd.MultiIndex.from_arrays([run_coords.pop(name)[1] for name in index], names=index)
-    ds = xr.Dataset(
-        {**run_vars, **arrays}, coords=xr.Coordinates.from_pandas_multiindex(levels, "run")
-    ).assign_coords({**coords, **run_coords, **scalars})
+    ds = xr.Dataset({**run_vars, **arrays}, coords={**coords, **run_coords, **scalars})
+    # one index per coordinate, not a MultiIndex: selecting on one keeps the dimension run
+    # (a MultiIndex renames it after its second-last level, e.g. to replicate)
+    for name in [*index, "run_id"]:
+        ds = ds.set_xindex(name)
     for name, variable in ds.variables.items():
         variable.attrs.update(_attrs(str(name)))
     ds.attrs.update(
@@ -270,3 +272,30 @@ def _attrs(name: str) -> dict[str, str]:
     attrs = {"long_name": long_name, "units": units, "description": description}
     # no units on strings, flags and times: a time's units are xarray's encoding, not ours
     return {key: value for key, value in attrs.items() if value}
+
+
+def as_grid(ds):
+    """The runs of :func:`load_dataset` laid out on the sweep's grid: dimension ``run``
+    replaced by the swept parameters and ``replicate`` (NaN where the grid has no run).
+
+    >>> as_grid(bandsweep.load_dataset("results/quickstart")).band_center.sizes  # doctest: +SKIP
+    Frozen({'F2_over_F1': 6, 'replicate': 3})
+    """
+    levels = [*swept_levels(ds), "replicate"]
+    flat = ds.drop_indexes([*levels, "run_id"])
+    if len(levels) == 1:  # nothing swept: the replicates are the grid
+        return flat.swap_dims(run="replicate").set_xindex("replicate")
+    return flat.set_index(run=levels).unstack("run")
+
+
+def swept_levels(ds) -> list[str]:
+    """The swept parameters of a :func:`load_dataset` Dataset (its ``swept_parameters``)."""
+    return [name for name in ds.attrs.get("swept_parameters", "").split(", ") if name]
+
+
+def to_frame(ds):
+    """A :func:`load_dataset` Dataset as a long pandas DataFrame, one row per run (and ``y``,
+    or ``step``, ``i``, ``j``), with the swept parameters, ``replicate`` and ``run_id`` as
+    columns (``Dataset.to_dataframe`` leaves out coordinates that carry an index)."""
+    indexed = [*swept_levels(ds), "replicate", "run_id"]
+    return ds.drop_indexes(indexed).reset_coords(indexed).to_dataframe().reset_index()
