@@ -78,22 +78,40 @@ def test_with_the_flag_a_centre_of_zero_is_a_measurement():
     assert "0.000 ± 0.000" in table_text(frame)
 
 
-def test_width_on_the_fit_bounds_and_mixed_reasons():
+def test_old_tables_values_on_the_fit_bounds_and_mixed_reasons():
     upper, lower = _display.WIDTH_BOUNDS[1], _display.WIDTH_BOUNDS[0]
     frame = runs([0.5, 0.5, 0.5, 0.5, 0.5, 0.0], [upper] * 3 + [upper, lower, 0.2])
-    text = table_text(frame)
-    first, second = lines(text)[1:3]
-    assert "no band" in first and "0.500 ± 0.000" in first
-    # the band at the wall makes its width no measurement either: nothing is left to average
-    assert "0.500 ± 0.000 [2/3]" in second
+    first, second = lines(table_text(frame))[1:3]
+    # a width on its upper bound is a linear profile: neither centre nor width is measured
+    assert first.split()[-4:] == ["no", "band", "no", "band"]
+    # 0.5 with a width on the lower bound: a centre, and a width below a row; 0.0: at the wall
+    assert "0.500 [1/3]" in second
     table = summarize.summary_table(frame)
     assert table["band_width_n"][1] == 0
     assert set(table["band_width_note"][1].split(", ")) == {
-        "no band (1)",
-        "on fit bound (1)",
-        "at bottom wall (1)",
-    }
-    assert second.endswith("at bottom wall (1)") and "no band (1)" in second
+        "no band (1)", "below a row (1)", "at bottom wall (1)"
+    }  # fmt: skip
+
+
+def test_the_flags_of_the_current_metrics():
+    nan = math.nan
+    frame = runs(
+        [nan, nan, nan, 0.41, 0.42, nan, 0.3, 0.31, 0.32],
+        [nan, nan, nan, nan, nan, nan, 0.1, 0.11, 0.12],
+        walls=[""] * 9,
+        fit_on_bound=[True] * 3 + [False] * 6,
+        band_resolved=[True] * 3 + [False] * 3 + [True] * 3,
+        fit_converged=[True] * 5 + [False] + [True] * 3,
+    )
+    table = summarize.summary_table(frame)
+    assert table["band_center_note"].tolist() == ["no band", "no fit", ""]
+    assert table["band_width_note"].tolist() == [
+        "no band", "below a row (2), no fit (1)", ""
+    ]  # fmt: skip
+    first, second, third = lines(table_text(frame))[1:4]
+    assert first.count("no band") == 2
+    assert "0.415 ± 0.005 [2/3]" in second and "below a row (2), no fit (1)" in second
+    assert "0.310 ± 0.006" in third and "0.110 ± 0.006" in third
 
 
 def test_fixed_decimals_per_column():
@@ -177,3 +195,9 @@ def test_simulate_prints_the_same_way():
     assert "band centre     0.352 ± 0.012" in _describe_result(FakeResult(measured))
     no_fit = {**measured, "band_center": math.nan, "band_width": math.nan}
     assert "band centre     no fit" in _describe_result(FakeResult(no_fit))
+    flags = {**measured, "band_at_wall": "", "fit_on_bound": False, "band_resolved": False,
+             "band_width": math.nan}  # fmt: skip
+    text = _describe_result(FakeResult(flags))
+    assert "band centre     0.352 ± 0.012" in text and "band width      below a row" in text
+    linear = {**flags, "fit_on_bound": True, "band_center": math.nan}
+    assert "band centre     no band" in _describe_result(FakeResult(linear))

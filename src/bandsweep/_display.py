@@ -1,9 +1,11 @@
 """How the command line prints numbers: a fixed precision per column, and a value that is not
 a measurement (a band at a wall, a width on the fit's bound, no fit) shown as what it is.
 
-The band metrics may carry a flag column ``band_at_wall`` (``"bottom"``, ``"top"`` or ``""``)
-with NaN centre and width. Tables written before that flag existed report such a band with
-its centre pinned to the fit's bound (``1.09e-29``, or 1): that is read as the same flag.
+The band metrics carry flags: ``band_at_wall`` (``"bottom"``, ``"top"`` or ``""``) and
+``fit_on_bound`` with NaN centre and width when the erf fit stopped on a bound,
+``band_resolved`` False (a band narrower than a row: NaN width), ``fit_converged``. Tables
+written before the first two existed report such fits with the value pinned to the bound (a
+centre of ``1.09e-29`` or 1, a width of 10): that is read as the same flags.
 """
 
 from __future__ import annotations
@@ -11,9 +13,11 @@ from __future__ import annotations
 import math
 import numbers
 from collections import Counter
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass
 
 import numpy as np
+import pandas as pd
 
 from bandsweep.metrics import CENTER_MARGIN, WIDTH_BOUNDS
 
@@ -38,18 +42,28 @@ FIT_METRICS = ("band_center", "band_width", "band_center_err", "band_width_err")
 MISSING = "—"  # no value: no ok run, or a metric that is undefined for this run
 NO_FIT = "no fit"
 NO_BAND = "no band"  # width on the fit's upper bound: a linear profile, no localised band
-ON_BOUND = "on fit bound"
+BELOW_ROW = "below a row"  # the band is a step between two rows: its width is not resolved
 _TOL = 1e-9  # a fitted value within this of a bound is the bound
+
+
+@dataclass(frozen=True)
+class FitState:
+    """What a run's erf fit says about its band, from its flags (or its pinned values)."""
+
+    wall: str = ""  # "bottom", "top", "a" (a wall, side not given) or ""
+    no_band: bool = False  # the width on the fit's upper bound: no localised band
+    unresolved: bool = False  # narrower than a row
+    failed: bool = False  # the fit did not converge
 
 
 def wall_side(flag) -> str:
     """``"bottom"``, ``"top"``, ``"a"`` (a wall, side not given) or ``""`` from a flag value."""
-    if flag is None or flag is False or (isinstance(flag, float) and math.isnan(flag)):
+    if _missing(flag) or flag is False:
         return ""
     if flag is True:
         return "a"
     text = str(flag).strip().lower()
-    if text in ("", "none", "no", "false", "nan", "<na>", "0"):
+    if text in ("", "none", "no", "false", "0"):
         return ""
     return text if text in ("bottom", "top") else "a"
 
@@ -66,28 +80,43 @@ def inferred_wall(center) -> str:
     return ""
 
 
-def run_walls(runs) -> list[str]:
-    """The wall side of each run of a runs table: its flag column, else its pinned centre."""
-    if WALL_FLAG in runs:
-        return [wall_side(flag) for flag in runs[WALL_FLAG]]
-    if "band_center" in runs:
-        return [inferred_wall(c) for c in runs["band_center"]]
-    return [""] * len(runs)
+def fit_state(metrics: Mapping) -> FitState:
+    """The :class:`FitState` of one run from its metrics (a runs-table row or
+    ``Result.metrics``): the flags where the table has them, else the values on a bound."""
+    if WALL_FLAG in metrics:
+        wall = wall_side(metrics[WALL_FLAG])
+    else:
+        wall = inferred_wall(metrics.get("band_center"))
+    if "fit_on_bound" in metrics:
+        no_band = _is_true(metrics["fit_on_bound"]) and not wall
+    else:
+        width = _as_float(metrics.get("band_width"))
+        no_band = abs(width - WIDTH_BOUNDS[1]) <= _TOL * WIDTH_BOUNDS[1]
+    unresolved = _is_false(metrics.get("band_resolved"))
+    return FitState(wall, no_band, unresolved, _is_false(metrics.get("fit_converged")))
 
 
-def reading(metric: str, value, wall: str = "") -> str:
+def run_states(runs) -> list[FitState]:
+    """The :class:`FitState` of each run of a runs table, in order."""
+    return [fit_state(row) for row in runs.to_dict("records")]
+
+
+def reading(metric: str, value, state: FitState | None = None) -> str:
     """``""`` if ``value`` is a measurement of ``metric``, else what it is, in words."""
-    if wall and metric in FIT_METRICS:
-        return "at a wall" if wall == "a" else f"at {wall} wall"
+    state = state or FitState()
     value = _as_float(value)
-    if math.isnan(value):
-        return NO_FIT if metric in FIT_METRICS else MISSING
-    if metric == "band_width":
-        if abs(value - WIDTH_BOUNDS[1]) <= _TOL * WIDTH_BOUNDS[1]:
-            return NO_BAND
-        if abs(value - WIDTH_BOUNDS[0]) <= _TOL:
-            return ON_BOUND
-    return ""
+    if metric not in FIT_METRICS:
+        return MISSING if math.isnan(value) else ""
+    if state.wall:
+        return "at a wall" if state.wall == "a" else f"at {state.wall} wall"
+    if state.no_band:
+        return NO_BAND
+    if state.failed:
+        return NO_FIT
+    width = metric in ("band_width", "band_width_err")
+    if width and (state.unresolved or abs(value - WIDTH_BOUNDS[0]) <= _TOL):
+        return BELOW_ROW
+    return NO_FIT if math.isnan(value) else ""
 
 
 def decimals(metric: str) -> int:
@@ -110,13 +139,12 @@ def plus_minus(mean: float, sem: float, places: int) -> str:
     return f"{fixed(mean, places)} ± {fixed(sem, places)}"
 
 
-def value_text(metric: str, value, err=None, wall: str = "") -> str:
+def value_text(metric: str, value, err=None, state: FitState | None = None) -> str:
     """One run's metric as printed: ``0.352 ± 0.012``, or ``at bottom wall``, ``no fit``, ..."""
-    label = reading(metric, value, wall)
+    label = reading(metric, value, state)
     if label:
         return label
-    err = math.nan if err is None or err != err else float(err)
-    return plus_minus(float(value), err, decimals(metric))
+    return plus_minus(float(value), _as_float(err), decimals(metric))
 
 
 def note(labels: Iterable[str]) -> str:
@@ -144,6 +172,21 @@ def parameter_texts(values: Sequence) -> list[str]:
 
 def _is_number(value) -> bool:
     return isinstance(value, numbers.Real) and not isinstance(value, bool | np.bool_)
+
+
+def _missing(value) -> bool:
+    if value is None or value is pd.NA:
+        return True
+    return isinstance(value, float) and math.isnan(value)
+
+
+def _is_true(value) -> bool:
+    return not _missing(value) and bool(value)
+
+
+def _is_false(value) -> bool:
+    """Explicitly False (a missing flag is not False)."""
+    return not _missing(value) and not bool(value)
 
 
 def _as_float(value) -> float:

@@ -410,12 +410,8 @@ def _value(metrics: dict, key: str, err_key: str | None) -> str:
     """A metric to its fixed decimals with its error, or what it is if not a measurement."""
     from bandsweep import _display
 
-    if _display.WALL_FLAG in metrics:
-        wall = _display.wall_side(metrics[_display.WALL_FLAG])
-    else:
-        wall = _display.inferred_wall(metrics.get("band_center"))
     err = metrics.get(err_key) if err_key else None
-    return _display.value_text(key, metrics[key], err, wall)
+    return _display.value_text(key, metrics[key], err, _display.fit_state(metrics))
 
 
 def _sweep(args: argparse.Namespace) -> int:

@@ -80,8 +80,9 @@ def summary_table(runs, by: Sequence[str] | None = None):
         value), ``<metric>_n`` the number of those runs and ``<metric>_note`` what the other
         ok runs' values are (``at bottom wall``, ``no band``, ``no fit``; ``""`` if none).
         A band at a wall (the ``band_at_wall`` flag, or in older tables a centre pinned to
-        the fit's bound) and a width on the fit's bound are not measurements: they are left
-        out of the means and named in the note.
+        the fit's bound), a fit on the width's upper bound (no band), a width below a row
+        and a failed fit are not measurements: they are left out of the means and named in
+        the note.
     """
     import pandas as pd
 
@@ -98,11 +99,11 @@ def summary_table(runs, by: Sequence[str] | None = None):
     for column in ("n_ok", "n_diverged", "n_failed"):
         table[column] = counts[column].sum().astype(int)
     ok_runs = runs[status == STATUS_OK]
-    walls = _display.run_walls(ok_runs)
+    states = _display.run_states(ok_runs)
     for metric in (m for m in SUMMARY_METRICS if m in runs):
         labels = [
-            _display.reading(metric, value, wall)
-            for value, wall in zip(ok_runs[metric], walls, strict=True)
+            _display.reading(metric, value, state)
+            for value, state in zip(ok_runs[metric], states, strict=True)
         ]
         measured = ok_runs.assign(
             _value=pd.to_numeric(ok_runs[metric], errors="coerce").where(
@@ -142,7 +143,7 @@ def format_table(table, by: Sequence[str]) -> str:
     if partial:
         text += (
             "\n[k/n]: mean over the k of the n ok runs that measured it; in the others the band "
-            "is at a wall, the width on the fit's bound, or the value undefined"
+            "is at a wall, there is no band, the width is below a row, or the value undefined"
         )
     return text
 
