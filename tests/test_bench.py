@@ -69,7 +69,7 @@ def test_the_avx2_environment_turns_avx512_off():
     assert env["NUMBA_CPU_NAME"] == "haswell"
     features = env["NUMBA_CPU_FEATURES"].split(",")
     assert not [f for f in features if f.startswith("+") and "avx512" in f]
-    assert env.get("NUMBA_CACHE_DIR", "-avx2").endswith("-avx2")  # cached apart
+    assert env["NUMBA_CACHE_DIR"].endswith("-avx2")  # cached apart from the default builds
 
 
 @pytest.mark.skipif(not X86, reason="the AVX2 target exists on x86 only")

@@ -280,13 +280,31 @@ def avx2_environment() -> dict[str, str]:
     """Environment of a process whose Numba code is AVX2, not AVX-512: ``NUMBA_CPU_NAME``
     ``haswell`` and the host's features with the AVX-512 ones off (Numba would otherwise pass
     the host's features, AVX-512 included, with the haswell name). Its kernels are cached
-    apart, in ``<NUMBA_CACHE_DIR>-avx2``."""
+    apart (:func:`avx2_cache_dir`)."""
     features = [f"-{f[1:]}" if f[1:].startswith(AVX512_PREFIXES) else f for f in host_features()]
-    env = {"NUMBA_CPU_NAME": AVX2_CPU, "NUMBA_CPU_FEATURES": ",".join(features)}
+    return {
+        "NUMBA_CPU_NAME": AVX2_CPU,
+        "NUMBA_CPU_FEATURES": ",".join(features),
+        "NUMBA_CACHE_DIR": str(avx2_cache_dir()),
+    }
+
+
+def avx2_cache_dir() -> Path:
+    """Where the AVX2 builds are cached, apart from the default ones: ``$NUMBA_CACHE_DIR-avx2``
+    if that is set, else ``~/.cache/bandsweep/numba-avx2`` (``$XDG_CACHE_HOME`` if set), else
+    a directory in the temporary directory."""
     cache = os.environ.get("NUMBA_CACHE_DIR")
     if cache:
-        env["NUMBA_CACHE_DIR"] = f"{cache.rstrip('/')}-avx2"
-    return env
+        return Path(f"{cache.rstrip('/')}-avx2")
+    base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
+    candidates = (base / "bandsweep", Path(tempfile.gettempdir()) / "bandsweep")
+    for path in (where / "numba-avx2" for where in candidates):
+        try:
+            path.mkdir(parents=True, exist_ok=True)
+            return path
+        except OSError:
+            continue
+    return Path(tempfile.mkdtemp(prefix="bandsweep-numba-avx2-"))
 
 
 _CHILD = """
