@@ -6,19 +6,17 @@
 'ok'
 """
 
-from importlib.metadata import PackageNotFoundError, version
-
 from bandsweep import _config  # noqa: F401  (sets Numba's cache directory before numba loads)
 from bandsweep.params import Params
 from bandsweep.simulate import Result, simulate
 
-try:
-    __version__ = version("bandsweep")
-except PackageNotFoundError:  # running from a source tree without installation
-    __version__ = "0.0.0+unknown"
+#: The version, in this one place: setuptools reads it for the package metadata
+#: (``[tool.setuptools.dynamic]`` in pyproject.toml), so ``importlib.metadata.version`` agrees.
+__version__ = "0.1.0"
 
 __all__ = [
-    "Params", "Result", "__version__", "load", "load_profiles", "load_snapshots", "simulate"
+    "Params", "Result", "__version__", "load", "load_dataset", "load_profiles",
+    "load_snapshots", "simulate",
 ]  # fmt: skip
 
 
@@ -42,3 +40,13 @@ def load_snapshots(path):
     from bandsweep.sweep.store import load_snapshots as _load_snapshots
 
     return _load_snapshots(path)
+
+
+def load_dataset(path, table="profiles"):
+    """Profiles (or ``table="snapshots"``) of a sweep directory as an ``xarray.Dataset``:
+    dimensions ``run`` and ``y`` (``step``, ``i``, ``j``), the swept parameters indexed
+    coordinates of ``run`` (see :func:`bandsweep.dataset.load_dataset`; needs the ``xarray``
+    extra)."""
+    from bandsweep.dataset import load_dataset as _load_dataset
+
+    return _load_dataset(path, table)

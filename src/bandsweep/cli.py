@@ -1,5 +1,6 @@
 """The ``bandsweep`` command: ``simulate`` one run, run a ``sweep`` file, ``summarize`` a sweep,
-draw the paper's ``figures`` and give verdicts on its ``claims`` from sweep results.
+draw the paper's ``figures`` and give verdicts on its ``claims`` from sweep results, and
+``bench`` this machine.
 
 Exit codes: 0 success, 1 some run of a sweep failed, 2 a usage error (bad option, bad sweep
 file: reported in one line, nothing written), 130 interrupted (completed runs are saved).
@@ -74,6 +75,7 @@ examples:
   bandsweep summarize results/quickstart            # table + plots/band_vs_*.png
   bandsweep figures results/paper-* --out docs/figures  # the paper's figures
   bandsweep claims results/paper-* --into docs/results.md  # verdicts on its claims
+  bandsweep bench --sweep sweeps/c1.toml            # speed here, and the sweep's cost
   bandsweep <command> --help                        # the options of one command
 
 exit codes: 0 ok, 1 some run failed, 2 usage error (nothing written), 130 interrupted."""
@@ -353,6 +355,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_summarize(subparsers)
     _add_figures(subparsers)
     _add_claims(subparsers)
+    _add_bench(subparsers)
     return parser
 
 
@@ -460,7 +463,7 @@ def _describe_result(result) -> str:
     if "band_width" in m:
         lines.append(f"band width      {_value(m, 'band_width', 'band_width_err')}")
     if "density_spread" in m:
-        lines.append(f"density spread  {m['density_spread']:.4g}")
+        lines.append(f"density spread  {_value(m, 'density_spread', None)}")
     lines.append(
         f"runtime         {result.runtime:.2f} s  ({result.steps_done} of {p.steps} steps on "
         f"{_lattice_size(p)} cells, model {p.model})"
@@ -476,10 +479,12 @@ def _lattice_size(p) -> str:
     return f"{p.nx} x {p.ny} x {p.nz} cubic{planar}"
 
 
-def _value(metrics: dict, key: str, err_key: str) -> str:
-    err = metrics.get(err_key)
-    text = f"{metrics[key]:.4g}"
-    return text if err is None or err != err else f"{text} ± {err:.2g}"
+def _value(metrics: dict, key: str, err_key: str | None) -> str:
+    """A metric to its fixed decimals with its error, or what it is if not a measurement."""
+    from bandsweep import _display
+
+    err = metrics.get(err_key) if err_key else None
+    return _display.value_text(key, metrics[key], err, _display.fit_state(metrics))
 
 
 def _sweep(args: argparse.Namespace) -> int:
@@ -662,6 +667,56 @@ def _show_warning(message, category, filename, lineno, file=None, line=None) -> 
         print(f"bandsweep: warning: {message}", file=sys.stderr, flush=True)
     else:
         sys.stderr.write(warnings.formatwarning(message, category, filename, lineno, line))
+
+
+# -- bench: self-contained (parser and handler) ---------------------------------------------------
+def _add_bench(subparsers) -> None:
+    from bandsweep.sweep.runner import DEFAULT_JOBS
+
+    parser = subparsers.add_parser(
+        "bench",
+        help="how fast bandsweep runs here, and what a sweep file will cost",
+        description=_paragraph(
+            "Measure on this machine, in about a minute: the kernel's cell-update rate on both "
+            "lattices at a few sizes, a sweep's 1 -> 2 worker speed-up, the CPU features Numba "
+            "compiles for, and (on an x86 host with AVX-512) the noise generator and kernel "
+            "compiled for AVX2 (NUMBA_CPU_NAME=haswell) against the default; with --sweep, the "
+            "wall time of that sweep file's runs. The same code as benchmarks/ (pytest-"
+            "benchmark); see docs/performance.md."
+        ),
+        epilog="examples:\n  bandsweep bench\n  bandsweep bench --sweep sweeps/c1.toml --jobs 2\n"
+        "  bandsweep bench --quick            # a few seconds: small lattices only",
+        formatter_class=_Formatter,
+    )
+    parser.add_argument(
+        "--sweep", type=Path, metavar="FILE.toml", help="estimate the wall time of this sweep"
+    )
+    parser.add_argument(
+        "--jobs", type=_positive_int, default=DEFAULT_JOBS, metavar="N",
+        help=f"workers the estimate is for (default: {DEFAULT_JOBS})",
+    )  # fmt: skip
+    parser.add_argument(
+        "--quick", action="store_true",
+        help="small lattices, two rounds each, no worker speed-up or AVX2 comparison",
+    )  # fmt: skip
+    parser.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
+    parser.set_defaults(handler=_bench)
+
+
+def _bench(args: argparse.Namespace) -> int:
+    from bandsweep import bench
+    from bandsweep.sweep import spec
+
+    if args.sweep is not None:
+        spec.expand(_checked(spec.load_sweep, args.sweep))  # a bad file fails before timing
+
+    def progress(message: str) -> None:
+        if not args.quiet:
+            print(f"bandsweep bench: {message}", file=sys.stderr, flush=True)
+
+    report = bench.run_bench(quick=args.quick, sweep=args.sweep, jobs=args.jobs, progress=progress)
+    print(bench.format_report(report))
+    return EXIT_OK
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -6,6 +6,7 @@ import math
 from collections.abc import Sequence
 from pathlib import Path
 
+from bandsweep import _display
 from bandsweep.params import field_names
 from bandsweep.sweep.spec import RATIO_SEPARATOR
 from bandsweep.sweep.store import STATUS_DIVERGED, STATUS_FAILED, STATUS_OK, load
@@ -75,7 +76,13 @@ def summary_table(runs, by: Sequence[str] | None = None):
     pandas.DataFrame
         One row per group: ``n_runs``, ``n_ok``, ``n_diverged``, ``n_failed`` and, for each
         metric of :data:`SUMMARY_METRICS` present, ``<metric>_mean`` and ``<metric>_sem``
-        over the ok runs (standard error ``std / sqrt(n)``; NaN with one replicate).
+        over the ok runs that measured it (standard error ``std / sqrt(n)``; NaN with one
+        value), ``<metric>_n`` the number of those runs and ``<metric>_note`` what the other
+        ok runs' values are (``at bottom wall``, ``no band``, ``no fit``; ``""`` if none).
+        A band at a wall (the ``band_at_wall`` flag, or in older tables a centre pinned to
+        the fit's bound), a fit on the width's upper bound (no band), a width below a row
+        and a failed fit are not measurements: they are left out of the means and named in
+        the note.
     """
     import pandas as pd
 
@@ -91,29 +98,67 @@ def summary_table(runs, by: Sequence[str] | None = None):
     table = pd.DataFrame({"n_runs": counts.size()})
     for column in ("n_ok", "n_diverged", "n_failed"):
         table[column] = counts[column].sum().astype(int)
-    ok = runs[status == STATUS_OK].groupby(keys, observed=True, sort=True)
+    ok_runs = runs[status == STATUS_OK]
+    states = _display.run_states(ok_runs)
     for metric in (m for m in SUMMARY_METRICS if m in runs):
-        table[f"{metric}_mean"] = ok[metric].mean()
-        table[f"{metric}_sem"] = ok[metric].agg(_sem)
+        labels = [
+            _display.reading(metric, value, state)
+            for value, state in zip(ok_runs[metric], states, strict=True)
+        ]
+        measured = ok_runs.assign(
+            _value=pd.to_numeric(ok_runs[metric], errors="coerce").where(
+                [not label for label in labels]
+            ),
+            _label=labels,
+        ).groupby(keys, observed=True, sort=True)
+        table[f"{metric}_mean"] = measured["_value"].mean()
+        table[f"{metric}_sem"] = measured["_value"].agg(_sem)
+        table[f"{metric}_n"] = measured["_value"].count()
+        table[f"{metric}_note"] = measured["_label"].agg(_display.note)
+    for metric in (m for m in SUMMARY_METRICS if f"{m}_n" in table):
+        table[f"{metric}_n"] = table[f"{metric}_n"].fillna(0).astype(int)
+        table[f"{metric}_note"] = table[f"{metric}_note"].fillna("")
     return table.reset_index(drop=not by).drop(columns="_all", errors="ignore")
 
 
 def format_table(table, by: Sequence[str]) -> str:
-    """The summary as text: ``mean ± sem`` per metric, one line per grid point."""
+    """The summary as text, one line per grid point: the swept parameters, each to one number
+    of decimals per column, and ``mean ± sem`` per metric to the metric's fixed decimals
+    (:data:`bandsweep._display.DECIMALS`). A metric no ok run measured shows what its values
+    are (``at bottom wall``, ``no band``, ``no fit``, ``—``); ``[k/n]`` marks a mean over k of
+    the n ok runs, explained under the table."""
     import pandas as pd
 
-    shown = pd.DataFrame({name: table[name] for name in by})
+    shown = pd.DataFrame({name: _display.parameter_texts(list(table[name])) for name in by})
     shown["runs (ok/all)"] = [f"{ok}/{n}" for ok, n in zip(table.n_ok, table.n_runs, strict=True)]
+    partial = False
     for metric in (m for m in SUMMARY_METRICS if f"{m}_mean" in table):
-        pairs = zip(table[f"{metric}_mean"], table[f"{metric}_sem"], strict=True)
-        shown[metric] = [_plus_minus(mean, sem) for mean, sem in pairs]
-    return shown.to_string(index=False)
+        cells = []
+        for row in table.itertuples(index=False):
+            cell, some = _cell(row._asdict(), metric)
+            cells.append(cell)
+            partial |= some
+        shown[metric] = cells
+    text = shown.to_string(index=False)
+    if partial:
+        text += (
+            "\n[k/n]: mean over the k of the n ok runs that measured it; in the others the band "
+            "is at a wall, there is no band, the width is below a row, or the value undefined"
+        )
+    return text
 
 
-def _plus_minus(mean: float, sem: float) -> str:
-    if math.isnan(mean):
-        return "nan"
-    return f"{mean:.4g}" if math.isnan(sem) else f"{mean:.4g} ± {sem:.2g}"
+def _cell(row: dict, metric: str) -> tuple[str, bool]:
+    """(the text of one metric of one grid point, whether it is a mean over some runs only)."""
+    n, n_ok = row[f"{metric}_n"], row["n_ok"]
+    if n_ok == 0:
+        return _display.MISSING, False
+    if n == 0:
+        return row[f"{metric}_note"] or _display.MISSING, False
+    text = _display.plus_minus(
+        row[f"{metric}_mean"], row[f"{metric}_sem"], _display.decimals(metric)
+    )
+    return (f"{text} [{n}/{n_ok}]", True) if n < n_ok else (text, False)
 
 
 def _lines(table, x: str, by: Sequence[str]) -> list[tuple[str, object]]:
@@ -146,8 +191,10 @@ def plot_against(table, x: str, by: Sequence[str], path: Path) -> Path:
             xs = rows[x] if numeric else [categories.index(str(v)) for v in rows[x]]
             if f"{metric}_mean" in rows:
                 yerr = rows[f"{metric}_sem"].fillna(0.0)
-                ax.errorbar(xs, rows[f"{metric}_mean"], yerr=yerr, marker="o", capsize=3,
-                            label=line_label or None)  # fmt: skip
+                line = ax.errorbar(xs, rows[f"{metric}_mean"], yerr=yerr, marker="o",
+                                   capsize=3, label=line_label or None)  # fmt: skip
+                if metric == "band_center":
+                    _mark_walls(ax, list(xs), rows, line.lines[0].get_color())
         if not numeric:
             ax.set_xticks(range(len(categories)), categories)
         ax.set_xlabel(_axis_label(x))
@@ -158,6 +205,25 @@ def plot_against(table, x: str, by: Sequence[str], path: Path) -> Path:
     fig.suptitle(f"shear band against {_axis_label(x)}  (mean ± standard error over replicates)")
     fig.savefig(path, dpi=120)
     return path
+
+
+#: Where a band at a wall is drawn in the centre panel: (y, marker) of each wall.
+WALL_MARKS = {"at bottom wall": (0.0, "v"), "at top wall": (1.0, "^")}
+
+
+def _mark_walls(ax, xs: list, rows, color) -> None:
+    """Grid points where every ok run has the band at one wall: an open triangle on that
+    wall (they have no centre to plot, and leaving them out would hide them)."""
+    notes = list(rows["band_center_note"]) if "band_center_note" in rows else []
+    counts = list(rows["band_center_n"]) if "band_center_n" in rows else []
+    for note, (y, marker) in WALL_MARKS.items():
+        at = [x for x, n, text in zip(xs, counts, notes, strict=True) if n == 0 and text == note]
+        if at:
+            label = f"band {note}"
+            seen = ax.get_legend_handles_labels()[1]
+            ax.plot(at, [y] * len(at), linestyle="none", marker=marker, markersize=8,
+                    markerfacecolor="none", color=color,
+                    label=None if label in seen else label)  # fmt: skip
 
 
 def summarize(path: str | Path, out: str | Path | None = None):
