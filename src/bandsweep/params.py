@@ -265,7 +265,8 @@ RANGES: dict[str, tuple[float, float, str]] = {
     "beta": (1e-3, 1e3, "only beta/(alpha+beta) enters"),
     "epsilon": (1e-6, 1e3, "a regulariser of psi differences, which are at most 1"),
     "kappa": (
-        0.0, MAX_KAPPA,
+        0.0,
+        MAX_KAPPA,
         "0 drops the exponential; above 5 c2 e^kappa passes the wall forces and runs diverge",
     ),
 }
