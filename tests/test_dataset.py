@@ -48,7 +48,7 @@ def sweep_dir(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def tables(sweep_dir):
-    return bandsweep.load(sweep_dir), bandsweep.load_profiles(sweep_dir)
+    return bandsweep.load(sweep_dir, failed=True), bandsweep.load_profiles(sweep_dir)
 
 
 @pytest.fixture(scope="module")

@@ -130,7 +130,7 @@ def test_fixed_decimals_per_column():
 
 def test_plots_mark_a_band_at_a_wall(tmp_path, monkeypatch):
     frame = runs([1e-29, 0.0, 1e-30, 0.35, 0.36, 0.37, 1.0, 1.0, 1.0], [0.1] * 9)
-    monkeypatch.setattr(summarize, "load", lambda path: frame)
+    monkeypatch.setattr(summarize, "load", lambda path, failed=False: frame)
     _, table, plots = summarize.summarize(tmp_path, tmp_path / "plots")
     assert table["band_center_note"].tolist() == ["at bottom wall", "", "at top wall"]
     assert [p.name for p in plots] == ["band_vs_F2_over_F1.png"]

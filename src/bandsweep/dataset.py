@@ -137,7 +137,7 @@ def load_dataset(path: str | Path, table: str = "profiles"):
     if table not in TABLES:
         raise ValueError(f"table={table!r} must be one of {TABLES}")
     xr = _xarray()
-    runs = bandsweep.load(path)
+    runs = bandsweep.load(path, failed=True)
     run_coords, run_vars, scalars, index = _run_variables(runs)
     if table == "profiles":
         arrays, coords = _profiles(bandsweep.load_profiles(path), runs["run_id"])
