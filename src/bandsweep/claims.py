@@ -64,8 +64,8 @@ STAGNANT_LEVEL = 0.05
 BAND_MAX_WIDTH = 1.0 / 3.0
 BAND_MIN_R2 = 0.9
 #: "A few granular diameters": the band's 10-90 width in cells stays bounded as the gap grows
-#: when doubling the gap at the largest heights widens it by no more than this many combined
-#: standard errors of the two widths (replicate scatter), or one cell (the resolution).
+#: when the exponent b of a power-law fit w ~ ny^b over the gap heights is within this many of
+#: its standard errors (from the replicates' scatter) of 0.
 BOUNDED_SE = 2.0
 #: Density "uniform": the time-averaged row densities stay within this range (max - min over
 #: the interior rows), 5 percent of a cell's capacity, a twelfth of the 0.6 agglomeration level.
@@ -829,10 +829,6 @@ def claim_9(tables: Tables) -> Claim:
         if len(widths) < 3:
             return NO_DATA, "fewer than three gap heights at F1 = F2", rows
         heights = sorted(widths)
-        (w1, e1, _), (w2, e2, _) = widths[heights[-2]], widths[heights[-1]]
-        combined = math.hypot(np.nan_to_num(e1), np.nan_to_num(e2))
-        growth = w2 - w1
-        bounded = growth <= max(BOUNDED_SE * combined, 1.0)
         listed = ", ".join(f"{ny}: {w:.1f}" for ny, (w, _, _) in widths.items())
         try:
             law = fit_power_law(
@@ -841,13 +837,16 @@ def claim_9(tables: Tables) -> Claim:
                 [widths[h][1] for h in heights],
                 "ny",
             )
-            exponent = f"; w ∝ ny^({law.exponent:.2f} ± {law.exponent_err:.1g})"
         except (ValueError, np.linalg.LinAlgError) as exc:
-            exponent = f"; no power-law fit ({exc})"
+            return NO_DATA, f"10-90 width in cells by ny ({listed}); no fit ({exc})", rows
+        # bounded: the exponent of w ~ ny^b is consistent with 0 within BOUNDED_SE of its
+        # error (the replicates' scatter, inflated by the fit's chi^2 when that exceeds 1);
+        # a band that is a fixed share of the gap has b = 1
+        bounded = law.exponent <= BOUNDED_SE * law.exponent_err
         evidence = (
-            f"10-90 width in cells by ny ({listed}){exponent}; ny {heights[-2]} -> "
-            f"{heights[-1]} adds {growth:+.1f} cells (bounded: <= "
-            f"{max(BOUNDED_SE * combined, 1.0):.1f})"
+            f"10-90 width in cells by ny ({listed}); w ∝ ny^({law.exponent:.2f} ± "
+            f"{law.exponent_err:.1g}), chi²/dof {law.chi2_dof:.1f}: "
+            + ("consistent with a bounded width" if bounded else "grows with the gap")
         )
         return (HOLDS if bounded else FAILS), evidence, rows
 
