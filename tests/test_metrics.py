@@ -414,3 +414,18 @@ def test_stagnant_is_judged_on_the_mean_speed_not_the_signed_mean():
     moving = band_metrics(y, v, wall_speed=1.0, speed=chatter)
     assert moving["stagnant_rows_bottom"] == 0 and moving["stagnant_fraction"] == 0.0
     assert at_rest["width_10_90_cells"] == pytest.approx(at_rest["width_10_90"] * 20)
+
+
+def test_a_band_beside_a_weak_wall_is_near_it_not_at_it():
+    # F2/F1 = 0.1: rows run backwards next to the bottom wall and the sign change is inside
+    y = np.linspace(0, 1, 31)
+    v = np.where(y < 0.1, -0.5 * (1 - y / 0.1) - 0.05, 1 - np.exp(-(y - 0.1) / 0.25))
+    m = band_metrics(y, v)
+    # the erf cannot follow the short side and puts its centre on the wall: no value on a bound
+    assert m["fit_on_bound"] and math.isnan(m["band_center"])
+    assert m["band_at_wall"] == "" and m["band_near_wall"] == "bottom"
+    assert 0.05 < m["zero_crossing"] < 0.15 and m["zero_crossings"] == 1
+    # a sharper rise is followed by the erf: a measured centre, near the crossing
+    sharp = np.where(y < 0.1, -0.5 * (1 - y / 0.1) - 0.05, 1 - np.exp(-(y - 0.1) / 0.08))
+    m = band_metrics(y, sharp)
+    assert not m["fit_on_bound"] and 0.05 < m["band_center"] < 0.15

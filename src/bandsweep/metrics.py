@@ -294,9 +294,10 @@ def _measured_only(fit: dict, y: np.ndarray, crosses_inside: bool = False) -> di
     - width below half a row (``band_resolved`` False): the band is a step between two rows and
       the width is where the optimiser stopped, so it is NaN; the centre lies between the rows.
 
-    ``fit_on_bound`` is True in the first two cases.
+    ``fit_on_bound`` is True in the first two cases; ``band_near_wall`` names the wall in the
+    second part of the first one.
     """
-    out = dict(fit) | {"band_at_wall": "", "fit_on_bound": False}
+    out = dict(fit) | {"band_at_wall": "", "band_near_wall": "", "fit_on_bound": False}
     if not fit["fit_converged"]:
         return out
     gap = y[-1] - y[0]
@@ -306,8 +307,9 @@ def _measured_only(fit: dict, y: np.ndarray, crosses_inside: bool = False) -> di
         center - y[0] <= max(reach[0], ON_BOUND_TOL * gap),
         y[-1] - center <= max(reach[1], ON_BOUND_TOL * gap),
     ]
-    if any(at) and not crosses_inside:
-        out["band_at_wall"] = WALL_NAMES[at.index(True)]
+    if any(at):
+        side = "band_near_wall" if crosses_inside else "band_at_wall"
+        out[side] = WALL_NAMES[at.index(True)]
     if any(at) or width >= WIDTH_BOUNDS[1] * (1 - ON_BOUND_TOL):
         out["fit_on_bound"] = True
         out.update(dict.fromkeys(_ERF_PARAMS, math.nan))
@@ -403,10 +405,13 @@ def band_metrics(
             Rows at rest by the same test, contiguous from the first (last) row.
         ``width_10_90_cells``
             ``width_10_90`` in rows (lattice cells), for comparing gaps of different height.
-        ``band_at_wall``, ``fit_on_bound``, ``wall_decay_length``
-            ``"bottom"`` or ``"top"`` when the fitted centre sits on the bound at that wall
-            (else ``""``); ``fit_on_bound`` when the centre or the width sits on a bound (the
-            erf parameters are then NaN: no metric is a value pinned to a bound). For a band at
+        ``band_at_wall``, ``band_near_wall``, ``fit_on_bound``, ``wall_decay_length``
+            ``"bottom"`` or ``"top"`` when the fitted centre sits on (within half a row of) the
+            bound at that wall and the profile does not change sign inside (else ``""``);
+            ``band_near_wall`` the same when it does (a band close to the wall, rows running
+            backwards beside it: its position is ``zero_crossing``); ``fit_on_bound`` when the
+            centre or the width sits on a bound (the erf parameters are then NaN: no metric is a
+            value pinned to a bound). For a band at
             a wall, ``wall_decay_length`` is the distance in rows from the profile's row next to
             that wall to where the velocity has covered 1 - 1/e of its change across the
             profile (NaN otherwise).
@@ -473,7 +478,8 @@ def undefined_metrics() -> dict[str, float | bool]:
         **stationarity(np.zeros(MIN_STATIONARITY_BLOCKS)),
     }
     flags = ("fit_converged", "band_resolved", "stationary", "fit_on_bound")
-    return {k: (False if k in flags else "" if k == "band_at_wall" else math.nan) for k in keys}
+    walls = ("band_at_wall", "band_near_wall")
+    return {k: (False if k in flags else "" if k in walls else math.nan) for k in keys}
 
 
 def density_metrics(psi) -> dict[str, float]:
