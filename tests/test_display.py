@@ -201,3 +201,17 @@ def test_simulate_prints_the_same_way():
     assert "band centre     0.352 ± 0.012" in text and "band width      below a row" in text
     linear = {**flags, "fit_on_bound": True, "band_center": math.nan}
     assert "band centre     no band" in _describe_result(FakeResult(linear))
+
+
+def test_a_band_near_a_wall_is_named_not_called_no_band():
+    from bandsweep import _display
+
+    metrics = {
+        "band_center": float("nan"), "band_width": float("nan"), "fit_on_bound": True,
+        "band_at_wall": "", "band_near_wall": "bottom", "fit_converged": True,
+        "band_resolved": True,
+    }  # fmt: skip
+    state = _display.fit_state(metrics)
+    assert _display.reading("band_center", float("nan"), state) == "near bottom wall"
+    metrics["band_near_wall"] = ""  # a linear profile: no band at all
+    assert _display.reading("band_center", float("nan"), _display.fit_state(metrics)) == "no band"

@@ -51,6 +51,7 @@ class FitState:
     """What a run's erf fit says about its band, from its flags (or its pinned values)."""
 
     wall: str = ""  # "bottom", "top", "a" (a wall, side not given) or ""
+    near: str = ""  # "bottom" or "top": a band close to that wall, the erf's centre on it
     no_band: bool = False  # the width on the fit's upper bound: no localised band
     unresolved: bool = False  # narrower than a row
     failed: bool = False  # the fit did not converge
@@ -87,13 +88,15 @@ def fit_state(metrics: Mapping) -> FitState:
         wall = wall_side(metrics[WALL_FLAG])
     else:
         wall = inferred_wall(metrics.get("band_center"))
+    near = wall_side(metrics.get("band_near_wall"))
     if "fit_on_bound" in metrics:
-        no_band = _is_true(metrics["fit_on_bound"]) and not wall
+        no_band = _is_true(metrics["fit_on_bound"]) and not wall and not near
     else:
         width = _as_float(metrics.get("band_width"))
         no_band = abs(width - WIDTH_BOUNDS[1]) <= _TOL * WIDTH_BOUNDS[1]
     unresolved = _is_false(metrics.get("band_resolved"))
-    return FitState(wall, no_band, unresolved, _is_false(metrics.get("fit_converged")))
+    failed = _is_false(metrics.get("fit_converged"))
+    return FitState(wall, near if near != "a" else "", no_band, unresolved, failed)
 
 
 def run_states(runs) -> list[FitState]:
@@ -109,6 +112,8 @@ def reading(metric: str, value, state: FitState | None = None) -> str:
         return MISSING if math.isnan(value) else ""
     if state.wall:
         return "at a wall" if state.wall == "a" else f"at {state.wall} wall"
+    if state.near:  # its position is the zero crossing
+        return f"near {state.near} wall"
     if state.no_band:
         return NO_BAND
     if state.failed:
