@@ -312,3 +312,16 @@ def test_width_laws_without_usable_widths_are_empty_and_a_short_fit_raises(table
     assert laws == [] and failures == []  # nothing to fit is not a failure either
     with pytest.raises(ValueError, match="at least three points"):
         claims.fit_power_law([1.0, 2.0], [1.0, 2.0], [0.1, 0.1], "ny")
+
+
+def test_band_metrics_are_measured_again_from_the_stored_profiles(tables):
+    stale = tables.runs.copy()
+    stale["width_10_90"] = 99.0  # as written by a version with another definition
+    fresh = claims.refresh_band_metrics(stale, tables.profiles)
+    ok = (fresh["status"] == "ok").to_numpy()
+    assert (fresh.loc[ok, "width_10_90"] < 1.0).all()
+    np.testing.assert_allclose(
+        fresh.loc[ok, "width_10_90"].to_numpy(dtype=float),
+        tables.runs.loc[ok, "width_10_90"].to_numpy(dtype=float),
+    )
+    assert len(fresh) == len(stale)

@@ -131,7 +131,8 @@ def test_pure_noise_never_raises():
     for ny in (5, 17, 200):
         m = band_metrics(np.linspace(0, 1, ny), rng.standard_normal(ny))
         assert isinstance(m["fit_converged"], bool)
-        assert m["width_10_90"] >= 0
+        # a width, or NaN when a plateau is not on its own side of the transition
+        assert math.isnan(m["width_10_90"]) or m["width_10_90"] >= 0
 
 
 # -- model-free measures ----------------------------------------------------------------------
@@ -168,11 +169,12 @@ def test_10_90_width_of_an_erf_is_1_8124_w():
     assert m["width_10_90"] == pytest.approx(ERF_10_90 * width, abs=tol)
 
 
-def test_10_90_width_uses_the_outermost_crossings_of_a_noisy_profile():
+def test_10_90_width_uses_the_crossings_nearest_the_transition():
     y = np.arange(7.0)
     v = np.array([0.0, 0.2, 0.05, 0.5, 0.95, 0.85, 1.0])
-    # 10%: first reached between y=0 and y=1 (at 0.5); 90%: last left between y=5 and y=6.
-    assert band_metrics(y, v)["width_10_90"] == pytest.approx((6 - 0.1 / 0.15) - 0.5)
+    # from the middle (u = 0.5 at y = 3): 10% between y = 2 and 3, 90% between y = 3 and 4;
+    # the bump at y = 1 and the dip at y = 5 are outside the transition
+    assert band_metrics(y, v)["width_10_90"] == pytest.approx(2 * 0.4 / 0.45)
 
 
 def test_zero_crossing():
@@ -429,3 +431,16 @@ def test_a_band_beside_a_weak_wall_is_near_it_not_at_it():
     sharp = np.where(y < 0.1, -0.5 * (1 - y / 0.1) - 0.05, 1 - np.exp(-(y - 0.1) / 0.08))
     m = band_metrics(y, sharp)
     assert not m["fit_on_bound"] and 0.05 < m["band_center"] < 0.15
+
+
+def test_rows_lagging_their_plateau_next_to_a_wall_do_not_count_as_the_transition():
+    # an erf band at mid-gap whose first and last rows lag their plateaus (as the mass-flux
+    # velocity next to the glued rows does on tall lattices): the 10-90 width is the band's
+    y = np.linspace(0, 1, 61)
+    v = erf((y - 0.5) / 0.05)
+    lagging = v.copy()
+    lagging[[0, -1]] *= 0.8
+    clean = band_metrics(y, v)["width_10_90"]
+    assert band_metrics(y, lagging)["width_10_90"] == pytest.approx(clean, rel=1e-9)
+    # linear interpolation between rows 1/60 apart: within 5 percent of 2 erfinv(0.8) w
+    assert clean == pytest.approx(2 * float(erfinv(0.8)) * 0.05, rel=0.05)

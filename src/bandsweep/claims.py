@@ -138,12 +138,68 @@ def load_tables(directories: Iterable[str | Path], reference: Params | None = No
     ):  # fmt: skip
         frame[column] = frame[column].astype(str)
     frame["wall_ratio"] = frame["F2"] / frame["F1"]
-    return Tables(
-        frame,
-        pd.concat(profiles, ignore_index=True),
-        pd.concat(snapshots, ignore_index=True),
-        reference or Params(),
+    profiles = pd.concat(profiles, ignore_index=True)
+    frame = refresh_band_metrics(frame, profiles)
+    return Tables(frame, profiles, pd.concat(snapshots, ignore_index=True), reference or Params())
+
+
+def refresh_band_metrics(runs, profiles):
+    """The runs table with its band metrics measured again from the stored profiles, with
+    today's ``bandsweep.metrics`` (the verdicts then follow the current definitions, whatever
+    version wrote the tables): on the interior rows' mass-flux velocity, and the ``_rate``
+    twins on the requested rate, as ``simulate.run_metrics`` does during a run. The bootstrap
+    errors and the other metrics are the run's."""
+    from bandsweep import metrics
+    from bandsweep.simulate import RATE_METRICS
+
+    noise = dict(
+        zip(
+            zip(runs["sweep"], runs["run_id"], strict=True),
+            runs["sigma_psi"].to_numpy(dtype=float) * math.sqrt(2.0 / math.pi),
+            strict=True,
+        )
     )
+    values: dict[tuple[str, str], dict] = {}
+    inner = slice(1, -1)
+    for key, group in profiles.groupby(["sweep", "run_id"], sort=False):
+        speed = group["speed"].to_numpy()
+        v = mass_velocity(group["flux"].to_numpy(), group["density"].to_numpy())
+        rate = group["velocity"].to_numpy()
+        if not (np.all(np.isfinite(v)) and np.all(np.isfinite(rate))) or key not in noise:
+            continue
+        y = group["y"].to_numpy()
+        at_rest = {
+            "wall_speed": max(speed[0], speed[-1]), "speed": speed[inner],
+            "noise_speed": noise[key],
+        }  # fmt: skip
+        if not at_rest["wall_speed"] > 0:
+            continue
+        record = metrics.band_metrics(y[inner], v[inner], **at_rest)
+        twin = metrics.band_metrics(y[inner], rate[inner], **at_rest)
+        record.update({f"{k}_rate": twin[k] for k in RATE_METRICS})
+        values[key] = record
+    if not values:
+        return runs
+    import pandas as pd
+
+    fresh = pd.DataFrame(
+        [{"sweep": k[0], "run_id": k[1], "_fresh": True, **m} for k, m in values.items()]
+    )
+    merged = runs.merge(fresh, on=["sweep", "run_id"], how="left", suffixes=("", "__new"))
+    renewed = merged["_fresh"].eq(True).to_numpy()
+    for column in fresh.columns.drop(["sweep", "run_id", "_fresh"]):
+        new = f"{column}__new"
+        if new not in merged:  # a metric the tables did not have yet
+            continue
+        old = merged[column].astype(object).to_numpy()
+        column_values = pd.Series(
+            np.where(renewed, merged[new].astype(object).to_numpy(), old), index=merged.index
+        ).infer_objects()
+        if column_values.dtype == object and not column_values.map(type).eq(str).any():
+            column_values = pd.to_numeric(column_values)  # ints with NaN: float
+        merged[column] = column_values
+        merged = merged.drop(columns=new)
+    return merged.drop(columns="_fresh")
 
 
 def _sweep_identity(directory: Path) -> tuple[str, str]:

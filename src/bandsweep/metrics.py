@@ -117,25 +117,44 @@ def _crossing(y0: float, y1: float, u0: float, u1: float, level: float) -> float
 
 
 def _width_10_90(y: np.ndarray, v: np.ndarray) -> float:
-    """Distance between the 10% and 90% points of the profile normalised between its ends.
+    """Distance between the 10% and 90% points of the profile normalised between its extremes.
 
-    ``u = (v - v[0]) / (v[-1] - v[0])`` runs from 0 at the first row to 1 at the last. The 10%
-    point is where the running maximum of ``u`` from the first row first reaches 0.1, and the 90%
-    point is where the running minimum of ``u`` from the last row first drops to 0.9, both
-    linearly interpolated. On a monotonic profile these are the ordinary crossings; on a noisy
-    one the envelopes pick the outermost crossings, so the width spans the whole transition and
-    is never negative. The definition is symmetric under flipping the gap.
+    With the profile oriented to rise (``w = sign(v[-1] - v[0]) v``), ``u = (w - min w) /
+    (max w - min w)`` runs from 0 to 1: its extremes are the two plateaus even when the rows
+    next to a wall lag behind their plateau (which normalising between the end rows would
+    mistake for the transition). From the middle of the transition (the first interval where
+    ``u`` reaches 0.5) the 10% point is the first crossing of 0.1 toward the start and the 90%
+    point the first crossing of 0.9 toward the end, linearly interpolated: the crossings nearest
+    the transition, not what the rows next to the walls do. The definition is symmetric under
+    flipping the gap.
 
     Returns
     -------
     float
-        The width in units of ``y``; NaN when both ends have the same velocity.
+        The width in units of ``y``; NaN when both ends have the same velocity, or when a
+        plateau is not on its own side of the transition.
     """
     span = v[-1] - v[0]
     if span == 0:
         return math.nan
-    u = (v - v[0]) / span
-    return float(_rise_from_end(y[::-1], 1.0 - u[::-1], 0.1) - _rise_from_end(y, u, 0.1))
+    w = np.sign(span) * v
+    u = (w - w.min()) / (w.max() - w.min())
+    mid = max(int(np.argmax(u >= 0.5)), 1)  # u[mid - 1] < 0.5 <= u[mid]
+    low = _first_crossing(y[: mid + 1][::-1], u[: mid + 1][::-1], 0.1, below=True)
+    high = _first_crossing(y[mid - 1 :], u[mid - 1 :], 0.9, below=False)
+    return float(high - low)
+
+
+def _first_crossing(y: np.ndarray, u: np.ndarray, level: float, below: bool) -> float:
+    """Where ``u``, walked from its first element, first reaches ``level`` (from above when
+    ``below``, else from below), linearly interpolated; NaN if it never does."""
+    hit = u <= level if below else u >= level
+    if not hit.any():
+        return math.nan
+    k = int(np.argmax(hit))
+    if k == 0:
+        return float(y[0])
+    return _crossing(y[k - 1], y[k], u[k - 1], u[k], level)
 
 
 def _rise_from_end(y: np.ndarray, u: np.ndarray, level: float) -> float:
