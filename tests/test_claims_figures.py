@@ -319,8 +319,8 @@ def test_band_metrics_are_measured_again_from_the_stored_profiles(tables):
     stale["width_10_90"] = 99.0  # as written by a version with another definition
     fresh = claims.refresh_band_metrics(stale, tables.profiles)
     ok = (fresh["status"] == "ok").to_numpy()
-    assert (fresh.loc[ok, "width_10_90"] < 1.0).all()
-    np.testing.assert_allclose(
+    assert not (fresh.loc[ok, "width_10_90"] == 99.0).any()
+    np.testing.assert_allclose(  # NaN where a plateau is not on its own side, as loaded
         fresh.loc[ok, "width_10_90"].to_numpy(dtype=float),
         tables.runs.loc[ok, "width_10_90"].to_numpy(dtype=float),
     )
