@@ -148,7 +148,7 @@ def search_points(tables: claims.Tables):
 
 def _point_tables(tables: claims.Tables, point: dict[str, float]) -> claims.Tables:
     runs = tables.runs
-    mask = runs["sweep"].isin([SWEEP_NAME, SIMPLE_SWEEP_NAME]).to_numpy()
+    mask = runs["sweep"].isin([SWEEP_NAME, SIMPLE_SWEEP_NAME]).to_numpy().copy()
     for name in ("k_f", "sigma"):  # shared by the simple reference
         mask &= np.isclose(runs[name].to_numpy(dtype=float), point[name])
     keys = runs.loc[mask, ["sweep", "run_id"]]
