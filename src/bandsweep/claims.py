@@ -726,6 +726,8 @@ def phase_sweeps(tables: Tables) -> list[tuple[str, str, str, object]]:
         "sigma", "F0", "ny", "nx", "nz", "lattice", "steps",
     )  # fmt: skip
     for name, rows in tables.runs.groupby("sweep", sort=True):
+        if name.startswith("search-claims"):  # a design over six axes, not a 2-D grid
+            continue
         rows = rows[np.isclose(rows["wall_ratio"], 1.0)]
         for x, y in PHASE_AXES:
             fixed = all(rows[c].nunique() == 1 for c in others if c not in (x, y))
