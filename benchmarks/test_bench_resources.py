@@ -14,7 +14,7 @@ import pytest
 COMPILE = """
 import json, time
 t0 = time.perf_counter()
-from bandsweep.simulate import warm_up
+from bandsweep.run import warm_up
 t1 = time.perf_counter()
 warm_up(parallel=True)
 print(json.dumps({"import_s": t1 - t0, "compile_s": time.perf_counter() - t1}))
@@ -23,7 +23,7 @@ print(json.dumps({"import_s": t1 - t0, "compile_s": time.perf_counter() - t1}))
 MEMORY = """
 import json, tracemalloc
 from bandsweep import Params, simulate
-from bandsweep.simulate import warm_up
+from bandsweep.run import warm_up
 
 def status(key):  # kB figures of /proc/self/status, in bytes
     for line in open("/proc/self/status"):

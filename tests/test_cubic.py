@@ -13,7 +13,9 @@ from bandsweep import Params, simulate
 from bandsweep.kernels import arch
 from bandsweep.kernels.arch3d import N_COMPONENTS, PROF_VZ
 from bandsweep.params import MODELS, PENALTIES, TRANSPORTS
-from bandsweep.simulate import advance, initial_state, n_profiles
+from bandsweep.state import initial_state, n_profiles
+from bandsweep.stepper import advance
+from bandsweep.workspace import Workspace
 from test_kernels import CASES, WALLS, small_params
 
 import naive
@@ -107,7 +109,8 @@ def test_mass_bounds_and_walls_are_kept(model):
     state = initial_state(params)
     mass = state.psi.sum()
     walls = state.force[:, [0, -1]].copy(), state.psi[[0, -1]].copy()
-    series, diverged = advance(state, params, 300)
+    workspace = Workspace.for_state(state, params)
+    series, diverged = advance(state, params, 300, workspace=workspace)
     assert not diverged
     assert abs(state.psi.sum() - mass) < 1e-11
     np.testing.assert_allclose(series[arch.SERIES_MASS], mass, rtol=0, atol=1e-11)
@@ -115,7 +118,7 @@ def test_mass_bounds_and_walls_are_kept(model):
     np.testing.assert_array_equal(state.force[:, [0, -1]], walls[0])
     np.testing.assert_array_equal(state.psi[[0, -1]], walls[1])
     # mass really moved along z, and the z components are alive
-    assert np.abs(state.flux[2]).max() > 0 and np.abs(state.force[N_COMPONENTS - 1]).max() > 0
+    assert np.abs(workspace.flux[2]).max() > 0 and np.abs(state.force[N_COMPONENTS - 1]).max() > 0
 
 
 def test_a_state_uniform_in_z_stays_uniform_without_noise():

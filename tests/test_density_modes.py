@@ -15,7 +15,8 @@ import pytest
 
 from bandsweep import Params
 from bandsweep.kernels.arch import YM, YP
-from bandsweep.simulate import advance, initial_state
+from bandsweep.state import initial_state
+from bandsweep.stepper import advance
 
 NY = 24
 ROWS = np.arange(NY)

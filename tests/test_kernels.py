@@ -7,7 +7,8 @@ import pytest
 
 from bandsweep.kernels import arch
 from bandsweep.params import MODELS, PENALTIES, TRANSPORTS, Params
-from bandsweep.simulate import advance, initial_state
+from bandsweep.state import initial_state
+from bandsweep.stepper import advance
 
 import naive
 from conftest import KERNEL_ATOL, KERNEL_RTOL

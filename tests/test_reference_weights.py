@@ -23,7 +23,8 @@ import numpy as np
 import pytest
 
 from bandsweep.params import MODELS, Params
-from bandsweep.simulate import advance, initial_state
+from bandsweep.state import initial_state
+from bandsweep.stepper import advance
 
 import naive
 from naive import XB, XF, XM, XP, YB, YF, YM, YP, ZD, ZL, ZR, ZU

@@ -5,7 +5,8 @@ import pytest
 
 from bandsweep import Params, simulate
 from bandsweep.params import MODELS, PENALTIES, TRANSPORTS
-from bandsweep.simulate import MAX_BLOCKS, STATUS_DIVERGED, STATUS_OK
+from bandsweep.result import STATUS_DIVERGED, STATUS_OK
+from bandsweep.run import MAX_BLOCKS
 
 SMALL = dict(nx=12, ny=10, steps=400, warmup=200)
 

@@ -10,7 +10,7 @@ import pytest
 import bandsweep
 from bandsweep.agglomeration import EpisodeCounter
 from bandsweep.params import Params
-from bandsweep.simulate import simulate
+from bandsweep.run import simulate
 from bandsweep.sweep import spec
 from bandsweep.sweep.runner import run_sweep
 

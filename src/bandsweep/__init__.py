@@ -10,7 +10,8 @@ from importlib.metadata import PackageNotFoundError, version
 
 from bandsweep import _config  # noqa: F401  (sets Numba's cache directory before numba loads)
 from bandsweep.params import Params
-from bandsweep.simulate import Result, simulate
+from bandsweep.result import Result
+from bandsweep.run import simulate
 
 try:
     __version__ = version("bandsweep")

@@ -314,7 +314,7 @@ class UsageError(Exception):
 
 def _simulate(args: argparse.Namespace) -> int:
     from bandsweep.params import Params
-    from bandsweep.simulate import simulate
+    from bandsweep.run import simulate
 
     values = {name: getattr(args, name) for name in params_module.field_names()}
     try:

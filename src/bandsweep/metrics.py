@@ -643,3 +643,62 @@ def _t_as_z(estimate: float, std_error: float, dof: int) -> float:
         return math.inf
     # log-tail keeps large t finite instead of rounding the tail probability to 0
     return float(-ndtri_exp(student_t.logsf(abs(estimate) / std_error, dof)))
+
+
+# -- a run's metrics, assembled -------------------------------------------------------------------
+#: Bootstrap resamples of the band centre and width: a 7 percent relative error on the errors,
+#: at a tenth of the cost of a default run (32 x 32, 20000 steps).
+BOOTSTRAP_SAMPLES = 100
+#: Band metrics also reported for the requested transport rate (suffix ``_rate``) beside those
+#: of the profile of record, the realised mass flux.
+RATE_METRICS = (
+    "band_center", "band_width", "width_10_90", "width_10_90_cells", "zero_crossing",
+    "fit_r2", "band_at_wall", "stagnant_rows_bottom", "stagnant_rows_top",
+)  # fmt: skip
+
+
+def merged(*parts: dict) -> dict:
+    """The metric families in one namespace (the columns of a sweep's table): a name defined
+    twice would silently overwrite a metric, so it is an error."""
+    out: dict = {}
+    for part in parts:
+        clash = out.keys() & part.keys()
+        if clash:
+            raise RuntimeError(f"metric names defined twice: {sorted(clash)}")
+        out.update(part)
+    return out
+
+
+def run_metrics(
+    *, y, flux_profile, block_flux, velocity_profile, speed_profile, psi, block_series,
+    wall_speed, valid, seed, vz_profile=None,
+) -> dict:  # fmt: skip
+    """Band, density and window metrics of one run (NaN band metrics when not ``valid``).
+
+    The band metrics are measured on the profile of record, the realised mass flux (what the
+    grains did, after the limiters), with bootstrap errors over its time blocks; the main ones
+    are measured on the requested transport rate too (``RATE_METRICS``, suffix ``_rate``).
+    Both judge "at rest" on the mean speed, ``|v|`` averaged over time and the row.
+
+    ``vz_mean`` is the cubic lattice's mean z velocity over the interior rows and the averaging
+    window, in units of the wall speed (nothing drives z: it measures a sideways drift); NaN on
+    the square lattice and for a diverged run.
+    """
+    parts = []
+    if valid:
+        speed = speed_profile
+        parts.append(band_metrics(y, flux_profile, wall_speed=wall_speed, speed=speed))
+        rate = band_metrics(y, velocity_profile, wall_speed=wall_speed, speed=speed)
+        parts.append({f"{k}_rate": rate[k] for k in RATE_METRICS})
+        parts.append(bootstrap_band(y, block_flux, n_boot=BOOTSTRAP_SAMPLES, seed=seed % 2**32))
+        parts.append(stationarity(block_series))
+    else:
+        undefined = undefined_metrics()
+        parts.append(undefined)
+        parts.append({f"{k}_rate": undefined[k] for k in RATE_METRICS})
+    parts.append(density_metrics(psi[1:-1]))
+    vz_mean = math.nan
+    if valid and vz_profile is not None:
+        vz_mean = float(np.mean(vz_profile[1:-1]) / wall_speed)
+    parts.append({"vz_mean": vz_mean})
+    return merged(*parts)

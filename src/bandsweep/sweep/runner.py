@@ -49,7 +49,7 @@ def _prepare_worker(lattice: str = "square") -> None:
 
     numba.set_num_threads(1)
     if lattice not in _worker_ready:
-        from bandsweep.simulate import warm_up
+        from bandsweep.run import warm_up
 
         warm_up(lattice=lattice)
         _worker_ready.add(lattice)
@@ -91,7 +91,7 @@ def run_task(
         ``steps_done``, ``metrics`` (dict), ``profiles`` (dict of arrays, None if failed) and
         ``snapshots`` (``{step: {"vx", "vy", "psi"}}``, None without snapshot steps).
     """
-    from bandsweep.simulate import simulate
+    from bandsweep.run import simulate
 
     _prepare_worker(params.get("lattice", "square"))
     t0 = time.perf_counter()
@@ -472,7 +472,7 @@ def run_sweep(sweep: Sweep, out: str | Path, **options: Any) -> SweepOutcome:
 
 
 def _session(sweep: Sweep, out: Path, runs: list[Run], opts: SweepOptions, client, t0: float):
-    from bandsweep.simulate import warm_up
+    from bandsweep.run import warm_up
 
     store.remove_temporaries(out)
     manifest = store.read_manifest(out)

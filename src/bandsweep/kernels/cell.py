@@ -1,0 +1,335 @@
+"""The per-cell physics of one step (eqs 2-11), written once for both lattices.
+
+Everything here is a small inline function of one cell, or of one row's cells: the generalized
+edge update with its friction and penalty terms, the face updates of the square lattice's four
+components and the cubic lattice's eight more, static friction, the transport rates, and the
+out- and in-limiters. :mod:`bandsweep.kernels.rows` calls them cell by cell along a row.
+
+The generalized force update, for a face with along-line neighbours L1, L2, the opposite face
+O of the same cell, the touching face T of the neighbouring cell and itself S:
+
+    S' = a_line (L1 + L2) + a_opp O + a_touch T + a_self S
+         + c1 [theta(T - S) - 1/2] + c2 P(psi) + sigma eta
+
+The presets choose the weights (``bandsweep.run.force_weights``). Cell indices are unsigned
+(``rows.py`` says why); a row of the cubic lattice is one flat line of nz nx cells.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from bandsweep._config import JIT_OPTIONS
+from bandsweep.kernels.arch import F0, STATIC_HOLD, STATIC_PERMANENT, XM, XP, YM, YP
+from bandsweep.kernels.arch3d import XB, XF, YB, YF, ZD, ZL, ZR, ZU
+from bandsweep.kernels.mathfn import exp_unit, log_ge1_array
+from bandsweep.kernels.rng import (
+    TERM_XB,
+    TERM_XF,
+    TERM_XM,
+    TERM_XP,
+    TERM_YB,
+    TERM_YF,
+    TERM_YM,
+    TERM_YP,
+    TERM_ZD,
+    TERM_ZL,
+    TERM_ZR,
+    TERM_ZU,
+)
+
+INLINE = {**JIT_OPTIONS, "inline": "always"}
+
+
+# -- forces (eqs 2-5 and 7-10) --------------------------------------------------------------------
+@njit(**INLINE)
+def friction(touching, itself):
+    """theta(touching - itself) - 1/2 of eqs 7-10, with theta(0) = 1/2 (equal forces exert no
+    friction). Written as (sign of the difference) / 2 so that it compiles without a branch:
+    the sign is random in the band, and a mispredicted branch costs more than the arithmetic.
+    """
+    d = touching - itself
+    return 0.5 * (np.float64(d > 0.0) - np.float64(d < 0.0))
+
+
+@njit(**INLINE)
+def bond_penalty(d, eps, kappa):
+    """One neighbour's factor of the c2 term of eqs 7-10, s(d) e^(kappa |d|) with
+    s(d) = d/(|d| + eps); kappa is the paper's constant "not shown" in the exponential.
+
+    It is odd in d, so a bond between two cells is evaluated once and used by both. For
+    kappa <= 1, kappa |d| <= 1 is in the domain of the vectorisable ``exp_unit`` (and kappa = 1
+    multiplies exactly); larger kappa take the library exp (kappa is the same for every cell, so
+    LLVM splits the loop on the test and the default path stays vectorised).
+    """
+    a = kappa * abs(d)
+    e = exp_unit(a) if kappa <= 1.0 else math.exp(a)
+    return d / (abs(d) + eps) * e
+
+
+@njit(**INLINE)
+def penalty(c2, bond_minus, bond_self, side):
+    """The c2 term of eqs 7-10 of one direction from the bonds of the cell (to its + side
+    neighbour) and of its - side neighbour, with differences d_plus, d_minus:
+
+        printed  (eqs 7-10, side = +1):  s(d_plus) e^|d_plus| + s(d_minus) e^|d_minus|
+        gradient (side = -1):            s(d_minus) e^|d_minus| - s(d_plus) e^|d_plus|
+
+    where s(d_plus) e^|d_plus| = bond_self and s(d_minus) e^|d_minus| = -bond_minus exactly,
+    since d and the factor are odd (IEEE + commutes, so both are exact rewrites).
+    """
+    return c2 * ((-bond_minus) + side * bond_self)
+
+
+@njit(**INLINE)
+def edge(line_sum, opposite, touching, itself, pen, eta, weights):
+    """The generalized update of one face force (eqs 2-5 and 7-10, module docstring);
+    ``weights`` is (a_line, a_opp, a_touch, a_self, c1, sigma)."""
+    a_line, a_opp, a_touch, a_self, c1, sigma = weights
+    return (
+        a_line * line_sum
+        + a_opp * opposite
+        + a_touch * touching
+        + a_self * itself
+        + c1 * friction(touching, itself)
+        + pen
+        + sigma * eta
+    )
+
+
+@njit(**INLINE)
+def blown(a, b, c, d, limit):
+    """1 if one of four new forces exceeds ``limit`` or is not finite (x != x is NaN); bitwise
+    | so that the check compiles without branches."""
+    total = a + b + c + d
+    return np.int64(
+        (abs(a) > limit)
+        | (abs(b) > limit)
+        | (abs(c) > limit)
+        | (abs(d) > limit)
+        | (total != total)
+    )
+
+
+@njit(**INLINE)
+def square_faces(i, m, mjm, mjp, n, f, nf, bond_x, bond_y, noise, weights, c2, side, limit):
+    """New XP, XM, YP, YM of cell m of row i; returns 1 if one of them blew up, else 0.
+
+    The x+ edge touches the x- edge of the cell above (i - 1), the x- edge the x+ edge of the
+    cell below; the y+ (right) edge touches the y- edge of the cell at mjp, the y- edge the y+
+    edge of the one at mjm. Horizontal edges line up along j, vertical edges along i.
+    """
+    xp = f[XP, i, m]
+    xm = f[XM, i, m]
+    yp = f[YP, i, m]
+    ym = f[YM, i, m]
+    pen_x = penalty(c2, bond_x[i, mjm], bond_x[i, m], side)
+    pen_y = penalty(c2, bond_y[i + 1, m], bond_y[i, m], side)
+    line_xp = f[XP, i, mjm] + f[XP, i, mjp]
+    line_xm = f[XM, i, mjm] + f[XM, i, mjp]
+    line_yp = f[YP, i - 1, m] + f[YP, i + 1, m]
+    line_ym = f[YM, i - 1, m] + f[YM, i + 1, m]
+    new_xp = edge(
+        line_xp, xm, f[XM, i - 1, m], xp, pen_x, noise[np.uint64(TERM_XP * n) + m], weights
+    )
+    new_xm = edge(
+        line_xm, xp, f[XP, i + 1, m], xm, pen_x, noise[np.uint64(TERM_XM * n) + m], weights
+    )
+    new_yp = edge(
+        line_yp, ym, f[YM, i, mjp], yp, pen_y, noise[np.uint64(TERM_YP * n) + m], weights
+    )
+    new_ym = edge(
+        line_ym, yp, f[YP, i, mjm], ym, pen_y, noise[np.uint64(TERM_YM * n) + m], weights
+    )
+    nf[XP, i, m] = new_xp
+    nf[XM, i, m] = new_xm
+    nf[YP, i, m] = new_yp
+    nf[YM, i, m] = new_ym
+    return blown(new_xp, new_xm, new_yp, new_ym, limit)
+
+
+@njit(**INLINE)
+def front_back_faces(
+    i, m, mjm, mjp, mkm, mkp, n, f, nf, bond_x, bond_y, noise, weights, c2, side, limit
+):  # fmt: skip
+    """x and y on the front and back faces of cell m of row i (cubic, docs/model.md table).
+
+    They touch the back face of the cell in front (k+1) and the front face of the one behind
+    (k-1). y runs along i. x would run along j only, but then neither its line nor its
+    touching face would leave the row: its row mean would be neutral and random-walk
+    (docs/model.md). Its line average is taken over both directions of the face's plane, x and
+    y, so that the walls (x force 0 on these faces) hold it.
+    """
+    pen_x = penalty(c2, bond_x[i, mjm], bond_x[i, m], side)
+    pen_y = penalty(c2, bond_y[i + 1, m], bond_y[i, m], side)
+    xf = f[XF, i, m]
+    xb = f[XB, i, m]
+    yf = f[YF, i, m]
+    yb = f[YB, i, m]
+    line = 0.5 * ((f[XF, i, mjm] + f[XF, i, mjp]) + (f[XF, i - 1, m] + f[XF, i + 1, m]))
+    new_xf = edge(line, xb, f[XB, i, mkp], xf, pen_x, noise[np.uint64(TERM_XF * n) + m], weights)
+    line = 0.5 * ((f[XB, i, mjm] + f[XB, i, mjp]) + (f[XB, i - 1, m] + f[XB, i + 1, m]))
+    new_xb = edge(line, xf, f[XF, i, mkm], xb, pen_x, noise[np.uint64(TERM_XB * n) + m], weights)
+    line = f[YF, i - 1, m] + f[YF, i + 1, m]
+    new_yf = edge(line, yb, f[YB, i, mkp], yf, pen_y, noise[np.uint64(TERM_YF * n) + m], weights)
+    line = f[YB, i - 1, m] + f[YB, i + 1, m]
+    new_yb = edge(line, yf, f[YF, i, mkm], yb, pen_y, noise[np.uint64(TERM_YB * n) + m], weights)
+    nf[XF, i, m] = new_xf
+    nf[XB, i, m] = new_xb
+    nf[YF, i, m] = new_yf
+    nf[YB, i, m] = new_yb
+    return blown(new_xf, new_xb, new_yf, new_yb, limit)
+
+
+@njit(**INLINE)
+def z_faces(i, m, mjm, mjp, mkm, mkp, n, f, nf, bond_z, noise, weights, c2, side, limit):
+    """z on the top, bottom, right and left faces of cell m of row i (cubic, docs/model.md).
+
+    On the top and bottom faces its line runs along z (k) and it touches the rows above and
+    below. On the right and left faces it touches along x: like x on the front faces, its
+    line average spans the face's plane, z and y, so that the walls hold its row mean.
+    """
+    pen_z = penalty(c2, bond_z[i, mkm], bond_z[i, m], side)
+    zu = f[ZU, i, m]
+    zd = f[ZD, i, m]
+    zr = f[ZR, i, m]
+    zl = f[ZL, i, m]
+    line = f[ZU, i, mkm] + f[ZU, i, mkp]
+    new_zu = edge(line, zd, f[ZD, i - 1, m], zu, pen_z, noise[np.uint64(TERM_ZU * n) + m], weights)
+    line = f[ZD, i, mkm] + f[ZD, i, mkp]
+    new_zd = edge(line, zu, f[ZU, i + 1, m], zd, pen_z, noise[np.uint64(TERM_ZD * n) + m], weights)
+    line = 0.5 * ((f[ZR, i, mkm] + f[ZR, i, mkp]) + (f[ZR, i - 1, m] + f[ZR, i + 1, m]))
+    new_zr = edge(line, zl, f[ZL, i, mjp], zr, pen_z, noise[np.uint64(TERM_ZR * n) + m], weights)
+    line = 0.5 * ((f[ZL, i, mkm] + f[ZL, i, mkp]) + (f[ZL, i - 1, m] + f[ZL, i + 1, m]))
+    new_zl = edge(line, zr, f[ZR, i, mjm], zl, pen_z, noise[np.uint64(TERM_ZL * n) + m], weights)
+    nf[ZU, i, m] = new_zu
+    nf[ZD, i, m] = new_zd
+    nf[ZR, i, m] = new_zr
+    nf[ZL, i, m] = new_zl
+    return blown(new_zu, new_zd, new_zr, new_zl, limit)
+
+
+@njit(**JIT_OPTIONS)
+def static_friction(drive, wall, stuck, coef, flags):
+    """Static friction next to a wall with zero force (end of section 4b), on one row's cells.
+
+    ``drive`` is the lateral force of each cell without its wall-side face (the opposite face
+    x+ at the bottom; on the cubic lattice that plus the front and back faces), ``wall`` the
+    wall-side face's force, set here while ``|drive| < F0``:
+
+    - hold (default): ``wall := -drive``, so the resultant is 0 and the cell gets no lateral
+      transport from its forces: the paper's stated purpose ("a condition of no transportation
+      of grains laterally between cells, simulating the static friction");
+    - printed: ``wall := drive``, the equality as printed, which doubles the resultant.
+
+    With static_slip = "permanent" a cell whose drive once reaches F0 is released for good
+    (``stuck`` records which cells are still held); "reversible" checks at every step.
+    """
+    f0 = coef[F0]
+    hold = flags[STATIC_HOLD] != 0
+    permanent = flags[STATIC_PERMANENT] != 0
+    for j in range(drive.shape[0]):
+        d = drive[j]
+        held = abs(d) < f0
+        if permanent:
+            held = held and stuck[j] != 0
+            stuck[j] = held
+        if held:
+            wall[j] = -d if hold else d
+
+
+# -- transport rates and fluxes (eqs 1, 6 and 11) -------------------------------------------------
+@njit(**INLINE)
+def transport_argument(f, k_f, threshold):
+    """y in the transport rate K ln(y): 1 + k_f |F| (eq 6/11), or max(k_f |F|, 1) for the
+    threshold law of eq 1 (no transport below f0 = 1/k_f)."""
+    a = k_f * abs(f)
+    if threshold:
+        return a if a > 1.0 else 1.0
+    return 1.0 + a
+
+
+def signed_rate(f: float, k_scale: float, k_f: float, threshold: bool) -> float:
+    """Transport rate sign(F) K ln(y) of one resultant force (Python, for the glued rows)."""
+    y = np.array([transport_argument.py_func(f, k_f, threshold)])
+    return math.copysign(k_scale * float(log_ge1_array(y)[0]), f)
+
+
+@njit(**INLINE)
+def transport_rate(log_arg, f, k_scale, sigma_psi, eta):
+    """Signed rate v = sign(F_R) K ln(y) + sigma_psi eta of one direction (eq 6/11), from the
+    logarithm of its transport argument and its resultant force."""
+    return math.copysign(k_scale * log_arg, f) + sigma_psi * eta
+
+
+@njit(**INLINE)
+def through_open_face(vy, closed_above, closed_below):
+    """The y flux a rate vy asks for: none through a closed face (the walls are impermeable)."""
+    return 0.0 if (closed_above and vy > 0.0) or (closed_below and vy < 0.0) else vy
+
+
+@njit(**INLINE)
+def out_limited(p, out):
+    """Out-limiter: the factor on a cell's fluxes so that it gives at most the mass ``p`` it
+    holds, from the sum ``out`` of their magnitudes."""
+    return p / out if out > p else 1.0
+
+
+@njit(**INLINE)
+def positive(x):
+    # a plain select: Numba's max() handles NaN with branches that stop vectorisation
+    return x if x > 0.0 else 0.0
+
+
+@njit(**INLINE)
+def inflow_xy(i, m, mjm, mjp, flux):
+    """Out-limited mass flowing into cell m of row i from its x and y neighbours."""
+    return (
+        positive(flux[0, i, mjm])  # left neighbour moving +x
+        + positive(-flux[0, i, mjp])  # right neighbour moving -x
+        + positive(-flux[1, i - 1, m])  # cell above moving -y (down)
+        + positive(flux[1, i + 1, m])  # cell below moving +y (up)
+    )
+
+
+@njit(**INLINE)
+def plus_inflow_z(inflow_xy, i, mkm, mkp, flux):
+    """``inflow_xy`` plus the inflow from the z neighbours (cubic), added one by one after the
+    four others, in the order of the six-term sum."""
+    return inflow_xy + positive(flux[2, i, mkm]) + positive(-flux[2, i, mkp])
+
+
+@njit(**INLINE)
+def in_limited(p, inflow):
+    """In-limiter: the factor on the inflow so that a cell receives at most the room it has."""
+    room = 1.0 - p
+    return room / inflow if inflow > room else 1.0
+
+
+@njit(**INLINE)
+def outflow(q, lim_plus, lim_minus):
+    """Mass a flux q gives to the neighbour it points at, scaled by that neighbour's limiter.
+    Both limiters are loaded and one selected: a branch on the (random) sign, or a conditional
+    load, keeps LLVM from vectorising the loop."""
+    return abs(q) * (lim_plus if q > 0.0 else lim_minus)
+
+
+@njit(**INLINE)
+def kept_xy(i, m, mjm, mjp, psi, flux, limiter, moved):
+    """psi of cell m of row i less what leaves through its x and y faces; records the realised
+    x flux in ``moved``."""
+    qx = flux[0, i, m]
+    out_x = outflow(qx, limiter[i, mjp], limiter[i, mjm])
+    out_y = outflow(flux[1, i, m], limiter[i - 1, m], limiter[i + 1, m])
+    moved[i, m] = math.copysign(out_x, qx)
+    return psi[i, m] - out_x - out_y
+
+
+@njit(**INLINE)
+def unit_clip(p):
+    # rounding can leave -1e-17 or 1 + 1e-16; the limiters make anything larger impossible
+    p = positive(p)
+    return p if p < 1.0 else 1.0

@@ -1,0 +1,453 @@
+"""One pass of a step over one row of cells, on either lattice: bonds, forces, rates, limiters.
+
+A row i is one flat line of ``n = nz nx`` cells, ``m = k nx + j`` (the square lattice is the
+case nz = 1), whose neighbours along j are m -+ 1 and along k are m -+ nx. A row is swept in
+*segments* with constant neighbour offsets (:func:`segments`, the walk written once): the lines
+k = 1 .. nz-2 as one long segment (offsets -1, +1, -nx, +nx), the first and last lines (whose k
+neighbours wrap around) as two more, and the two end cells of every line (whose j neighbours
+wrap around) one by one. The long segment also computes the line ends, with the wrong
+neighbours, and the end cells then overwrite them: every pass writes other arrays than it
+reads, so the order does not matter. Long loops matter: with lines of 32 cells the vector
+loops' prologues, remainders and the scalar end cells cost a fifth of the time.
+
+Cell indices are unsigned: Numba wraps negative indices around, and with offsets only known at
+run time LLVM cannot prove m + offset >= 0, keeps that select in every load and does not
+vectorise the loop. (They are never negative.)
+
+``planar`` (the square lattice, and a cubic one with components = "planar") skips the eight
+extra face components and the z transport: their terms are added after the square ones in the
+same order, and leaving out the zeros they are when off is exact, so a planar cubic lattice
+one cell thick reproduces the square lattice bit for bit.
+
+Boundaries are data (``held``, ``closed``, rows as in ``arch.HELD_*`` and ``arch.CLOSED_*``):
+which rows static friction holds from which side, and which faces no mass crosses.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from bandsweep._config import JIT_OPTIONS
+from bandsweep.kernels.arch import (
+    A_LINE,
+    A_OPP,
+    A_SELF,
+    A_TOUCH,
+    C1,
+    C2,
+    CLOSED_ABOVE,
+    CLOSED_BELOW,
+    HELD_ABOVE,
+    HELD_BELOW,
+    KF,
+    N_PROF,
+    PENALTY_GRADIENT,
+    PROF_FLUX,
+    PROF_FORCE,
+    PROF_PSI,
+    PROF_SPEED,
+    PROF_V,
+    ROW_FLUX,
+    ROW_FORCE,
+    ROW_PSI,
+    ROW_PSI2,
+    ROW_SPEED,
+    ROW_V,
+    SERIES_MASS,
+    SERIES_PSI_SPREAD,
+    SERIES_SPEED,
+    SIGMA,
+    SIGMA_PSI,
+    STATIC_HOLD,
+    STUCK_X_BOTTOM,
+    STUCK_X_TOP,
+    STUCK_Z_BOTTOM,
+    STUCK_Z_TOP,
+    TRANSPORT_THRESHOLD,
+    XM,
+    XP,
+    YM,
+    YP,
+    K,
+)
+from bandsweep.kernels.arch3d import PROF_VZ, ROW_VZ, XB, XF, YB, YF, ZD, ZL, ZR, ZU
+from bandsweep.kernels.cell import (
+    INLINE,
+    bond_penalty,
+    front_back_faces,
+    in_limited,
+    inflow_xy,
+    kept_xy,
+    out_limited,
+    outflow,
+    plus_inflow_z,
+    square_faces,
+    static_friction,
+    through_open_face,
+    transport_argument,
+    transport_rate,
+    unit_clip,
+    z_faces,
+)
+from bandsweep.kernels.mathfn import log_ge1
+from bandsweep.kernels.rng import TERM_PSI_X, TERM_PSI_Y, TERM_PSI_Z
+
+# Columns of the segment table: first and last + 1 cell, offsets of the j-1, j+1, k-1, k+1
+# neighbours.
+SEG_M0, SEG_M1, SEG_JM, SEG_JP, SEG_KM, SEG_KP = range(6)
+
+
+@njit(**INLINE)
+def _k_offsets(k, nz, nx):
+    """Offsets of the cells in front (k+1) and behind (k-1) in a flat row, periodic in k."""
+    km = k - 1 if k > 0 else nz - 1
+    kp = k + 1 if k < nz - 1 else 0
+    return (km - k) * nx, (kp - k) * nx
+
+
+@njit(**JIT_OPTIONS)
+def segments(nz, nx):
+    """The segments of a row of nz lines of nx cells (module docstring), one per table row."""
+    ends = range(0, nz, max(nz - 1, 1))  # the first and the last line (one if nz = 1)
+    table = np.zeros((int(nz >= 3) + len(ends) + 2 * nz, 6), dtype=np.int64)
+    s = 0
+    if nz >= 3:
+        table[s] = (nx, (nz - 1) * nx, -1, 1, -nx, nx)
+        s += 1
+    for k in ends:
+        dkm, dkp = _k_offsets(k, nz, nx)
+        table[s] = (k * nx + 1, (k + 1) * nx - 1, -1, 1, dkm, dkp)
+        s += 1
+    for k in range(nz):
+        dkm, dkp = _k_offsets(k, nz, nx)
+        first, last = k * nx, (k + 1) * nx - 1
+        table[s] = (first, first + 1, nx - 1, 1, dkm, dkp)
+        table[s + 1] = (last, last + 1, -1, 1 - nx, dkm, dkp)
+        s += 2
+    return table
+
+
+@njit(**INLINE)
+def _cell(m, off):
+    """Unsigned indices of cell m and of its j-1, j+1, k-1, k+1 neighbours, at the offsets
+    ``off`` of its segment."""
+    djm, djp, dkm, dkp = off
+    return (
+        np.uint64(m),
+        np.uint64(m + djm),
+        np.uint64(m + djp),
+        np.uint64(m + dkm),
+        np.uint64(m + dkp),
+    )
+
+
+@njit(**INLINE)
+def _unpack(seg):
+    """The range and the neighbour offsets of a segment as scalars: read from the table once,
+    not in the loop (a store to a float array might alias it, as far as LLVM knows)."""
+    return seg[SEG_M0], seg[SEG_M1], (seg[SEG_JM], seg[SEG_JP], seg[SEG_KM], seg[SEG_KP])
+
+
+# -- stage 0: penalty bonds -----------------------------------------------------------------------
+@njit(**JIT_OPTIONS)
+def bond_row(i, psi, eps, kappa, bond_x, bond_y, bond_z, with_z, nx):
+    """Penalty factors (``cell.bond_penalty``) of the bonds of row i: to the right neighbour
+    (j+1), to the one above (i-1) and, cubic, to the front one (k+1)."""
+    n = psi.shape[1]
+    for m in range(n - 1):
+        bond_x[i, m] = bond_penalty(psi[i, m + 1] - psi[i, m], eps, kappa)
+    for m in range(nx - 1, n, nx):  # the last cell of each line: its right neighbour wraps
+        bond_x[i, m] = bond_penalty(psi[i, m - nx + 1] - psi[i, m], eps, kappa)
+    for m in range(n):
+        bond_y[i, m] = bond_penalty(psi[i - 1, m] - psi[i, m], eps, kappa)
+    if with_z:
+        for m in range(n - nx):
+            bond_z[i, m] = bond_penalty(psi[i, m + nx] - psi[i, m], eps, kappa)
+        for m in range(n - nx, n):
+            bond_z[i, m] = bond_penalty(psi[i, m - n + nx] - psi[i, m], eps, kappa)
+
+
+# -- stages 1-2: forces ---------------------------------------------------------------------------
+@njit(**INLINE)
+def _force_segment(i, seg, f, nf, bx, by, bz, noise, coef, flags, limit, planar):
+    """New face forces of the cells of segment ``seg`` of row i. One loop per group of four
+    components: one loop over all twelve spills registers and vectorises worse."""
+    n = f.shape[2]
+    w = (coef[A_LINE], coef[A_OPP], coef[A_TOUCH], coef[A_SELF], coef[C1], coef[SIGMA])
+    c2 = coef[C2]
+    side = -1.0 if flags[PENALTY_GRADIENT] != 0 else 1.0
+    m0, m1, off = _unpack(seg)
+    bad = 0
+    for mm in range(m0, m1):
+        m, mjm, mjp, _, _ = _cell(mm, off)
+        bad += square_faces(i, m, mjm, mjp, n, f, nf, bx, by, noise, w, c2, side, limit)
+    if not planar:
+        for mm in range(m0, m1):
+            m, mjm, mjp, mkm, mkp = _cell(mm, off)
+            bad += front_back_faces(
+                i, m, mjm, mjp, mkm, mkp, n, f, nf, bx, by, noise, w, c2, side, limit
+            )
+        for mm in range(m0, m1):
+            m, mjm, mjp, mkm, mkp = _cell(mm, off)
+            bad += z_faces(i, m, mjm, mjp, mkm, mkp, n, f, nf, bz, noise, w, c2, side, limit)
+    return bad
+
+
+@njit(**JIT_OPTIONS)
+def _static_row(i, nf, work, stuck, coef, flags, planar, top):
+    """Static friction on row i from a wall with zero force above (``top``) or below it.
+
+    hold: the wall face's x force cancels the rest of the cell's x force, XP at the bottom
+    wall, (XP + XF) + XB on the cubic lattice, while that is below F0, and the same for z with
+    (ZU + ZR) + ZL: no lateral transport, along x or z. printed: XM := XP (or XP := XM at the
+    top). ``work`` holds the cubic drive (it is free until the rates of the row are computed).
+    """
+    n = nf.shape[2]
+    hold = flags[STATIC_HOLD] != 0
+    wall_x, opp_x = (XP, XM) if top else (XM, XP)
+    stuck_x = stuck[STUCK_X_TOP if top else STUCK_X_BOTTOM]
+    if not hold or planar:
+        static_friction(nf[opp_x, i], nf[wall_x, i], stuck_x, coef, flags)
+        return
+    drive = work[:n]
+    for m in range(n):
+        drive[m] = (nf[opp_x, i, m] + nf[XF, i, m]) + nf[XB, i, m]
+    static_friction(drive, nf[wall_x, i], stuck_x, coef, flags)
+    wall_z, opp_z = (ZU, ZD) if top else (ZD, ZU)
+    for m in range(n):
+        drive[m] = (nf[opp_z, i, m] + nf[ZR, i, m]) + nf[ZL, i, m]
+    static_friction(drive, nf[wall_z, i], stuck[STUCK_Z_TOP if top else STUCK_Z_BOTTOM], coef,
+                    flags)  # fmt: skip
+
+
+@njit(**JIT_OPTIONS)
+def force_row(i, segs, f, nf, bx, by, bz, noise, coef, flags, limit, planar, work, stuck, held):
+    """Steps 1-2 for row i: new face forces (segment by segment) and static friction where
+    ``held`` says. Returns the number of blown-up cells (the long segment's provisional line
+    ends are checked too: they are combinations of the same forces, so they cannot blow up
+    alone)."""
+    bad = 0
+    for s in range(segs.shape[0]):
+        bad += _force_segment(i, segs[s], f, nf, bx, by, bz, noise, coef, flags, limit, planar)
+    if held[HELD_BELOW, i] != 0:
+        _static_row(i, nf, work, stuck, coef, flags, planar, False)
+    if held[HELD_ABOVE, i] != 0:
+        _static_row(i, nf, work, stuck, coef, flags, planar, True)
+    return bad
+
+
+# -- stages 3-4a: rates and out-limited fluxes ----------------------------------------------------
+@njit(**INLINE)
+def _xy_rates(i, m, n, rate, log_arg, noise, k_scale, sigma_psi, closed_above, closed_below):
+    """Rates vx, vy of cell m of row i (into ``rate``); returns vx and the y flux asked for."""
+    eta_x, eta_y = noise[TERM_PSI_X * n + m], noise[TERM_PSI_Y * n + m]
+    vx = transport_rate(log_arg[m], rate[0, i, m], k_scale, sigma_psi, eta_x)
+    vy = transport_rate(log_arg[n + m], rate[1, i, m], k_scale, sigma_psi, eta_y)
+    rate[0, i, m] = vx
+    rate[1, i, m] = vy
+    return vx, through_open_face(vy, closed_above, closed_below)
+
+
+@njit(**JIT_OPTIONS)
+def rate_row(i, nf, psi, rate, flux, noise, work, bits, row_stats, coef, flags, planar, closed):
+    """Steps 3-4a for row i: rates sign(F_R) K ln(y) for x, y (and z), with y = 1 + k_f |F_R|
+    (eq 6/11) or max(k_f |F_R|, 1) (eq 1), out-limited fluxes (none through the faces
+    ``closed`` says), and the row's sum of F_Rx (the stress profile). ``work`` (2 n_dir n
+    floats) and ``bits`` (n_dir n words) are scratch for the vectorised logarithm."""
+    n = psi.shape[1]
+    k_scale, k_f, sigma_psi = coef[K], coef[KF], coef[SIGMA_PSI]
+    threshold = flags[TRANSPORT_THRESHOLD] != 0
+    n_dir = 2 if planar else 3
+    arg = work[: n_dir * n]
+    log_arg = work[n_dir * n : 2 * n_dir * n]
+    # F_R waits in ``rate`` until the rate replaces it; the cubic lattice's extra faces are
+    # added after the square lattice's pair
+    if planar:
+        for m in range(n):
+            fx = nf[XP, i, m] + nf[XM, i, m]
+            fy = nf[YP, i, m] + nf[YM, i, m]
+            rate[0, i, m] = fx
+            rate[1, i, m] = fy
+            arg[m] = transport_argument(fx, k_f, threshold)
+            arg[n + m] = transport_argument(fy, k_f, threshold)
+    else:
+        for m in range(n):
+            fx = (nf[XP, i, m] + nf[XM, i, m]) + (nf[XF, i, m] + nf[XB, i, m])
+            fy = (nf[YP, i, m] + nf[YM, i, m]) + (nf[YF, i, m] + nf[YB, i, m])
+            fz = (nf[ZU, i, m] + nf[ZD, i, m]) + (nf[ZR, i, m] + nf[ZL, i, m])
+            rate[0, i, m] = fx
+            rate[1, i, m] = fy
+            rate[2, i, m] = fz
+            arg[m] = transport_argument(fx, k_f, threshold)
+            arg[n + m] = transport_argument(fy, k_f, threshold)
+            arg[2 * n + m] = transport_argument(fz, k_f, threshold)
+    log_ge1(arg, bits[: n_dir * n], log_arg)
+    s_force = 0.0
+    for m in range(n):
+        s_force += rate[0, i, m]
+    row_stats[i, ROW_FORCE] = s_force
+    above, below = closed[CLOSED_ABOVE, i] != 0, closed[CLOSED_BELOW, i] != 0
+    if planar:  # no z flux: adding the zero it would be to |vx| + |qy| is exact
+        for m in range(n):
+            vx, qy = _xy_rates(i, m, n, rate, log_arg, noise, k_scale, sigma_psi, above, below)
+            scale = out_limited(psi[i, m], abs(vx) + abs(qy))
+            flux[0, i, m] = vx * scale
+            flux[1, i, m] = qy * scale
+        return
+    for m in range(n):
+        eta_z = noise[TERM_PSI_Z * n + m]
+        rate[2, i, m] = transport_rate(
+            log_arg[2 * n + m], rate[2, i, m], k_scale, sigma_psi, eta_z
+        )
+    for m in range(n):
+        vx, qy = _xy_rates(i, m, n, rate, log_arg, noise, k_scale, sigma_psi, above, below)
+        vz = rate[2, i, m]
+        scale = out_limited(psi[i, m], abs(vx) + abs(qy) + abs(vz))
+        flux[0, i, m] = vx * scale
+        flux[1, i, m] = qy * scale
+        flux[2, i, m] = vz * scale
+
+
+# -- stage 4b: in-limiter -------------------------------------------------------------------------
+@njit(**INLINE)
+def _limiter_segment(i, seg, psi, flux, limiter, planar):
+    m0, m1, off = _unpack(seg)
+    if planar:  # no z inflow: adding the zeros it would be is exact
+        for mm in range(m0, m1):
+            m, mjm, mjp, _, _ = _cell(mm, off)
+            limiter[i, m] = in_limited(psi[i, m], inflow_xy(i, m, mjm, mjp, flux))
+        return
+    for mm in range(m0, m1):
+        m, mjm, mjp, mkm, mkp = _cell(mm, off)
+        inflow = plus_inflow_z(inflow_xy(i, m, mjm, mjp, flux), i, mkm, mkp, flux)
+        limiter[i, m] = in_limited(psi[i, m], inflow)
+
+
+@njit(**JIT_OPTIONS)
+def limiter_row(i, segs, psi, flux, limiter, planar):
+    """Step 4b, the in-limiter: a cell receives at most the room it has left."""
+    for s in range(segs.shape[0]):
+        _limiter_segment(i, segs[s], psi, flux, limiter, planar)
+
+
+# -- stage 4c: mass moves -------------------------------------------------------------------------
+@njit(**INLINE)
+def _new_psi_xy(i, m, mjm, mjp, psi, flux, limiter, moved):
+    gain = inflow_xy(i, m, mjm, mjp, flux) * limiter[i, m]
+    return unit_clip(kept_xy(i, m, mjm, mjp, psi, flux, limiter, moved) + gain)
+
+
+@njit(**INLINE)
+def _move_segment(i, seg, psi, flux, limiter, moved, psi_next, planar, in_place):
+    m0, m1, off = _unpack(seg)
+    if planar and in_place:  # psi itself, not an alias of it: that would stop vectorisation
+        for mm in range(m0, m1):
+            m, mjm, mjp, _, _ = _cell(mm, off)
+            psi[i, m] = _new_psi_xy(i, m, mjm, mjp, psi, flux, limiter, moved)
+    elif planar:
+        for mm in range(m0, m1):
+            m, mjm, mjp, _, _ = _cell(mm, off)
+            psi_next[i, m] = _new_psi_xy(i, m, mjm, mjp, psi, flux, limiter, moved)
+    else:
+        for mm in range(m0, m1):
+            m, mjm, mjp, mkm, mkp = _cell(mm, off)
+            out_z = outflow(flux[2, i, m], limiter[i, mkp], limiter[i, mkm])
+            inflow = plus_inflow_z(inflow_xy(i, m, mjm, mjp, flux), i, mkm, mkp, flux)
+            kept = kept_xy(i, m, mjm, mjp, psi, flux, limiter, moved) - out_z
+            psi_next[i, m] = unit_clip(kept + inflow * limiter[i, m])
+
+
+@njit(**JIT_OPTIONS)
+def psi_row(i, segs, psi, rate, flux, limiter, moved, psi_next, row_stats, planar, in_place):
+    """Step 4c for row i: the new psi, segment by segment, and the row sums. Where segments
+    overlap (``in_place`` false: nz >= 3) the new psi goes into ``psi_next`` and is copied back
+    after: a provisional line end must not be read as the old psi. Otherwise each cell is
+    written once, after its own old value is read, and psi takes the new values at once."""
+    n = psi.shape[1]
+    for s in range(segs.shape[0]):
+        _move_segment(i, segs[s], psi, flux, limiter, moved, psi_next, planar, in_place)
+    if not in_place:
+        for m in range(n):
+            psi[i, m] = psi_next[i, m]
+    s_v = 0.0
+    s_speed = 0.0
+    s_psi = 0.0
+    s_psi2 = 0.0
+    s_flux = 0.0
+    for m in range(n):
+        p = psi[i, m]
+        v = rate[0, i, m]
+        s_v += v
+        s_speed += abs(v)
+        s_psi += p
+        s_psi2 += p * p
+        s_flux += moved[i, m]
+    row_stats[i, ROW_V] = s_v
+    row_stats[i, ROW_SPEED] = s_speed
+    row_stats[i, ROW_PSI] = s_psi
+    row_stats[i, ROW_PSI2] = s_psi2
+    row_stats[i, ROW_FLUX] = s_flux
+    if rate.shape[0] > 2:
+        s_vz = 0.0
+        for m in range(n):
+            s_vz += rate[2, i, m]
+        row_stats[i, ROW_VZ] = s_vz
+
+
+# -- the glued rows and the reduction -------------------------------------------------------------
+@njit(**JIT_OPTIONS)
+def wall_row_stats(i, force, psi, rate, row_stats):
+    """The row sums of glued row i, which moves rigidly with its wall (no z velocity)."""
+    n = psi.shape[1]
+    s_force = 0.0
+    for m in range(n):
+        s_force += force[XP, i, m] + force[XM, i, m]
+    row_stats[i, ROW_FORCE] = s_force
+    s_v = 0.0
+    s_speed = 0.0
+    s_psi = 0.0
+    s_psi2 = 0.0
+    for m in range(n):
+        v = rate[0, i, m]
+        s_v += v
+        s_speed += abs(v)
+        s_psi += psi[i, m]
+        s_psi2 += psi[i, m] * psi[i, m]
+    row_stats[i, ROW_V] = s_v
+    row_stats[i, ROW_SPEED] = s_speed
+    row_stats[i, ROW_PSI] = s_psi
+    row_stats[i, ROW_PSI2] = s_psi2
+    row_stats[i, ROW_FLUX] = s_v
+    if rate.shape[0] > 2:
+        row_stats[i, ROW_VZ] = 0.0
+
+
+@njit(**JIT_OPTIONS)
+def record(s, row_stats, accumulate, prof, series, n):
+    """Reduce the row sums of step ``s`` (serially, in row order) of rows of n cells."""
+    ny = row_stats.shape[0]
+    speed = 0.0
+    mass_interior = 0.0
+    psi2 = 0.0
+    mass = 0.0
+    for i in range(ny):
+        mass += row_stats[i, ROW_PSI]
+        if 0 < i < ny - 1:
+            speed += row_stats[i, ROW_SPEED]
+            mass_interior += row_stats[i, ROW_PSI]
+            psi2 += row_stats[i, ROW_PSI2]
+        if accumulate:
+            prof[PROF_V, i] += row_stats[i, ROW_V]
+            prof[PROF_SPEED, i] += row_stats[i, ROW_SPEED]
+            prof[PROF_PSI, i] += row_stats[i, ROW_PSI]
+            prof[PROF_FLUX, i] += row_stats[i, ROW_FLUX]
+            prof[PROF_FORCE, i] += row_stats[i, ROW_FORCE]
+    if accumulate and prof.shape[0] > N_PROF:
+        for i in range(ny):
+            prof[PROF_VZ, i] += row_stats[i, ROW_VZ]
+    count = (ny - 2) * n
+    mean = mass_interior / count
+    series[SERIES_SPEED, s] = speed / count
+    series[SERIES_PSI_SPREAD, s] = np.sqrt(max(psi2 / count - mean * mean, 0.0))
+    series[SERIES_MASS, s] = mass

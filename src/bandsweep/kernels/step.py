@@ -1,0 +1,180 @@
+"""The time loop: advance either lattice by n steps, serially or split over rows (one body).
+
+One step, from forces F(t) and mass psi(t) (docs/model.md; the passes are in ``rows.py``):
+
+1. every interior face force is updated from F(t) and psi(t) (eqs 2-5 / 7-10);
+2. static friction holds the cells next to a wall with zero force (their wall-side force
+   cancels the rest of their lateral force while that is below F0);
+3. each interior cell gets signed transport rates v = sign(F_R) K ln(1 + k_f |F_R|) + eta_psi
+   for each direction, from the resultant F_R of its new face forces (eq 6 / 11);
+4. the rates become face fluxes to the neighbour they point at, scaled down where a cell would
+   give more mass than it has or receive more than it has room for. All fluxes come from the
+   state at the start of the step, so the result does not depend on the order of the cells,
+   total mass is conserved to rounding and 0 <= psi <= 1 always.
+
+:func:`advance` and :func:`advance_parallel` are the same body (``_steps``, inlined), compiled
+once with ``prange`` as a plain ``range`` and once with every pass split over rows on Numba's
+threads. The noise is a function of (seed, step, row, cell), every row writes only its own
+cells and its thread's scratch row, and the row sums are reduced in a fixed order, so the two
+are bit-identical.
+
+Arguments are named structures of arrays (plain namedtuples, which cost nothing in nopython
+mode). On the cubic lattice every array is passed with its (nz, nx) axes merged into one flat
+row of nz nx cells (``rows.py``); ``Model.nx`` is the length of a line.
+"""
+
+from __future__ import annotations
+
+from collections import namedtuple
+
+import numpy as np
+from numba import get_thread_id, njit, prange
+
+from bandsweep._config import JIT_OPTIONS, PARALLEL_JIT_OPTIONS
+from bandsweep.kernels.arch import C2, EPS, KAPPA
+from bandsweep.kernels.rng import NDRAW, NDRAW_CUBIC, fill_row_noise, row_key
+from bandsweep.kernels.rows import (
+    bond_row,
+    force_row,
+    limiter_row,
+    psi_row,
+    rate_row,
+    record,
+    segments,
+    wall_row_stats,
+)
+
+#: What the step advances: forces (components, ny, n), psi (ny, n), rates (directions, ny, n)
+#: and the static friction hold (N_STUCK, n) uint8.
+Lattice = namedtuple("Lattice", "force psi rate stuck")
+#: Work buffers, contents free between calls except ``spare``'s glued rows (the wall forces)
+#: and the glued rows of ``flux`` (0) and ``limiter`` (1). ``bond_z`` and ``psi_next`` are
+#: (ny, n); ``noise``, ``bits`` and ``work`` have one row per thread that may run a pass.
+Scratch = namedtuple(
+    "Scratch",
+    "spare flux limiter moved bond_x bond_y bond_z psi_next noise bits work row_stats",
+)
+#: Boundaries as data, (2, ny) uint8 each: ``held`` (rows ``arch.HELD_*``) where static friction
+#: acts, ``closed`` (rows ``arch.CLOSED_*``) which faces of a row no mass crosses.
+Boundary = namedtuple("Boundary", "held closed")
+#: Coefficients and switches (``arch`` indices), the run's seed key, the divergence threshold,
+#: the length nx of a line and ``planar`` (no extra cubic components: the square lattice).
+Model = namedtuple("Model", "coef flags key force_limit nx planar")
+#: Output: ``prof`` accumulates row sums when ``accumulate``; ``series[:, s]`` gets step means.
+Record = namedtuple("Record", "prof series accumulate")
+
+
+@njit(**{**JIT_OPTIONS, "inline": "always"})
+def _row_forces_and_rates(
+    i, step, key, cur, nxt, psi, rate, flux, bond_x, bond_y, bond_z, noise, bits, work,
+    row_stats, coef, flags, limit, planar, stuck, held, closed, segs,
+):  # fmt: skip
+    """Steps 1-4a for row i; returns the number of blown-up cells. The row's draws are one
+    counter stream, ``out[term n + m]`` (docs/model.md, "The cubic lattice")."""
+    n = psi.shape[1]
+    n_draw = (NDRAW if planar else NDRAW_CUBIC) * n
+    fill_row_noise(row_key(key, step, i), bits[:n_draw], noise[:n_draw])
+    bad = force_row(i, segs, cur, nxt, bond_x, bond_y, bond_z, noise, coef, flags, limit, planar,
+                    work, stuck, held)  # fmt: skip
+    rate_row(i, nxt, psi, rate, flux, noise, work, bits, row_stats, coef, flags, planar, closed)
+    return bad
+
+
+@njit(**{**JIT_OPTIONS, "inline": "always"})
+def _steps(lat, scr, bnd, mdl, rec, step0, n_steps, parallel, square):
+    """The body of every driver; ``prange`` is ``range`` in the serial ones.
+
+    ``parallel`` and ``square`` are constants of each driver. The serial drivers must not call
+    ``get_thread_id`` (its symbol exists only once Numba's threading layer is up, which a
+    serial kernel loaded from the cache does not start). On the square lattice ``planar`` and
+    the in-place psi update are constants too: LLVM then drops the cubic paths of the passes,
+    and the short rows (128 cells) run a quarter faster than with the switches read at run
+    time. The cubic lattice reads ``planar`` from the model and always goes through
+    ``psi_next`` (valid for any nz; in place is only valid for nz < 3).
+
+    The structures are unpacked once: an array taken out of a tuple is a new reference, and
+    counting references row by row costs a tenth of the time on a 128 x 128 lattice.
+    """
+    force, psi, rate, stuck = lat
+    spare, flux, limiter, moved, bond_x, bond_y, bond_z, psi_next, noise, bits, work, stats = scr
+    held, closed = bnd
+    coef, flags, key, limit, nx, planar = mdl
+    planar = True if square else planar
+    prof, series, accumulate = rec
+    ny, n = psi.shape
+    segs = segments(n // nx, nx)
+    eps, kappa = coef[EPS], coef[KAPPA]
+    with_penalty = coef[C2] != 0.0
+    with_z = not planar
+    in_place = square  # no segment overlaps another (rows.psi_row)
+    threads = noise.shape[0]
+    row_bad = np.zeros(ny, dtype=np.int64)
+    cur = force
+    nxt = spare
+    done = 0
+    diverged = False
+    for s in range(n_steps):
+        step = step0 + s
+        if with_penalty:
+            for i in prange(1, ny):
+                bond_row(i, psi, eps, kappa, bond_x, bond_y, bond_z, with_z, nx)
+        for i in prange(1, ny - 1):
+            t = get_thread_id() % threads if parallel else 0
+            row_bad[i] = _row_forces_and_rates(
+                i, step, key, cur, nxt, psi, rate, flux, bond_x, bond_y, bond_z, noise[t],
+                bits[t], work[t], stats, coef, flags, limit, planar, stuck, held, closed, segs,
+            )  # fmt: skip
+        for i in prange(1, ny - 1):
+            limiter_row(i, segs, psi, flux, limiter, planar)
+        for i in prange(1, ny - 1):
+            psi_row(i, segs, psi, rate, flux, limiter, moved, psi_next, stats, planar, in_place)
+        wall_row_stats(0, cur, psi, rate, stats)
+        wall_row_stats(ny - 1, cur, psi, rate, stats)
+        record(s, stats, accumulate, prof, series, n)
+        cur, nxt = nxt, cur
+        done = s + 1
+        if row_bad.any():
+            diverged = True
+            break
+    if done % 2 == 1:
+        force[:] = cur
+    return done, diverged
+
+
+@njit(**JIT_OPTIONS)
+def advance_square(lat, scr, bnd, mdl, rec, step0, n_steps):
+    """Advance the square lattice by ``n_steps`` steps from step ``step0``, serially.
+
+    ``lat.force`` holds F(step0) on entry and the latest forces on return. Returns the number
+    of steps done and whether the forces blew up (any |F| > ``force_limit`` or not finite),
+    which ends the call early.
+    """
+    return _steps(lat, scr, bnd, mdl, rec, step0, n_steps, False, True)
+
+
+@njit(**PARALLEL_JIT_OPTIONS)
+def advance_square_parallel(lat, scr, bnd, mdl, rec, step0, n_steps):
+    """:func:`advance_square` with each pass split over rows on Numba's threads (bit-identical
+    to it). ``scr.noise``, ``bits`` and ``work`` need one row per Numba thread."""
+    return _steps(lat, scr, bnd, mdl, rec, step0, n_steps, True, True)
+
+
+@njit(**JIT_OPTIONS)
+def advance_cubic(lat, scr, bnd, mdl, rec, step0, n_steps):
+    """:func:`advance_square` on the cubic lattice (each row flat, module docstring)."""
+    return _steps(lat, scr, bnd, mdl, rec, step0, n_steps, False, False)
+
+
+@njit(**PARALLEL_JIT_OPTIONS)
+def advance_cubic_parallel(lat, scr, bnd, mdl, rec, step0, n_steps):
+    """:func:`advance_cubic` split over rows, as :func:`advance_square_parallel`."""
+    return _steps(lat, scr, bnd, mdl, rec, step0, n_steps, True, False)
+
+
+#: The driver of each (lattice is cubic, row-parallel).
+DRIVERS = {
+    (False, False): advance_square,
+    (False, True): advance_square_parallel,
+    (True, False): advance_cubic,
+    (True, True): advance_cubic_parallel,
+}

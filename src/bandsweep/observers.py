@@ -1,0 +1,107 @@
+"""Observers of a run, each fired by a trigger at given steps: agglomeration sampling, snapshots.
+
+A trigger is a boolean function of the time step that also says when it fires next (so that
+the time loop can stop there: chunked stepping is bit-identical to one call). The time loop
+only asks each observer's trigger "now?" after every chunk of steps, and calls ``observe``;
+a new measurement is a new observer, not an edit of the loop (HOOMD-blue's writers and
+analyzers with their triggers).
+"""
+
+from __future__ import annotations
+
+import bisect
+from collections.abc import Iterable
+from typing import Protocol
+
+import numpy as np
+
+from bandsweep import agglomeration
+from bandsweep.params import Params
+from bandsweep.state import State
+
+
+class Trigger(Protocol):
+    def __call__(self, step: int) -> bool: ...
+
+    def next_after(self, step: int) -> int | None:
+        """The first step after ``step`` at which the trigger fires (None: never again)."""
+
+
+class Observer(Protocol):
+    trigger: Trigger
+
+    def observe(self, state: State) -> None: ...
+
+
+class Periodic:
+    """Fires at the steps ``phase + k period`` for k >= 1 (after ``phase``, not at it)."""
+
+    def __init__(self, period: int, phase: int = 0) -> None:
+        self.period, self.phase = period, phase
+
+    def __call__(self, step: int) -> bool:
+        return step > self.phase and (step - self.phase) % self.period == 0
+
+    def next_after(self, step: int) -> int:
+        return self.phase + self.period * (max(step - self.phase, 0) // self.period + 1)
+
+
+class On:
+    """Fires at each of the given steps."""
+
+    def __init__(self, steps: Iterable[int]) -> None:
+        self.steps = sorted(set(steps))
+
+    def __call__(self, step: int) -> bool:
+        k = bisect.bisect_left(self.steps, step)
+        return k < len(self.steps) and self.steps[k] == step
+
+    def next_after(self, step: int) -> int | None:
+        k = bisect.bisect_right(self.steps, step)
+        return self.steps[k] if k < len(self.steps) else None
+
+
+def fire(observers: Iterable[Observer], state: State) -> None:
+    """Let every observer whose trigger fires at ``state.step`` observe the state."""
+    for observer in observers:
+        if observer.trigger(state.step):
+            observer.observe(state)
+
+
+def next_stop(observers: Iterable[Observer], step: int, end: int) -> int:
+    """The step to advance to from ``step``: ``end``, or an earlier step an observer wants."""
+    stops = (observer.trigger.next_after(step) for observer in observers)
+    return min([end, *(s for s in stops if s is not None)])
+
+
+class AgglomerationSampler:
+    """Samples which interior cells hold an agglomeration (psi above ``agglomeration.LEVEL``)
+    every ``agglomeration.SAMPLE_EVERY`` steps of the averaging window, for the lifetimes of
+    the episodes (``agglomeration.EpisodeCounter``)."""
+
+    def __init__(self, params: Params) -> None:
+        every = agglomeration.SAMPLE_EVERY
+        self.trigger = Periodic(every, phase=params.warmup)
+        self.episodes = agglomeration.EpisodeCounter((params.ny - 2) * params.row_cells, every)
+
+    def observe(self, state: State) -> None:
+        self.episodes.add(state.psi[1:-1] > agglomeration.LEVEL)
+
+
+class Snapshots:
+    """Records the ``vx``, ``vy`` and ``psi`` fields at the given steps, ``{step: {"vx": ...,
+    "vy": ..., "psi": ...}}`` (lattice order; on the cubic lattice the middle plane
+    k = nz // 2, the one ``plot_snapshot`` shows)."""
+
+    def __init__(self, steps: Iterable[int]) -> None:
+        self.trigger = On(steps)
+        self.snapshots: dict[int, dict[str, np.ndarray]] = {}
+
+    def observe(self, state: State) -> None:
+        if state.step in self.snapshots:
+            return
+        vx, vy, psi = state.rate[0], state.rate[1], state.psi
+        if psi.ndim == 3:
+            k = psi.shape[1] // 2
+            vx, vy, psi = vx[:, k], vy[:, k], psi[:, k]
+        self.snapshots[state.step] = {"vx": vx.copy(), "vy": vy.copy(), "psi": psi.copy()}

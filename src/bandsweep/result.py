@@ -1,0 +1,157 @@
+"""The Result of one run, assembled from its accumulated profiles, series and final state."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from bandsweep.coefficients import force_limit, wall_velocity
+from bandsweep.kernels import arch, arch3d
+from bandsweep.metrics import run_metrics
+from bandsweep.params import Params
+from bandsweep.state import State, row_positions
+
+STATUS_OK = "ok"
+STATUS_DIVERGED = "diverged"
+
+
+@dataclass
+class Result:
+    """Outcome of one run. Profiles are ordered by ascending ``y`` (bottom wall first); fields
+    are in lattice order (row 0 is the top wall row)."""
+
+    params: Params
+    status: str
+    message: str
+    steps_done: int
+    y: np.ndarray
+    velocity_profile: np.ndarray
+    speed_profile: np.ndarray
+    density_profile: np.ndarray
+    flux_profile: np.ndarray
+    force_profile: np.ndarray
+    block_velocity: np.ndarray
+    block_speed: np.ndarray
+    block_density: np.ndarray
+    series: dict[str, np.ndarray]
+    fields: dict[str, np.ndarray]
+    metrics: dict[str, Any]
+    wall_speed: float
+    runtime: float
+    extra: dict[str, Any] = field(default_factory=dict)
+    #: cubic lattice: the mean z velocity of each row (ascending y), None on the square one
+    vz_profile: np.ndarray | None = None
+
+    @property
+    def ok(self) -> bool:
+        return self.status == STATUS_OK
+
+    def profiles_frame(self):
+        """The profiles as a pandas DataFrame, one row per lattice row."""
+        import pandas as pd
+
+        return pd.DataFrame(
+            {
+                "y": self.y,
+                "velocity": self.velocity_profile,
+                "speed": self.speed_profile,
+                "density": self.density_profile,
+                "flux": self.flux_profile,
+                "force": self.force_profile,
+            }
+        )
+
+    def series_frame(self):
+        import pandas as pd
+
+        return pd.DataFrame(self.series)
+
+
+def build_result(params, state, block_prof, sizes, series_chunks, diverged, t0) -> Result:
+    """The Result of a run from its block profiles ``block_prof`` (blocks of ``sizes`` steps,
+    lattice row order), its per-step series in chunks and its final ``state``."""
+    ny = params.ny
+    # lattice row i sits at y = 1 - i/(ny-1): flip rows so that profiles ascend in y
+    blocks = block_prof[:, :, ::-1]
+    weights = np.asarray(sizes, dtype=float) / params.averaging_steps
+    mean = (
+        np.tensordot(weights, blocks, axes=1)
+        if not diverged
+        else np.full(blocks.shape[1:], np.nan)
+    )
+    series = np.concatenate(series_chunks, axis=1) if series_chunks else np.zeros((3, 0))
+    wall_speed = max(abs(wall_velocity(params, params.F1)), abs(wall_velocity(params, params.F2)))
+    y = row_positions(ny)
+    if diverged:
+        status = STATUS_DIVERGED
+        message = (
+            f"edge forces exceeded {force_limit(params):g} (or became non-finite) at step "
+            f"{state.step}; the model '{params.model}' is unstable for these parameters"
+        )
+    else:
+        status, message = STATUS_OK, ""
+    metrics = run_metrics(
+        y=y,
+        flux_profile=mean[arch.PROF_FLUX],
+        block_flux=blocks[:, arch.PROF_FLUX],
+        velocity_profile=mean[arch.PROF_V],
+        speed_profile=mean[arch.PROF_SPEED],
+        psi=state.psi,
+        block_series=_block_series(series, params, sizes),
+        wall_speed=wall_speed,
+        valid=not diverged,
+        seed=params.seed,
+        vz_profile=mean[arch3d.PROF_VZ] if params.cubic else None,
+    )
+    return Result(
+        params=params,
+        status=status,
+        message=message,
+        steps_done=state.step,
+        y=y,
+        velocity_profile=mean[arch.PROF_V],
+        speed_profile=mean[arch.PROF_SPEED],
+        density_profile=mean[arch.PROF_PSI],
+        flux_profile=mean[arch.PROF_FLUX],
+        force_profile=mean[arch.PROF_FORCE],
+        block_velocity=blocks[:, arch.PROF_V],
+        block_speed=blocks[:, arch.PROF_SPEED],
+        block_density=blocks[:, arch.PROF_PSI],
+        series={
+            "step": np.arange(1, series.shape[1] + 1),
+            "mean_speed": series[arch.SERIES_SPEED],
+            "psi_spread": series[arch.SERIES_PSI_SPREAD],
+            "total_mass": series[arch.SERIES_MASS],
+        },
+        fields=_fields(state),
+        metrics=metrics,
+        wall_speed=wall_speed,
+        runtime=time.perf_counter() - t0,
+        vz_profile=mean[arch3d.PROF_VZ].copy() if params.cubic else None,
+    )
+
+
+def _fields(state: State) -> dict[str, np.ndarray]:
+    """Final fields: psi, every force component, the rates (cubic: (ny, nz, nx) arrays)."""
+    fields = {"psi": state.psi.copy()}
+    for c, name in enumerate(arch3d.COMPONENT_NAMES[: state.force.shape[0]]):
+        fields[f"force_{name}"] = state.force[c].copy()
+    for d, name in enumerate("xyz"[: state.rate.shape[0]]):
+        fields[f"v{name}"] = state.rate[d].copy()
+    return fields
+
+
+def _block_series(series: np.ndarray, params: Params, sizes: list[int]) -> np.ndarray:
+    """Means of (mean speed, psi spread) over each time block of the averaging window."""
+    window = series[:, params.warmup :]
+    out = np.full((len(sizes), 2), np.nan)
+    start = 0
+    for b, n in enumerate(sizes):
+        part = window[:, start : start + n]
+        if part.shape[1] == n:
+            out[b] = part[arch.SERIES_SPEED].mean(), part[arch.SERIES_PSI_SPREAD].mean()
+        start += n
+    return out

@@ -1,0 +1,77 @@
+"""Advance a run's State by n steps: choose the serial or row-parallel kernel and call it."""
+
+from __future__ import annotations
+
+import contextlib
+
+import numpy as np
+
+from bandsweep.coefficients import boundary_rows, force_limit, kernel_inputs
+from bandsweep.kernels import arch, step
+from bandsweep.kernels.rng import seed_key
+from bandsweep.params import Params
+from bandsweep.state import State, n_profiles
+from bandsweep.workspace import Workspace, flat_rows
+
+#: Lattices with at least this many cells (square or cubic) run the row-parallel kernel when
+#: threads > 1.
+PARALLEL_MIN_CELLS = 256 * 256
+
+
+def advance(
+    state: State,
+    params: Params,
+    n_steps: int,
+    *,
+    prof: np.ndarray | None = None,
+    threads: int = 1,
+    force_parallel: bool = False,
+    workspace: Workspace | None = None,
+) -> tuple[np.ndarray, bool]:
+    """Advance ``state`` in place by ``n_steps``; returns (series, diverged).
+
+    ``prof`` (shape (n_profiles(params), ny)), when given, accumulates row sums of the steps.
+    ``workspace`` holds the kernels' scratch buffers (made for this call when not given; a
+    run passes its own so that chunks of steps allocate nothing). Results do not depend on it,
+    nor on ``threads``.
+    """
+    workspace = Workspace.for_state(state, params) if workspace is None else workspace
+    accumulate = prof is not None
+    if prof is None:
+        prof = np.zeros((n_profiles(params), params.ny))
+    series = np.zeros((arch.N_SERIES, n_steps))
+    use_parallel = threads > 1 and (force_parallel or params.cells >= PARALLEL_MIN_CELLS)
+    if use_parallel:
+        import numba
+
+        workspace.scratch_rows(numba.config.NUMBA_NUM_THREADS)
+    cubic = params.cubic
+    flat = flat_rows if cubic else (lambda a: a)
+    lattice = step.Lattice(flat(state.force), flat(state.psi), flat(state.rate), flat(state.stuck))
+    coef, flags = kernel_inputs(params)
+    model = step.Model(coef, flags, seed_key(params.seed), force_limit(params), params.nx,
+                       (not cubic) or params.components == "planar")  # fmt: skip
+    run = (
+        lattice, workspace.scratch(cubic), step.Boundary(*boundary_rows(params)), model,
+        step.Record(prof, series, accumulate), state.step, n_steps,
+    )  # fmt: skip
+    with _numba_threads(threads if use_parallel else None):
+        done, diverged = step.DRIVERS[cubic, use_parallel](*run)
+    state.step += done
+    return series[:, :done], diverged
+
+
+@contextlib.contextmanager
+def _numba_threads(threads: int | None):
+    """Run the row-parallel kernel on ``threads`` threads (at most Numba's pool size)."""
+    if threads is None:
+        yield
+        return
+    import numba
+
+    before = numba.get_num_threads()
+    numba.set_num_threads(max(1, min(threads, numba.config.NUMBA_NUM_THREADS)))
+    try:
+        yield
+    finally:
+        numba.set_num_threads(before)

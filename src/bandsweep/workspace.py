@@ -1,0 +1,76 @@
+"""The scratch buffers of the step kernels, kept apart from the run's State and reused."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from bandsweep.kernels import arch, arch3d
+from bandsweep.kernels.rng import NDRAW, NDRAW_CUBIC
+from bandsweep.kernels.step import Scratch
+from bandsweep.params import Params
+from bandsweep.state import State, lattice_shape
+
+
+@dataclass
+class Workspace:
+    """Work buffers of the kernels that advance one State (``kernels.step.Scratch``).
+
+    Shapes are given for the square lattice; on the cubic one every (ny, nx) is (ny, nz, nx).
+    Their content is free between kernel calls except where the glued rows are read: ``spare``
+    (the next forces) holds the wall forces there, ``flux`` 0 and ``limiter`` 1.
+    """
+
+    spare: np.ndarray  # like State.force
+    flux: np.ndarray  # (directions, ny, nx): out-limited face fluxes
+    limiter: np.ndarray  # (ny, nx)
+    moved: np.ndarray  # (ny, nx): realised x flux
+    bond_x: np.ndarray  # (ny, nx): penalty factor of the bond to the right neighbour
+    bond_y: np.ndarray  # (ny, nx): ... and to the neighbour above
+    bond_z: np.ndarray  # (ny, nx): ... and to the one in front (k+1; unused on the square one)
+    psi_next: np.ndarray  # (ny, nx): the new psi of a row
+    noise: np.ndarray  # (rows, NDRAW * row cells): one scratch row per thread
+    bits: np.ndarray  # (rows, NDRAW * row cells) uint64
+    work: np.ndarray  # (rows, 2 * directions * row cells)
+    row_stats: np.ndarray  # (ny, N_ROW_STATS)
+
+    @classmethod
+    def for_state(cls, state: State, params: Params) -> Workspace:
+        """Buffers for advancing ``state`` (whose glued rows ``spare`` copies)."""
+        cells = lattice_shape(params)
+        row = params.row_cells
+        n_draw = (NDRAW_CUBIC if params.cubic else NDRAW) * row
+        n_work = (arch3d.WORK_PER_CELL if params.cubic else 4) * row
+        stats = arch3d.N_ROW_STATS_CUBIC if params.cubic else arch.N_ROW_STATS
+        return cls(
+            spare=state.force.copy(),
+            flux=np.zeros(state.rate.shape),
+            limiter=np.ones(cells),
+            moved=np.zeros(cells),
+            bond_x=np.zeros(cells),
+            bond_y=np.zeros(cells),
+            bond_z=np.zeros(cells),
+            psi_next=np.zeros(cells),
+            noise=np.zeros((1, n_draw)),
+            bits=np.zeros((1, n_draw), dtype=np.uint64),
+            work=np.zeros((1, n_work)),
+            row_stats=np.zeros((params.ny, stats)),
+        )
+
+    def scratch_rows(self, rows: int) -> None:
+        """Make sure the noise scratch has ``rows`` rows (1 serial, one per Numba thread)."""
+        if self.noise.shape[0] < rows:
+            self.noise = np.zeros((rows, self.noise.shape[1]))
+            self.bits = np.zeros((rows, self.bits.shape[1]), dtype=np.uint64)
+            self.work = np.zeros((rows, self.work.shape[1]))
+
+    def scratch(self, cubic: bool) -> Scratch:
+        """The buffers as the kernels take them: on the cubic lattice each row flat."""
+        a = [getattr(self, name) for name in Scratch._fields]
+        return Scratch(*(flat_rows(x) if cubic and x.ndim >= 3 else x for x in a[:-4]), *a[-4:])
+
+
+def flat_rows(a: np.ndarray) -> np.ndarray:
+    """A view of a cubic lattice's array with its (nz, nx) axes merged into one flat row."""
+    return a.reshape((*a.shape[:-2], a.shape[-2] * a.shape[-1]))
