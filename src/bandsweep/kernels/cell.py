@@ -115,6 +115,18 @@ def blown(a, b, c, d, limit):
 
 
 @njit(**INLINE)
+def store_faces(nf, i, m, faces, values, limit):
+    """Store the new forces ``values`` of the four components ``faces`` of cell m of row i;
+    returns 1 if one of them blew up, else 0."""
+    a, b, c, d = values
+    nf[faces[0], i, m] = a
+    nf[faces[1], i, m] = b
+    nf[faces[2], i, m] = c
+    nf[faces[3], i, m] = d
+    return blown(a, b, c, d, limit)
+
+
+@njit(**INLINE)
 def square_faces(i, m, mjm, mjp, n, f, nf, bond_x, bond_y, noise, weights, c2, side, limit):
     """New XP, XM, YP, YM of cell m of row i; returns 1 if one of them blew up, else 0.
 
@@ -144,11 +156,8 @@ def square_faces(i, m, mjm, mjp, n, f, nf, bond_x, bond_y, noise, weights, c2, s
     new_ym = edge(
         line_ym, yp, f[YP, i, mjm], ym, pen_y, noise[np.uint64(TERM_YM * n) + m], weights
     )
-    nf[XP, i, m] = new_xp
-    nf[XM, i, m] = new_xm
-    nf[YP, i, m] = new_yp
-    nf[YM, i, m] = new_ym
-    return blown(new_xp, new_xm, new_yp, new_ym, limit)
+    faces = (XP, XM, YP, YM)
+    return store_faces(nf, i, m, faces, (new_xp, new_xm, new_yp, new_ym), limit)
 
 
 @njit(**INLINE)
@@ -177,11 +186,8 @@ def front_back_faces(
     new_yf = edge(line, yb, f[YB, i, mkp], yf, pen_y, noise[np.uint64(TERM_YF * n) + m], weights)
     line = f[YB, i - 1, m] + f[YB, i + 1, m]
     new_yb = edge(line, yf, f[YF, i, mkm], yb, pen_y, noise[np.uint64(TERM_YB * n) + m], weights)
-    nf[XF, i, m] = new_xf
-    nf[XB, i, m] = new_xb
-    nf[YF, i, m] = new_yf
-    nf[YB, i, m] = new_yb
-    return blown(new_xf, new_xb, new_yf, new_yb, limit)
+    faces = (XF, XB, YF, YB)
+    return store_faces(nf, i, m, faces, (new_xf, new_xb, new_yf, new_yb), limit)
 
 
 @njit(**INLINE)
@@ -205,11 +211,8 @@ def z_faces(i, m, mjm, mjp, mkm, mkp, n, f, nf, bond_z, noise, weights, c2, side
     new_zr = edge(line, zl, f[ZL, i, mjp], zr, pen_z, noise[np.uint64(TERM_ZR * n) + m], weights)
     line = 0.5 * ((f[ZL, i, mkm] + f[ZL, i, mkp]) + (f[ZL, i - 1, m] + f[ZL, i + 1, m]))
     new_zl = edge(line, zr, f[ZR, i, mjm], zl, pen_z, noise[np.uint64(TERM_ZL * n) + m], weights)
-    nf[ZU, i, m] = new_zu
-    nf[ZD, i, m] = new_zd
-    nf[ZR, i, m] = new_zr
-    nf[ZL, i, m] = new_zl
-    return blown(new_zu, new_zd, new_zr, new_zl, limit)
+    faces = (ZU, ZD, ZR, ZL)
+    return store_faces(nf, i, m, faces, (new_zu, new_zd, new_zr, new_zl), limit)
 
 
 @njit(**JIT_OPTIONS)

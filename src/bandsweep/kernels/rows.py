@@ -370,6 +370,13 @@ def psi_row(i, segs, psi, rate, flux, limiter, moved, psi_next, row_stats, plana
     if not in_place:
         for m in range(n):
             psi[i, m] = psi_next[i, m]
+    _row_sums(i, psi, rate, moved[i], row_stats)
+
+
+@njit(**INLINE)
+def _row_sums(i, psi, rate, moved_row, row_stats):
+    """Sums over row i of vx, |vx|, psi, psi^2 and the realised x flux ``moved_row`` (and vz)."""
+    n = psi.shape[1]
     s_v = 0.0
     s_speed = 0.0
     s_psi = 0.0
@@ -382,7 +389,7 @@ def psi_row(i, segs, psi, rate, flux, limiter, moved, psi_next, row_stats, plana
         s_speed += abs(v)
         s_psi += p
         s_psi2 += p * p
-        s_flux += moved[i, m]
+        s_flux += moved_row[m]
     row_stats[i, ROW_V] = s_v
     row_stats[i, ROW_SPEED] = s_speed
     row_stats[i, ROW_PSI] = s_psi
@@ -404,23 +411,9 @@ def wall_row_stats(i, force, psi, rate, row_stats):
     for m in range(n):
         s_force += force[XP, i, m] + force[XM, i, m]
     row_stats[i, ROW_FORCE] = s_force
-    s_v = 0.0
-    s_speed = 0.0
-    s_psi = 0.0
-    s_psi2 = 0.0
-    for m in range(n):
-        v = rate[0, i, m]
-        s_v += v
-        s_speed += abs(v)
-        s_psi += psi[i, m]
-        s_psi2 += psi[i, m] * psi[i, m]
-    row_stats[i, ROW_V] = s_v
-    row_stats[i, ROW_SPEED] = s_speed
-    row_stats[i, ROW_PSI] = s_psi
-    row_stats[i, ROW_PSI2] = s_psi2
-    row_stats[i, ROW_FLUX] = s_v
-    if rate.shape[0] > 2:
-        row_stats[i, ROW_VZ] = 0.0
+    # a glued row moves rigidly with its wall: its realised flux is its rate, summed in the
+    # same order; nothing drives it along z
+    _row_sums(i, psi, rate, rate[0, i], row_stats)
 
 
 @njit(**JIT_OPTIONS)
