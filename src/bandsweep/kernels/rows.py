@@ -143,10 +143,11 @@ def _cell(m, off):
 
 
 @njit(**INLINE)
-def _unpack(seg):
+def _unpack(segs, s):
     """The range and the neighbour offsets of a segment as scalars: read from the table once,
     not in the loop (a store to a float array might alias it, as far as LLVM knows)."""
-    return seg[SEG_M0], seg[SEG_M1], (seg[SEG_JM], seg[SEG_JP], seg[SEG_KM], seg[SEG_KP])
+    offsets = (segs[s, SEG_JM], segs[s, SEG_JP], segs[s, SEG_KM], segs[s, SEG_KP])
+    return segs[s, SEG_M0], segs[s, SEG_M1], offsets
 
 
 # -- stage 0: penalty bonds -----------------------------------------------------------------------
@@ -170,14 +171,14 @@ def bond_row(i, psi, eps, kappa, bond_x, bond_y, bond_z, with_z, nx):
 
 # -- stages 1-2: forces ---------------------------------------------------------------------------
 @njit(**INLINE)
-def _force_segment(i, seg, f, nf, bx, by, bz, noise, coef, flags, limit, planar):
-    """New face forces of the cells of segment ``seg`` of row i. One loop per group of four
+def _force_segment(i, segs, s, f, nf, bx, by, bz, noise, coef, flags, limit, planar):
+    """New face forces of the cells of segment s of row i. One loop per group of four
     components: one loop over all twelve spills registers and vectorises worse."""
     n = f.shape[2]
     w = (coef[A_LINE], coef[A_OPP], coef[A_TOUCH], coef[A_SELF], coef[C1], coef[SIGMA])
     c2 = coef[C2]
     side = -1.0 if flags[PENALTY_GRADIENT] != 0 else 1.0
-    m0, m1, off = _unpack(seg)
+    m0, m1, off = _unpack(segs, s)
     bad = 0
     for mm in range(m0, m1):
         m, mjm, mjp, _, _ = _cell(mm, off)
@@ -229,7 +230,7 @@ def force_row(i, segs, f, nf, bx, by, bz, noise, coef, flags, limit, planar, wor
     alone)."""
     bad = 0
     for s in range(segs.shape[0]):
-        bad += _force_segment(i, segs[s], f, nf, bx, by, bz, noise, coef, flags, limit, planar)
+        bad += _force_segment(i, segs, s, f, nf, bx, by, bz, noise, coef, flags, limit, planar)
     if held[HELD_BELOW, i] != 0:
         _static_row(i, nf, work, stuck, coef, flags, planar, False)
     if held[HELD_ABOVE, i] != 0:
@@ -311,8 +312,8 @@ def rate_row(i, nf, psi, rate, flux, noise, work, bits, row_stats, coef, flags, 
 
 # -- stage 4b: in-limiter -------------------------------------------------------------------------
 @njit(**INLINE)
-def _limiter_segment(i, seg, psi, flux, limiter, planar):
-    m0, m1, off = _unpack(seg)
+def _limiter_segment(i, segs, s, psi, flux, limiter, planar):
+    m0, m1, off = _unpack(segs, s)
     if planar:  # no z inflow: adding the zeros it would be is exact
         for mm in range(m0, m1):
             m, mjm, mjp, _, _ = _cell(mm, off)
@@ -328,7 +329,7 @@ def _limiter_segment(i, seg, psi, flux, limiter, planar):
 def limiter_row(i, segs, psi, flux, limiter, planar):
     """Step 4b, the in-limiter: a cell receives at most the room it has left."""
     for s in range(segs.shape[0]):
-        _limiter_segment(i, segs[s], psi, flux, limiter, planar)
+        _limiter_segment(i, segs, s, psi, flux, limiter, planar)
 
 
 # -- stage 4c: mass moves -------------------------------------------------------------------------
@@ -339,8 +340,8 @@ def _new_psi_xy(i, m, mjm, mjp, psi, flux, limiter, moved):
 
 
 @njit(**INLINE)
-def _move_segment(i, seg, psi, flux, limiter, moved, psi_next, planar, in_place):
-    m0, m1, off = _unpack(seg)
+def _move_segment(i, segs, s, psi, flux, limiter, moved, psi_next, planar, in_place):
+    m0, m1, off = _unpack(segs, s)
     if planar and in_place:  # psi itself, not an alias of it: that would stop vectorisation
         for mm in range(m0, m1):
             m, mjm, mjp, _, _ = _cell(mm, off)
@@ -366,7 +367,7 @@ def psi_row(i, segs, psi, rate, flux, limiter, moved, psi_next, row_stats, plana
     written once, after its own old value is read, and psi takes the new values at once."""
     n = psi.shape[1]
     for s in range(segs.shape[0]):
-        _move_segment(i, segs[s], psi, flux, limiter, moved, psi_next, planar, in_place)
+        _move_segment(i, segs, s, psi, flux, limiter, moved, psi_next, planar, in_place)
     if not in_place:
         for m in range(n):
             psi[i, m] = psi_next[i, m]
