@@ -48,17 +48,29 @@ def advance(
     cubic = params.cubic
     flat = flat_rows if cubic else (lambda a: a)
     lattice = step.Lattice(flat(state.force), flat(state.psi), flat(state.rate), flat(state.stuck))
-    coef, flags = kernel_inputs(params)
-    model = step.Model(coef, flags, seed_key(params.seed), force_limit(params), params.nx,
-                       (not cubic) or params.components == "planar")  # fmt: skip
+    scratch, boundary, model = _kernel_args(workspace, params)
     run = (
-        lattice, workspace.scratch(cubic), step.Boundary(*boundary_rows(params)), model,
-        step.Record(prof, series, accumulate), state.step, n_steps,
+        lattice, scratch, boundary, model, step.Record(prof, series, accumulate), state.step,
+        n_steps,
     )  # fmt: skip
     with _numba_threads(threads if use_parallel else None):
         done, diverged = step.DRIVERS[cubic, use_parallel](*run)
     state.step += done
     return series[:, :done], diverged
+
+
+def _kernel_args(workspace: Workspace, params: Params) -> tuple:
+    """Scratch, boundaries and model of the kernels, packed once per run and workspace: a run
+    calls ``advance`` every few steps, and packing them anew would double the call's cost."""
+    key = (params, workspace.noise.shape[0])
+    if workspace.packed is None or workspace.packed[0] != key:
+        coef, flags = kernel_inputs(params)
+        planar = (not params.cubic) or params.components == "planar"
+        model = step.Model(coef, flags, seed_key(params.seed), force_limit(params), params.nx,
+                           planar)  # fmt: skip
+        boundary = step.Boundary(*boundary_rows(params))
+        workspace.packed = (key, (workspace.scratch(params.cubic), boundary, model))
+    return workspace.packed[1]
 
 
 @contextlib.contextmanager

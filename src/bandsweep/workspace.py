@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -34,6 +34,8 @@ class Workspace:
     bits: np.ndarray  # (rows, NDRAW * row cells) uint64
     work: np.ndarray  # (rows, 2 * directions * row cells)
     row_stats: np.ndarray  # (ny, N_ROW_STATS)
+    #: the kernels' arguments packed for one Params (``stepper``), with their key
+    packed: tuple | None = field(default=None, repr=False, compare=False)
 
     @classmethod
     def for_state(cls, state: State, params: Params) -> Workspace:
