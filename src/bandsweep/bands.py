@@ -1,0 +1,430 @@
+"""Band measures of one time-averaged velocity profile: the erf fit, 10-90 width, moments.
+
+Everything here is a pure function of NumPy arrays. A velocity profile ``v(y)`` is the signed
+x velocity of the rows, averaged along the walls and over time, against ``y`` in [0, 1] across
+the gap (``y = 0`` at the bottom wall, driven in -x; ``y = 1`` at the top wall, driven in +x).
+
+The band is described three ways, from the most to the least model-dependent:
+
+* an error-function fit ``v(y) = a + b erf((y - y_c) / w)``, the standard form of a shear band's
+  velocity profile (Fenistein & van Hecke, Nature 425, 256, 2003): ``band_center = y_c`` and
+  ``band_width = w``;
+* the 10-90 width of the profile normalised between its end values (for an erf profile it is
+  ``2 erfinv(0.8) w``, about ``1.8124 w``);
+* the first two moments of the shear rate ``|dv/dy|`` (for an erf profile the shear rate is a
+  Gaussian, so ``center_moment = y_c`` and ``width_moment = w / sqrt(2)``).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy.optimize import least_squares
+from scipy.special import erf, erfinv
+
+ERF_10_90 = 2.0 * float(erfinv(0.8))  # width_10_90 / band_width for an erf profile (~1.8124)
+STAGNANT_LEVEL = 0.05  # a row is stagnant below this fraction of the wall speed
+AGGLOMERATION_LEVEL = 0.6  # the paper's agglomeration: a cell filled above 60% of capacity
+MIN_ROWS = 5  # four parameters of the erf fit, plus one degree of freedom
+WIDTH_BOUNDS = (1e-4, 10.0)  # w > 0, and wide enough to fit a linear (band-free) profile
+# y_c stays in the gap: a fit that would put it beyond a wall (an asymmetric profile whose
+# short plateau the erf cannot follow) reports the band at that wall, not at y = -0.5
+CENTER_MARGIN = 0.0
+
+_TWO_OVER_SQRT_PI = 2.0 / math.sqrt(math.pi)
+_FIT_KEYS = (
+    "band_center",
+    "band_width",
+    "erf_offset",
+    "erf_amplitude",
+    "fit_r2",
+    "fit_rmse",
+)
+
+
+# -- input checks -----------------------------------------------------------------------------
+def _as_profile(name: str, values, n: int | None = None) -> np.ndarray:
+    try:
+        arr = np.asarray(values, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{name} must be a 1-D array of numbers") from exc
+    if arr.ndim != 1:
+        raise ValueError(f"{name} must be 1-D, got shape {arr.shape}")
+    if n is not None and arr.size != n:
+        raise ValueError(f"{name} has {arr.size} values but y has {n}: they must be aligned")
+    if arr.size < MIN_ROWS:
+        raise ValueError(f"{name} has {arr.size} values: at least {MIN_ROWS} rows are needed")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} must be finite (found NaN or inf)")
+    return arr
+
+
+def check_y(y) -> np.ndarray:
+    y = _as_profile("y", y)
+    if np.any(np.diff(y) <= 0):
+        raise ValueError("y must be strictly increasing")
+    return y
+
+
+def _check_profile(y, v) -> tuple[np.ndarray, np.ndarray]:
+    y = check_y(y)
+    return y, _as_profile("v", v, n=y.size)
+
+
+def _wall_speed(v: np.ndarray, wall_speed) -> float:
+    if wall_speed is None:
+        return float(max(abs(v[0]), abs(v[-1])))
+    speed = float(wall_speed)
+    if not (math.isfinite(speed) and speed > 0):
+        raise ValueError(f"wall_speed={wall_speed!r} must be a finite number > 0")
+    return speed
+
+
+# -- model-free measures ----------------------------------------------------------------------
+def _shear_rate_moments(y: np.ndarray, v: np.ndarray) -> tuple[float, float]:
+    """Centre and width of the shear rate ``|dv/dy|``, taken as a distribution over ``y``.
+
+    Parameters
+    ----------
+    y, v : ndarray, shape (n,)
+        Row positions (strictly increasing) and velocities.
+
+    Returns
+    -------
+    center, width : float
+        ``c = sum(y_m g dy) / sum(g dy)`` and ``sqrt(sum((y_m - c)^2 g dy) / sum(g dy))`` with
+        ``g = |dv/dy|`` at the midpoints ``y_m`` between rows. The weight ``g dy = |dv|`` makes
+        the sums integrals, so unevenly spaced rows are weighted correctly (on an even grid this
+        is the plain ``g`` weighting). NaN for a flat profile.
+    """
+    weight = np.abs(np.diff(v))
+    total = weight.sum()
+    if total == 0:
+        return math.nan, math.nan
+    y_mid = 0.5 * (y[1:] + y[:-1])
+    center = float(np.sum(y_mid * weight) / total)
+    width = float(np.sqrt(np.sum((y_mid - center) ** 2 * weight) / total))
+    return center, width
+
+
+def _crossing(y0: float, y1: float, u0: float, u1: float, level: float) -> float:
+    return y0 + (level - u0) * (y1 - y0) / (u1 - u0)
+
+
+def _width_10_90(y: np.ndarray, v: np.ndarray) -> float:
+    """Distance between the 10% and 90% points of the profile normalised between its ends.
+
+    ``u = (v - v[0]) / (v[-1] - v[0])`` runs from 0 at the first row to 1 at the last. The 10%
+    point is where the running maximum of ``u`` from the first row first reaches 0.1, and the 90%
+    point is where the running minimum of ``u`` from the last row first drops to 0.9, both
+    linearly interpolated. On a monotonic profile these are the ordinary crossings; on a noisy
+    one the envelopes pick the outermost crossings, so the width spans the whole transition and
+    is never negative. The definition is symmetric under flipping the gap.
+
+    Returns
+    -------
+    float
+        The width in units of ``y``; NaN when both ends have the same velocity.
+    """
+    span = v[-1] - v[0]
+    if span == 0:
+        return math.nan
+    u = (v - v[0]) / span
+    return float(_rise_from_end(y[::-1], 1.0 - u[::-1], 0.1) - _rise_from_end(y, u, 0.1))
+
+
+def _rise_from_end(y: np.ndarray, u: np.ndarray, level: float) -> float:
+    """Where the running maximum of ``u`` (starting below ``level``) first reaches ``level``."""
+    envelope = np.maximum.accumulate(u)
+    k = int(np.argmax(envelope >= level))  # k >= 1: u[0] = 0 and u[-1] = 1
+    return _crossing(y[k - 1], y[k], envelope[k - 1], envelope[k], level)
+
+
+def _zero_crossing(y: np.ndarray, v: np.ndarray, near: float) -> float:
+    """The ``y`` where ``v`` changes sign, linearly interpolated, closest to ``near``.
+
+    Rows with ``v == 0`` exactly are skipped, so a crossing through them interpolates between
+    the nonzero rows either side, and a profile that only touches 0 does not cross. NaN when
+    ``v`` never changes sign.
+    """
+    moving = v != 0
+    y, v = y[moving], v[moving]
+    k = np.flatnonzero(v[:-1] * v[1:] < 0)
+    candidates = y[k] - v[k] * (y[k + 1] - y[k]) / (v[k + 1] - v[k])
+    if candidates.size == 0:
+        return math.nan
+    return float(candidates[np.argmin(np.abs(candidates - near))])
+
+
+# -- error-function fit -----------------------------------------------------------------------
+def erf_profile(y, offset: float, amplitude: float, center: float, width: float) -> np.ndarray:
+    """The band model ``v(y) = offset + amplitude * erf((y - center) / width)``."""
+    return offset + amplitude * erf((np.asarray(y, dtype=float) - center) / width)
+
+
+def _erf_residuals(p: np.ndarray, y: np.ndarray, v: np.ndarray) -> np.ndarray:
+    return erf_profile(y, *p) - v
+
+
+def _erf_jacobian(p: np.ndarray, y: np.ndarray, v: np.ndarray) -> np.ndarray:
+    _, amplitude, center, width = p
+    s = (y - center) / width
+    slope = _TWO_OVER_SQRT_PI * np.exp(-s * s) * amplitude / width
+    return np.column_stack([np.ones_like(y), erf(s), -slope, -slope * s])
+
+
+def _fit_bounds(y: np.ndarray) -> tuple[list[float], list[float]]:
+    low = [-np.inf, -np.inf, y[0] - CENTER_MARGIN, WIDTH_BOUNDS[0]]
+    high = [np.inf, np.inf, y[-1] + CENTER_MARGIN, WIDTH_BOUNDS[1]]
+    return low, high
+
+
+def _erf_start(y: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Starting values ``(offset, amplitude, center, width)`` for the erf fit.
+
+    Offset and amplitude come from the end rows (the plateaus at the walls); the centre is the
+    crossing of the mid-level nearest the shear-rate centre; the width is ``sqrt(2)`` times the
+    shear-rate moment width (exact for an erf), but at least half the finest row spacing so a
+    step between two rows still starts with a usable gradient.
+    """
+    offset, amplitude = 0.5 * (v[-1] + v[0]), 0.5 * (v[-1] - v[0])
+    center_m, width_m = _shear_rate_moments(y, v)
+    if not math.isfinite(center_m):
+        center_m, width_m = 0.5 * (y[0] + y[-1]), 0.25 * (y[-1] - y[0])
+    center = _zero_crossing(y, v - offset, near=center_m)
+    if not math.isfinite(center):
+        center = center_m
+    width = max(math.sqrt(2.0) * width_m, 0.5 * float(np.min(np.diff(y))))
+    low, high = _fit_bounds(y)
+    return np.clip([offset, amplitude, center, width], low, high)
+
+
+def fit_erf(
+    y: np.ndarray, v: np.ndarray, start: np.ndarray | None = None, tol: float = 1e-10
+) -> dict:
+    """Least-squares fit of ``v(y) = a + b erf((y - y_c) / w)``; never raises on a valid profile.
+
+    Parameters
+    ----------
+    y, v : ndarray, shape (n,)
+        Checked profile (see :func:`band_metrics`).
+    start : ndarray, shape (4,), optional
+        Starting ``(a, b, y_c, w)``, e.g. a previous fit (warm start). Default :func:`_erf_start`.
+    tol : float
+        ``xtol``, ``ftol`` and ``gtol`` of the optimiser.
+
+    Returns
+    -------
+    dict
+        ``band_center`` (y_c), ``band_width`` (w), ``erf_offset`` (a), ``erf_amplitude`` (b),
+        ``fit_r2``, ``fit_rmse`` (floats, NaN when the fit failed), ``fit_converged`` (bool) and
+        ``band_resolved`` (bool: w is at least half the row spacing at y_c; when False the band
+        is a step between two rows, w only tells that it is narrower than that, and y_c is
+        known only to lie between those rows).
+    """
+    failed = dict.fromkeys(_FIT_KEYS, math.nan) | {"fit_converged": False, "band_resolved": False}
+    if np.ptp(v) == 0:  # no shear at all: y_c and w are undefined
+        return failed
+    p0 = _erf_start(y, v) if start is None else np.clip(start, *_fit_bounds(y))
+    try:
+        fit = least_squares(
+            _erf_residuals,
+            p0,
+            jac=_erf_jacobian,
+            bounds=_fit_bounds(y),
+            args=(y, v),
+            x_scale="jac",
+            xtol=tol,
+            ftol=tol,
+            gtol=tol,
+            max_nfev=200,
+        )
+    except (ValueError, np.linalg.LinAlgError):
+        return failed
+    if not np.all(np.isfinite(fit.x)):
+        return failed
+    summary = _fit_summary(y, v, fit.x, fit.fun)
+    # Once the band is narrower than a row, w creeps towards 0 along a flat valley of the cost
+    # while a, b and y_c have settled: running out of steps there is not a failure.
+    if fit.status > 0 or not summary["band_resolved"]:
+        return summary
+    return failed
+
+
+def _fit_summary(y: np.ndarray, v: np.ndarray, p: np.ndarray, residuals: np.ndarray) -> dict:
+    offset, amplitude, center, width = (float(x) for x in p)
+    ss_res = float(np.sum(residuals**2))
+    ss_tot = float(np.sum((v - v.mean()) ** 2))
+    k = int(np.clip(np.searchsorted(y, center), 1, y.size - 1))
+    return {
+        "band_center": center,
+        "band_width": width,
+        "erf_offset": offset,
+        "erf_amplitude": amplitude,
+        "fit_r2": 1.0 - ss_res / ss_tot,
+        "fit_rmse": math.sqrt(ss_res / y.size),
+        "fit_converged": True,
+        "band_resolved": bool(width >= 0.5 * (y[k] - y[k - 1])),
+    }
+
+
+# -- public measures --------------------------------------------------------------------------
+#: A fitted parameter within this fraction of the gap (or of the width bound) of its bound is
+#: on the bound: the optimiser stopped there, so the value is not a measurement.
+ON_BOUND_TOL = 1e-6
+WALL_NAMES = ("bottom", "top")  # y = 0 (the F2 wall) and y = 1 (the F1 wall)
+_ERF_PARAMS = ("band_center", "band_width", "erf_offset", "erf_amplitude")
+
+
+def measured_only(fit: dict, y: np.ndarray) -> dict:
+    """Replace fitted values that sit on a bound of the fit by NaN, and say why.
+
+    - centre on the bound at a wall (y[0] or y[-1]): the band is at that wall;
+      ``band_at_wall`` names it and centre, width, offset and amplitude become NaN (the erf
+      fitted half a band; its width is not the band's);
+    - width on its upper bound: a profile with no localised band (a linear, Couette-like one);
+    - width below half a row (``band_resolved`` False): the band is a step between two rows and
+      the width is where the optimiser stopped, so it is NaN; the centre lies between the rows.
+
+    ``fit_on_bound`` is True in the first two cases.
+    """
+    out = dict(fit) | {"band_at_wall": "", "fit_on_bound": False}
+    if not fit["fit_converged"]:
+        return out
+    gap = y[-1] - y[0]
+    center, width = fit["band_center"], fit["band_width"]
+    at = [abs(center - y[0]) <= ON_BOUND_TOL * gap, abs(center - y[-1]) <= ON_BOUND_TOL * gap]
+    if any(at):
+        out["band_at_wall"] = WALL_NAMES[at.index(True)]
+    if any(at) or width >= WIDTH_BOUNDS[1] * (1 - ON_BOUND_TOL):
+        out["fit_on_bound"] = True
+        out.update(dict.fromkeys(_ERF_PARAMS, math.nan))
+    elif not fit["band_resolved"]:
+        out["band_width"] = math.nan
+    return out
+
+
+def _wall_decay_length(y: np.ndarray, v: np.ndarray, wall: str) -> float:
+    """Distance, in rows, from the wall row where the band sits to where the velocity has
+    covered 1 - 1/e of its change across the gap (the e-folding length of the velocity
+    deficit next to that wall, measured with the running maximum as the 10-90 width is)."""
+    u = v if wall == "bottom" else v[::-1]
+    span = u[-1] - u[0]
+    if span == 0:
+        return math.nan
+    u = (u - u[0]) / span
+    rows = np.arange(u.size, dtype=float)
+    return float(_rise_from_end(rows, u, 1.0 - math.exp(-1.0)))
+
+
+def _stagnant_rows_from(speed: np.ndarray, level: float) -> int:
+    """Contiguous interior rows from the first one (index 1) whose speed is below ``level``."""
+    moving = speed[1:-1] >= level
+    return int(np.argmax(moving)) if moving.any() else int(moving.size)
+
+
+def band_metrics(
+    y, v, wall_speed: float | None = None, speed=None
+) -> dict[str, float | bool | str]:
+    """Position and width of the shear band in a velocity profile.
+
+    Parameters
+    ----------
+    y : array_like, shape (n,)
+        Row positions across the gap, strictly increasing, n >= 5.
+    v : array_like, shape (n,)
+        Signed x velocity of each row (time- and wall-averaged).
+    wall_speed : float, optional
+        Speed scale for ``stagnant_fraction``; default ``max(|v[0]|, |v[-1]|)``, the faster of
+        the two glued wall rows.
+
+    Returns
+    -------
+    dict
+        From the least-squares fit of ``v = a + b erf((y - y_c) / w)`` (NaN when it failed):
+
+        ``band_center``, ``band_width``, ``erf_offset``, ``erf_amplitude``
+            ``y_c``, ``w``, ``a``, ``b``.
+        ``fit_r2``, ``fit_rmse``
+            Coefficient of determination and root-mean-square residual of the fit.
+        ``fit_converged`` : bool
+            False when the profile is flat or the fit did not converge.
+        ``band_resolved`` : bool
+            ``w`` is at least half the row spacing at ``y_c``. When False the band is a step
+            between two rows: ``w`` only says it is narrower than that, and ``y_c`` is only
+            known to lie between those rows.
+
+        Model-free:
+
+        ``width_10_90``
+            Distance between the 10% and 90% points of the profile normalised between its end
+            rows (outermost crossings on a noisy profile; see Notes). ``1.8124 w`` for an erf.
+        ``center_moment``, ``width_moment``
+            Mean and standard deviation of ``y`` weighted by the shear rate ``|dv/dy|``
+            between rows. ``y_c`` and ``w / sqrt(2)`` for an erf.
+        ``zero_crossing``
+            Sign change of ``v`` nearest ``center_moment`` (linear interpolation; NaN if none).
+        ``stagnant_fraction``
+            Fraction of rows whose mean speed is below ``0.05 wall_speed`` (NaN when the wall
+            speed is 0). The mean speed is ``speed`` when given (``|v|`` averaged over time and
+            the row, so that cells that chatter in place do not count as at rest), else |v|.
+        ``stagnant_rows_bottom``, ``stagnant_rows_top``
+            Interior rows at rest by the same test, contiguous from the bottom (top) wall.
+        ``width_10_90_cells``
+            ``width_10_90`` in rows (lattice cells), for comparing gaps of different height.
+        ``band_at_wall``, ``fit_on_bound``, ``wall_decay_length``
+            ``"bottom"`` or ``"top"`` when the fitted centre sits on the bound at that wall
+            (else ``""``); ``fit_on_bound`` when the centre or the width sits on a bound (the
+            erf parameters are then NaN: no metric is a value pinned to a bound). For a band at
+            a wall, ``wall_decay_length`` is the distance in rows from that wall's row to where
+            the velocity has covered 1 - 1/e of its change across the gap (NaN otherwise).
+
+    Raises
+    ------
+    ValueError
+        If ``y`` or ``v`` is not 1-D, finite and of the same length >= 5, if ``y`` is not
+        strictly increasing, or if ``wall_speed`` is not a finite number > 0.
+
+    Notes
+    -----
+    The 10% point is where the running maximum of the normalised profile, from the first row,
+    reaches 0.1; the 90% point is where its running minimum, from the last row, drops to 0.9.
+    On a monotonic profile these are the ordinary crossings; on a noisy one they are the
+    outermost ones, so the width spans the whole transition and is never negative.
+
+    A linear profile (no localised band) fits with the width at its upper bound, 10: it is
+    reported as ``fit_on_bound`` with a NaN width ("no band").
+
+    ``y_c`` is bounded to the gap. The erf has equal plateaus on both sides of the band; when
+    one wall is driven much less than the other (F2/F1 below about 0.2) the profile's short
+    side cannot be followed and the fit puts the band at that wall (``band_center`` 0 or 1)
+    while ``zero_crossing`` still locates the sign change inside the gap: ``band_at_wall``
+    then names the wall and the centre is NaN.
+    """
+    y, v = _check_profile(y, v)
+    mean_speed = np.abs(v) if speed is None else _as_profile("speed", speed, n=y.size)
+    scale = _wall_speed(v, wall_speed)
+    center_m, width_m = _shear_rate_moments(y, v)
+    near = center_m if math.isfinite(center_m) else 0.5 * (y[0] + y[-1])
+    level = STAGNANT_LEVEL * scale
+    if scale > 0:
+        stagnant = float(np.mean(mean_speed < level))
+        rows_bottom = _stagnant_rows_from(mean_speed, level)
+        rows_top = _stagnant_rows_from(mean_speed[::-1], level)
+    else:
+        stagnant, rows_bottom, rows_top = math.nan, math.nan, math.nan
+    fit = measured_only(fit_erf(y, v), y)
+    wall = fit["band_at_wall"]
+    width = _width_10_90(y, v)
+    return fit | {
+        "width_10_90": width,
+        "width_10_90_cells": width / float(np.mean(np.diff(y))),
+        "center_moment": center_m,
+        "width_moment": width_m,
+        "zero_crossing": _zero_crossing(y, v, near=near),
+        "stagnant_fraction": stagnant,
+        "stagnant_rows_bottom": rows_bottom,
+        "stagnant_rows_top": rows_top,
+        "wall_decay_length": _wall_decay_length(y, v, wall) if wall else math.nan,
+    }
