@@ -12,15 +12,16 @@ One step, from forces F(t) and mass psi(t) (docs/model.md; the passes are in ``r
    state at the start of the step, so the result does not depend on the order of the cells,
    total mass is conserved to rounding and 0 <= psi <= 1 always.
 
-:func:`advance` and :func:`advance_parallel` are the same body (``_steps``, inlined), compiled
-once with ``prange`` as a plain ``range`` and once with every pass split over rows on Numba's
-threads. The noise is a function of (seed, step, row, cell), every row writes only its own
-cells and its thread's scratch row, and the row sums are reduced in a fixed order, so the two
+Each lattice has one driver, serial (:func:`advance_square`, :func:`advance_cubic`) and
+row-parallel (``*_parallel``): all four are the same body (``_steps``, inlined), compiled with
+``prange`` as a plain ``range`` or with every pass split over rows on Numba's threads. The
+noise is a function of (seed, step, row, cell), every row writes only its own cells and its
+thread's scratch row, and the row sums are reduced in a fixed order, so serial and parallel
 are bit-identical.
 
-Arguments are named structures of arrays (plain namedtuples, which cost nothing in nopython
-mode). On the cubic lattice every array is passed with its (nz, nx) axes merged into one flat
-row of nz nx cells (``rows.py``); ``Model.nx`` is the length of a line.
+Arguments are named structures of arrays (plain namedtuples, unpacked once by the driver).
+On the cubic lattice every array is passed with its (nz, nx) axes merged into one flat row of
+nz nx cells (``rows.py``); ``Model.nx`` is the length of a line.
 """
 
 from __future__ import annotations
