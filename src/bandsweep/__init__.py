@@ -8,7 +8,8 @@
 
 from bandsweep import _config  # noqa: F401  (sets Numba's cache directory before numba loads)
 from bandsweep.params import Params
-from bandsweep.simulate import Result, simulate
+from bandsweep.result import Result
+from bandsweep.run import simulate
 
 #: The version, in this one place: setuptools reads it for the package metadata
 #: (``[tool.setuptools.dynamic]`` in pyproject.toml), so ``importlib.metadata.version`` agrees.

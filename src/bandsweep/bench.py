@@ -72,17 +72,21 @@ F2_over_F1 = [0.25, 0.5, 0.75, 1.0]
 
 def developed_state(params: Params, spinup: int = SPINUP):
     """A fresh lattice advanced by ``spinup`` steps: the timed steps see a developed state."""
-    sim = _simulate_module()
-    state = sim.initial_state(params)
-    sim.advance(state, params, spinup)
+    from bandsweep.state import initial_state
+    from bandsweep.stepper import advance
+
+    state = initial_state(params)
+    advance(state, params, spinup)
     return state
 
 
-def _simulate_module():
-    """``bandsweep.simulate`` the module (the package's ``simulate`` is the function)."""
-    import importlib
+def timed_advance(params: Params, state):
+    """``advance`` on a workspace made once, as a run does: the timed steps allocate nothing."""
+    from bandsweep.stepper import advance
+    from bandsweep.workspace import Workspace
 
-    return importlib.import_module("bandsweep.simulate")
+    workspace = Workspace.for_state(state, params)
+    return lambda steps, **kw: advance(state, params, steps, workspace=workspace, **kw)
 
 
 def record(benchmark, cells: int, steps: int) -> None:
@@ -147,10 +151,9 @@ def lattice_params(lattice: str, n: int) -> Params:
 
 def kernel_rate(lattice: str, n: int, steps: int, rounds: int = 3, spinup: int = SPINUP) -> Rate:
     """The kernel's rate on an n x n (x n) lattice: the best of ``rounds`` of ``steps`` steps."""
-    sim = _simulate_module()
     params = lattice_params(lattice, n)
-    state = developed_state(params, spinup)
-    seconds = best_time(lambda: sim.advance(state, params, steps), rounds)
+    step = timed_advance(params, developed_state(params, spinup))
+    seconds = best_time(lambda: step(steps), rounds)
     return Rate(lattice, n, params.cells, steps, seconds)
 
 
@@ -465,7 +468,7 @@ def run_bench(
 ) -> Report:  # fmt: skip
     """Everything ``bandsweep bench`` measures. ``quick``: small lattices, one round each, no
     worker speed-up and no AVX2 comparison (a few seconds, for tests)."""
-    from bandsweep.simulate import warm_up
+    from bandsweep.run import warm_up
 
     t0 = time.perf_counter()
     progress("loading the kernels")

@@ -22,8 +22,8 @@ from pathlib import Path
 import numpy as np
 
 from bandsweep.agglomeration import SAMPLE_EVERY
+from bandsweep.metrics import mass_velocity
 from bandsweep.params import PRESET_DEFAULTS, Params
-from bandsweep.simulate import mass_velocity
 
 #: The readings of the model the verdicts are given for: name -> required column values. Every
 #: complete reading but "static=printed" uses the static friction that holds (docs/model.md,
@@ -150,7 +150,7 @@ def refresh_band_metrics(runs, profiles):
     twins on the requested rate, as ``simulate.run_metrics`` does during a run. The bootstrap
     errors and the other metrics are the run's."""
     from bandsweep import metrics
-    from bandsweep.simulate import RATE_METRICS
+    from bandsweep.metrics import RATE_METRICS
 
     noise = dict(
         zip(

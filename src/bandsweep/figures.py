@@ -26,8 +26,8 @@ from matplotlib.ticker import LogLocator, NullFormatter, ScalarFormatter
 
 from bandsweep import claims
 from bandsweep.claims import WALL_CASES, Tables
+from bandsweep.metrics import mass_velocity
 from bandsweep.params import Params
-from bandsweep.simulate import mass_velocity
 
 DPI = 100
 #: Beyond this many configurations a profile figure shows their average (like Figure 7).

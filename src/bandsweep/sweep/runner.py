@@ -56,7 +56,7 @@ def _prepare_worker(lattice: str = "square") -> None:
 
     numba.set_num_threads(1)
     if lattice not in _worker_ready:
-        from bandsweep.simulate import warm_up
+        from bandsweep.run import warm_up
 
         warm_up(lattice=lattice)
         _worker_ready.add(lattice)
@@ -117,7 +117,7 @@ def run_task(
         ``steps_done``, ``metrics`` (dict), ``profiles`` (dict of arrays, None if failed) and
         ``snapshots`` (``{step: {"vx", "vy", "psi"}}``, None without snapshot steps).
     """
-    from bandsweep.simulate import simulate
+    from bandsweep.run import simulate
 
     _follow_parent(parent_pid)
     _prepare_worker(params.get("lattice", "square"))
@@ -709,7 +709,7 @@ def _prepare_parent(todo: Sequence[Run]) -> dict:
     """Compile or load kernels here, before workers race to load the cache; the tiny run also
     gives the metric columns, so that every part has them, even one holding only failed runs
     (which carry no metrics)."""
-    from bandsweep.simulate import warm_up
+    from bandsweep.run import warm_up
 
     if not todo:
         return {}
