@@ -147,7 +147,7 @@ def refresh_band_metrics(runs, profiles):
     """The runs table with its band metrics measured again from the stored profiles, with
     today's ``bandsweep.metrics`` (the verdicts then follow the current definitions, whatever
     version wrote the tables): on the interior rows' mass-flux velocity, and the ``_rate``
-    twins on the requested rate, as ``simulate.run_metrics`` does during a run. The bootstrap
+    twins on the requested rate, as ``metrics.run_metrics`` does during a run. The bootstrap
     errors and the other metrics are the run's."""
     from bandsweep import metrics
     from bandsweep.metrics import RATE_METRICS
