@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
-from bandsweep.metrics import CENTER_MARGIN, WIDTH_BOUNDS
+from bandsweep.bands import CENTER_MARGIN, WIDTH_BOUNDS
 
 #: Decimals of each metric column (its standard error is shown to the same decimals). The band
 #: metrics are positions and widths in units of the gap, the fractions are shares of rows or
