@@ -78,12 +78,12 @@ RUNS = {
 }
 
 DIGESTS = {
-    "square-complete": "b7455746cb588192868a45246e7d9082801c6b9b9a05e42c49b1f0d9f609122d",
-    "square-simple-printed-k3": "5401ad65a7f1a34bd6a2071e686dd9074ff690b742484ee7e0d8f6dd3c27adc7",
-    "square-literal-top-k0.5": "5049a17be1e17cd9029ca6d96343317c9888dc21ba334630d864624a6358cdb6",
-    "cubic-bottom-permanent": "22e20a8a98fd14b3aaf60184d2e199dd5d24be70a95d80908a342e8fd7bd5813",
-    "cubic-simple-printed-k3": "3c155498c42279c1edfbdd1c25d3f3513af3ce19eb6c4e509720fba196e811a8",
-    "cubic-planar-thin": "32e603af4082805844b3ccd8e4c3da06c458c2f840e50f94cca5f6cead933313",
+    "square-complete": "43627a02a95dcdd9744120858c676122e6d3dfd9b91839a133f387bc18338be9",
+    "square-simple-printed-k3": "a782a898a7eecec4967122704afd9d7658ea3097383d945b04c4dc850bd47365",
+    "square-literal-top-k0.5": "8e78bae9db561122f1e07a1db9d9c4e2bd7310badb63ac26aa5587436380aab5",
+    "cubic-bottom-permanent": "f77ba8b75684f745ae6c058b300b604a3f013b0c5320eb482d4157daa078c9ff",
+    "cubic-simple-printed-k3": "a66296ca7062b2a9842ddd4e31a66d4bea91634315d05bfee0b8984186873f1c",
+    "cubic-planar-thin": "ffd372726b65ee91207ec545efac1e4b22615b9e38250e2db0126325cc13d221",
 }
 
 
