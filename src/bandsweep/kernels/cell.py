@@ -257,7 +257,7 @@ def transport_argument(f, k_f, threshold):
 
 def signed_rate(f: float, k_scale: float, k_f: float, threshold: bool) -> float:
     """Transport rate sign(F) K ln(y) of one resultant force (Python, for the glued rows)."""
-    y = np.array([transport_argument.py_func(f, k_f, threshold)])
+    y = np.array([getattr(transport_argument, "py_func", transport_argument)(f, k_f, threshold)])
     return math.copysign(k_scale * float(log_ge1_array(y)[0]), f)
 
 
