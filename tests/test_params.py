@@ -145,3 +145,21 @@ def test_every_bound_has_its_reason_in_the_model_docs():
         bounds, _, reason = line.strip("|").split("|")[4].strip().partition("]")
         assert tuple(map(float, bounds.strip("[").split(", "))) == (low, high), line
         assert len(reason.strip(" :,|")) >= 5, line  # each bound has its reason (or "as F1")
+
+
+@pytest.mark.parametrize(("field", "value", "message"), BAD, ids=[f"{f}={v!r}" for f, v, _ in BAD])
+def test_each_error_is_a_params_error_that_carries_its_field(field, value, message):
+    from bandsweep import ParamsError
+
+    with pytest.raises(ParamsError) as info:
+        Params(**{field: value})
+    assert info.value.field == field
+    assert isinstance(info.value, ValueError)  # callers that catch ValueError still work
+
+
+def test_field_kinds_come_from_the_type_hints():
+    from bandsweep.params import FIELD_KINDS
+
+    assert FIELD_KINDS["nz"] == "int" and FIELD_KINDS["F0"] == "float"  # int | None, float | None
+    assert FIELD_KINDS["model"] == "str"
+    assert set(FIELD_KINDS) == set(field_names())

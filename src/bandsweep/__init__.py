@@ -7,7 +7,7 @@
 """
 
 from bandsweep import _config  # noqa: F401  (sets Numba's cache directory before numba loads)
-from bandsweep.params import Params
+from bandsweep.params import Params, ParamsError
 from bandsweep.result import Result
 from bandsweep.run import simulate
 
@@ -16,7 +16,7 @@ from bandsweep.run import simulate
 __version__ = "0.1.0"
 
 __all__ = [
-    "Params", "Result", "__version__", "load", "load_dataset", "load_profiles",
+    "Params", "ParamsError", "Result", "__version__", "load", "load_dataset", "load_profiles",
     "load_snapshots", "simulate",
 ]  # fmt: skip
 

@@ -9,6 +9,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import numbers
+import typing
 from dataclasses import dataclass
 from typing import Any
 
@@ -39,6 +40,24 @@ MAX_SEED = (1 << 64) - 1
 #: Largest kappa: the penalty of a full density step, c2 e^kappa, is already 15 paper wall
 #: forces at kappa = 5 (c2 = 0.1), and runs at kappa = 8 and 10 diverge (16 x 16).
 MAX_KAPPA = 5.0
+
+
+class ParamsError(ValueError):
+    """A bad Params value; ``field`` names the field it is about (its message starts with
+    ``field=value``), so that callers (the CLI, sweep files) point at it without parsing."""
+
+    def __init__(self, field: str, message: str) -> None:
+        super().__init__(message)
+        self.field = field
+
+
+def _field_kinds() -> dict[str, str]:
+    """'int', 'float' or 'str' per field, from the resolved type hints (``int | None`` is int)."""
+    kinds = {}
+    for name, hint in typing.get_type_hints(Params).items():
+        args = typing.get_args(hint) or (hint,)
+        kinds[name] = next((k.__name__ for k in (int, float, str) if k in args), "")
+    return kinds
 
 
 @dataclass(frozen=True)
@@ -135,8 +154,8 @@ class Params:
         ):
             value = getattr(self, name)
             if value not in allowed:
-                raise ValueError(
-                    f"{name}={value!r} is not valid: choose one of {', '.join(allowed)}"
+                raise ParamsError(
+                    name, f"{name}={value!r} is not valid: choose one of {', '.join(allowed)}"
                 )
 
     def _resolve_lattice(self) -> None:
@@ -144,46 +163,51 @@ class Params:
             object.__setattr__(self, "nz", _as_int("nz", self.nz))
         if self.lattice == "square":
             if self.nz not in (None, 1):
-                raise ValueError(
+                raise ParamsError(
+                    "nz",
                     f"nz={self.nz!r} applies only to lattice='cubic' (a square lattice has nz=1; "
-                    "a sweep that crosses lattices ties nz to lattice in a [[zip]])"
+                    "a sweep that crosses lattices ties nz to lattice in a [[zip]])",
                 )
             if self.components != "all":
-                raise ValueError(f"components={self.components!r} applies only to lattice='cubic'")
+                raise ParamsError(
+                    "components", f"components={self.components!r} applies only to lattice='cubic'"
+                )
             object.__setattr__(self, "nz", 1)
         elif self.nz is None:
             object.__setattr__(self, "nz", self.nx)
 
     def _coerce_and_check(self) -> None:
-        for f in fields():
-            value = getattr(self, f.name)
-            if f.type in ("int", "int | None"):
-                object.__setattr__(self, f.name, _as_int(f.name, value))
-            elif f.type in ("float", "float | None"):
-                object.__setattr__(self, f.name, _as_float(f.name, value))
+        for name, kind in FIELD_KINDS.items():
+            value = getattr(self, name)
+            if kind == "int":
+                object.__setattr__(self, name, _as_int(name, value))
+            elif kind == "float":
+                object.__setattr__(self, name, _as_float(name, value))
         _at_least("nx", self.nx, MIN_NX)
         _at_least("ny", self.ny, MIN_NY)
         if self.lattice == "cubic":
             _at_least("nz", self.nz, 1 if self.components == "planar" else MIN_NZ)
         if self.cells > MAX_CELLS:
-            raise ValueError(
+            raise ParamsError(
+                "nx",
                 f"nx*ny*nz={self.cells} is too large (at most {MAX_CELLS} cells)"
                 if self.lattice == "cubic"
-                else f"nx*ny={self.cells} is too large (at most {MAX_CELLS} cells)"
+                else f"nx*ny={self.cells} is too large (at most {MAX_CELLS} cells)",
             )
         _at_least("steps", self.steps, 1)
         _at_least("warmup", self.warmup, 0)
         if self.warmup >= self.steps:
-            raise ValueError(
+            raise ParamsError(
+                "warmup",
                 f"warmup={self.warmup} must be smaller than steps={self.steps}: "
-                "no step would be left to average"
+                "no step would be left to average",
             )
         for name, bounds in RANGES.items():
             _in_range(name, getattr(self, name), *bounds)
         if self.F1 == 0 and self.F2 == 0:
-            raise ValueError("F1=0 and F2=0: at least one wall must be driven")
+            raise ParamsError("F1", "F1=0 and F2=0: at least one wall must be driven")
         if not 0 <= self.seed <= MAX_SEED:
-            raise ValueError(f"seed={self.seed} must be an integer in [0, 2**64 - 1]")
+            raise ParamsError("seed", f"seed={self.seed} must be an integer in [0, 2**64 - 1]")
 
     # -- conversions ------------------------------------------------------------------------
     def to_dict(self) -> dict[str, Any]:
@@ -224,22 +248,22 @@ def field_names() -> tuple[str, ...]:
 
 def _as_int(name: str, value: Any) -> int:
     if isinstance(value, bool) or not isinstance(value, numbers.Real):
-        raise ValueError(f"{name}={value!r} must be an integer")
+        raise ParamsError(name, f"{name}={value!r} must be an integer")
     integral = isinstance(value, numbers.Integral)
     if not integral and not (math.isfinite(value) and float(value).is_integer()):
-        raise ValueError(f"{name}={value!r} must be an integer")
+        raise ParamsError(name, f"{name}={value!r} must be an integer")
     return int(value)
 
 
 def _as_float(name: str, value: Any) -> float:
     if isinstance(value, bool) or not isinstance(value, numbers.Real):
-        raise ValueError(f"{name}={value!r} must be a number")
+        raise ParamsError(name, f"{name}={value!r} must be a number")
     try:
         number = float(value)
     except OverflowError:  # an int beyond the doubles, e.g. 10**400
         number = math.inf
     if not math.isfinite(number):
-        raise ValueError(f"{name}={_short(value)} must be finite")
+        raise ParamsError(name, f"{name}={_short(value)} must be finite")
     return number
 
 
@@ -275,11 +299,15 @@ RANGES: dict[str, tuple[float, float, str]] = {
 def _in_range(name: str, value: float, low: float, high: float, why: str) -> None:
     if value < low or (low > 0 and value == 0):
         bound = ">= 0" if low == 0 else f">= {low:g}"
-        raise ValueError(f"{name}={value!r} must be {bound} ({why})")
+        raise ParamsError(name, f"{name}={value!r} must be {bound} ({why})")
     if value > high:
-        raise ValueError(f"{name}={value!r} must be <= {high:g} ({why})")
+        raise ParamsError(name, f"{name}={value!r} must be <= {high:g} ({why})")
 
 
 def _at_least(name: str, value: int, low: int) -> None:
     if value < low:
-        raise ValueError(f"{name}={value} must be at least {low}")
+        raise ParamsError(name, f"{name}={value} must be at least {low}")
+
+
+#: The kind of each field ('int', 'float', 'str'), from the type hints.
+FIELD_KINDS = _field_kinds()

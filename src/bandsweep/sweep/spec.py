@@ -31,7 +31,6 @@ import itertools
 import json
 import math
 import numbers
-import re
 import tomllib
 from collections.abc import Iterator
 from dataclasses import dataclass, field
@@ -393,13 +392,8 @@ def _check_ratios(where: _Where, base: dict, axes: list[Axis]) -> None:
 
 
 def _kind(f) -> str:
-    """'int', 'float' or 'str' from a Params field's annotation."""
-    annotation = str(getattr(f.type, "__name__", f.type))
-    if annotation.startswith("float"):
-        return "float"
-    if annotation.startswith("int"):
-        return "int"
-    return annotation
+    """'int', 'float' or 'str' from a Params field's type hints."""
+    return params_module.FIELD_KINDS[f.name]
 
 
 # -- expansion ------------------------------------------------------------------------------------
@@ -502,8 +496,7 @@ def _reference_value(path: Path, point: dict, reference: str, values: dict) -> f
 
 def _params_error(path: Path, origin: dict, point: dict, exc: ValueError) -> SweepError:
     message = str(exc)
-    match = re.match(r"\w+", message)
-    name = match.group(0) if match else ""
+    name = getattr(exc, "field", "")  # a ParamsError names its field
     if name in origin:
         return SweepError(f"{path}: {origin[name]}: {message}")
     settings = ", ".join(f"{key}={value!r}" for key, (value, _) in point.items()) or "defaults"
