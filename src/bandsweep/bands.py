@@ -160,17 +160,19 @@ def _rise_from_end(y: np.ndarray, u: np.ndarray, level: float) -> float:
     return _crossing(y[k - 1], y[k], envelope[k - 1], envelope[k], level)
 
 
-def _zero_crossing(y: np.ndarray, v: np.ndarray, near: float) -> float:
-    """The ``y`` where ``v`` changes sign, linearly interpolated, closest to ``near``.
-
-    Rows with ``v == 0`` exactly are skipped, so a crossing through them interpolates between
-    the nonzero rows either side, and a profile that only touches 0 does not cross. NaN when
-    ``v`` never changes sign.
-    """
-    moving = v != 0
+def _crossings(y: np.ndarray, v: np.ndarray, floor: float = 0.0) -> np.ndarray:
+    """Where ``v`` changes sign, linearly interpolated. Rows with |v| <= ``floor`` are skipped,
+    so a crossing through them interpolates between the rows either side, and a profile that
+    only touches 0 does not cross."""
+    moving = np.abs(v) > floor
     y, v = y[moving], v[moving]
     k = np.flatnonzero(v[:-1] * v[1:] < 0)
-    candidates = y[k] - v[k] * (y[k + 1] - y[k]) / (v[k + 1] - v[k])
+    return y[k] - v[k] * (y[k + 1] - y[k]) / (v[k + 1] - v[k])
+
+
+def _zero_crossing(y: np.ndarray, v: np.ndarray, near: float) -> float:
+    """The sign change of ``v`` (exact zeros skipped) closest to ``near``; NaN if none."""
+    candidates = _crossings(y, v)
     if candidates.size == 0:
         return math.nan
     return float(candidates[np.argmin(np.abs(candidates - near))])
@@ -350,14 +352,6 @@ def _wall_decay_length(y: np.ndarray, v: np.ndarray, wall: str) -> float:
 #: mean of a row held at rest by static friction is its transport noise averaged over nx
 #: (steps - warmup) draws, ~1e-4 of the wall speed at the defaults (docs/model.md).
 ZERO_LEVEL = 1e-3
-
-
-def _crossings(y: np.ndarray, v: np.ndarray, floor: float) -> np.ndarray:
-    """Where ``v`` changes sign (linear interpolation), rows with |v| <= ``floor`` skipped."""
-    moving = np.abs(v) > floor
-    y, v = y[moving], v[moving]
-    k = np.flatnonzero(v[:-1] * v[1:] < 0)
-    return y[k] - v[k] * (y[k + 1] - y[k]) / (v[k + 1] - v[k])
 
 
 def _stagnant_rows_from(speed: np.ndarray, level: float) -> int:

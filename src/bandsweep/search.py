@@ -82,7 +82,7 @@ def design(n_points: int = DEFAULT_POINTS, seed: int = DEFAULT_SEED) -> list[dic
 
 
 def _toml_list(values: Sequence) -> str:
-    return "[" + ", ".join(repr(v) if isinstance(v, str) else f"{v!r}" for v in values) + "]"
+    return "[" + ", ".join(repr(v) for v in values) + "]"
 
 
 def sweep_texts(n_points: int = DEFAULT_POINTS, seed: int = DEFAULT_SEED) -> dict[str, str]:
