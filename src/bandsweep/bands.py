@@ -354,7 +354,13 @@ def _wall_decay_length(y: np.ndarray, v: np.ndarray, wall: str) -> float:
 ZERO_LEVEL = 1e-3
 
 
-def _stagnant_rows_from(speed: np.ndarray, level: float) -> int:
+def at_rest_level(wall_speed: float, noise_speed: float = 0.0) -> float:
+    """The mean speed below which a row is at rest: STAGNANT_LEVEL of the wall speed above
+    what the transport noise alone gives a cell that does not move (``noise_speed``)."""
+    return STAGNANT_LEVEL * wall_speed + noise_speed
+
+
+def stagnant_rows(speed: np.ndarray, level: float) -> int:
     """Contiguous rows from the first one whose speed is below ``level``."""
     moving = speed >= level
     return int(np.argmax(moving)) if moving.any() else int(moving.size)
@@ -451,11 +457,11 @@ def band_metrics(
     mean_speed = np.abs(v) if speed is None else _as_profile("speed", speed, n=y.size)
     scale = _wall_speed(v, wall_speed)
     center_m, width_m = _shear_rate_moments(y, v)
-    level = STAGNANT_LEVEL * scale + float(noise_speed)
+    level = at_rest_level(scale, float(noise_speed))
     if scale > 0:
         stagnant = float(np.mean(mean_speed < level))
-        rows_bottom = _stagnant_rows_from(mean_speed, level)
-        rows_top = _stagnant_rows_from(mean_speed[::-1], level)
+        rows_bottom = stagnant_rows(mean_speed, level)
+        rows_top = stagnant_rows(mean_speed[::-1], level)
     else:
         stagnant, rows_bottom, rows_top = math.nan, math.nan, math.nan
     crossings = _crossings(y, v, ZERO_LEVEL * float(max(abs(v[0]), abs(v[-1]))))

@@ -51,10 +51,6 @@ READING_COLUMNS = ("model", "penalty", "transport", "static_friction", "epsilon"
 #: Columns that came after the first tables, with the value those tables were computed with.
 LEGACY_COLUMNS = {"static_friction": "printed", "static_slip": "reversible", "kappa": 1.0}
 WALL_COLUMNS = ("F1", "F2")
-#: A row is stagnant when its mean speed (|v| averaged over time and the row, so that cells
-#: that chatter in place do not count as at rest) is below this fraction of the moving wall's
-#: speed (the level of the ``stagnant_fraction`` metric).
-STAGNANT_LEVEL = 0.05
 #: A band is a localised transition: an erf fit that converged inside the gap (not on a bound)
 #: and explains at least 90 percent of the profile's variance (``fit_r2``), and a 10-90
 #: transition narrower than a third of the gap, so that at least two thirds of the gap move
@@ -107,6 +103,8 @@ class Tables:
     reference: Params = field(default_factory=Params)
     #: The readings judged (default :data:`READINGS`).
     readings: dict = field(default_factory=lambda: dict(READINGS))
+    #: :func:`profile_measures`, computed once for the claims that need them.
+    _measures: object = field(default=None, init=False, repr=False, compare=False)
 
 
 def load_tables(directories: Iterable[str | Path], reference: Params | None = None) -> Tables:
@@ -280,13 +278,21 @@ def has_band(runs):
 # -- measures from the profiles -------------------------------------------------------------------
 def profile_measures(tables: Tables):
     """Per run (``sweep``, ``run_id``), on the profile of record (the realised mass-flux
-    velocity, flux / density):
-    ``density_range`` (max - min of the interior rows' density), ``stagnant_rows`` (interior
-    rows, contiguous from the bottom wall, whose mean speed is below STAGNANT_LEVEL of the top
-    wall's), ``wall_step`` (share of the velocity change across the gap taken between the
-    bottom wall row and the first interior row) and ``steepest_at_wall`` (that step is the
-    largest of the profile) and ``band_position`` (:func:`_zero_crossing`)."""
+    velocity, flux / density): ``density_range`` (max - min of the interior rows' density),
+    ``stagnant_rows`` (interior rows at rest, contiguous from the bottom wall, by the run
+    metrics' rule, ``bands.at_rest_level``), ``wall_step`` (share of the velocity change across
+    the gap taken between the bottom wall row and the first interior row),
+    ``steepest_at_wall`` (that step is the largest of the profile) and ``band_position``
+    (:func:`_zero_crossing`). Computed once per :class:`Tables`."""
+    if tables._measures is None:
+        tables._measures = _profile_measures(tables)
+    return tables._measures
+
+
+def _profile_measures(tables: Tables):
     import pandas as pd
+
+    from bandsweep.bands import at_rest_level, stagnant_rows
 
     rows = []
     noise = {
@@ -308,9 +314,8 @@ def profile_measures(tables: Tables):
         steps = np.abs(np.diff(v))
         # where the velocity changes sign, else (F2 = 0: no sign change) where |v| is least
         position = _zero_crossing(group["y"].to_numpy(), v)
-        # at rest: below 5 percent of the wall's speed above what the noise alone gives
-        slow = speed[1:-1] < STAGNANT_LEVEL * speed[-1] + noise.get((sweep, rid), 0.0)
-        stagnant = int(np.argmin(slow)) if not slow.all() else slow.size
+        level = at_rest_level(max(speed[0], speed[-1]), noise.get((sweep, rid), 0.0))
+        stagnant = stagnant_rows(speed[1:-1], level)
         rows.append(
             (
                 sweep,
