@@ -337,7 +337,9 @@ def psi_update(force, psi, rate, c: Coefficients, noise):
     new[I] = np.clip(p - out_x - out_y + inflow * lim[I], 0.0, 1.0)
     realised = np.zeros_like(psi)
     realised[I] = np.where(fx[I] > 0, out_x, -out_x)
-    realised[0], realised[-1] = rate[0, 0], rate[0, -1]
+    # the glued rows move rigidly at their rate, at most their mass per step (docs/model.md)
+    for row in (0, -1):
+        realised[row] = np.sign(rate[0, row]) * np.minimum(np.abs(rate[0, row]), psi[row])
     return new, realised
 
 
@@ -573,7 +575,9 @@ def psi_update_cubic(force, psi, rate, c: Coefficients, noise, planar: bool = Fa
     new[I] = np.clip(p - out_x - out_y - out_z + inflow * lim[I], 0.0, 1.0)
     realised = np.zeros_like(psi)
     realised[I] = np.where(fx[I] > 0, out_x, -out_x)
-    realised[0], realised[-1] = rate[0, 0], rate[0, -1]
+    # the glued rows move rigidly at their rate, at most their mass per step (docs/model.md)
+    for row in (0, -1):
+        realised[row] = np.sign(rate[0, row]) * np.minimum(np.abs(rate[0, row]), psi[row])
     return new, realised
 
 

@@ -79,22 +79,12 @@ class Result:
         return pd.DataFrame(self.series)
 
 
-def _cap_wall_flux(prof: np.ndarray) -> None:
-    """A glued wall row moves rigidly at its rate, but like any cell it cannot move more mass
-    in a step than it holds: its realised flux is sign(v) min(|v|, psi) (the kernels record its
-    rate). ``prof`` is [..., profile, row], rows ascending; changed in place."""
-    for row in (0, -1):
-        flux, psi = prof[..., arch.PROF_FLUX, row], prof[..., arch.PROF_PSI, row]
-        prof[..., arch.PROF_FLUX, row] = np.sign(flux) * np.minimum(np.abs(flux), psi)
-
-
 def build_result(params, state, block_prof, sizes, series_chunks, diverged, t0) -> Result:
     """The Result of a run from its block profiles ``block_prof`` (blocks of ``sizes`` steps,
     lattice row order), its per-step series in chunks and its final ``state``."""
     ny = params.ny
     # lattice row i sits at y = 1 - i/(ny-1): flip rows so that profiles ascend in y
-    blocks = block_prof[:, :, ::-1].copy()
-    _cap_wall_flux(blocks)
+    blocks = block_prof[:, :, ::-1]
     weights = np.asarray(sizes, dtype=float) / params.averaging_steps
     mean = (
         np.tensordot(weights, blocks, axes=1)

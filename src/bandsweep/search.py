@@ -165,15 +165,28 @@ def _point_tables(tables: claims.Tables, point: dict[str, float]) -> claims.Tabl
     return claims.Tables(runs[mask], profiles, snapshots, reference, readings)
 
 
+def _searched(tables: claims.Tables) -> claims.Tables:
+    """The runs, profiles and snapshots of the search's two sweeps."""
+    mask = tables.runs["sweep"].isin([SWEEP_NAME, SIMPLE_SWEEP_NAME])
+
+    def keep(frame):
+        return frame[frame["sweep"].isin([SWEEP_NAME, SIMPLE_SWEEP_NAME])] if len(frame) else frame
+
+    return claims.Tables(
+        tables.runs[mask], keep(tables.profiles), keep(tables.snapshots), tables.reference
+    )
+
+
 def evaluate(tables: claims.Tables):
     """One row per design point and searched reading: the point's parameters, the verdict of
     each point claim (``claim_N``), and ``holds`` (how many hold fully)."""
     import pandas as pd
 
     rows = []
-    for _, point in search_points(tables).iterrows():
+    searched = _searched(tables)  # the search's rows once, not the whole tables per point
+    for _, point in search_points(searched).iterrows():
         point = {k: float(v) for k, v in point.items()}
-        sub = _point_tables(tables, point)
+        sub = _point_tables(searched, point)
         verdicts = {c.__name__: c(sub) for c in POINT_CLAIMS}
         for reading in SEARCH_READINGS:
             row = dict(point, reading=reading)

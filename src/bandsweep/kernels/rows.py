@@ -25,6 +25,8 @@ which rows static friction holds from which side, and which faces no mass crosse
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numba import njit
 
@@ -412,9 +414,15 @@ def wall_row_stats(i, force, psi, rate, row_stats):
     for m in range(n):
         s_force += force[XP, i, m] + force[XM, i, m]
     row_stats[i, ROW_FORCE] = s_force
-    # a glued row moves rigidly with its wall: its realised flux is its rate, summed in the
-    # same order; nothing drives it along z
+    # a glued row moves rigidly with its wall, at its rate, but like any cell it cannot move
+    # more mass in a step than it holds: its realised flux is sign(v) min(|v|, psi)
     _row_sums(i, psi, rate, rate[0, i], row_stats)
+    s_flux = 0.0
+    for m in range(n):
+        v = rate[0, i, m]
+        p = psi[i, m]
+        s_flux += math.copysign(abs(v) if abs(v) < p else p, v)
+    row_stats[i, ROW_FLUX] = s_flux
 
 
 @njit(**JIT_OPTIONS)
