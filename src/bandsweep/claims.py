@@ -147,8 +147,7 @@ def refresh_band_metrics(runs, profiles):
     version wrote the tables): on the interior rows' mass-flux velocity, and the ``_rate``
     twins on the requested rate, as ``metrics.run_metrics`` does during a run. The bootstrap
     errors and the other metrics are the run's."""
-    from bandsweep import metrics
-    from bandsweep.metrics import RATE_METRICS
+    from bandsweep.metrics import profile_band_metrics
 
     noise = dict(
         zip(
@@ -158,24 +157,16 @@ def refresh_band_metrics(runs, profiles):
         )
     )
     values: dict[tuple[str, str], dict] = {}
-    inner = slice(1, -1)
     for key, group in profiles.groupby(["sweep", "run_id"], sort=False):
         speed = group["speed"].to_numpy()
         v = mass_velocity(group["flux"].to_numpy(), group["density"].to_numpy())
         rate = group["velocity"].to_numpy()
-        if not (np.all(np.isfinite(v)) and np.all(np.isfinite(rate))) or key not in noise:
+        finite = np.all(np.isfinite(v)) and np.all(np.isfinite(rate))
+        wall_speed = max(speed[0], speed[-1])  # the glued rows' |v|: their rate
+        if not finite or key not in noise or not wall_speed > 0:
             continue
         y = group["y"].to_numpy()
-        at_rest = {
-            "wall_speed": max(speed[0], speed[-1]), "speed": speed[inner],
-            "noise_speed": noise[key],
-        }  # fmt: skip
-        if not at_rest["wall_speed"] > 0:
-            continue
-        record = metrics.band_metrics(y[inner], v[inner], **at_rest)
-        twin = metrics.band_metrics(y[inner], rate[inner], **at_rest)
-        record.update({f"{k}_rate": twin[k] for k in RATE_METRICS})
-        values[key] = record
+        values[key] = profile_band_metrics(y, v, rate, speed, wall_speed, noise[key])
     if not values:
         return runs
     import pandas as pd

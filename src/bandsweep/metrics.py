@@ -87,6 +87,26 @@ def merged(*parts: dict) -> dict:
     return out
 
 
+#: The band is measured on the interior rows: the glued wall rows are boundary conditions,
+#: their velocity imposed rather than measured (and not comparable with the interior's once
+#: the limiters saturate it, e.g. k_f = 200).
+INNER = slice(1, -1)
+
+
+def profile_band_metrics(
+    y, mass_velocity_profile, velocity_profile, speed_profile, wall_speed, noise_speed=0.0
+) -> dict:
+    """The band metrics of a run's time-averaged profiles (glued rows included, ascending y):
+    on the interior rows' mass-flux velocity, and the ``RATE_METRICS`` again on the requested
+    rate (suffix ``_rate``), "at rest" judged on ``speed_profile`` above ``noise_speed``."""
+    at_rest = {
+        "wall_speed": wall_speed, "speed": speed_profile[INNER], "noise_speed": noise_speed,
+    }  # fmt: skip
+    record = band_metrics(y[INNER], mass_velocity_profile[INNER], **at_rest)
+    rate = band_metrics(y[INNER], velocity_profile[INNER], **at_rest)
+    return merged(record, {f"{k}_rate": rate[k] for k in RATE_METRICS})
+
+
 def run_metrics(
     *, y, mass_velocity_profile, block_mass_velocity, velocity_profile, speed_profile, psi,
     block_series, wall_speed, valid, seed, noise_speed=0.0, vz_profile=None,
@@ -108,19 +128,15 @@ def run_metrics(
     """
     parts = []
     if valid:
-        # the band is measured on the interior rows: the glued wall rows are boundary
-        # conditions, their velocity imposed rather than measured (and not comparable with
-        # the interior's once the limiters saturate it, e.g. k_f = 200)
-        inner = slice(1, -1)
-        at_rest = {
-            "wall_speed": wall_speed, "speed": speed_profile[inner], "noise_speed": noise_speed,
-        }  # fmt: skip
-        parts.append(band_metrics(y[inner], mass_velocity_profile[inner], **at_rest))
-        rate = band_metrics(y[inner], velocity_profile[inner], **at_rest)
-        parts.append({f"{k}_rate": rate[k] for k in RATE_METRICS})
+        parts.append(
+            profile_band_metrics(
+                y, mass_velocity_profile, velocity_profile, speed_profile, wall_speed,
+                noise_speed,
+            )
+        )  # fmt: skip
         parts.append(
             bootstrap_band(
-                y[inner], block_mass_velocity[:, inner], n_boot=BOOTSTRAP_SAMPLES, seed=seed
+                y[INNER], block_mass_velocity[:, INNER], n_boot=BOOTSTRAP_SAMPLES, seed=seed
             )
         )
         overshoot = float(np.max(np.abs(velocity_profile[1:-1])) / wall_speed)
