@@ -4,7 +4,7 @@ import dataclasses
 
 import pytest
 
-from bandsweep.params import Params, field_names
+from bandsweep.params import Params, ParamsError, field_names
 
 
 def test_defaults_are_the_papers_complete_model():
@@ -70,6 +70,9 @@ BAD = [
     ("components", "some", "components='some'"),
     ("seed", -1, "seed=-1"),
     ("seed", 2**64, "seed=18446744073709551616"),
+    ("geometry", "ring", "geometry='ring'"),
+    ("geometry", "split-bottom", "geometry='split-bottom' needs lattice='cubic'"),  # square
+    ("strip_width", 4, "strip_width=4 applies only to geometry='split-bottom'"),
 ]
 
 
@@ -82,6 +85,34 @@ def test_each_invalid_field_names_itself(field, value, message):
 
 def test_every_field_has_a_bad_value_case():
     assert {f for f, _, _ in BAD} == set(field_names())
+
+
+SPLIT = dict(lattice="cubic", geometry="split-bottom", nx=8, nz=16)
+
+
+@pytest.mark.parametrize(
+    ("changes", "field", "message"),
+    [
+        (dict(strip_width=16), "strip_width", "strip_width=16 must be between 1 and nz-1=15"),
+        (dict(strip_width=0), "strip_width", "strip_width=0 must be between 1 and nz-1=15"),
+        (dict(strip_width=2.5), "strip_width", "strip_width=2.5 must be an integer"),
+        (dict(components="planar"), "components", "components='planar' cannot run"),
+        (dict(F1=0), "F1", "F1=0 and F2=0: the strip (F1)"),
+    ],
+)
+def test_bad_split_bottom_combinations_name_their_field(changes, field, message):
+    with pytest.raises(ParamsError) as info:
+        Params(**{**SPLIT, **changes})
+    assert info.value.field == field
+    assert str(info.value).startswith(message)
+
+
+def test_split_bottom_defaults_are_the_experiment():
+    p = Params(**SPLIT)
+    assert (p.strip_width, p.F2, p.strip) == (8, 0.0, range(4, 12))
+    assert Params(**SPLIT, strip_width=3).strip == range(6, 9)
+    assert Params().F2 == 1.0 and Params().strip_width == 0  # couette: unchanged
+    assert Params(**SPLIT).replace(geometry="couette", strip_width=None).F2 == 0.0  # resolved
 
 
 def test_both_walls_at_rest_is_rejected():

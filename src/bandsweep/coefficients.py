@@ -54,19 +54,42 @@ def kernel_inputs(params: Params) -> tuple[np.ndarray, np.ndarray]:
     return coef, flags
 
 
-def boundary_rows(params: Params) -> tuple[np.ndarray, np.ndarray]:
-    """Boundaries as data, ``held`` and ``closed`` ((2, ny) uint8, rows ``arch.HELD_*``,
-    ``arch.CLOSED_*``): static friction acts on the row next to a wall with zero force (F1 = 0:
-    row 1, from above; F2 = 0: row ny - 2, from below), and no mass crosses into a glued wall
-    row (the walls are impermeable). Rows 0 and ny - 1 are the glued ones."""
+def boundary(params: Params) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Boundaries as data (``kernels.step.Boundary``): ``held`` ((2, ny, cells of a row)),
+    ``closed`` and ``free`` ((2, ny)), uint8, rows as in ``arch``. Rows 0 and ny - 1 are glued.
+
+    couette: static friction acts on every cell of the row next to a wall with zero force
+    (F1 = 0: row 1, from above; F2 = 0: row ny - 2, from below), and no mass crosses into a
+    glued wall row (the walls are impermeable).
+
+    split-bottom: row 0 is the empty space above a free surface (closed, and free: no force
+    from it), so nothing holds row 1 from above; static friction acts from below on the cells
+    of row ny - 2 above the part of the bottom at rest (outside the strip, when F2 = 0).
+    """
     ny = params.ny
-    held = np.zeros((2, ny), dtype=np.uint8)
-    held[arch.HELD_ABOVE, 1] = params.F1 == 0
-    held[arch.HELD_BELOW, ny - 2] = params.F2 == 0
+    held = np.zeros((2, ny, params.row_cells), dtype=np.uint8)
     closed = np.zeros((2, ny), dtype=np.uint8)
+    free = np.zeros((2, ny), dtype=np.uint8)
     closed[arch.CLOSED_ABOVE, 1] = 1
     closed[arch.CLOSED_BELOW, ny - 2] = 1
-    return held, closed
+    if params.split_bottom:
+        free[arch.FREE_ABOVE, 1] = 1
+        resting = held[arch.HELD_BELOW, ny - 2].reshape(params.nz, params.nx)
+        resting[:] = params.F2 == 0
+        resting[params.strip.start : params.strip.stop] = 0
+    else:
+        held[arch.HELD_ABOVE, 1] = params.F1 == 0
+        held[arch.HELD_BELOW, ny - 2] = params.F2 == 0
+    return held, closed, free
+
+
+def bottom_force(params: Params) -> np.ndarray:
+    """The x force of each cell of the bottom row, (nz, nx) (square lattice: (1, nx)): -F2,
+    and +F1 on the strip of the split-bottom cell."""
+    force = np.full((params.nz, params.nx), -params.F2)
+    if params.split_bottom:
+        force[params.strip.start : params.strip.stop] = params.F1
+    return force
 
 
 def wall_velocity(params: Params, wall_force: float) -> float:

@@ -20,6 +20,7 @@ LATTICES = ("square", "cubic")
 COMPONENTS = ("all", "planar")
 STATIC_FRICTIONS = ("hold", "printed")
 STATIC_SLIPS = ("reversible", "permanent")
+GEOMETRIES = ("couette", "split-bottom")
 
 # Coefficients a preset supplies when the user leaves them unset. The simple model (eqs 2-6)
 # has no friction and no density term, and no static friction either: section 4b introduces it
@@ -75,6 +76,13 @@ class Params:
         components : cubic lattice only: ``"all"`` (the twelve face components) or
             ``"planar"`` (only the square lattice's four, no z transport: independent square
             planes, the strict-extension check).
+        geometry : ``"couette"`` (planar Couette flow between the two driven walls, the paper's
+            set-up) or ``"split-bottom"`` (cubic lattice only: the linear split-bottom cell of
+            section 3, docs/model.md "The split-bottom cell"; a free surface on top of ny - 2
+            rows of grains and a glued bottom row with a moving strip in the middle of z,
+            periodic in z, so two splits).
+        strip_width : split-bottom only: cells of the moving strip across z (1 .. nz - 1;
+            default nz // 2).
         steps : total time steps tau.  warmup : steps discarded before averaging profiles.
     Model
         model : ``"complete"`` (eqs 7-11, stabilised), ``"complete-literal"`` (eqs 7-11 as
@@ -84,7 +92,9 @@ class Params:
         transport : ``"log1p"`` (eq 6, K ln(1 + k_f|F_R|)) or ``"threshold"`` (eq 1,
             K ln(k_f|F_R|) above f0 = 1/k_f, zero below).
     Physics (force unit: the one F1, F2, F0 and sigma are given in)
-        F1 : wall force on the top wall, +x.  F2 : wall force on the bottom wall, -x.
+        F1 : wall force on the top wall, +x (split-bottom: on the moving strip, +x).
+        F2 : wall force on the bottom wall, -x (split-bottom: on the rest of the bottom; its
+            default there is 0, the experiment's part at rest, with static friction).
         F0 : static-friction threshold at a wall with zero force.
         static_friction : ``"hold"`` (the wall-side force cancels the rest of the cell's
             lateral force while that is below F0: no lateral transport, the purpose the paper
@@ -111,13 +121,15 @@ class Params:
     ny: int = 32
     nz: int | None = None
     components: str = "all"
+    geometry: str = "couette"
+    strip_width: int | None = None
     steps: int = 20000
     warmup: int = 10000
     model: str = "complete"
     penalty: str = "gradient"
     transport: str = "log1p"
     F1: float = 1.0
-    F2: float = 1.0
+    F2: float | None = None
     F0: float | None = None
     static_friction: str = "hold"
     static_slip: str = "reversible"
@@ -151,6 +163,7 @@ class Params:
             ("components", COMPONENTS),
             ("static_friction", STATIC_FRICTIONS),
             ("static_slip", STATIC_SLIPS),
+            ("geometry", GEOMETRIES),
         ):
             value = getattr(self, name)
             if value not in allowed:
@@ -175,6 +188,44 @@ class Params:
             object.__setattr__(self, "nz", 1)
         elif self.nz is None:
             object.__setattr__(self, "nz", self.nx)
+        self._resolve_geometry()
+
+    def _resolve_geometry(self) -> None:
+        if self.strip_width is not None:
+            object.__setattr__(self, "strip_width", _as_int("strip_width", self.strip_width))
+        if self.geometry == "couette":
+            if self.strip_width not in (None, 0):
+                raise ParamsError(
+                    "strip_width",
+                    f"strip_width={self.strip_width!r} applies only to geometry='split-bottom'",
+                )
+            object.__setattr__(self, "strip_width", 0)
+            if self.F2 is None:
+                object.__setattr__(self, "F2", 1.0)
+            return
+        if self.lattice != "cubic":
+            raise ParamsError(
+                "geometry",
+                f"geometry={self.geometry!r} needs lattice='cubic' (the split runs across z, "
+                f"which the {self.lattice!r} lattice does not have)",
+            )
+        if self.components != "all":
+            raise ParamsError(
+                "components",
+                f"components={self.components!r} cannot run geometry='split-bottom': the shear "
+                "zone crosses z, and 'planar' has no z coupling",
+            )
+        if self.F2 is None:
+            object.__setattr__(self, "F2", 0.0)
+        nz = self.nz
+        if self.strip_width is None:
+            object.__setattr__(self, "strip_width", nz // 2)
+        elif not 1 <= self.strip_width <= nz - 1:
+            raise ParamsError(
+                "strip_width",
+                f"strip_width={self.strip_width} must be between 1 and nz-1={nz - 1}: the bottom "
+                "needs a moving strip and a part at rest",
+            )
 
     def _coerce_and_check(self) -> None:
         for name, kind in FIELD_KINDS.items():
@@ -205,7 +256,12 @@ class Params:
         for name, bounds in RANGES.items():
             _in_range(name, getattr(self, name), *bounds)
         if self.F1 == 0 and self.F2 == 0:
-            raise ParamsError("F1", "F1=0 and F2=0: at least one wall must be driven")
+            raise ParamsError(
+                "F1",
+                "F1=0 and F2=0: at least one wall must be driven"
+                if self.geometry == "couette"
+                else "F1=0 and F2=0: the strip (F1) or the rest of the bottom (F2) must be driven",
+            )
         if not 0 <= self.seed <= MAX_SEED:
             raise ParamsError("seed", f"seed={self.seed} must be an integer in [0, 2**64 - 1]")
 
@@ -225,6 +281,16 @@ class Params:
     @property
     def cubic(self) -> bool:
         return self.lattice == "cubic"
+
+    @property
+    def split_bottom(self) -> bool:
+        return self.geometry == "split-bottom"
+
+    @property
+    def strip(self) -> range:
+        """The lines k of the moving strip (split-bottom: the middle of z; empty otherwise)."""
+        k0 = (self.nz - self.strip_width) // 2
+        return range(k0, k0 + self.strip_width)
 
     @property
     def cells(self) -> int:

@@ -45,6 +45,21 @@ class Result:
     extra: dict[str, Any] = field(default_factory=dict)
     #: cubic lattice: the mean z velocity of each row (ascending y), None on the square one
     vz_profile: np.ndarray | None = None
+    #: split-bottom cell: the mass and realised x flux of each line along x, averaged over the
+    #: averaging window, (ny, nz) with rows by ascending height (row 0 the bottom row), and
+    #: the same per time block (blocks, ny, nz); None in the Couette geometry
+    density_field: np.ndarray | None = None
+    flux_field: np.ndarray | None = None
+    block_density_field: np.ndarray | None = None
+    block_flux_field: np.ndarray | None = None
+
+    @property
+    def velocity_field(self) -> np.ndarray | None:
+        """The split-bottom cell's velocity field vx(y, z) = <flux> / <psi> of each line along
+        x (ascending height; None in the Couette geometry), as the profile of record."""
+        if self.flux_field is None or self.density_field is None:
+            return None
+        return mass_velocity(self.flux_field, self.density_field)
 
     @property
     def mass_velocity_profile(self) -> np.ndarray:
@@ -79,18 +94,25 @@ class Result:
         return pd.DataFrame(self.series)
 
 
-def build_result(params, state, block_prof, sizes, series_chunks, diverged, t0) -> Result:
+def build_result(
+    params, state, block_prof, sizes, series_chunks, diverged, t0, block_field=None
+) -> Result:
     """The Result of a run from its block profiles ``block_prof`` (blocks of ``sizes`` steps,
-    lattice row order), its per-step series in chunks and its final ``state``."""
+    lattice row order), its per-step series in chunks and its final ``state``; the
+    split-bottom cell's ``block_field`` (blocks, 2, ny, nz), flux and mass, lattice order."""
     ny = params.ny
     # lattice row i sits at y = 1 - i/(ny-1): flip rows so that profiles ascend in y
     blocks = block_prof[:, :, ::-1]
     weights = np.asarray(sizes, dtype=float) / params.averaging_steps
-    mean = (
-        np.tensordot(weights, blocks, axes=1)
-        if not diverged
-        else np.full(blocks.shape[1:], np.nan)
-    )
+
+    def window_mean(blocks: np.ndarray) -> np.ndarray:
+        if diverged:
+            return np.full(blocks.shape[1:], np.nan)
+        return np.tensordot(weights, blocks, axes=1)
+
+    mean = window_mean(blocks)
+    field_blocks = None if block_field is None else block_field[:, :, ::-1]
+    field_mean = None if field_blocks is None else window_mean(field_blocks)
     series = np.concatenate(series_chunks, axis=1) if series_chunks else np.zeros((3, 0))
     wall_speed = max(abs(wall_velocity(params, params.F1)), abs(wall_velocity(params, params.F2)))
     y = row_positions(ny)
@@ -141,6 +163,10 @@ def build_result(params, state, block_prof, sizes, series_chunks, diverged, t0) 
         wall_speed=wall_speed,
         runtime=time.perf_counter() - t0,
         vz_profile=mean[arch3d.PROF_VZ].copy() if params.cubic else None,
+        density_field=None if field_mean is None else field_mean[1],
+        flux_field=None if field_mean is None else field_mean[0],
+        block_density_field=None if field_blocks is None else field_blocks[:, 1],
+        block_flux_field=None if field_blocks is None else field_blocks[:, 0],
     )
 
 

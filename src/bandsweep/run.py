@@ -74,13 +74,13 @@ def simulate(
     observers = (sampler, snapshots)
     fire(observers, state)
 
-    def run(n: int, prof: np.ndarray | None = None) -> bool:
+    def run(n: int, prof: np.ndarray | None = None, field: np.ndarray | None = None) -> bool:
         # stop wherever an observer fires: chunked advance is bit-identical to one call
         end, div = state.step + n, False
         while state.step < end and not div:
             stop = next_stop(observers, state.step, end)
-            chunk, div = advance(state, params, stop - state.step, prof=prof, threads=threads,
-                                 workspace=workspace)  # fmt: skip
+            chunk, div = advance(state, params, stop - state.step, prof=prof, field=field,
+                                 threads=threads, workspace=workspace)  # fmt: skip
             series_chunks.append(chunk)
             fire(observers, state)
         if progress is not None:
@@ -93,13 +93,19 @@ def simulate(
     n_blocks = min(MAX_BLOCKS, params.averaging_steps)
     sizes = _block_sizes(params.averaging_steps, n_blocks)
     block_prof = np.full((n_blocks, n_profiles(params), params.ny), np.nan)
+    # the split-bottom cell's velocity field vx(y, z): x flux and mass of each line, per block
+    block_field = np.full((n_blocks, 2, params.ny, params.nz), np.nan)
     for b, n in enumerate(sizes):
         if diverged:
             break
         prof = np.zeros((n_profiles(params), params.ny))
-        diverged = run(n, prof)
+        field = np.zeros((2, params.ny, params.nz)) if params.split_bottom else None
+        diverged = run(n, prof, field)
         block_prof[b] = prof / (n * params.row_cells)
-    result = build_result(params, state, block_prof, sizes, series_chunks, diverged, t0)
+        if field is not None:
+            block_field[b] = field / (n * params.nx)
+    result = build_result(params, state, block_prof, sizes, series_chunks, diverged, t0,
+                          block_field if params.split_bottom else None)  # fmt: skip
     lifetimes = agglomeration.undefined_metrics() if diverged else sampler.episodes.metrics()
     result.metrics = metrics.merged(result.metrics, lifetimes)
     if snapshot_steps:

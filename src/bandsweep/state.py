@@ -10,7 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from bandsweep.coefficients import wall_velocity
+from bandsweep.coefficients import bottom_force, wall_velocity
 from bandsweep.kernels import arch, arch3d
 from bandsweep.params import Params
 
@@ -39,21 +39,30 @@ def initial_state(params: Params) -> State:
     """Uniform half-full lattice, zero interior forces, walls glued (sections 4a and 5).
 
     The glued rows carry the wall force on their two x faces (top and bottom), zero on every
-    other component, on either lattice.
+    other component, on either lattice; the bottom row's force is per cell
+    (``coefficients.bottom_force``). In the split-bottom cell row 0 is the empty space above
+    the free surface: no mass, no force.
     """
     ny = params.ny
     cells = lattice_shape(params)
     components = arch3d.N_COMPONENTS if params.cubic else 4
     directions = 3 if params.cubic else 2
     force = np.zeros((components, *cells))
-    force[arch.XP : arch.XM + 1, 0] = params.F1
-    force[arch.XP : arch.XM + 1, ny - 1] = -params.F2
     rate = np.zeros((directions, *cells))
-    rate[0, 0] = wall_velocity(params, params.F1)
-    rate[0, ny - 1] = wall_velocity(params, -params.F2)
+    psi = np.full(cells, 0.5)
+    bottom = bottom_force(params).reshape(cells[1:])
+    force[arch.XP : arch.XM + 1, ny - 1] = bottom
+    # each distinct wall force once: the rate of a glued cell depends only on its force
+    for f in np.unique(bottom):
+        rate[0, ny - 1][bottom == f] = wall_velocity(params, float(f))
+    if params.split_bottom:
+        psi[0] = 0.0
+    else:
+        force[arch.XP : arch.XM + 1, 0] = params.F1
+        rate[0, 0] = wall_velocity(params, params.F1)
     return State(
         force=force,
-        psi=np.full(cells, 0.5),
+        psi=psi,
         rate=rate,
         stuck=np.ones((arch.N_STUCK, *cells[1:]), dtype=np.uint8),
     )

@@ -6,7 +6,7 @@ import contextlib
 
 import numpy as np
 
-from bandsweep.coefficients import boundary_rows, force_limit, kernel_inputs
+from bandsweep.coefficients import boundary, force_limit, kernel_inputs
 from bandsweep.kernels import arch, step
 from bandsweep.kernels.rng import seed_key
 from bandsweep.params import Params
@@ -16,6 +16,8 @@ from bandsweep.workspace import Workspace, flat_rows
 #: Lattices with at least this many cells (square or cubic) run the row-parallel kernel when
 #: threads > 1.
 PARALLEL_MIN_CELLS = 256 * 256
+#: The ``field`` of a step that records none.
+NO_FIELD = np.zeros((2, 0, 0))
 
 
 def advance(
@@ -24,13 +26,16 @@ def advance(
     n_steps: int,
     *,
     prof: np.ndarray | None = None,
+    field: np.ndarray | None = None,
     threads: int = 1,
     force_parallel: bool = False,
     workspace: Workspace | None = None,
 ) -> tuple[np.ndarray, bool]:
     """Advance ``state`` in place by ``n_steps``; returns (series, diverged).
 
-    ``prof`` (shape (n_profiles(params), ny)), when given, accumulates row sums of the steps.
+    ``prof`` (shape (n_profiles(params), ny)), when given, accumulates row sums of the steps,
+    and ``field`` (shape (2, ny, nz)), when given with ``prof``, the x flux and mass of every
+    line along x (the velocity field vx(y, z)).
     ``workspace`` holds the kernels' scratch buffers (made for this call when not given; a
     run passes its own so that chunks of steps allocate nothing). Results do not depend on it,
     nor on ``threads``.
@@ -48,9 +53,10 @@ def advance(
     cubic = params.cubic
     flat = flat_rows if cubic else (lambda a: a)
     lattice = step.Lattice(flat(state.force), flat(state.psi), flat(state.rate), flat(state.stuck))
-    scratch, boundary, model = _kernel_args(workspace, params)
+    scratch, bounds, model = _kernel_args(workspace, params)
+    field = NO_FIELD if field is None else field
     run = (
-        lattice, scratch, boundary, model, step.Record(prof, series, accumulate), state.step,
+        lattice, scratch, bounds, model, step.Record(prof, series, accumulate, field), state.step,
         n_steps,
     )  # fmt: skip
     with _numba_threads(threads if use_parallel else None):
@@ -68,8 +74,8 @@ def _kernel_args(workspace: Workspace, params: Params) -> tuple:
         planar = (not params.cubic) or params.components == "planar"
         model = step.Model(coef, flags, seed_key(params.seed), force_limit(params), params.nx,
                            planar)  # fmt: skip
-        boundary = step.Boundary(*boundary_rows(params))
-        workspace.packed = (key, (workspace.scratch(params.cubic), boundary, model))
+        bounds = step.Boundary(*boundary(params))
+        workspace.packed = (key, (workspace.scratch(params.cubic), bounds, model))
     return workspace.packed[1]
 
 

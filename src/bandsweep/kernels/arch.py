@@ -44,9 +44,15 @@ N_PROF = 5
 SERIES_SPEED, SERIES_PSI_SPREAD, SERIES_MASS = range(3)
 N_SERIES = 3
 
-# Rows of the boundary array ``held`` (uint8, (2, ny)): 1 where static friction acts on row i
-# from a wall with zero force below it (HELD_BELOW) or above it (HELD_ABOVE). Rows of
-# ``closed`` (uint8, (2, ny)): 1 where no mass crosses the face above (CLOSED_ABOVE) or below
-# (CLOSED_BELOW) row i.
+# Boundaries as data (``kernels.step.Boundary``), so that a geometry is a set of arrays and not
+# a branch in the cell physics:
+# - ``held`` (uint8, (2, ny, cells of a row)): 1 where static friction acts on a cell of row i
+#   from a wall with zero force below it (HELD_BELOW) or above it (HELD_ABOVE);
+# - ``closed`` (uint8, (2, ny)): 1 where no mass crosses the face above (CLOSED_ABOVE) or below
+#   (CLOSED_BELOW) row i;
+# - ``free`` (uint8, (2, ny)): 1 where the face above (FREE_ABOVE) or below (FREE_BELOW) row i
+#   is a free surface: nothing beyond it exerts a force (no friction with the empty row, no
+#   penalty bond to it). A free surface is also closed.
 HELD_BELOW, HELD_ABOVE = 0, 1
 CLOSED_ABOVE, CLOSED_BELOW = 0, 1
+FREE_ABOVE, FREE_BELOW = 0, 1

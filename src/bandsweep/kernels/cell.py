@@ -101,6 +101,14 @@ def edge(line_sum, opposite, touching, itself, pen, eta, weights):
 
 
 @njit(**INLINE)
+def without_friction(weights, free):
+    """``weights`` for a face whose touching face lies beyond a free surface (``free``): no
+    friction, since nothing is there to rub against; the touching force itself is 0."""
+    a_line, a_opp, a_touch, a_self, c1, sigma = weights
+    return (a_line, a_opp, a_touch, a_self, 0.0 if free else c1, sigma)
+
+
+@njit(**INLINE)
 def blown(a, b, c, d, limit):
     """1 if one of four new forces exceeds ``limit`` or is not finite (x != x is NaN); bitwise
     | so that the check compiles without branches."""
@@ -127,12 +135,16 @@ def store_faces(nf, i, m, faces, values, limit):
 
 
 @njit(**INLINE)
-def square_faces(i, m, mjm, mjp, n, f, nf, bond_x, bond_y, noise, weights, c2, side, limit):
+def square_faces(
+    i, m, mjm, mjp, n, f, nf, bond_x, bond_y, noise, weights, w_up, w_down, c2, side, limit
+):  # fmt: skip
     """New XP, XM, YP, YM of cell m of row i; returns 1 if one of them blew up, else 0.
 
     The x+ edge touches the x- edge of the cell above (i - 1), the x- edge the x+ edge of the
     cell below; the y+ (right) edge touches the y- edge of the cell at mjp, the y- edge the y+
     edge of the one at mjm. Horizontal edges line up along j, vertical edges along i.
+    ``w_up`` and ``w_down`` are the weights of the faces that touch the rows above and below:
+    ``weights`` without friction where that face is a free surface.
     """
     xp = f[XP, i, m]
     xm = f[XM, i, m]
@@ -144,11 +156,9 @@ def square_faces(i, m, mjm, mjp, n, f, nf, bond_x, bond_y, noise, weights, c2, s
     line_xm = f[XM, i, mjm] + f[XM, i, mjp]
     line_yp = f[YP, i - 1, m] + f[YP, i + 1, m]
     line_ym = f[YM, i - 1, m] + f[YM, i + 1, m]
-    new_xp = edge(
-        line_xp, xm, f[XM, i - 1, m], xp, pen_x, noise[np.uint64(TERM_XP * n) + m], weights
-    )
+    new_xp = edge(line_xp, xm, f[XM, i - 1, m], xp, pen_x, noise[np.uint64(TERM_XP * n) + m], w_up)
     new_xm = edge(
-        line_xm, xp, f[XP, i + 1, m], xm, pen_x, noise[np.uint64(TERM_XM * n) + m], weights
+        line_xm, xp, f[XP, i + 1, m], xm, pen_x, noise[np.uint64(TERM_XM * n) + m], w_down
     )
     new_yp = edge(
         line_yp, ym, f[YM, i, mjp], yp, pen_y, noise[np.uint64(TERM_YP * n) + m], weights
@@ -191,12 +201,15 @@ def front_back_faces(
 
 
 @njit(**INLINE)
-def z_faces(i, m, mjm, mjp, mkm, mkp, n, f, nf, bond_z, noise, weights, c2, side, limit):
+def z_faces(
+    i, m, mjm, mjp, mkm, mkp, n, f, nf, bond_z, noise, weights, w_up, w_down, c2, side, limit
+):  # fmt: skip
     """z on the top, bottom, right and left faces of cell m of row i (cubic, docs/model.md).
 
     On the top and bottom faces its line runs along z (k) and it touches the rows above and
-    below. On the right and left faces it touches along x: like x on the front faces, its
-    line average spans the face's plane, z and y, so that the walls hold its row mean.
+    below (with the weights ``w_up``, ``w_down``, as in :func:`square_faces`). On the right and
+    left faces it touches along x: like x on the front faces, its line average spans the
+    face's plane, z and y, so that the walls hold its row mean.
     """
     pen_z = penalty(c2, bond_z[i, mkm], bond_z[i, m], side)
     zu = f[ZU, i, m]
@@ -204,9 +217,9 @@ def z_faces(i, m, mjm, mjp, mkm, mkp, n, f, nf, bond_z, noise, weights, c2, side
     zr = f[ZR, i, m]
     zl = f[ZL, i, m]
     line = f[ZU, i, mkm] + f[ZU, i, mkp]
-    new_zu = edge(line, zd, f[ZD, i - 1, m], zu, pen_z, noise[np.uint64(TERM_ZU * n) + m], weights)
+    new_zu = edge(line, zd, f[ZD, i - 1, m], zu, pen_z, noise[np.uint64(TERM_ZU * n) + m], w_up)
     line = f[ZD, i, mkm] + f[ZD, i, mkp]
-    new_zd = edge(line, zu, f[ZU, i + 1, m], zd, pen_z, noise[np.uint64(TERM_ZD * n) + m], weights)
+    new_zd = edge(line, zu, f[ZU, i + 1, m], zd, pen_z, noise[np.uint64(TERM_ZD * n) + m], w_down)
     line = 0.5 * ((f[ZR, i, mkm] + f[ZR, i, mkp]) + (f[ZR, i - 1, m] + f[ZR, i + 1, m]))
     new_zr = edge(line, zl, f[ZL, i, mjp], zr, pen_z, noise[np.uint64(TERM_ZR * n) + m], weights)
     line = 0.5 * ((f[ZL, i, mkm] + f[ZL, i, mkp]) + (f[ZL, i - 1, m] + f[ZL, i + 1, m]))
@@ -216,7 +229,7 @@ def z_faces(i, m, mjm, mjp, mkm, mkp, n, f, nf, bond_z, noise, weights, c2, side
 
 
 @njit(**JIT_OPTIONS)
-def static_friction(drive, wall, stuck, coef, flags):
+def static_friction(drive, wall, stuck, coef, flags, where):
     """Static friction next to a wall with zero force (end of section 4b), on one row's cells.
 
     ``drive`` is the lateral force of each cell without its wall-side face (the opposite face
@@ -229,12 +242,16 @@ def static_friction(drive, wall, stuck, coef, flags):
     - printed: ``wall := drive``, the equality as printed, which doubles the resultant.
 
     With static_slip = "permanent" a cell whose drive once reaches F0 is released for good
-    (``stuck`` records which cells are still held); "reversible" checks at every step.
+    (``stuck`` records which cells are still held); "reversible" checks at every step. Only
+    the cells ``where`` is nonzero (those next to the part of the wall with zero force) are
+    concerned.
     """
     f0 = coef[F0]
     hold = flags[STATIC_HOLD] != 0
     permanent = flags[STATIC_PERMANENT] != 0
     for j in range(drive.shape[0]):
+        if where[j] == 0:
+            continue
         d = drive[j]
         held = abs(d) < f0
         if permanent:

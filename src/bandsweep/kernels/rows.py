@@ -90,6 +90,7 @@ from bandsweep.kernels.cell import (
     transport_argument,
     transport_rate,
     unit_clip,
+    without_friction,
     z_faces,
 )
 from bandsweep.kernels.mathfn import log_ge1
@@ -154,16 +155,21 @@ def _unpack(segs, s):
 
 # -- stage 0: penalty bonds -----------------------------------------------------------------------
 @njit(**JIT_OPTIONS)
-def bond_row(i, psi, eps, kappa, bond_x, bond_y, bond_z, with_z, nx):
+def bond_row(i, psi, eps, kappa, bond_x, bond_y, bond_z, with_z, nx, free_above):
     """Penalty factors (``cell.bond_penalty``) of the bonds of row i: to the right neighbour
-    (j+1), to the one above (i-1) and, cubic, to the front one (k+1)."""
+    (j+1), to the one above (i-1) and, cubic, to the front one (k+1). There is no bond across
+    a free surface (``free_above``): the empty row above it pushes on nothing."""
     n = psi.shape[1]
     for m in range(n - 1):
         bond_x[i, m] = bond_penalty(psi[i, m + 1] - psi[i, m], eps, kappa)
     for m in range(nx - 1, n, nx):  # the last cell of each line: its right neighbour wraps
         bond_x[i, m] = bond_penalty(psi[i, m - nx + 1] - psi[i, m], eps, kappa)
-    for m in range(n):
-        bond_y[i, m] = bond_penalty(psi[i - 1, m] - psi[i, m], eps, kappa)
+    if free_above:
+        for m in range(n):
+            bond_y[i, m] = 0.0
+    else:
+        for m in range(n):
+            bond_y[i, m] = bond_penalty(psi[i - 1, m] - psi[i, m], eps, kappa)
     if with_z:
         for m in range(n - nx):
             bond_z[i, m] = bond_penalty(psi[i, m + nx] - psi[i, m], eps, kappa)
@@ -173,18 +179,22 @@ def bond_row(i, psi, eps, kappa, bond_x, bond_y, bond_z, with_z, nx):
 
 # -- stages 1-2: forces ---------------------------------------------------------------------------
 @njit(**INLINE)
-def _force_segment(i, segs, s, f, nf, bx, by, bz, noise, coef, flags, limit, planar):
+def _force_segment(i, segs, s, f, nf, bx, by, bz, noise, coef, flags, limit, planar, free):
     """New face forces of the cells of segment s of row i. One loop per group of four
-    components: one loop over all twelve spills registers and vectorises worse."""
+    components: one loop over all twelve spills registers and vectorises worse. ``free`` is
+    (free surface above, below) row i."""
     n = f.shape[2]
     w = (coef[A_LINE], coef[A_OPP], coef[A_TOUCH], coef[A_SELF], coef[C1], coef[SIGMA])
+    w_up, w_down = without_friction(w, free[0]), without_friction(w, free[1])
     c2 = coef[C2]
     side = -1.0 if flags[PENALTY_GRADIENT] != 0 else 1.0
     m0, m1, off = _unpack(segs, s)
     bad = 0
     for mm in range(m0, m1):
         m, mjm, mjp, _, _ = _cell(mm, off)
-        bad += square_faces(i, m, mjm, mjp, n, f, nf, bx, by, noise, w, c2, side, limit)
+        bad += square_faces(
+            i, m, mjm, mjp, n, f, nf, bx, by, noise, w, w_up, w_down, c2, side, limit
+        )
     if not planar:
         for mm in range(m0, m1):
             m, mjm, mjp, mkm, mkp = _cell(mm, off)
@@ -193,13 +203,16 @@ def _force_segment(i, segs, s, f, nf, bx, by, bz, noise, coef, flags, limit, pla
             )
         for mm in range(m0, m1):
             m, mjm, mjp, mkm, mkp = _cell(mm, off)
-            bad += z_faces(i, m, mjm, mjp, mkm, mkp, n, f, nf, bz, noise, w, c2, side, limit)
+            bad += z_faces(
+                i, m, mjm, mjp, mkm, mkp, n, f, nf, bz, noise, w, w_up, w_down, c2, side, limit
+            )
     return bad
 
 
 @njit(**JIT_OPTIONS)
-def _static_row(i, nf, work, stuck, coef, flags, planar, top):
-    """Static friction on row i from a wall with zero force above (``top``) or below it.
+def _static_row(i, nf, work, stuck, coef, flags, planar, top, where):
+    """Static friction on the cells ``where`` of row i from a wall with zero force above
+    (``top``) or below it.
 
     hold: the wall face's x force cancels the rest of the cell's x force, XP at the bottom
     wall, (XP + XF) + XB on the cubic lattice, while that is below F0, and the same for z with
@@ -211,32 +224,37 @@ def _static_row(i, nf, work, stuck, coef, flags, planar, top):
     wall_x, opp_x = (XP, XM) if top else (XM, XP)
     stuck_x = stuck[STUCK_X_TOP if top else STUCK_X_BOTTOM]
     if not hold or planar:
-        static_friction(nf[opp_x, i], nf[wall_x, i], stuck_x, coef, flags)
+        static_friction(nf[opp_x, i], nf[wall_x, i], stuck_x, coef, flags, where)
         return
     drive = work[:n]
     for m in range(n):
         drive[m] = (nf[opp_x, i, m] + nf[XF, i, m]) + nf[XB, i, m]
-    static_friction(drive, nf[wall_x, i], stuck_x, coef, flags)
+    static_friction(drive, nf[wall_x, i], stuck_x, coef, flags, where)
     wall_z, opp_z = (ZU, ZD) if top else (ZD, ZU)
     for m in range(n):
         drive[m] = (nf[opp_z, i, m] + nf[ZR, i, m]) + nf[ZL, i, m]
     static_friction(drive, nf[wall_z, i], stuck[STUCK_Z_TOP if top else STUCK_Z_BOTTOM], coef,
-                    flags)  # fmt: skip
+                    flags, where)  # fmt: skip
 
 
 @njit(**JIT_OPTIONS)
-def force_row(i, segs, f, nf, bx, by, bz, noise, coef, flags, limit, planar, work, stuck, held):
-    """Steps 1-2 for row i: new face forces (segment by segment) and static friction where
-    ``held`` says. Returns the number of blown-up cells (the long segment's provisional line
-    ends are checked too: they are combinations of the same forces, so they cannot blow up
-    alone)."""
+def force_row(
+    i, segs, f, nf, bx, by, bz, noise, coef, flags, limit, planar, work, stuck, held, held_rows,
+    free,
+):  # fmt: skip
+    """Steps 1-2 for row i: new face forces (segment by segment) and static friction on the
+    cells ``held`` says (``held_rows``: on any cell of the row). ``free`` is (free surface
+    above, below) row i. Returns the number of blown-up cells (the long segment's provisional
+    line ends are checked too: they are combinations of the same forces, so they cannot blow
+    up alone)."""
     bad = 0
     for s in range(segs.shape[0]):
-        bad += _force_segment(i, segs, s, f, nf, bx, by, bz, noise, coef, flags, limit, planar)
-    if held[HELD_BELOW, i] != 0:
-        _static_row(i, nf, work, stuck, coef, flags, planar, False)
-    if held[HELD_ABOVE, i] != 0:
-        _static_row(i, nf, work, stuck, coef, flags, planar, True)
+        bad += _force_segment(i, segs, s, f, nf, bx, by, bz, noise, coef, flags, limit, planar,
+                              free)  # fmt: skip
+    if held_rows[HELD_BELOW, i] != 0:
+        _static_row(i, nf, work, stuck, coef, flags, planar, False, held[HELD_BELOW, i])
+    if held_rows[HELD_ABOVE, i] != 0:
+        _static_row(i, nf, work, stuck, coef, flags, planar, True, held[HELD_ABOVE, i])
     return bad
 
 
@@ -419,10 +437,31 @@ def wall_row_stats(i, force, psi, rate, row_stats):
     _row_sums(i, psi, rate, rate[0, i], row_stats)
     s_flux = 0.0
     for m in range(n):
-        v = rate[0, i, m]
-        p = psi[i, m]
-        s_flux += math.copysign(abs(v) if abs(v) < p else p, v)
+        s_flux += _realised(rate[0, i, m], psi[i, m])
     row_stats[i, ROW_FLUX] = s_flux
+
+
+@njit(**INLINE)
+def _realised(v, p):
+    """The x flux a glued cell of rate v and mass p realises: sign(v) min(|v|, p)."""
+    return math.copysign(abs(v) if abs(v) < p else p, v)
+
+
+@njit(**JIT_OPTIONS)
+def field_row(i, psi, rate, moved, glued, field, nx):
+    """Add row i's realised x flux and mass, summed along each line (over x), to the velocity
+    field ``field`` ((2, ny, nz): flux, psi), from which vx(y, z) = <flux> / <psi>. A glued
+    row's flux is its rate capped by its mass, as in :func:`wall_row_stats`."""
+    nz = field.shape[2]
+    for k in range(nz):
+        s_flux = 0.0
+        s_psi = 0.0
+        for j in range(k * nx, (k + 1) * nx):
+            p = psi[i, j]
+            s_flux += _realised(rate[0, i, j], p) if glued else moved[i, j]
+            s_psi += p
+        field[0, i, k] += s_flux
+        field[1, i, k] += s_psi
 
 
 @njit(**JIT_OPTIONS)

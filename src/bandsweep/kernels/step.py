@@ -32,10 +32,11 @@ import numpy as np
 from numba import get_thread_id, njit, prange
 
 from bandsweep._config import JIT_OPTIONS, PARALLEL_JIT_OPTIONS
-from bandsweep.kernels.arch import C2, EPS, KAPPA
+from bandsweep.kernels.arch import C2, EPS, FREE_ABOVE, FREE_BELOW, KAPPA
 from bandsweep.kernels.rng import NDRAW, NDRAW_CUBIC, fill_row_noise, row_key
 from bandsweep.kernels.rows import (
     bond_row,
+    field_row,
     force_row,
     limiter_row,
     psi_row,
@@ -55,20 +56,23 @@ Scratch = namedtuple(
     "Scratch",
     "spare flux limiter moved bond_x bond_y bond_z psi_next noise bits work row_stats",
 )
-#: Boundaries as data, (2, ny) uint8 each: ``held`` (rows ``arch.HELD_*``) where static friction
-#: acts, ``closed`` (rows ``arch.CLOSED_*``) which faces of a row no mass crosses.
-Boundary = namedtuple("Boundary", "held closed")
+#: Boundaries as data (uint8, ``arch`` has their rows): ``held`` (2, ny, n) which cells static
+#: friction holds from a wall below or above, ``closed`` (2, ny) which faces of a row no mass
+#: crosses, ``free`` (2, ny) which faces of a row are a free surface. The glued rows' forces
+#: and rates (``Lattice``, per cell) are the rest of the boundary: a geometry is these arrays.
+Boundary = namedtuple("Boundary", "held closed free")
 #: Coefficients and switches (``arch`` indices), the run's seed key, the divergence threshold,
 #: the length nx of a line and ``planar`` (no extra cubic components: the square lattice).
 Model = namedtuple("Model", "coef flags key force_limit nx planar")
-#: Output: ``prof`` accumulates row sums when ``accumulate``; ``series[:, s]`` gets step means.
-Record = namedtuple("Record", "prof series accumulate")
+#: Output: ``prof`` accumulates row sums when ``accumulate``; ``series[:, s]`` gets step means;
+#: ``field`` (2, ny, nz), when it has rows, accumulates the x flux and mass of each line.
+Record = namedtuple("Record", "prof series accumulate field")
 
 
 @njit(**{**JIT_OPTIONS, "inline": "always"})
 def _row_forces_and_rates(
     i, step, key, cur, nxt, psi, rate, flux, bond_x, bond_y, bond_z, noise, bits, work,
-    row_stats, coef, flags, limit, planar, stuck, held, closed, segs,
+    row_stats, coef, flags, limit, planar, stuck, held, held_rows, closed, free, segs,
 ):  # fmt: skip
     """Steps 1-4a for row i; returns the number of blown-up cells. The row's draws are one
     counter stream, ``out[term n + m]`` (docs/model.md, "The cubic lattice")."""
@@ -76,7 +80,8 @@ def _row_forces_and_rates(
     n_draw = (NDRAW if planar else NDRAW_CUBIC) * n
     fill_row_noise(row_key(key, step, i), bits[:n_draw], noise[:n_draw])
     bad = force_row(i, segs, cur, nxt, bond_x, bond_y, bond_z, noise, coef, flags, limit, planar,
-                    work, stuck, held)  # fmt: skip
+                    work, stuck, held, held_rows,
+                    (free[FREE_ABOVE, i] != 0, free[FREE_BELOW, i] != 0))  # fmt: skip
     rate_row(i, nxt, psi, rate, flux, noise, work, bits, row_stats, coef, flags, planar, closed)
     return bad
 
@@ -98,10 +103,11 @@ def _steps(lat, scr, bnd, mdl, rec, step0, n_steps, parallel, square):
     """
     force, psi, rate, stuck = lat
     spare, flux, limiter, moved, bond_x, bond_y, bond_z, psi_next, noise, bits, work, stats = scr
-    held, closed = bnd
+    held, closed, free = bnd
     coef, flags, key, limit, nx, planar = mdl
     planar = True if square else planar
-    prof, series, accumulate = rec
+    prof, series, accumulate, field = rec
+    with_field = accumulate and field.shape[1] > 0
     ny, n = psi.shape
     segs = segments(n // nx, nx)
     eps, kappa = coef[EPS], coef[KAPPA]
@@ -110,6 +116,10 @@ def _steps(lat, scr, bnd, mdl, rec, step0, n_steps, parallel, square):
     in_place = square  # no segment overlaps another (rows.psi_row)
     threads = noise.shape[0]
     row_bad = np.zeros(ny, dtype=np.int64)
+    held_rows = np.zeros((2, ny), dtype=np.uint8)  # rows with a held cell, once per call
+    for side in range(2):
+        for i in range(ny):
+            held_rows[side, i] = held[side, i].any()
     cur = force
     nxt = spare
     done = 0
@@ -118,12 +128,14 @@ def _steps(lat, scr, bnd, mdl, rec, step0, n_steps, parallel, square):
         step = step0 + s
         if with_penalty:
             for i in prange(1, ny):
-                bond_row(i, psi, eps, kappa, bond_x, bond_y, bond_z, with_z, nx)
+                bond_row(i, psi, eps, kappa, bond_x, bond_y, bond_z, with_z, nx,
+                         free[FREE_ABOVE, i] != 0)  # fmt: skip
         for i in prange(1, ny - 1):
             t = get_thread_id() % threads if parallel else 0
             row_bad[i] = _row_forces_and_rates(
                 i, step, key, cur, nxt, psi, rate, flux, bond_x, bond_y, bond_z, noise[t],
-                bits[t], work[t], stats, coef, flags, limit, planar, stuck, held, closed, segs,
+                bits[t], work[t], stats, coef, flags, limit, planar, stuck, held, held_rows,
+                closed, free, segs,
             )  # fmt: skip
         for i in prange(1, ny - 1):
             limiter_row(i, segs, psi, flux, limiter, planar)
@@ -131,6 +143,9 @@ def _steps(lat, scr, bnd, mdl, rec, step0, n_steps, parallel, square):
             psi_row(i, segs, psi, rate, flux, limiter, moved, psi_next, stats, planar, in_place)
         wall_row_stats(0, cur, psi, rate, stats)
         wall_row_stats(ny - 1, cur, psi, rate, stats)
+        if with_field:
+            for i in prange(ny):
+                field_row(i, psi, rate, moved, i == 0 or i == ny - 1, field, nx)
         record(s, stats, accumulate, prof, series, n)
         cur, nxt = nxt, cur
         done = s + 1
