@@ -25,6 +25,7 @@ GOLDEN_PARAMS = dict(
     model="complete", penalty="gradient", transport="log1p", F1=1.0, F2=1.0, F0=0.1,
     sigma=0.01, sigma_psi=0.01, K=0.1, k_f=20.0, c1=0.03, c2=0.1, alpha=1.0, beta=1.0,
     epsilon=1.0, seed=0, static_friction="printed", static_slip="reversible", kappa=1.0,
+    geometry="couette", strip_width=0,
 )  # fmt: skip
 GOLDEN_JSON = (
     '{"params":{"F0":0.1,"F1":1.0,"F2":1.0,"K":0.1,"alpha":1.0,"beta":1.0,"c1":0.03,'
@@ -71,7 +72,9 @@ def test_later_fields_keep_old_run_ids_and_new_readings_get_their_own():
     # physics from before (printed, reversible, 1) they are left out of the canonical form
     old = Params(**GOLDEN_PARAMS)
     assert run_id(old, 0) == GOLDEN_RUN_ID
-    for change in ({"static_friction": "hold"}, {"static_slip": "permanent"}, {"kappa": 0.5}):
+    split = {"lattice": "cubic", "nz": 8, "geometry": "split-bottom", "strip_width": 4}
+    for change in ({"static_friction": "hold"}, {"static_slip": "permanent"}, {"kappa": 0.5},
+                   split):  # fmt: skip
         new = old.replace(**change)
         name, value = next(iter(change.items()))
         assert f'"{name}":{json.dumps(value)}' in canonical_json(new, 0)
