@@ -10,8 +10,16 @@ import pandas as pd
 import pytest
 from PIL import Image
 
-from bandsweep import claims, figures
 from bandsweep.cli import main
+from bandsweep.paper import claims, figures, measures, report
+from bandsweep.paper.tables import (
+    READINGS,
+    Tables,
+    at_paper_values,
+    load_tables,
+    reading_of,
+    refresh_band_metrics,
+)
 from bandsweep.params import Params
 from bandsweep.sweep import spec
 from bandsweep.sweep.runner import run_sweep
@@ -45,7 +53,7 @@ def tiny(tmp_path_factory):
 
 @pytest.fixture
 def tables(tiny):
-    return claims.load_tables([tiny], reference=Params(**LATTICE))
+    return load_tables([tiny], reference=Params(**LATTICE))
 
 
 def test_tables_carry_every_run_and_the_sweep(tables):
@@ -58,7 +66,7 @@ def test_verdicts_come_from_the_tables(tables):
     results = {c.number: c for c in claims.all_claims(tables)}
     assert len(results) == 9
     for claim in results.values():
-        assert [v.reading for v in claim.verdicts] == list(claims.READINGS)
+        assert [v.reading for v in claim.verdicts] == list(READINGS)
     # the literal model diverges within 600 steps? Either way the verdict follows the status
     literal = tables.runs[tables.runs["model"] == "complete-literal"]
     verdict = results[1].verdict_of("complete-literal")
@@ -72,7 +80,7 @@ def test_verdicts_come_from_the_tables(tables):
     rows = tables.runs[(tables.runs["model"] == "complete") & (tables.runs["wall_ratio"] == 1)]
     centred = abs(rows["band_center"].mean() - 0.5) <= 0.5 / 9
     assert (results[1].verdict_of("complete") == claims.HOLDS) == bool(
-        centred and claims.has_band(rows).all()
+        centred and measures.has_band(rows).all()
     )
 
 
@@ -82,23 +90,23 @@ def test_claim_1_flips_when_the_band_moves(tables):
     # a localised, centred band in every simple F1 = F2 run ...
     runs.loc[simple, ["band_center", "width_10_90", "fit_r2"]] = [0.5, 0.2, 0.99]
     runs.loc[simple, ["fit_converged", "fit_on_bound"]] = [True, False]
-    banded = claims.Tables(runs, tables.profiles, tables.snapshots, tables.reference)
+    banded = Tables(runs, tables.profiles, tables.snapshots, tables.reference)
     assert claims.claim_1(banded).verdict_of("simple") == claims.HOLDS
     # ... that moves off centre, or spans half the gap (no band)
     moved = runs.copy()
     moved.loc[simple, "band_center"] = 0.3
-    flipped = claims.Tables(moved, tables.profiles, tables.snapshots, tables.reference)
+    flipped = Tables(moved, tables.profiles, tables.snapshots, tables.reference)
     assert claims.claim_1(flipped).verdict_of("simple") == claims.FAILS
     wide = runs.copy()
     wide.loc[simple, "width_10_90"] = 0.5
-    flipped = claims.Tables(wide, tables.profiles, tables.snapshots, tables.reference)
+    flipped = Tables(wide, tables.profiles, tables.snapshots, tables.reference)
     assert claims.claim_1(flipped).verdict_of("simple") == claims.FAILS
 
 
 def test_a_reading_whose_runs_diverged_fails_from_the_status(tables):
     runs = tables.runs.copy()
     runs.loc[runs["model"] == "simple", "status"] = "diverged"
-    flipped = claims.Tables(runs, tables.profiles, tables.snapshots, tables.reference)
+    flipped = Tables(runs, tables.profiles, tables.snapshots, tables.reference)
     assert claims.claim_2(flipped).verdict_of("simple") == "fails: diverges"
 
 
@@ -108,10 +116,11 @@ def test_claim_5_flips_with_long_lived_agglomerations(tables):
     runs["agglomeration_censored_fraction"] = 0.0
     profiles = tables.profiles.copy()
     profiles["density"] = 0.5  # perfectly uniform
-    brief = claims.Tables(runs, profiles, tables.snapshots, tables.reference)
+    runs = refresh_band_metrics(runs, profiles)  # the run metrics of these profiles
+    brief = Tables(runs, profiles, tables.snapshots, tables.reference)
     assert claims.claim_5(brief).verdict_of("simple") == claims.HOLDS
     runs["agglomeration_lifetime_p95"] = 5000.0
-    lasting = claims.Tables(runs, profiles, tables.snapshots, tables.reference)
+    lasting = Tables(runs, profiles, tables.snapshots, tables.reference)
     assert claims.claim_5(lasting).verdict_of("simple") == claims.FAILS
 
 
@@ -125,20 +134,21 @@ def test_claim_4_needs_a_resting_mass(tables):
     profiles.loc[at_rest, ["flux", "speed"]] = 0.0
     jump = profiles["run_id"].isin(set(resting)) & (profiles["row"] == 5)
     profiles.loc[jump, ["flux", "speed"]] = 0.3
-    stuck = claims.Tables(runs, profiles, tables.snapshots, tables.reference)
+    runs = refresh_band_metrics(runs, profiles)  # the run metrics of these profiles
+    stuck = Tables(runs, profiles, tables.snapshots, tables.reference)
     assert claims.claim_4(stuck).verdict_of("complete") == claims.HOLDS
 
 
 def test_claims_markdown_has_one_row_per_claim_and_reading(tables):
-    text = claims.claims_markdown(claims.all_claims(tables))
-    assert text.count("\n") == 1 + 9 * len(claims.READINGS)
-    embedded = claims.embed("NEW", f"intro\n{claims.BEGIN}\nOLD\n{claims.END}\nend")
+    text = report.claims_markdown(claims.all_claims(tables))
+    assert text.count("\n") == 1 + 9 * len(READINGS)
+    embedded = report.embed("NEW", f"intro\n{report.BEGIN}\nOLD\n{report.END}\nend")
     assert "NEW" in embedded and "OLD" not in embedded and embedded.endswith("end")
 
 
 def test_power_law_fit_recovers_an_exponent():
     x = np.array([1.0, 2.0, 4.0, 8.0, 16.0])
-    law = claims.fit_power_law(x, 3.0 * x**0.66, 0.01 * x**0.66, "ny")
+    law = measures.fit_power_law(x, 3.0 * x**0.66, 0.01 * x**0.66, "ny")
     assert law.exponent == pytest.approx(0.66, abs=1e-9)
     assert law.prefactor == pytest.approx(3.0)
     assert "fits well" in law.describe()
@@ -157,7 +167,7 @@ def test_figures_are_drawn_from_the_tables(tables, tmp_path):
 
 def test_cli_claims_and_figures_arguments(tiny, tmp_path, capsys):
     doc = tmp_path / "results.md"
-    doc.write_text(f"# Results\n{claims.BEGIN}\nOLD-TEXT\n{claims.END}\n")
+    doc.write_text(f"# Results\n{report.BEGIN}\nOLD-TEXT\n{report.END}\n")
     assert main(["claims", str(tiny), "--into", str(doc)]) == 0
     assert "| 1 |" in doc.read_text() and "OLD-TEXT" not in doc.read_text()
     assert main(["figures", str(tmp_path / "nowhere"), "--out", str(tmp_path / "figs")]) == 2
@@ -180,7 +190,7 @@ def test_a_run_id_in_two_sweeps_is_matched_with_its_own_sweep(tables):
     other = {"sweep": "other", "sweep_file": "other.toml"}
     runs = pd.concat([tables.runs, tables.runs.assign(**other)], ignore_index=True)
     profiles = pd.concat([tables.profiles, tables.profiles.assign(**other)], ignore_index=True)
-    both = claims.Tables(runs, profiles, tables.snapshots, tables.reference)
+    both = Tables(runs, profiles, tables.snapshots, tables.reference)
     verdict = next(v for v in claims.claim_8(both).verdicts if v.reading == "simple")
     assert "other.toml" not in verdict.sweeps
     assert verdict.sweeps
@@ -211,11 +221,11 @@ def lattices(tmp_path_factory):
     path.write_text(LATTICES)
     out = root / "lattices"
     run_sweep(spec.load_sweep(path), out, jobs=1, quiet=True)
-    return claims.load_tables([out])
+    return load_tables([out])
 
 
 def test_lattice_comparison_is_computed_from_the_tables(lattices, tmp_path):
-    rows = claims.lattice_comparison(lattices)
+    rows = measures.lattice_comparison(lattices)
     assert [r["wall_ratio"] for r in rows] == [0.5, 1.0]
     runs = lattices.runs
     for r in rows:
@@ -231,11 +241,11 @@ def test_lattice_comparison_is_computed_from_the_tables(lattices, tmp_path):
     moved = lattices.runs.copy()
     cubic = moved["lattice"] == "cubic"
     moved.loc[cubic, "band_center"] = moved.loc[cubic, "band_center"] + 0.4
-    shifted = claims.lattice_comparison(
-        claims.Tables(moved, lattices.profiles, lattices.snapshots, lattices.reference)
+    shifted = measures.lattice_comparison(
+        Tables(moved, lattices.profiles, lattices.snapshots, lattices.reference)
     )
     assert not any(r["centres_agree"] for r in shifted)
-    markdown = claims.report_markdown(lattices)
+    markdown = report.report_markdown(lattices)
     assert "### Square against cubic lattice" in markdown and "6 x 8 x 3 (cubic)" in markdown
     path = figures.lattice_figure(lattices, "lattices", tmp_path / "lattices.png")
     assert Image.open(path).size[0] > 600
@@ -244,12 +254,10 @@ def test_lattice_comparison_is_computed_from_the_tables(lattices, tmp_path):
 
 def test_tables_without_lattice_columns_are_square(lattices):
     old = lattices.runs.drop(columns=["lattice", "nz", "components"])
-    assert not claims.at_paper_values(old).any()  # 6 x 8 is not the paper's 32 x 32
+    assert not at_paper_values(old).any()  # 6 x 8 is not the paper's 32 x 32
     reference = Params(nx=6, ny=8, steps=400, warmup=200)
     square = lattices.runs["lattice"] == "square"
-    np.testing.assert_array_equal(
-        claims.at_paper_values(lattices.runs, reference), square.to_numpy()
-    )
+    np.testing.assert_array_equal(at_paper_values(lattices.runs, reference), square.to_numpy())
 
 
 def test_reading_of_a_run_names_its_reading():
@@ -257,15 +265,15 @@ def test_reading_of_a_run_names_its_reading():
         "model": "complete", "penalty": "printed", "transport": "log1p",
         "static_friction": "hold", "epsilon": 1.0,
     }  # fmt: skip
-    assert claims.reading_of(run) == "penalty=printed"
-    assert claims.reading_of({**run, "model": "simple", "penalty": "gradient"}) == "simple"
+    assert reading_of(run) == "penalty=printed"
+    assert reading_of({**run, "model": "simple", "penalty": "gradient"}) == "simple"
     simple = {**run, "model": "simple"}
-    assert claims.reading_of(simple) == "simple"  # the simple model has no penalty (c2 = 0)
-    assert claims.reading_of({**run, "penalty": "gradient", "epsilon": 0.01}) == "epsilon=0.01"
-    assert claims.reading_of({**run, "penalty": "gradient", "static_friction": "printed"}) == (
+    assert reading_of(simple) == "simple"  # the simple model has no penalty (c2 = 0)
+    assert reading_of({**run, "penalty": "gradient", "epsilon": 0.01}) == "epsilon=0.01"
+    assert reading_of({**run, "penalty": "gradient", "static_friction": "printed"}) == (
         "static=printed"
     )
-    assert claims.reading_of({**simple, "transport": "threshold"}) == (
+    assert reading_of({**simple, "transport": "threshold"}) == (
         "model=simple, penalty=printed, transport=threshold, static_friction=hold, epsilon=1.0"
     )
 
@@ -297,7 +305,7 @@ penalty = ["gradient", "printed"]
     path = tmp_path / "two.toml"
     path.write_text(text)
     run_sweep(spec.load_sweep(path), tmp_path / "two", jobs=1, quiet=True)
-    tables = claims.load_tables([tmp_path / "two"])
+    tables = load_tables([tmp_path / "two"])
     names = {p.name for p in figures.draw_all(tables, tmp_path / "figs")}
     assert {"two-complete.png", "two-complete-printed.png"} <= names
 
@@ -306,18 +314,18 @@ def test_width_laws_without_usable_widths_are_empty_and_a_short_fit_raises(table
     failures: list[str] = []
     runs = tables.runs.copy()
     runs["band_width"] = float("nan")  # no usable width anywhere: every law has < 3 points
-    laws = claims.width_laws(
-        claims.Tables(runs, tables.profiles, tables.snapshots, tables.reference), failures
+    laws = measures.width_laws(
+        Tables(runs, tables.profiles, tables.snapshots, tables.reference), failures
     )
     assert laws == [] and failures == []  # nothing to fit is not a failure either
     with pytest.raises(ValueError, match="at least three points"):
-        claims.fit_power_law([1.0, 2.0], [1.0, 2.0], [0.1, 0.1], "ny")
+        measures.fit_power_law([1.0, 2.0], [1.0, 2.0], [0.1, 0.1], "ny")
 
 
 def test_band_metrics_are_measured_again_from_the_stored_profiles(tables):
     stale = tables.runs.copy()
     stale["width_10_90"] = 99.0  # as written by a version with another definition
-    fresh = claims.refresh_band_metrics(stale, tables.profiles)
+    fresh = refresh_band_metrics(stale, tables.profiles)
     ok = (fresh["status"] == "ok").to_numpy()
     assert not (fresh.loc[ok, "width_10_90"] == 99.0).any()
     np.testing.assert_allclose(  # NaN where a plateau is not on its own side, as loaded

@@ -1,7 +1,9 @@
 """Golden results: digests of a few tiny runs per lattice, recorded before the kernels were
 unified (issue 12), so that a refactor that changes any bit of a result fails here.
 
-The digests are of every profile, block profile, field and series and of the metrics. They
+The digests are of every profile, block profile, field and series and of the metrics that
+existed when they were recorded (:data:`RECORDED_METRICS`): a metric added later is not in
+them, so adding one leaves every digest as it was, while a change of a recorded one fails. They
 hold on the machines the suite runs on (no fastmath, counter-based noise, the kernels' own exp
 and log); a digest that changes without a change of the model is a refactor that changed a
 result. Regenerate only when a result is meant to change: ``python tests/test_golden.py``.
@@ -86,6 +88,62 @@ DIGESTS = {
     "cubic-planar-thin": "ffd372726b65ee91207ec545efac1e4b22615b9e38250e2db0126325cc13d221",
 }
 
+#: The metrics the digests were recorded with (every metric of the runs at the time); a metric
+#: added since is checked by its own tests, not here.
+RECORDED_METRICS = (
+    "agglomerated_fraction",
+    "agglomeration_censored_fraction",
+    "agglomeration_episodes",
+    "agglomeration_lifetime_max",
+    "agglomeration_lifetime_mean",
+    "agglomeration_lifetime_p95",
+    "agglomeration_longest_censored",
+    "agglomeration_time_fraction",
+    "band_at_wall",
+    "band_at_wall_rate",
+    "band_center",
+    "band_center_err",
+    "band_center_rate",
+    "band_near_wall",
+    "band_resolved",
+    "band_width",
+    "band_width_err",
+    "band_width_rate",
+    "center_moment",
+    "density_max",
+    "density_mean",
+    "density_min",
+    "density_spread",
+    "drift_z",
+    "erf_amplitude",
+    "erf_offset",
+    "fit_converged",
+    "fit_on_bound",
+    "fit_r2",
+    "fit_r2_rate",
+    "fit_rmse",
+    "half_z",
+    "interior_overshoot",
+    "n_boot_converged",
+    "stagnant_fraction",
+    "stagnant_rows_bottom",
+    "stagnant_rows_bottom_rate",
+    "stagnant_rows_top",
+    "stagnant_rows_top_rate",
+    "stationary",
+    "trend_z",
+    "vz_mean",
+    "wall_decay_length",
+    "width_10_90",
+    "width_10_90_cells",
+    "width_10_90_cells_rate",
+    "width_10_90_rate",
+    "width_moment",
+    "zero_crossing",
+    "zero_crossing_rate",
+    "zero_crossings",
+)
+
 
 def digest(result) -> str:
     h = hashlib.sha256()
@@ -98,7 +156,8 @@ def digest(result) -> str:
         arrays = (*arrays, result.vz_profile)
     for a in arrays:
         h.update(np.ascontiguousarray(a).tobytes())
-    h.update(repr(sorted(result.metrics.items())).encode())
+    recorded = {name: result.metrics[name] for name in RECORDED_METRICS}
+    h.update(repr(sorted(recorded.items())).encode())
     return h.hexdigest()
 
 

@@ -160,13 +160,19 @@ def _rise_from_end(y: np.ndarray, u: np.ndarray, level: float) -> float:
     return _crossing(y[k - 1], y[k], envelope[k - 1], envelope[k], level)
 
 
-def _crossings(y: np.ndarray, v: np.ndarray, floor: float = 0.0) -> np.ndarray:
+def _crossings(y: np.ndarray, v: np.ndarray, floor: float | None = 0.0) -> np.ndarray:
     """Where ``v`` changes sign, linearly interpolated. Rows with |v| <= ``floor`` are skipped,
     so a crossing through them interpolates between the rows either side, and a profile that
-    only touches 0 does not cross."""
-    moving = np.abs(v) > floor
-    y, v = y[moving], v[moving]
-    k = np.flatnonzero(v[:-1] * v[1:] < 0)
+    only touches 0 does not cross. With ``floor`` None no row is skipped: only a strict sign
+    change between two neighbouring rows counts (by their signs: a product of two tiny
+    velocities could underflow to 0)."""
+    if floor is None:
+        sign = np.sign(v)
+        k = np.flatnonzero(sign[:-1] * sign[1:] < 0)
+    else:
+        moving = np.abs(v) > floor
+        y, v = y[moving], v[moving]
+        k = np.flatnonzero(v[:-1] * v[1:] < 0)
     return y[k] - v[k] * (y[k + 1] - y[k]) / (v[k + 1] - v[k])
 
 
@@ -176,6 +182,16 @@ def _zero_crossing(y: np.ndarray, v: np.ndarray, near: float) -> float:
     if candidates.size == 0:
         return math.nan
     return float(candidates[np.argmin(np.abs(candidates - near))])
+
+
+def band_position(y: np.ndarray, v: np.ndarray) -> float:
+    """The band's position: the strict sign change of ``v`` between neighbouring rows nearest
+    mid-gap (linear interpolation), else the row where |v| is least (the paper's Figure 1d:
+    "its module is almost zero"). Defined for every profile, unlike ``zero_crossing``."""
+    crossings = _crossings(y, v, floor=None)
+    if crossings.size == 0:
+        return float(y[np.argmin(np.abs(v))])
+    return float(crossings[np.argmin(np.abs(crossings - 0.5 * (y[0] + y[-1])))])
 
 
 # -- error-function fit -----------------------------------------------------------------------

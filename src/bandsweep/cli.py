@@ -603,7 +603,7 @@ def _is_part(path: Path) -> bool:
 
 
 def _load_tables(directories: Sequence[Path]):
-    from bandsweep.claims import load_tables
+    from bandsweep.paper.tables import load_tables
     from bandsweep.sweep.store import RUNS, part_files
 
     for directory in directories:
@@ -615,7 +615,7 @@ def _load_tables(directories: Sequence[Path]):
 
 
 def _figures(args: argparse.Namespace) -> int:
-    from bandsweep.figures import draw_all
+    from bandsweep.paper.figures import draw_all
 
     tables = _load_tables(args.directories)
     if args.out.exists() and not args.out.is_dir():
@@ -627,7 +627,7 @@ def _figures(args: argparse.Namespace) -> int:
 
 
 def _claims(args: argparse.Namespace) -> int:
-    from bandsweep import claims
+    from bandsweep.paper import report
     from bandsweep.sweep.store import TMP_PREFIX
 
     tables = _load_tables(args.directories)
@@ -636,19 +636,19 @@ def _claims(args: argparse.Namespace) -> int:
         if not args.into.is_file():
             raise UsageError(f"--into {args.into}: no such file")
         document = args.into.read_text(encoding="utf-8")
-        if claims.BEGIN not in document or claims.END not in document:
+        if report.BEGIN not in document or report.END not in document:
             raise UsageError(
-                f"--into {args.into}: no generated block; add the lines {claims.BEGIN!r} and "
-                f"{claims.END!r} where the claims go"
+                f"--into {args.into}: no generated block; add the lines {report.BEGIN!r} and "
+                f"{report.END!r} where the claims go"
             )
     if args.out is not None and not args.out.parent.is_dir():
         raise UsageError(f"--out {args.out}: directory {args.out.parent} does not exist")
-    markdown = claims.report_markdown(tables)
+    markdown = report.report_markdown(tables)
     target = args.into or args.out
     if target is None:
         print(markdown)
         return EXIT_OK
-    text = claims.embed(markdown, document) if document is not None else markdown + "\n"
+    text = report.embed(markdown, document) if document is not None else markdown + "\n"
     tmp = target.with_name(f"{TMP_PREFIX}{target.name}")
     try:
         tmp.write_text(text, encoding="utf-8")

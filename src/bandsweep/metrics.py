@@ -17,6 +17,7 @@ from bandsweep.bands import (  # noqa: F401  (re-exported)
     MIN_ROWS,
     STAGNANT_LEVEL,
     band_metrics,
+    band_position,
     erf_profile,
 )
 from bandsweep.blocks import MIN_STATIONARITY_BLOCKS, bootstrap_band, stationarity
@@ -107,9 +108,38 @@ def profile_band_metrics(
     return merged(record, {f"{k}_rate": rate[k] for k in RATE_METRICS})
 
 
+#: The keys of :func:`profile_shape_metrics`.
+SHAPE_METRICS = ("wall_step_bottom", "wall_step_top", "density_range", "band_position")
+
+
+def profile_shape_metrics(y, mass_velocity_profile, density_profile) -> dict[str, float]:
+    """How a run's time-averaged profiles (glued rows included, ascending y) meet the walls,
+    how uniform the density is and where the band sits.
+
+    Returns
+    -------
+    dict
+        ``wall_step_bottom``, ``wall_step_top``: the jump of the mass-flux velocity between a
+        glued wall row and the interior row next to it, as a share of the velocity change
+        between the two wall rows (``v[-1] - v[0]``: with one wall at rest, a fraction of the
+        moving wall's velocity); NaN when the walls move alike. ``density_range``: max - min
+        of the interior rows' density. ``band_position``: :func:`bandsweep.bands.band_position`
+        of the whole profile.
+    """
+    v = mass_velocity_profile
+    span = v[-1] - v[0]
+    return {
+        "wall_step_bottom": float((v[1] - v[0]) / span) if span else math.nan,
+        "wall_step_top": float((v[-1] - v[-2]) / span) if span else math.nan,
+        "density_range": float(np.ptp(density_profile[INNER])),
+        "band_position": band_position(y, v),
+    }
+
+
 def run_metrics(
     *, y, mass_velocity_profile, block_mass_velocity, velocity_profile, speed_profile, psi,
     block_series, wall_speed, valid, seed, noise_speed=0.0, vz_profile=None,
+    density_profile=None,
 ) -> dict:  # fmt: skip
     """Band, density and window metrics of one run (NaN band metrics when not ``valid``).
 
@@ -124,7 +154,9 @@ def run_metrics(
 
     ``vz_mean`` is the cubic lattice's mean z velocity over the interior rows and the averaging
     window, in units of the wall speed (nothing drives z: it measures a sideways drift); NaN on
-    the square lattice and for a diverged run.
+    the square lattice and for a diverged run. The :data:`SHAPE_METRICS` are
+    :func:`profile_shape_metrics` of the mass-flux velocity and ``density_profile`` (NaN for
+    a diverged run, or when no density profile is given).
     """
     parts = []
     if valid:
@@ -152,6 +184,10 @@ def run_metrics(
     if valid and vz_profile is not None:
         vz_mean = float(np.mean(vz_profile[1:-1]) / wall_speed)
     parts.append({"vz_mean": vz_mean})
+    if valid and density_profile is not None:
+        parts.append(profile_shape_metrics(y, mass_velocity_profile, density_profile))
+    else:
+        parts.append(dict.fromkeys(SHAPE_METRICS, math.nan))
     return merged(*parts)
 
 

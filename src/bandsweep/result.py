@@ -108,6 +108,7 @@ def build_result(params, state, block_prof, sizes, series_chunks, diverged, t0) 
         block_mass_velocity=mass_velocity(blocks[:, arch.PROF_FLUX], blocks[:, arch.PROF_PSI]),
         velocity_profile=mean[arch.PROF_V],
         speed_profile=mean[arch.PROF_SPEED],
+        density_profile=mean[arch.PROF_PSI],
         noise_speed=params.sigma_psi * math.sqrt(2.0 / math.pi),
         psi=state.psi,
         block_series=_block_series(series, params, sizes),

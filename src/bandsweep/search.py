@@ -31,7 +31,8 @@ from pathlib import Path
 
 import numpy as np
 
-from bandsweep import claims
+from bandsweep.paper import claims
+from bandsweep.paper.tables import READINGS, Tables
 from bandsweep.params import Params
 
 #: name -> (low, high, log scale)
@@ -43,7 +44,7 @@ AXES: dict[str, tuple[float, float, bool]] = {
     "k_f": (5.0, 100.0, True),
     "sigma": (1e-3, 0.1, True),
 }
-#: The readings searched: (name in claims.READINGS, the columns that make it).
+#: The readings searched: (name in READINGS, the columns that make it).
 SEARCH_READINGS = ("complete", "penalty=printed", "transport=threshold", "static=printed")
 SWEEP_NAME = "search-claims"
 SIMPLE_SWEEP_NAME = "search-claims-simple"
@@ -96,7 +97,7 @@ def sweep_texts(n_points: int = DEFAULT_POINTS, seed: int = DEFAULT_SEED) -> dic
     snapshots = f"snapshots = {_toml_list(list(SNAPSHOTS))}\n"
     run = "".join(f"{k} = {v}\n" for k, v in RUN.items())
     zipped = "".join(f"{name} = {_toml_list([p[name] for p in points])}\n" for name in AXES)
-    readings = [claims.READINGS[r] for r in SEARCH_READINGS]
+    readings = [READINGS[r] for r in SEARCH_READINGS]
     reading_zip = "".join(
         f"{column} = {_toml_list([r[column] for r in readings])}\n"
         for column in ("model", "penalty", "transport", "static_friction")
@@ -140,13 +141,13 @@ def write_sweeps(
 
 
 # -- evaluation -----------------------------------------------------------------------------------
-def search_points(tables: claims.Tables):
+def search_points(tables: Tables):
     """The design points present in the tables (from the search sweep's runs)."""
     runs = tables.runs[tables.runs["sweep"] == SWEEP_NAME]
     return runs[list(AXES)].drop_duplicates().reset_index(drop=True)
 
 
-def _point_tables(tables: claims.Tables, point: dict[str, float]) -> claims.Tables:
+def _point_tables(tables: Tables, point: dict[str, float]) -> Tables:
     runs = tables.runs
     mask = runs["sweep"].isin([SWEEP_NAME, SIMPLE_SWEEP_NAME]).to_numpy().copy()
     for name in ("k_f", "sigma"):  # shared by the simple reference
@@ -158,26 +159,26 @@ def _point_tables(tables: claims.Tables, point: dict[str, float]) -> claims.Tabl
         snapshots = snapshots.merge(keys, on=["sweep", "run_id"])
     reference = Params(**RUN, **point)
     # epsilon is an axis of the search, not part of a reading here
-    readings = {"simple": claims.READINGS["simple"]} | {
-        name: {k: v for k, v in claims.READINGS[name].items() if k != "epsilon"}
+    readings = {"simple": READINGS["simple"]} | {
+        name: {k: v for k, v in READINGS[name].items() if k != "epsilon"}
         for name in SEARCH_READINGS
     }
-    return claims.Tables(runs[mask], profiles, snapshots, reference, readings)
+    return Tables(runs[mask], profiles, snapshots, reference, readings)
 
 
-def _searched(tables: claims.Tables) -> claims.Tables:
+def _searched(tables: Tables) -> Tables:
     """The runs, profiles and snapshots of the search's two sweeps."""
     mask = tables.runs["sweep"].isin([SWEEP_NAME, SIMPLE_SWEEP_NAME])
 
     def keep(frame):
         return frame[frame["sweep"].isin([SWEEP_NAME, SIMPLE_SWEEP_NAME])] if len(frame) else frame
 
-    return claims.Tables(
+    return Tables(
         tables.runs[mask], keep(tables.profiles), keep(tables.snapshots), tables.reference
     )
 
 
-def evaluate(tables: claims.Tables):
+def evaluate(tables: Tables):
     """One row per design point and searched reading: the point's parameters, the verdict of
     each point claim (``claim_N``), and ``holds`` (how many hold fully)."""
     import pandas as pd
@@ -211,7 +212,7 @@ def conflicts(table) -> list[tuple[str, str, int, int]]:
     return out
 
 
-def search_markdown(tables: claims.Tables, table=None) -> list[str]:
+def search_markdown(tables: Tables, table=None) -> list[str]:
     """The search's report: what it covered, what it cost, the best points and the conflicts."""
     if table is None:
         if not (tables.runs["sweep"] == SWEEP_NAME).any():
@@ -279,10 +280,11 @@ def _mark(verdict: str) -> str:
     return "f"
 
 
-def map_figure(tables: claims.Tables, path: Path, table=None) -> Path | None:
+def map_figure(tables: Tables, path: Path, table=None) -> Path | None:
     """The number of claims holding at each point, one row of panels per reading and one
     panel per pair of axes (epsilon x F0, c1 x c2, k_f x sigma)."""
-    from bandsweep.figures import _figure, _save
+    from bandsweep.paper.canvas import figure as _figure
+    from bandsweep.paper.canvas import save as _save
 
     if table is None:
         if not (tables.runs["sweep"] == SWEEP_NAME).any():

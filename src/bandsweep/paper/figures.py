@@ -5,8 +5,8 @@
   the sweep, averaged over its replicates (shaded: +- one standard error); a sweep with more
   than :data:`MAX_CONFIGURATIONS` configurations is drawn as their average (Figure 7), shaded
   by their spread;
-* snapshots (Figure 1): the velocity field at the start, half way and at the end, a zoom on
-  the band, and how the rows organise over time;
+* snapshots (Figure 1, drawn by :mod:`bandsweep.paper.snapshots`): the velocity field at the
+  start, half way and at the end, a zoom on the band, and how the rows organise over time;
 * phase diagrams (claim 7), the band shape against an erf, and the width laws.
 
 Only the tables are read: nothing is simulated here.
@@ -15,56 +15,23 @@ Only the tables are read: nothing is simulated here.
 from __future__ import annotations
 
 import math
-import types
 from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
-from matplotlib.backends.backend_agg import FigureCanvasAgg
-from matplotlib.figure import Figure
 from matplotlib.ticker import LogLocator, NullFormatter, ScalarFormatter
 
-from bandsweep import claims
-from bandsweep.claims import WALL_CASES, Tables
 from bandsweep.metrics import mass_velocity
-from bandsweep.params import Params
+from bandsweep.paper import canvas, measures
+from bandsweep.paper.snapshots import SNAPSHOT_DEFAULTS, SNAPSHOT_GROUP, snapshot_figure
+from bandsweep.paper.tables import WALL_CASES, Tables, at_paper_values, reading_mask, reading_of
 
-DPI = 100
 #: Beyond this many configurations a profile figure shows their average (like Figure 7).
 MAX_CONFIGURATIONS = 6
 #: Parameters that tell the configurations of a sweep apart (in this order in the labels).
 CONFIG_COLUMNS = (
     "lattice", "nz", "model", "penalty", "transport", "c1", "c2", "k_f", "sigma", "F0", "ny",
 )  # fmt: skip
-ZOOM_ROWS = 4  # rows each side of the band centre in the zoom panel
-
-
-def _figure(width: float, height: float) -> Figure:
-    fig = Figure(figsize=(width, height), layout="constrained")
-    FigureCanvasAgg(fig)  # no pyplot: no global state, any backend
-    return fig
-
-
-def _save(fig: Figure, path: Path) -> Path:
-    """Write a small PNG: rendered at :data:`DPI`, stored with a 256-colour palette (the
-    figures are flat colours and lines; a third of the size of full colour, which the
-    committed figures in docs/figures/ need to stay under 200 kB)."""
-    from PIL import Image
-
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.set_dpi(DPI)
-    canvas = fig.canvas
-    canvas.draw()
-    image = Image.frombuffer("RGBA", canvas.get_width_height(), canvas.buffer_rgba())
-    palette = image.convert("RGB").quantize(colors=256, method=Image.Quantize.MEDIANCUT)
-    tmp = path.with_name(f".tmp-{path.name}")
-    try:
-        palette.save(tmp, format="PNG", optimize=True)
-        tmp.replace(path)
-    finally:
-        tmp.unlink(missing_ok=True)
-    fig.clear()
-    return path
 
 
 def _config_columns(runs) -> list[str]:
@@ -110,7 +77,7 @@ def profile_figure(tables: Tables, sweep: str, path: Path, title: str | None = N
     configs = _config_columns(runs)
     groups = list(runs.groupby(configs, sort=True)) if configs else [((), runs)]
     average = len(groups) > MAX_CONFIGURATIONS
-    fig = _figure(9.0, 2.4 * len(cases) + 0.8)
+    fig = canvas.figure(9.0, 2.4 * len(cases) + 0.8)
     axes = np.atleast_2d(fig.subplots(len(cases), 2, sharex=True))
     for row, (case, ratio) in enumerate(cases):
         ax_v, ax_d = axes[row]
@@ -138,7 +105,7 @@ def profile_figure(tables: Tables, sweep: str, path: Path, title: str | None = N
         else f"mean over {n_rep} replicates; shaded ± 1 s.e."
     )
     fig.suptitle(f"{title or sweep}\n({what})", fontsize="medium")
-    return _save(fig, path)
+    return canvas.save(fig, path)
 
 
 def _draw_configs(tables, at_case, configs, ax_v, ax_d) -> None:
@@ -173,31 +140,6 @@ def _draw_average(tables, at_case, configs, ax_v, ax_d, n_configs) -> None:
     _band(ax_d, y, d, "C0", label, spread=d.std(axis=0, ddof=1))
 
 
-# -- Figure 1 -------------------------------------------------------------------------------------
-def _field(snap, step: int, name: str, ny: int, nx: int) -> np.ndarray:
-    return snap.loc[snap["step"] == step, name].to_numpy().reshape(ny, nx)
-
-
-def _as_result(run, snap, step: int):
-    """A duck-typed result for :func:`bandsweep.plots.plot_snapshot`."""
-    ny, nx = int(run["ny"]), int(run["nx"])
-    params = Params(**{k: run[k] for k in ("nx", "ny", "model", "F1", "F2")})
-    return types.SimpleNamespace(
-        fields={name: _field(snap, step, name, ny, nx) for name in ("vx", "vy", "psi")},
-        y=np.linspace(0.0, 1.0, ny),
-        params=params,
-    )
-
-
-def _nearest(steps: np.ndarray, target: float) -> int:
-    return int(steps[np.argmin(np.abs(steps - target))])
-
-
-#: What tells the Figure 1 sequences of one sweep apart, and the values that go unnamed.
-SNAPSHOT_GROUP = ("model", "penalty", "transport", "lattice")
-SNAPSHOT_DEFAULTS = {"penalty": "gradient", "transport": "log1p", "lattice": "square"}
-
-
 def _subset(tables: Tables, mask) -> Tables:
     """The tables restricted to the runs of ``mask`` (a boolean Series over ``tables.runs``)."""
     runs = tables.runs[mask]
@@ -209,141 +151,11 @@ def _subset(tables: Tables, mask) -> Tables:
     return Tables(runs, keep(tables.profiles), keep(tables.snapshots), tables.reference)
 
 
-def snapshot_figure(tables: Tables, sweep: str, model: str, path: Path) -> Path:
-    """Figure 1: the velocity field of one run at the start (step 1), while the rows organise,
-    at the end, a zoom on the band at the end, and the organisation of the rows over time.
-
-    The organising panel is the first snapshot whose row order (share of cells moving with
-    their row) is past half way from its first to its last value.
-    """
-    runs = tables.runs[(tables.runs["sweep"] == sweep) & (tables.runs["model"] == model)]
-    snaps = tables.snapshots[tables.snapshots["sweep"] == sweep]
-    shot = runs["run_id"].isin(set(snaps["run_id"])) & (runs["status"] == "ok")
-    if not shot.any():
-        raise ValueError(f"{sweep}: no ok run of the {model} model has snapshots")
-    run = runs[shot].sort_values("replicate").iloc[0]
-    snap = tables.snapshots[
-        (tables.snapshots["sweep"] == sweep) & (tables.snapshots["run_id"] == run["run_id"])
-    ]
-    org = claims.organisation(snap, runs)
-    org = org[(org["step"] > 0) & org["row_order"].notna()].sort_values("step")
-    if org.empty:
-        raise ValueError(f"{sweep}: run {run['run_id']} has no snapshot with moving cells")
-    order = org["row_order"].to_numpy()
-    halfway = (order[0] + order[-1]) / 2
-    organising = int(org["step"].to_numpy()[np.argmax(order >= halfway)])
-    chosen = [
-        ("a  start", int(org["step"].iloc[0])),
-        ("b  rows organising", organising),
-        ("c  steady state", int(org["step"].iloc[-1])),
-    ]
-    fig = _figure(14.0, 7.6)
-    grid = fig.add_gridspec(2, 3, height_ratios=[1.0, 0.85])
-    for k, (name, step) in enumerate(chosen):
-        ax = fig.add_subplot(grid[0, k])
-        _field_panel(ax, run, snap, step, range(1, int(run["ny"]) - 1))
-        ax.set_title(f"{name}: step {step}", fontsize="medium")
-    _zoom_panel(fig.add_subplot(grid[1, 0]), run, snap, chosen[-1][1])
-    _organisation_panels(fig.add_subplot(grid[1, 1]), fig.add_subplot(grid[1, 2]), tables, sweep)
-    size = f"{int(run['nx'])} x {int(run['ny'])}"
-    if run["lattice"] == "cubic":
-        size += f" x {int(run['nz'])} cubic (plane k = {int(run['nz']) // 2})"
-    fig.suptitle(
-        f"{claims.reading_of(run)}, F1 = {run['F1']:g}, F2 = {run['F2']:g}, {size} cells, from "
-        "rest. Arrows: cell velocity (vx, vy), scaled to the fastest interior cell of each "
-        "panel; red: the glued wall rows (not to scale)",
-        fontsize="medium",
-    )
-    return _save(fig, path)
-
-
-def _field_panel(ax, run, snap, step: int, rows, *, color_by_speed: bool = False) -> None:
-    """Arrows of the cells of lattice ``rows`` at ``step``, and the wall rows in red."""
-    ny, nx = int(run["ny"]), int(run["nx"])
-    vx, vy = _field(snap, step, "vx", ny, nx), _field(snap, step, "vy", ny, nx)
-    rows = np.asarray(rows)
-    x, y = np.meshgrid(np.arange(nx), 1.0 - rows / (ny - 1))
-    u, v = vx[rows], vy[rows]
-    speed = np.hypot(u, v)
-    fastest = float(speed.max())
-    style = {"pivot": "middle", "scale_units": "width", "scale": (fastest or 1.0) * nx * 1.1}
-    if color_by_speed:
-        arrows = ax.quiver(x, y, u, v, speed, cmap="viridis", **style)
-        ax.figure.colorbar(arrows, ax=ax, label="|v| (capacity / step)", shrink=0.9)
-    else:
-        ax.quiver(x, y, u, v, color="tab:blue", **style)
-        for i, sign in ((0, 1.0), (ny - 1, -1.0)):
-            wall = np.sign(vx[i]) if np.any(vx[i]) else np.zeros(nx)
-            ax.quiver(
-                np.arange(nx),
-                np.full(nx, 1.0 - i / (ny - 1)),
-                wall,
-                0 * wall,
-                color="red",
-                pivot="middle",
-                scale_units="width",
-                scale=nx * 1.1,
-            )
-            ax.axhline(1.0 - i / (ny - 1) + sign * 0.6 / (ny - 1), color="k", lw=1.5)
-        ax.set_ylim(-1.5 / (ny - 1), 1 + 1.5 / (ny - 1))
-    ax.text(
-        0.99,
-        0.01,
-        f"fastest interior |v| = {fastest:.2g}",
-        transform=ax.transAxes,
-        ha="right",
-        va="bottom",
-        fontsize="x-small",
-        bbox={"fc": "white", "ec": "none", "alpha": 0.8},
-    )
-    ax.set_xlim(-1, nx)
-    ax.set_xlabel("column j (along the walls)")
-    ax.set_ylabel("y (0: F2 wall, 1: F1 wall)")
-
-
-def _zoom_panel(ax, run, snap, step: int) -> None:
-    ny = int(run["ny"])
-    center = run["band_center"] if math.isfinite(run["band_center"]) else 0.5
-    i0 = round((1.0 - center) * (ny - 1))
-    rows = np.arange(max(1, i0 - ZOOM_ROWS), min(ny - 1, i0 + ZOOM_ROWS + 1))
-    _field_panel(ax, run, snap, step, rows, color_by_speed=True)
-    ax.axhline(center, color="k", ls=":", lw=1)
-    ax.set_title(
-        f"d  zoom on the band (erf centre y = {center:.2f}), step {step}", fontsize="medium"
-    )
-
-
-def _organisation_panels(ax_share, ax_order, tables: Tables, sweep: str) -> None:
-    snaps = tables.snapshots[tables.snapshots["sweep"] == sweep]
-    org = claims.organisation(snaps, tables.runs[tables.runs["sweep"] == sweep])
-    org = org[org["step"] > 0]
-    for k, (model, rows) in enumerate(org.groupby("model", sort=True)):
-        stats = rows.groupby("step")[["plus_share", "row_order"]].agg(["mean", "min", "max"])
-        steps = stats.index.to_numpy()
-        for ax, column in ((ax_share, "plus_share"), (ax_order, "row_order")):
-            ax.plot(steps, stats[column]["mean"], marker="o", ms=3, color=f"C{k}", label=model)
-            ax.fill_between(
-                steps, stats[column]["min"], stats[column]["max"], color=f"C{k}", alpha=0.2, lw=0
-            )
-    ax_share.axhline(0.5, color="0.4", ls="--", lw=1)
-    ax_order.axhline(claims.ORGANISED, color="0.4", ls="--", lw=1)
-    ax_share.set_ylabel("share of interior rows moving +x")
-    ax_order.set_ylabel("share of cells moving with their row")
-    ax_share.set_title("e  rows moving each way", fontsize="medium")
-    ax_order.set_title("f  row organisation", fontsize="medium")
-    for ax in (ax_share, ax_order):
-        ax.set_xscale("log")
-        ax.set_xlabel("step")
-        ax.set_ylim(0, 1.02)
-        ax.grid(alpha=0.3)
-        ax.legend(fontsize="small", title="replicates: line mean, shade range")
-
-
 # -- claim 7 and beyond the paper -----------------------------------------------------------------
 def phase_figure(runs, x: str, y: str, path: Path, title: str) -> Path:
     """Share of replicates with a band, band width (rows) and distance of the band from
     mid-gap over an (x, y) grid."""
-    grid = claims.phase_grid(runs, x, y)
+    grid = measures.phase_grid(runs, x, y)
     xs, ys = np.sort(grid[x].unique()), np.sort(grid[y].unique())
     maps = {
         name: np.full((ys.size, xs.size), np.nan)
@@ -362,7 +174,7 @@ def phase_figure(runs, x: str, y: str, path: Path, title: str) -> Path:
             (0, 1),
             "{:.0%}",
             "share of replicates with a band",
-            f"band: erf R² ≥ {claims.BAND_MIN_R2}, 10-90 width ≤ {claims.BAND_MAX_WIDTH} gap",
+            f"band: erf R² ≥ {measures.BAND_MIN_R2}, 10-90 width ≤ {measures.BAND_MAX_WIDTH} gap",
         ),
         (
             "width_rows",
@@ -374,7 +186,7 @@ def phase_figure(runs, x: str, y: str, path: Path, title: str) -> Path:
         ),
         ("center_dev", "magma_r", (0, 0.3), "{:.2f}", "|y_c - 0.5|", "band centre off mid-gap"),
     )
-    fig = _figure(15.0, 4.6)
+    fig = canvas.figure(15.0, 4.6)
     for ax, (name, cmap, (lo, hi), fmt, label, heading) in zip(
         fig.subplots(1, 3), panels, strict=True
     ):
@@ -402,12 +214,12 @@ def phase_figure(runs, x: str, y: str, path: Path, title: str) -> Path:
         ax.set_ylabel(y)
         ax.set_title(heading, fontsize="medium")
     fig.suptitle(title, fontsize="medium")
-    return _save(fig, path)
+    return canvas.save(fig, path)
 
 
-def width_figure(laws: Sequence[claims.PowerLaw], path: Path) -> Path:
+def width_figure(laws: Sequence[measures.PowerLaw], path: Path) -> Path:
     """Band width against k_f, sigma and ny on log-log axes, with the fitted power laws."""
-    fig = _figure(4.0 * len(laws), 3.8)
+    fig = canvas.figure(4.0 * len(laws), 3.8)
     axes = np.atleast_1d(fig.subplots(1, len(laws)))
     for ax, law in zip(axes, laws, strict=True):
         ax.errorbar(law.xs, law.widths, yerr=law.errors, fmt="o", capsize=3, label="measured")
@@ -417,7 +229,7 @@ def width_figure(laws: Sequence[claims.PowerLaw], path: Path) -> Path:
                 "o",
                 mfc="none",
                 color="C0",
-                label=f"w < {claims.MIN_LAW_WIDTH_ROWS:g} row, not fitted",
+                label=f"w < {measures.MIN_LAW_WIDTH_ROWS:g} row, not fitted",
             )
         grid = np.geomspace(law.xs.min(), law.xs.max(), 50)
         ax.plot(
@@ -442,7 +254,7 @@ def width_figure(laws: Sequence[claims.PowerLaw], path: Path) -> Path:
     fig.suptitle(
         "complete model, F1 = F2: band width against one parameter at a time", fontsize="medium"
     )
-    return _save(fig, path)
+    return canvas.save(fig, path)
 
 
 def erf_figure(tables: Tables, path: Path) -> Path:
@@ -450,7 +262,7 @@ def erf_figure(tables: Tables, path: Path) -> Path:
     from scipy.special import erf
 
     runs = tables.runs
-    mask = claims.at_paper_values(runs, tables.reference) & claims.reading_mask(runs, "complete")
+    mask = at_paper_values(runs, tables.reference) & reading_mask(runs, "complete")
     rows = runs[mask & np.isclose(runs["wall_ratio"], 1.0) & (runs["status"] == "ok")]
     prof = tables.profiles.merge(
         rows[["sweep", "run_id", "band_center", "band_width", "erf_offset", "erf_amplitude"]],
@@ -459,7 +271,7 @@ def erf_figure(tables: Tables, path: Path) -> Path:
     s = (prof["y"] - prof["band_center"]) / prof["band_width"]
     v = mass_velocity(prof["flux"].to_numpy(), prof["density"].to_numpy())
     u = (v - prof["erf_offset"]) / prof["erf_amplitude"]
-    fig = _figure(9.0, 3.8)
+    fig = canvas.figure(9.0, 3.8)
     ax, ax_r = fig.subplots(1, 2)
     ax.plot(s, u, ".", ms=3, alpha=0.5, label=f"{len(rows)} runs")
     grid = np.linspace(s.min(), s.max(), 200)
@@ -476,15 +288,15 @@ def erf_figure(tables: Tables, path: Path) -> Path:
     for a in (ax, ax_r):
         a.grid(alpha=0.3)
     fig.suptitle("complete model, F1 = F2, paper's values", fontsize="medium")
-    return _save(fig, path)
+    return canvas.save(fig, path)
 
 
 # -- square against cubic lattice -----------------------------------------------------------------
 def lattice_figure(tables: Tables, sweep: str, path: Path) -> Path:
     """Band centre and width against F2/F1 on both lattices (mean ± s.e. over replicates), and
     the velocity profiles of both at each F2/F1."""
-    rows = claims.lattice_comparison(
-        claims.Tables(
+    rows = measures.lattice_comparison(
+        Tables(
             tables.runs[tables.runs["sweep"] == sweep],
             tables.profiles,
             tables.snapshots,
@@ -493,7 +305,7 @@ def lattice_figure(tables: Tables, sweep: str, path: Path) -> Path:
     )
     runs = tables.runs[(tables.runs["sweep"] == sweep) & (tables.runs["status"] == "ok")]
     ratios = [r["wall_ratio"] for r in rows]
-    fig = _figure(12.0, 4.2)
+    fig = canvas.figure(12.0, 4.2)
     ax_c, ax_w, ax_v = fig.subplots(1, 3)
     styles = {"square": ("C1", "o", "-"), "cubic": ("C0", "s", "--")}
     for lattice, (color, marker, ls) in styles.items():
@@ -528,7 +340,7 @@ def lattice_figure(tables: Tables, sweep: str, path: Path) -> Path:
     ax_v.legend(fontsize="small")
     ax_v.grid(alpha=0.3)
     fig.suptitle(f"{sweep}: the band on the square and the cubic lattice", fontsize="medium")
-    return _save(fig, path)
+    return canvas.save(fig, path)
 
 
 # -- everything -----------------------------------------------------------------------------------
@@ -575,18 +387,16 @@ def draw_all(tables: Tables, out: Path, progress=None) -> list[Path]:
             name = f"{sweep}-{group['model']}{suffix}.png"
             paths.append(snapshot_figure(sub, sweep, group["model"], out / name))
             note(paths[-1])
-    for sweep, x, y, rows in claims.phase_sweeps(tables):
-        reading = claims.reading_of(rows.iloc[0])
+    for sweep, x, y, rows in measures.phase_sweeps(tables):
+        reading = reading_of(rows.iloc[0])
         title = f"{sweep}: {reading}, F1 = F2 ({rows['replicate'].nunique()} replicates)"
         paths.append(phase_figure(rows, x, y, out / f"{sweep}.png", title))
         note(paths[-1])
-    laws = claims.width_laws(tables)
+    laws = measures.width_laws(tables)
     if laws:
         paths.append(width_figure(laws, out / "width-laws.png"))
         note(paths[-1])
-    if (
-        claims.at_paper_values(runs, tables.reference) & claims.reading_mask(runs, "complete")
-    ).any():
+    if (at_paper_values(runs, tables.reference) & reading_mask(runs, "complete")).any():
         paths.append(erf_figure(tables, out / "erf-shape.png"))
         note(paths[-1])
     mapped = search.map_figure(tables, out / "claims-map.png")

@@ -1,0 +1,218 @@
+"""Load the Parquet tables of sweep directories, and select runs by what they are.
+
+Runs are selected by what they are (their parameter columns), not by the directory they sit
+in: "the paper's parameter values" are the ``Params`` defaults, or the ``reference`` of the
+:class:`Tables` (:func:`at_paper_values`), the
+reading is given by ``model``, ``penalty`` and ``transport``, the wall case by ``F2 / F1``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from bandsweep.metrics import mass_velocity
+from bandsweep.params import PRESET_DEFAULTS, Params
+
+#: The readings of the model the verdicts are given for: name -> required column values. Every
+#: complete reading but "static=printed" uses the static friction that holds (docs/model.md,
+#: departure 10); the epsilon readings are the paper's "small" epsilon (departure 5).
+_COMPLETE = {
+    "model": "complete", "penalty": "gradient", "transport": "log1p",
+    "static_friction": "hold", "epsilon": 1.0,
+}  # fmt: skip
+READINGS: dict[str, dict[str, str | float]] = {
+    "simple": {"model": "simple", "transport": "log1p", "epsilon": 1.0},
+    "complete": _COMPLETE,
+    "complete-literal": {**_COMPLETE, "model": "complete-literal"},
+    "penalty=printed": {**_COMPLETE, "penalty": "printed"},
+    "transport=threshold": {**_COMPLETE, "transport": "threshold"},
+    "static=printed": {**_COMPLETE, "static_friction": "printed"},
+    "epsilon=0.1": {**_COMPLETE, "epsilon": 0.1},
+    "epsilon=0.01": {**_COMPLETE, "epsilon": 0.01},
+    "epsilon=0.001": {**_COMPLETE, "epsilon": 0.001},
+}
+#: The paper's three wall cases (Figures 5-7), by F2 / F1.
+WALL_CASES = {"F1 = F2": 1.0, "F1 = 2 F2": 0.5, "F2 = 0": 0.0}
+#: Parameters that define a reading or a wall case; every other one is at its default in the
+#: runs "at the paper's values".
+READING_COLUMNS = ("model", "penalty", "transport", "static_friction", "epsilon")
+#: Columns that came after the first tables, with the value those tables were computed with.
+LEGACY_COLUMNS = {"static_friction": "printed", "static_slip": "reversible", "kappa": 1.0}
+WALL_COLUMNS = ("F1", "F2")
+#: The lattice columns and their square-lattice values (tables older than the cubic lattice).
+LATTICE_DEFAULTS = {"lattice": "square", "nz": 1, "components": "all"}
+
+
+@dataclass
+class Tables:
+    """The runs, profiles and snapshots of several sweep directories, side by side.
+
+    Every frame has a ``sweep`` column (the sweep's name) and ``sweep_file``; rows are keyed by
+    (``sweep``, ``run_id``): two sweeps may hold the same run with different seeds.
+    """
+
+    runs: object
+    profiles: object
+    snapshots: object
+    #: The parameter values that count as "the paper's" (default: the Params defaults).
+    reference: Params = field(default_factory=Params)
+    #: The readings judged (default :data:`READINGS`).
+    readings: dict = field(default_factory=lambda: dict(READINGS))
+    #: :func:`profile_measures`, computed once for the claims that need them.
+    _measures: object = field(default=None, init=False, repr=False, compare=False)
+
+
+def load_tables(directories: Iterable[str | Path], reference: Params | None = None) -> Tables:
+    """Load and concatenate the tables of sweep directories (see :class:`Tables`)."""
+    import pandas as pd
+
+    from bandsweep.sweep import store
+
+    runs, profiles, snapshots = [], [], []
+    for directory in directories:
+        directory = Path(directory)
+        name, sweep_file = _sweep_identity(directory)
+        tag = {"sweep": name, "sweep_file": sweep_file}
+        runs.append(store.load(directory).assign(**tag))
+        profiles.append(store.load_profiles(directory).assign(**tag))
+        snapshots.append(store.load_snapshots(directory).assign(**tag))
+    if not runs:
+        raise ValueError("no sweep directory given")
+    frame = pd.concat(runs, ignore_index=True)
+    # tables written before the cubic lattice have no lattice columns: they are square
+    for column, default in LATTICE_DEFAULTS.items():
+        frame[column] = frame[column].fillna(default) if column in frame else default
+    for column, legacy in LEGACY_COLUMNS.items():
+        frame[column] = frame[column].fillna(legacy) if column in frame else legacy
+    frame["nz"] = frame["nz"].astype(int)
+    for column in (
+        "model", "penalty", "transport", "status", "lattice", "components", "static_friction",
+        "static_slip",
+    ):  # fmt: skip
+        frame[column] = frame[column].astype(str)
+    frame["wall_ratio"] = frame["F2"] / frame["F1"]
+    profiles = pd.concat(profiles, ignore_index=True)
+    frame = refresh_band_metrics(frame, profiles)
+    return Tables(frame, profiles, pd.concat(snapshots, ignore_index=True), reference or Params())
+
+
+def refresh_band_metrics(runs, profiles):
+    """The runs table with its band metrics measured again from the stored profiles, with
+    today's ``bandsweep.metrics`` (the verdicts then follow the current definitions, whatever
+    version wrote the tables): on the interior rows' mass-flux velocity, and the ``_rate``
+    twins on the requested rate, and the profile's shape (``metrics.SHAPE_METRICS``), as
+    ``metrics.run_metrics`` does during a run. The bootstrap errors and the other metrics are
+    the run's."""
+    from bandsweep.metrics import merged, profile_band_metrics, profile_shape_metrics
+
+    noise = dict(
+        zip(
+            zip(runs["sweep"], runs["run_id"], strict=True),
+            runs["sigma_psi"].to_numpy(dtype=float) * math.sqrt(2.0 / math.pi),
+            strict=True,
+        )
+    )
+    values: dict[tuple[str, str], dict] = {}
+    for key, group in profiles.groupby(["sweep", "run_id"], sort=False):
+        speed = group["speed"].to_numpy()
+        v = mass_velocity(group["flux"].to_numpy(), group["density"].to_numpy())
+        rate = group["velocity"].to_numpy()
+        finite = np.all(np.isfinite(v)) and np.all(np.isfinite(rate))
+        wall_speed = max(speed[0], speed[-1])  # the glued rows' |v|: their rate
+        if not finite or key not in noise or not wall_speed > 0:
+            continue
+        y = group["y"].to_numpy()
+        values[key] = merged(
+            profile_band_metrics(y, v, rate, speed, wall_speed, noise[key]),
+            profile_shape_metrics(y, v, group["density"].to_numpy()),
+        )
+    if not values:
+        return runs
+    import pandas as pd
+
+    fresh = pd.DataFrame(
+        [{"sweep": k[0], "run_id": k[1], "_fresh": True, **m} for k, m in values.items()]
+    )
+    merged = runs.merge(fresh, on=["sweep", "run_id"], how="left", suffixes=("", "__new"))
+    renewed = merged["_fresh"].eq(True).to_numpy()
+    for column in fresh.columns.drop(["sweep", "run_id", "_fresh"]):
+        new = f"{column}__new"
+        if new not in merged:  # a metric the tables did not have yet
+            continue
+        old = merged[column].astype(object).to_numpy()
+        column_values = pd.Series(
+            np.where(renewed, merged[new].astype(object).to_numpy(), old), index=merged.index
+        ).infer_objects()
+        if column_values.dtype == object and not column_values.map(type).eq(str).any():
+            column_values = pd.to_numeric(column_values)  # ints with NaN: float
+        merged[column] = column_values
+        merged = merged.drop(columns=new)
+    return merged.drop(columns="_fresh")
+
+
+def _sweep_identity(directory: Path) -> tuple[str, str]:
+    """(sweep name, sweep file) from the manifest's last session, else the directory name."""
+    manifest = directory / "manifest.json"
+    if manifest.exists():
+        sessions = json.loads(manifest.read_text(encoding="utf-8")).get("sessions", [])
+        if sessions:
+            last = sessions[-1]
+            return last.get("sweep_name", directory.name), last.get("sweep_file", "")
+    return directory.name, ""
+
+
+def reading_of(run) -> str:
+    """The reading (a key of :data:`READINGS`) one run (a row of the runs table) belongs to,
+    or its model, penalty and transport when it is none of them."""
+    for name, values in READINGS.items():
+        if all(_same(run[column], value) for column, value in values.items()):
+            return name
+    return ", ".join(f"{c}={run[c]}" for c in READING_COLUMNS)
+
+
+def _same(a, b) -> bool:
+    return bool(np.isclose(a, b)) if isinstance(b, float) else a == b
+
+
+def reading_mask(runs, reading: str, readings: dict | None = None):
+    """Rows of ``runs`` that are the given reading (a key of ``readings``, default
+    :data:`READINGS`)."""
+    mask = np.ones(len(runs), dtype=bool)
+    for column, value in (readings or READINGS)[reading].items():
+        if isinstance(value, float):
+            mask &= np.isclose(runs[column].to_numpy(dtype=float), value)
+        else:
+            mask &= (runs[column] == value).to_numpy()
+    return mask
+
+
+def at_paper_values(runs, reference: Params | None = None, free: Sequence[str] = ()):
+    """Rows whose parameters, other than the reading, the wall forces and ``free``, are those
+    of ``reference`` (default: the Params defaults). The preset's coefficients (c1, c2, F0)
+    are the reference's for the complete presets and the simple preset's own (zero) for the
+    simple model, which has no friction and no density term."""
+    reference = reference or Params()
+    defaults = reference.to_dict()
+    preset = PRESET_DEFAULTS["complete"]
+    mask = np.ones(len(runs), dtype=bool)
+    for name, value in defaults.items():
+        if name in (*READING_COLUMNS, *WALL_COLUMNS, "seed", *preset, *free):
+            continue
+        if name not in runs:  # tables written before the field existed hold its default
+            continue
+        if isinstance(value, str):  # lattice, components, the model options
+            mask &= (runs[name].astype(str) == value).to_numpy()
+        else:
+            mask &= np.isclose(runs[name].to_numpy(dtype=float), value)
+    simple = (runs["model"] == "simple").to_numpy()
+    for coefficient in (c for c in preset if c not in free):
+        # the simple model has no friction and no penalty whatever the reference
+        expected = np.where(simple, PRESET_DEFAULTS["simple"][coefficient], defaults[coefficient])
+        mask &= np.isclose(runs[coefficient].to_numpy(dtype=float), expected)
+    return mask
