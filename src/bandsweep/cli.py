@@ -20,6 +20,7 @@ from pathlib import Path
 from bandsweep import limits
 from bandsweep import params as params_module
 from bandsweep._progress import Progress
+from bandsweep.params_help import FIELD_HELP
 
 EXIT_OK, EXIT_FAILED_RUNS, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
 EXIT_TERMINATED = 128 + signal.SIGTERM
@@ -31,32 +32,6 @@ CHOICES = {
     "transport": params_module.TRANSPORTS,
     "lattice": params_module.LATTICES,
     "components": params_module.COMPONENTS,
-}
-FIELD_HELP = {
-    "lattice": "square: cells (i, j), the paper's model; cubic: cells (i, k, j)",
-    "nx": "cells along the walls in the driving direction x (periodic axis)",
-    "ny": "cells across the gap, wall rows included (at least 8)",
-    "nz": "cubic lattice: cells along the second wall direction z (periodic; at least 3, or 1 "
-    "with --components planar)",
-    "components": "cubic lattice: all twelve face components, or planar (the square four)",
-    "steps": "total time steps",
-    "warmup": "steps discarded before the profiles are averaged",
-    "model": "complete: eqs 7-11 stabilised; complete-literal: as printed; simple: eqs 2-6",
-    "penalty": "c2 density term: gradient (away from the denser cell) or printed (as printed)",
-    "transport": "log1p: K ln(1 + k_f|F_R|) (eq 6); threshold: K ln(k_f|F_R|) above 1/k_f",
-    "F1": "wall force on the top wall (+x)",
-    "F2": "wall force on the bottom wall (-x)",
-    "F0": "static-friction threshold at a wall with zero force",
-    "sigma": "standard deviation of the edge-force noise",
-    "sigma_psi": "standard deviation of the transport noise",
-    "K": "transport time scale",
-    "k_f": "force scale (1/f0)",
-    "c1": "kinetic friction",
-    "c2": "density penalty",
-    "alpha": "weight of the along-line average of forces",
-    "beta": "weight of the opposite edge's force",
-    "epsilon": "regulariser of the density penalty",
-    "seed": "seed of the run's noise, an integer in [0, 2**64)",
 }
 GROUPS = (
     ("lattice and run length", ("lattice", "nx", "ny", "nz", "components", "steps", "warmup")),

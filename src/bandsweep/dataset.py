@@ -257,7 +257,7 @@ def _snapshots(frame, runs) -> tuple[dict, dict]:
 
 
 def _attrs(name: str) -> dict[str, str]:
-    from bandsweep.cli import FIELD_HELP
+    from bandsweep.params_help import FIELD_HELP
     from bandsweep.sweep.spec import RATIO_SEPARATOR
 
     if name in ATTRS:
