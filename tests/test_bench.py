@@ -4,7 +4,7 @@ import platform
 
 import pytest
 
-from bandsweep import bench, cli
+from bandsweep import bench, bench_report, cli
 
 TINY = """
 seed = 2
@@ -51,7 +51,9 @@ def test_the_estimate_is_cells_times_steps_over_the_rate(tiny_sweep):
     rates = [bench.Rate("square", 8, 64, 1000, 64 * 1000 / 1e6),  # 1 M cell updates/s
              bench.Rate("square", 16, 256, 1000, 256 * 1000 / 2e6)]  # fmt: skip
     speedup = bench.Speedup(runs=8, serial=8.0, parallel=5.0, startup=1.0)  # 1.6x
-    e = bench.estimate_sweep(tiny_sweep, rates, jobs=2, speedup=speedup, per_run_overhead=0.5)
+    e = bench_report.estimate_sweep(
+        tiny_sweep, rates, jobs=2, speedup=speedup, per_run_overhead=0.5
+    )
     per_run = 64 * 20 / 1e6 + 0.5
     assert e.runs == 4 and e.cell_updates == 4 * 64 * 20
     assert e.serial == pytest.approx(4 * per_run)
@@ -59,9 +61,9 @@ def test_the_estimate_is_cells_times_steps_over_the_rate(tiny_sweep):
     assert e.wall == pytest.approx(expected)
     assert e.shapes == [("8 x 8, 20 steps", 4, pytest.approx(per_run))]
     # between measured sizes the rate is interpolated in log(cells); beyond them it is flat
-    assert bench.rate_for(rates, "square", 128) == pytest.approx(1.5e6)
-    assert bench.rate_for(rates, "square", 10**6) == pytest.approx(2e6)
-    assert bench.rate_for(rates, "cubic", 64) == pytest.approx(1e6)  # no cubic figure: any
+    assert bench_report.rate_for(rates, "square", 128) == pytest.approx(1.5e6)
+    assert bench_report.rate_for(rates, "square", 10**6) == pytest.approx(2e6)
+    assert bench_report.rate_for(rates, "cubic", 64) == pytest.approx(1e6)  # no cubic figure: any
 
 
 def test_the_avx2_environment_turns_avx512_off():
@@ -94,16 +96,16 @@ def test_format_report_with_every_part():
         {"target": {**target, "cpu_name": "haswell", "vector_isa": "AVX2"}, "noise_ns": 3.3,
          "kernel_rate": 27e6},
     )  # fmt: skip
-    report = bench.Report(
+    report = bench_report.Report(
         target, rates, speedup=bench.Speedup(8, 4.0, 2.1, 3.0), comparison=comparison,
         per_run_overhead=0.17, seconds=40.0,
     )  # fmt: skip
-    text = bench.format_report(report)
+    text = bench_report.format_report(report)
     assert "speed-up 1.90x" in text and "0.17 s per run" in text
     assert "3.90 against   3.30 ns per draw: AVX-512 / AVX2 time 1.18 (AVX2 is faster)" in text
     assert "time 1.29 (AVX2 is faster)" in text and "NUMBA_CPU_NAME=haswell" in text
     same = bench.TargetComparison({**comparison.default, "noise_ns": 3.35}, comparison.avx2)
-    assert "(no clear difference)" in bench.format_report(
-        bench.Report(target, rates, comparison=same)
+    assert "(no clear difference)" in bench_report.format_report(
+        bench_report.Report(target, rates, comparison=same)
     )
     assert "e+" not in text and "e-" not in text

@@ -9,7 +9,7 @@ import pandas as pd
 import pytest
 
 from bandsweep import _display
-from bandsweep.cli import _describe_result
+from bandsweep._cli_commands import _describe_result
 from bandsweep.sweep import summarize
 
 

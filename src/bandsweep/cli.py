@@ -1,6 +1,7 @@
-"""The ``bandsweep`` command: ``simulate`` one run, run a ``sweep`` file, ``summarize`` a sweep,
-draw the paper's ``figures`` and give verdicts on its ``claims`` from sweep results, and
-``bench`` this machine.
+"""The ``bandsweep`` command's parser and entry point (the commands themselves are in
+:mod:`bandsweep._cli_commands`): ``simulate`` one run, run a ``sweep`` file, ``summarize`` a
+sweep, draw the paper's ``figures`` and give verdicts on its ``claims`` from sweep results,
+and ``bench`` this machine.
 
 Exit codes: 0 success, 1 some run of a sweep failed, 2 a usage error (bad option, bad sweep
 file: reported in one line, nothing written), 130 interrupted (completed runs are saved).
@@ -9,8 +10,6 @@ file: reported in one line, nothing written), 130 interrupted (completed runs ar
 from __future__ import annotations
 
 import argparse
-import os
-import signal
 import sys
 import textwrap
 import warnings
@@ -19,11 +18,18 @@ from pathlib import Path
 
 from bandsweep import limits
 from bandsweep import params as params_module
-from bandsweep._progress import Progress
+from bandsweep._cli_commands import (
+    EXIT_INTERRUPTED,
+    EXIT_USAGE,
+    UsageError,
+    _bench,
+    _claims,
+    _figures,
+    _simulate,
+    _summarize,
+    _sweep,
+)
 from bandsweep.params_help import FIELD_HELP
-
-EXIT_OK, EXIT_FAILED_RUNS, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
-EXIT_TERMINATED = 128 + signal.SIGTERM
 
 #: Choices of the Params fields that take one of a few strings.
 CHOICES = {
@@ -335,305 +341,6 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 # -- commands -------------------------------------------------------------------------------------
-class UsageError(Exception):
-    """A mistake of the user, reported in one line with exit code 2."""
-
-
-def _simulate(args: argparse.Namespace) -> int:
-    from bandsweep.params import Params
-    from bandsweep.run import simulate
-
-    values = {name: getattr(args, name) for name in params_module.field_names()}
-    try:
-        params = Params(**values)
-        limits.check_run_memory(params, args.max_memory * 1e9)
-    except ValueError as exc:
-        raise UsageError(str(exc)) from None
-    _check_simulate_outputs(args.out, args.plot, params.cubic)
-    progress = Progress(params.steps, unit="step", quiet=args.quiet)
-    try:
-        result = simulate(
-            params, threads=args.threads, progress=lambda done, _total: progress.advance_to(done)
-        )
-    finally:
-        progress.close()
-    print(_describe_result(result))  # first: a failed write below must not lose the result
-    try:
-        _write_simulate_outputs(result, args.out, args.plot)
-    except OSError as exc:  # a full disk: the outputs are written atomically, none is half-made
-        where = f" ({exc.filename})" if exc.filename else ""
-        raise UsageError(f"cannot write the run's outputs: {exc.strerror or exc}{where}") from None
-    return EXIT_OK
-
-
-def _check_simulate_outputs(out: Path | None, plot: Path | None, cubic: bool) -> None:
-    """Before the run: every output can be written (a failure after it would lose it)."""
-    from bandsweep.sweep import store
-
-    targets = []
-    if out is not None:
-        targets += [("--out", out), ("--out", store.single_profiles_path(out))]
-    if plot is not None:
-        targets += [("--plot", plot)] + ([("--plot", slices_path(plot))] if cubic else [])
-    for option, path in targets:
-        if not path.parent.is_dir():
-            raise UsageError(f"{option} {path}: directory {path.parent} does not exist")
-        if path.is_dir():
-            raise UsageError(f"{option} {path} is a directory: give a file name")
-        try:
-            store.check_target(path)
-            store.check_writable(path.parent, option)
-        except store.StoreError as exc:
-            raise UsageError(str(exc)) from None
-
-
-def _write_simulate_outputs(result, out: Path | None, plot: Path | None) -> None:
-    """Plot first (the likeliest to fail), then the tables: no output is left half-made."""
-    import uuid
-
-    from bandsweep.sweep import runner, spec, store
-
-    if plot is not None:
-        from bandsweep.plots import plot_run, plot_slices
-
-        figures = [(plot_run, plot)]
-        if result.params.cubic:
-            figures.append((plot_slices, slices_path(plot)))
-        made = []
-        try:
-            for draw, path in figures:
-                tmp = path.with_name(f"{store.TMP_PREFIX}{uuid.uuid4().hex[:8]}-{path.name}")
-                made.append(tmp)
-                draw(result, tmp)
-            for tmp, (_, path) in zip(made, figures, strict=True):
-                os.replace(tmp, path)
-        finally:
-            for tmp in made:
-                tmp.unlink(missing_ok=True)
-    if out is not None:
-        rid = spec.run_id(result.params, 0)
-        row = {
-            **spec.Run(rid, 0, result.params.seed, result.params).record(),
-            **runner.outcome_record(rid, result, result.runtime),
-            "completed_at": store.utc_now(),
-        }
-        provenance = {"command": sys.argv, "versions": store.versions()}
-        store.write_single_run(out, row, provenance)
-
-
-def slices_path(plot: Path) -> Path:
-    """Where ``--plot RUN.png`` puts a cubic run's slices: RUN.slices.png."""
-    return plot.with_name(f"{plot.stem}.slices{plot.suffix or '.png'}")
-
-
-def _describe_result(result) -> str:
-    p, m = result.params, result.metrics
-    status = f"{result.status}: {result.message}" if result.message else result.status
-    lines = [f"status          {status}"]
-    if "band_center" in m:
-        lines.append(
-            f"band centre     {_value(m, 'band_center', 'band_center_err')}"
-            "   (y: 0 at the F2 wall, 1 at the F1 wall)"
-        )
-    if "band_width" in m:
-        lines.append(f"band width      {_value(m, 'band_width', 'band_width_err')}")
-    if "density_spread" in m:
-        lines.append(f"density spread  {_value(m, 'density_spread', None)}")
-    lines.append(
-        f"runtime         {result.runtime:.2f} s  ({result.steps_done} of {p.steps} steps on "
-        f"{_lattice_size(p)} cells, model {p.model})"
-    )
-    return "\n".join(lines)
-
-
-def _lattice_size(p) -> str:
-    """nx x ny, or nx x ny x nz (with the components when planar) on the cubic lattice."""
-    if not p.cubic:
-        return f"{p.nx} x {p.ny}"
-    planar = " (planar)" if p.components == "planar" else ""
-    return f"{p.nx} x {p.ny} x {p.nz} cubic{planar}"
-
-
-def _value(metrics: dict, key: str, err_key: str | None) -> str:
-    """A metric to its fixed decimals with its error, or what it is if not a measurement."""
-    from bandsweep import _display
-
-    err = metrics.get(err_key) if err_key else None
-    return _display.value_text(key, metrics[key], err, _display.fit_state(metrics))
-
-
-def _sweep(args: argparse.Namespace) -> int:
-    from bandsweep.sweep import runner, spec, store
-
-    sweep = _checked(spec.load_sweep, args.file)
-    out = args.out or Path("results") / args.file.stem
-    scheduler = args.scheduler or os.environ.get(runner.SCHEDULER_ENV) or None
-    if scheduler is not None:
-        _check_scheduler_address(scheduler)
-    jobs = args.jobs
-    if scheduler is None and jobs > limits.cores():
-        jobs = limits.cores()
-        print(
-            f"bandsweep: note: --jobs {args.jobs} is more than the {jobs} cores of this "
-            f"machine: using {jobs} worker processes",
-            file=sys.stderr,
-        )
-    options = dict(
-        jobs=jobs, scheduler=scheduler, force=args.force, quiet=args.quiet,
-        worker_timeout=args.worker_timeout, max_memory=args.max_memory * 1e9,
-        max_runs=args.max_runs,
-    )  # fmt: skip
-    previous = signal.signal(signal.SIGTERM, _terminate)  # save the completed runs, as Ctrl-C
-    try:
-        outcome = runner.run_sweep(sweep, out, **options)
-    except (spec.SweepError, store.StoreError, runner.SchedulerError) as exc:
-        raise UsageError(str(exc)) from None
-    except KeyboardInterrupt as exc:
-        how = "terminated" if isinstance(exc, Terminated) else "interrupted"
-        print(
-            f"bandsweep: {how}: the completed runs are saved in {out}; run the same "
-            "command again to resume",
-            file=sys.stderr,
-        )
-        return EXIT_TERMINATED if isinstance(exc, Terminated) else EXIT_INTERRUPTED
-    finally:
-        signal.signal(signal.SIGTERM, previous)
-    for run_id, error in list(outcome.errors.items())[:5]:
-        print(f"bandsweep: run {run_id} failed: {error}", file=sys.stderr)
-    if len(outcome.errors) > 5:
-        print(f"bandsweep: ... and {len(outcome.errors) - 5} more failed runs", file=sys.stderr)
-    print(outcome.summary())
-    return outcome.exit_code
-
-
-class Terminated(KeyboardInterrupt):
-    """SIGTERM: handled as Ctrl-C is (the completed runs are saved, workers are ended)."""
-
-
-def _terminate(signum, frame):
-    raise Terminated
-
-
-def _check_scheduler_address(address: str) -> None:
-    """A Dask scheduler address: ``tcp://host:port`` (or another scheme Dask knows)."""
-    from distributed.comm import parse_address
-    from distributed.comm.addressing import parse_host_port
-    from distributed.comm.registry import backends
-
-    try:
-        scheme, location = parse_address(address, strict=False)
-        if scheme not in backends:
-            raise ValueError(f"unknown scheme {scheme!r} (Dask knows {', '.join(backends)})")
-        if scheme == "inproc":
-            raise ValueError("an inproc:// scheduler exists only inside the Python process "
-                             "that made it")  # fmt: skip
-        if scheme in ("tcp", "tls"):
-            parse_host_port(location)
-    except ValueError as exc:
-        raise UsageError(
-            f"--scheduler {address}: {exc}; give an address such as tcp://host:8786"
-        ) from None
-
-
-def _checked(function, *args):
-    from bandsweep.sweep.spec import SweepError
-
-    try:
-        return function(*args)
-    except SweepError as exc:
-        raise UsageError(str(exc)) from None
-
-
-def _summarize(args: argparse.Namespace) -> int:
-    from bandsweep.sweep import store
-    from bandsweep.sweep.summarize import summarize
-
-    if not (args.directory / "runs").is_dir():
-        raise UsageError(f"{args.directory} is not a sweep directory (no runs/ inside)")
-    parts = store.part_files(args.directory / store.RUNS)
-    if parts and not any(_is_part(path) for path in parts):
-        raise UsageError(
-            f"{args.directory}/runs holds no bandsweep part ({len(parts)} Parquet files "
-            "without bandsweep's schema metadata)"
-        )
-    plot_dir = args.out if args.out is not None else args.directory / "plots"
-    try:
-        store.check_writable(plot_dir, "plot directory")
-    except store.StoreError as exc:
-        raise UsageError(f"{exc} (choose another with --out)") from None
-    text, _, plots = summarize(args.directory, args.out)
-    print(text)
-    for path in plots:
-        print(f"wrote {path}")
-    return EXIT_OK
-
-
-def _is_part(path: Path) -> bool:
-    from bandsweep.sweep import store
-
-    try:
-        return store.is_part(path)
-    except store.DAMAGE_ERRORS:
-        return True  # ours, damaged: the loader names it and its runs
-
-
-def _load_tables(directories: Sequence[Path]):
-    from bandsweep.paper.tables import load_tables
-    from bandsweep.sweep.store import RUNS, part_files
-
-    for directory in directories:
-        if not (directory / RUNS).is_dir():
-            raise UsageError(f"{directory} is not a sweep directory (no runs/ inside)")
-        if not part_files(directory / RUNS):  # every part holds at least one run
-            raise UsageError(f"{directory} has no completed runs yet (run the sweep first)")
-    return load_tables(directories)
-
-
-def _figures(args: argparse.Namespace) -> int:
-    from bandsweep.paper.figures import draw_all
-
-    tables = _load_tables(args.directories)
-    if args.out.exists() and not args.out.is_dir():
-        raise UsageError(f"--out {args.out} is not a directory")
-    paths = draw_all(tables, args.out, progress=lambda path: print(f"wrote {path}", flush=True))
-    if not paths:
-        raise UsageError("these sweeps have nothing to draw (no wall cases, snapshots or grids)")
-    return EXIT_OK
-
-
-def _claims(args: argparse.Namespace) -> int:
-    from bandsweep.paper import report
-    from bandsweep.sweep.store import TMP_PREFIX
-
-    tables = _load_tables(args.directories)
-    document = None
-    if args.into is not None:
-        if not args.into.is_file():
-            raise UsageError(f"--into {args.into}: no such file")
-        document = args.into.read_text(encoding="utf-8")
-        if report.BEGIN not in document or report.END not in document:
-            raise UsageError(
-                f"--into {args.into}: no generated block; add the lines {report.BEGIN!r} and "
-                f"{report.END!r} where the claims go"
-            )
-    if args.out is not None and not args.out.parent.is_dir():
-        raise UsageError(f"--out {args.out}: directory {args.out.parent} does not exist")
-    markdown = report.report_markdown(tables)
-    target = args.into or args.out
-    if target is None:
-        print(markdown)
-        return EXIT_OK
-    text = report.embed(markdown, document) if document is not None else markdown + "\n"
-    tmp = target.with_name(f"{TMP_PREFIX}{target.name}")
-    try:
-        tmp.write_text(text, encoding="utf-8")
-        os.replace(tmp, target)
-    finally:
-        tmp.unlink(missing_ok=True)
-    print(f"wrote {target}")
-    return EXIT_OK
-
-
 def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:
     """bandsweep's own warnings (a damaged or foreign part) as one line each."""
     from bandsweep.sweep.store import StoreWarning
@@ -676,22 +383,6 @@ def _add_bench(subparsers) -> None:
     )  # fmt: skip
     parser.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
     parser.set_defaults(handler=_bench)
-
-
-def _bench(args: argparse.Namespace) -> int:
-    from bandsweep import bench
-    from bandsweep.sweep import spec
-
-    if args.sweep is not None:
-        spec.expand(_checked(spec.load_sweep, args.sweep))  # a bad file fails before timing
-
-    def progress(message: str) -> None:
-        if not args.quiet:
-            print(f"bandsweep bench: {message}", file=sys.stderr, flush=True)
-
-    report = bench.run_bench(quick=args.quick, sweep=args.sweep, jobs=args.jobs, progress=progress)
-    print(bench.format_report(report))
-    return EXIT_OK
 
 
 def main(argv: Sequence[str] | None = None) -> int:
