@@ -333,3 +333,34 @@ def test_band_metrics_are_measured_again_from_the_stored_profiles(tables):
         tables.runs.loc[ok, "width_10_90"].to_numpy(dtype=float),
     )
     assert len(fresh) == len(stale)
+
+
+def test_a_failed_fit_is_a_reported_failure_not_an_abort(tables, monkeypatch):
+    import scipy.optimize
+
+    def no_fit(*args, **kwargs):
+        raise RuntimeError("Optimal parameters not found")
+
+    def singular(*args, **kwargs):
+        raise np.linalg.LinAlgError("SVD did not converge")
+
+    monkeypatch.setattr(scipy.optimize, "curve_fit", no_fit)  # the tanh fits of erf_shape
+    monkeypatch.setattr(measures, "fit_power_law", singular)  # the width laws
+    monkeypatch.setattr(claims, "fit_power_law", singular)  # claim 9
+    runs = tables.runs
+    complete = runs[(runs["model"] == "complete") & (runs["wall_ratio"] == 1.0)]
+    assert len(complete) and not complete["penalty"].ne("gradient").any()
+    # three k_f values of a resolved band: a width law to fit, which fails
+    law_runs = pd.concat(
+        [complete.assign(k_f=k_f, fit_r2=1.0, band_resolved=True, band_width=0.3)
+         for k_f in (10.0, 20.0, 40.0)]
+    )  # fmt: skip
+    law_tables = Tables(law_runs, tables.profiles, tables.snapshots, tables.reference)
+    failures: list[str] = []
+    assert measures.width_laws(law_tables, failures) == []
+    assert len(failures) == 1 and "no fit (SVD did not converge)" in failures[0]
+    shape = measures.erf_shape(tables)
+    assert shape["tanh_failed"] == shape["n_runs"] > 0
+    text = report.report_markdown(law_tables)  # the whole `bandsweep claims` output
+    assert "### Claims" in text and "no fit (SVD did not converge)" in text
+    assert f"no tanh fit for {shape['n_runs']} runs" in report.report_markdown(tables)

@@ -444,3 +444,38 @@ def test_rows_lagging_their_plateau_next_to_a_wall_do_not_count_as_the_transitio
     assert band_metrics(y, lagging)["width_10_90"] == pytest.approx(clean, rel=1e-9)
     # linear interpolation between rows 1/60 apart: within 5 percent of 2 erfinv(0.8) w
     assert clean == pytest.approx(2 * float(erfinv(0.8)) * 0.05, rel=0.05)
+
+
+def test_profile_shape_metrics_of_a_profile_resting_at_the_bottom_wall():
+    from bandsweep.metrics import SHAPE_METRICS, profile_shape_metrics
+
+    y = np.linspace(0.0, 1.0, 6)
+    v = np.array([0.0, 0.5, 0.6, 0.7, 0.9, 1.0])  # bottom wall at rest, top wall at 1
+    density = np.array([0.9, 0.5, 0.52, 0.47, 0.5, 0.1])  # wall rows left out of the range
+    m = profile_shape_metrics(y, v, density)
+    assert tuple(m) == SHAPE_METRICS
+    assert m["wall_step_bottom"] == pytest.approx(0.5)
+    assert m["wall_step_top"] == pytest.approx(0.1)
+    assert m["density_range"] == pytest.approx(0.05)
+    assert m["band_position"] == 0.0  # no sign change: the row where |v| is least
+    same = profile_shape_metrics(y, np.ones(6), density)
+    assert math.isnan(same["wall_step_bottom"]) and math.isnan(same["wall_step_top"])
+
+
+def test_band_position_is_the_sign_change_nearest_mid_gap():
+    from bandsweep.bands import band_position
+
+    y = np.linspace(0.0, 1.0, 5)
+    assert band_position(y, np.array([-1.0, -0.5, 0.5, 1.0, 1.0])) == pytest.approx(0.375)
+    # a row at exactly 0 is no sign change (unlike zero_crossing, which skips it)
+    assert band_position(y, np.array([-1.0, 0.0, 1.0, 2.0, 3.0])) == 0.25
+
+
+def test_a_run_reports_its_shape_metrics():
+    from bandsweep import Params, simulate
+    from bandsweep.metrics import SHAPE_METRICS
+
+    result = simulate(Params(nx=8, ny=8, steps=60, warmup=20, seed=3))
+    assert all(math.isfinite(result.metrics[k]) for k in SHAPE_METRICS)
+    v = result.metrics
+    assert v["density_range"] == pytest.approx(np.ptp(result.density_profile[1:-1]))

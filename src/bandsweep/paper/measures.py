@@ -289,7 +289,8 @@ def width_laws(tables: Tables, failures: list[str] | None = None) -> list[PowerL
 
 def erf_shape(tables: Tables) -> dict[str, float]:
     """How well an erf describes the band (complete model, F1 = F2, paper's values): mean R^2
-    and RMS residual over amplitude of the erf fits, and of a tanh fit for comparison."""
+    and RMS residual over amplitude of the erf fits, and of a tanh fit for comparison (over
+    the runs whose tanh fit converged; ``tanh_failed`` counts the others)."""
     from scipy.optimize import curve_fit
 
     runs = tables.runs
@@ -299,7 +300,7 @@ def erf_shape(tables: Tables) -> dict[str, float]:
     if rows.empty:
         return {}
     profiles = tables.profiles.merge(rows[["sweep", "run_id"]], on=["sweep", "run_id"])
-    tanh_rms = []
+    tanh_rms, tanh_failed = [], 0
     for _, g in profiles.groupby(["sweep", "run_id"]):
         y, v = g["y"].to_numpy(), mass_velocity(g["flux"].to_numpy(), g["density"].to_numpy())
         amp = 0.5 * abs(v[-1] - v[0])
@@ -307,14 +308,19 @@ def erf_shape(tables: Tables) -> dict[str, float]:
         def tanh(y, a, b, c, w):
             return a + b * np.tanh((y - c) / w)
 
-        p, _ = curve_fit(tanh, y, v, p0=[0.0, amp, 0.5, 0.1], maxfev=5000)
+        try:
+            p, _ = curve_fit(tanh, y, v, p0=[0.0, amp, 0.5, 0.1], maxfev=5000)
+        except (RuntimeError, ValueError):  # one failed fit is a finding, not an abort
+            tanh_failed += 1
+            continue
         tanh_rms.append(np.sqrt(np.mean((tanh(y, *p) - v) ** 2)) / amp)
     rms = rows["fit_rmse"] / rows["erf_amplitude"].abs()
     return {
         "n_runs": len(rows),
+        "tanh_failed": tanh_failed,
         "erf_r2": float(rows["fit_r2"].mean()),
         "erf_rms_over_amplitude": float(rms.mean()),
-        "tanh_rms_over_amplitude": float(np.mean(tanh_rms)),
+        "tanh_rms_over_amplitude": float(np.mean(tanh_rms)) if tanh_rms else math.nan,
         "width_rows": float((rows["band_width"] * (rows["ny"] - 1)).mean()),
     }
 

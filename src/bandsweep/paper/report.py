@@ -132,7 +132,8 @@ def report_markdown(tables: Tables) -> str:
             f"{shape['erf_rms_over_amplitude']:.4f} over {shape['n_runs']} runs; erf width "
             f"w = {shape['width_rows']:.2f} rows",
             f"- tanh fit of the same profiles: RMS residual / amplitude = "
-            f"{shape['tanh_rms_over_amplitude']:.4f}",
+            f"{shape['tanh_rms_over_amplitude']:.4f}"
+            + (f" (no tanh fit for {shape['tanh_failed']} runs)" if shape["tanh_failed"] else ""),
             "",
         ]
     lattices = lattice_comparison(tables)
