@@ -10,6 +10,8 @@ import bandsweep
 from bandsweep.dataset import _profiles, _snapshots, as_grid, to_frame
 from bandsweep.sweep import expand, load_sweep, runner
 
+from faulty import FaultyTask
+
 xr = pytest.importorskip("xarray")
 
 SWEEP = """
@@ -39,9 +41,8 @@ def sweep_dir(tmp_path_factory):
     path.write_text(SWEEP)
     sweep = load_sweep(path)
     failing = expand(sweep)[3].run_id
-    with pytest.MonkeyPatch.context() as patch:
-        patch.setenv(runner.TEST_FAULTS_ENV, f"raise={failing}")
-        outcome = runner.run_sweep(sweep, root / "out", jobs=1, quiet=True)
+    faulty = FaultyTask({failing: "raise"})
+    outcome = runner.run_sweep(sweep, root / "out", jobs=1, quiet=True, task=faulty)
     assert outcome.counts == {"ok": N_RUNS - 1, "failed": 1}
     return root / "out"
 

@@ -1,7 +1,7 @@
 """Faults a careless user finds (issue 14) and one row per run for every reader (issue 13).
 
-The fault matrix kills a sweep (SIGKILL through the ``kill-at`` hook of
-``BANDSWEEP_TEST_FAULTS``) at each point of a chunk write, truncates a part, flips a bit, fills
+The fault matrix kills a sweep (SIGKILL from a replaced ``write.checkpoint``, see
+``tests/faulty.py``) at each point of a chunk write, truncates a part, flips a bit, fills
 the disk and fails a ``--force`` rerun, on a tiny sweep. After each fault, the resumed
 directory's tables, read by ``bandsweep.load`` and by ``pd.read_parquet``, equal those of an
 uninterrupted run; a fault that cannot be undone is reported in one line with its runs.
@@ -23,8 +23,10 @@ import pyarrow.parquet as pq
 import pytest
 
 from bandsweep import cli
-from bandsweep.sweep import runner, store
+from bandsweep.sweep import runner, store, write
 from bandsweep.sweep.spec import expand, load_sweep
+
+from faulty import FaultyTask, chunk_writes, kill_at
 
 TINY = """\
 seed = 5
@@ -97,7 +99,7 @@ def killed_at(point: str, tiny_file: Path, out: Path, force: bool = False) -> in
     ``point`` of its first chunk write; returns the child's exit code."""
 
     def child() -> None:
-        os.environ[store.TEST_FAULTS_ENV] = f"kill-at={point}"
+        write.checkpoint = kill_at(point)  # this forked child's own module
         runner.run_sweep(load_sweep(tiny_file), out, jobs=1, quiet=True, force=force)
         os._exit(0)
 
@@ -114,7 +116,7 @@ needs_fork = pytest.mark.skipif(
 
 # -- the fault matrix -----------------------------------------------------------------------------
 @needs_fork
-@pytest.mark.parametrize("point", store.KILL_POINTS)
+@pytest.mark.parametrize("point", write.CHUNK_POINTS)
 def test_kill_9_at_each_point_of_a_chunk_write_of_a_force(tiny_file, reference, tmp_path, point):
     out = copy_of(reference, tmp_path)
     assert killed_at(point, tiny_file, out, force=True) == -signal.SIGKILL
@@ -187,8 +189,8 @@ def test_a_full_disk_mid_sweep_is_one_line_the_session_ends_and_resume_completes
     tiny_file, reference, tmp_path, capsys, monkeypatch
 ):
     out = tmp_path / "out"
-    monkeypatch.setenv(store.TEST_FAULTS_ENV, "nospace=2")  # the second chunk write fails
-    monkeypatch.setattr(store, "_chunk_writes", 0)
+    # the second chunk write fails
+    monkeypatch.setattr(store, "write_chunk", chunk_writes(store.write_chunk, nospace=2))
     code = cli.main(["sweep", str(tiny_file), "--out", str(out), "--jobs", "1", "--quiet"])
     err = capsys.readouterr().err
     assert code == 2 and len(err.strip().splitlines()) == 1 and "Traceback" not in err
@@ -198,14 +200,13 @@ def test_a_full_disk_mid_sweep_is_one_line_the_session_ends_and_resume_completes
     runs = {p.name for p in store.part_files(out / "runs")}
     assert len(runs) == 1 and {p.name for p in store.part_files(out / "profiles")} == runs
     assert not [p for p in (out / "profiles").iterdir() if p.name.startswith(".")]
-    monkeypatch.delenv(store.TEST_FAULTS_ENV)
+    monkeypatch.undo()
     assert resume(tiny_file, out).skipped == 1
     assert_like_reference(out, reference)
 
 
 def test_a_failure_of_the_last_flush_is_reported_too(tiny_file, tmp_path, monkeypatch):
-    monkeypatch.setenv(store.TEST_FAULTS_ENV, "nospace=1")
-    monkeypatch.setattr(store, "_chunk_writes", 0)
+    monkeypatch.setattr(store, "write_chunk", chunk_writes(store.write_chunk, nospace=1))
     with pytest.raises(runner.WriteError, match=f"{N_RUNS} completed runs were not saved"):
         resume(tiny_file, tmp_path / "out", flush_every=100)  # one write: the final flush
     assert store.read_manifest(tmp_path / "out")["sessions"][0]["status"] == "failed"
@@ -234,8 +235,7 @@ def test_a_failed_force_rerun_never_replaces_a_done_result(
     out = copy_of(reference, tmp_path)
     victim = expand(load_sweep(tiny_file))[0].run_id
     before = store.load(out).set_index("run_id").loc[victim]
-    monkeypatch.setenv(runner.TEST_FAULTS_ENV, f"raise={victim}")
-    outcome = resume(tiny_file, out, force=True)
+    outcome = resume(tiny_file, out, force=True, task=FaultyTask({victim: "raise"}))
     assert outcome.counts == {"ok": N_RUNS - 1, "failed": 1} and outcome.exit_code == 1
     after = store.load(out).set_index("run_id").loc[victim]
     assert after["status"] == "ok" and after["completed_at"] == before["completed_at"]
@@ -243,7 +243,6 @@ def test_a_failed_force_rerun_never_replaces_a_done_result(
     assert list(store.load_failures(out)["run_id"]) == [victim]
     assert_like_reference(out, reference)
     assert store.read_manifest(out)["force_since"] is not None  # the --force is not finished
-    monkeypatch.delenv(runner.TEST_FAULTS_ENV)
     again = resume(tiny_file, out)  # carries the --force on: only the victim is left to redo
     assert again.counts == {"ok": 1} and store.read_manifest(out)["force_since"] is None
     assert (store.load(out)["completed_at"] > before["completed_at"]).all()
@@ -267,28 +266,25 @@ class _Stream:
 
 
 # -- --force and the manifest ---------------------------------------------------------------------
-def interrupt_after(monkeypatch, n: int) -> None:
-    """The serial path's task raises KeyboardInterrupt at its (n+1)-th run."""
+def interrupted_after(n: int):
+    """A task for the serial path that raises KeyboardInterrupt at its (n+1)-th run."""
     calls = {"n": 0}
-    task = runner.run_task
 
     def counted(*args, **kwargs):
         calls["n"] += 1
         if calls["n"] > n:
             raise KeyboardInterrupt
-        return task(*args, **kwargs)
+        return runner.run_task(*args, **kwargs)
 
-    monkeypatch.setattr(runner, "run_task", counted)
+    return counted
 
 
 def test_an_interrupted_force_resumed_without_its_manifest_recomputes_the_rest(
-    tiny_file, reference, tmp_path, monkeypatch
+    tiny_file, reference, tmp_path
 ):
     out = copy_of(reference, tmp_path)
-    interrupt_after(monkeypatch, 1)
     with pytest.raises(KeyboardInterrupt):
-        resume(tiny_file, out, force=True, flush_every=1)
-    monkeypatch.undo()
+        resume(tiny_file, out, force=True, flush_every=1, task=interrupted_after(1))
     (out / "manifest.json").unlink()
     outcome = resume(tiny_file, out)
     assert outcome.skipped == 1 and outcome.counts == {"ok": N_RUNS - 1}  # not "all done"
@@ -298,10 +294,9 @@ def test_an_interrupted_force_resumed_without_its_manifest_recomputes_the_rest(
 
 # -- flushing on a timer --------------------------------------------------------------------------
 def test_a_done_result_is_written_on_the_timer_without_waiting_for_the_next(
-    tiny_file, reference, tmp_path, monkeypatch
+    tiny_file, reference, tmp_path
 ):
     out = tmp_path / "out"
-    task = runner.run_task
     seen: list[int] = []
 
     def second_waits_for_the_first_part(*args, **kwargs):
@@ -311,10 +306,11 @@ def test_a_done_result_is_written_on_the_timer_without_waiting_for_the_next(
                 assert time.monotonic() < deadline, "the first result was not written"
                 time.sleep(0.02)
         seen.append(1)
-        return task(*args, **kwargs)
+        return runner.run_task(*args, **kwargs)
 
-    monkeypatch.setattr(runner, "run_task", second_waits_for_the_first_part)
-    resume(tiny_file, out, flush_every=100, flush_seconds=0.2)
+    resume(
+        tiny_file, out, flush_every=100, flush_seconds=0.2, task=second_waits_for_the_first_part
+    )
     assert len(seen) == N_RUNS
     assert_like_reference(out, reference)
 
@@ -377,8 +373,7 @@ def test_sigterm_saves_the_completed_runs_and_ends_the_session(tiny_file, refere
         with open(log, "w") as fh:
             os.dup2(fh.fileno(), 2)
             sys.stderr = os.fdopen(2, "w", closefd=False)
-            os.environ[store.TEST_FAULTS_ENV] = "term-at=1"
-            store._chunk_writes = 0  # the hook counts the chunk writes of this process
+            store.write_chunk = chunk_writes(store.write_chunk, term_after=1)  # this child's
             code = cli.main(["sweep", str(tiny_file), "--out", str(out), "--jobs", "1", "--quiet"])
             sys.stderr.flush()
         os._exit(code)
@@ -467,11 +462,7 @@ def eventful(tmp_path_factory) -> Path:
     sweep = load_sweep(path)
     out = root / "out"
     failing = expand(sweep)[0].run_id
-    os.environ[runner.TEST_FAULTS_ENV] = f"raise={failing}"
-    try:
-        first = runner.run_sweep(sweep, out, jobs=1, quiet=True)
-    finally:
-        del os.environ[runner.TEST_FAULTS_ENV]
+    first = runner.run_sweep(sweep, out, jobs=1, quiet=True, task=FaultyTask({failing: "raise"}))
     assert first.counts == {"ok": 1, "diverged": 1, "failed": 1}
     assert runner.run_sweep(sweep, out, jobs=1, quiet=True).counts == {"ok": 1}  # the retry
     forced = runner.run_sweep(sweep, out, jobs=1, quiet=True, force=True, flush_every=2)

@@ -18,6 +18,8 @@ import pytest
 from bandsweep.sweep import runner, store
 from bandsweep.sweep.spec import expand, load_sweep
 
+from faulty import FaultyTask
+
 # Six runs on tiny lattices; the F2/F1 ratio moves the band, so the runs really differ.
 TINY = """\
 seed = 11
@@ -146,15 +148,15 @@ c1 = [0.0, 0.01, 0.02, 0.03, 2.0]  # c1 = 2 makes the printed equations diverge 
 """
 
 
-def test_failures_are_recorded_and_the_rest_completes(tmp_path, monkeypatch):
+def test_failures_are_recorded_and_the_rest_completes(tmp_path):
     path = tmp_path / "faulty.toml"
     path.write_text(FAULTY)
     sweep = load_sweep(path)
     runs = expand(sweep)
     raising, dying = runs[0].run_id, runs[2].run_id
-    # test-only hook: one task raises, another kills its worker process
-    monkeypatch.setenv(runner.TEST_FAULTS_ENV, f"raise={raising},exit={dying}")
-    outcome = runner.run_sweep(sweep, tmp_path / "out", jobs=2, quiet=True)
+    # one task raises, another kills its worker process
+    faulty = FaultyTask({raising: "raise", dying: "exit"})
+    outcome = runner.run_sweep(sweep, tmp_path / "out", jobs=2, quiet=True, task=faulty)
     assert outcome.counts == {"ok": 2, "diverged": 1, "failed": 2}
     assert outcome.exit_code == 1
     assert len(store.load(tmp_path / "out")) == 3  # the runs table: ok and diverged runs
@@ -170,7 +172,6 @@ def test_failures_are_recorded_and_the_rest_completes(tmp_path, monkeypatch):
     assert "exceeded" in diverged["error"]
     assert pd.isna(table.loc[raising, "band_center"])
 
-    monkeypatch.delenv(runner.TEST_FAULTS_ENV)
     again = runner.run_sweep(sweep, tmp_path / "out", jobs=1, quiet=True)
     assert again.skipped == 3 and again.counts == {"ok": 2}  # only the failed runs ran again
     assert (store.load(tmp_path / "out", failed=True)["status"] != "failed").all()
@@ -178,7 +179,7 @@ def test_failures_are_recorded_and_the_rest_completes(tmp_path, monkeypatch):
 
 
 @pytest.mark.slow
-def test_a_task_that_kills_dask_workers_is_recorded_as_failed(tmp_path, monkeypatch):
+def test_a_task_that_kills_dask_workers_is_recorded_as_failed(tmp_path):
     distributed = pytest.importorskip("distributed")
     import dask
 
@@ -186,7 +187,6 @@ def test_a_task_that_kills_dask_workers_is_recorded_as_failed(tmp_path, monkeypa
     path.write_text(FAULTY)
     sweep = load_sweep(path)
     dying = expand(sweep)[2].run_id
-    monkeypatch.setenv(runner.TEST_FAULTS_ENV, f"exit={dying}")
     # real worker processes (the fault only kills a process other than this one); the
     # scheduler gives up on a task after its first worker death
     config = dask.config.set({"distributed.scheduler.allowed-failures": 0})
@@ -195,8 +195,9 @@ def test_a_task_that_kills_dask_workers_is_recorded_as_failed(tmp_path, monkeypa
     )
     with config, cluster:
         outcome = runner.run_sweep(
-            sweep, tmp_path / "out", scheduler=cluster.scheduler_address, quiet=True
-        )
+            sweep, tmp_path / "out", scheduler=cluster.scheduler_address, quiet=True,
+            task=FaultyTask({dying: "exit"}),
+        )  # fmt: skip
     assert outcome.counts == {"ok": 3, "diverged": 1, "failed": 1}
     assert "KilledWorker" in outcome.errors[dying]
 

@@ -16,7 +16,12 @@ from bandsweep.sweep import store
 from bandsweep.sweep.spec import Run, run_id
 
 NY = 8
-METRIC_TYPES = {"band_center": pa.float64(), "fit_converged": pa.bool_(), "n_boot": pa.int64()}
+#: Declared metrics of three kinds (the others of a row are null).
+METRIC_TYPES = {
+    "band_center": pa.float64(),
+    "fit_converged": pa.bool_(),
+    "n_boot_converged": pa.int64(),
+}
 T0 = dt.datetime(2026, 1, 1, tzinfo=dt.UTC)
 
 
@@ -33,7 +38,9 @@ def row(replicate: int, status: str = "ok", minutes: int = 0, center: float = 0.
         "runtime": 0.1,
         "steps_done": None if failed else 20,
         "completed_at": T0 + dt.timedelta(minutes=minutes),
-        "metrics": {} if failed else {"band_center": center, "fit_converged": True, "n_boot": 200},
+        "metrics": {}
+        if failed
+        else {"band_center": center, "fit_converged": True, "n_boot_converged": 200},
         "profiles": None
         if failed
         else {
@@ -48,7 +55,7 @@ def row(replicate: int, status: str = "ok", minutes: int = 0, center: float = 0.
 
 
 def write(out, rows, index=None) -> str:
-    return store.write_chunk(out, rows, METRIC_TYPES, provenance={"sweep_name": "t"}, index=index)
+    return store.write_chunk(out, rows, provenance={"sweep_name": "t"}, index=index)
 
 
 def test_runs_table_schema_and_plain_readers(tmp_path):
@@ -120,13 +127,22 @@ def test_hidden_files_and_orphan_profiles_are_ignored(tmp_path):
     assert set(store.load_profiles(tmp_path)["run_id"]) == set(store.load(tmp_path)["run_id"])
 
 
-def test_parts_with_different_metric_sets_load_together(tmp_path):
+def test_every_part_has_the_declared_schema(tmp_path):
     write(tmp_path, [row(0)])
+    write(tmp_path, [row(1, status="failed")])
+    for table in ("runs", "failures", "profiles"):
+        (part,) = store.part_files(tmp_path / table)
+        assert pq.read_schema(part).remove_metadata() == store.SCHEMAS[table]
+    frame = store.load(tmp_path)  # every declared metric is a column, null when not measured
+    assert set(store.METRIC_COLUMNS) <= set(frame.columns) and frame["vz_mean"].isna().all()
+
+
+def test_an_undeclared_metric_is_refused_not_dropped(tmp_path):
     newer = row(1)
     newer["metrics"]["new_metric"] = 1.5
-    write(tmp_path, [newer])
-    frame = store.load(tmp_path).set_index("replicate")
-    assert frame.loc[1, "new_metric"] == 1.5 and np.isnan(frame.loc[0, "new_metric"])
+    with pytest.raises(store.SchemaError, match="new_metric"):
+        write(tmp_path, [newer])
+    assert store.part_files(tmp_path / "runs") == []
 
 
 def test_atomic_write_leaves_no_temporary(tmp_path, monkeypatch):
@@ -192,7 +208,7 @@ def test_reconcile_repairs_duplicates_and_orphans_left_by_a_crash(tmp_path):
 
 def test_reconcile_moves_the_failed_rows_of_older_versions_to_failures(tmp_path):
     # before failures/ existed, a failed attempt sat in runs/ beside the retry's ok row
-    legacy = store.runs_table([row(0, "failed", minutes=0), row(1)], METRIC_TYPES, (), {})
+    legacy = store.runs_table([row(0, "failed", minutes=0), row(1)], (), {})
     (tmp_path / "runs").mkdir()
     store.write_table_atomic(legacy, tmp_path / "runs" / store.part_name(["0"]))
     write(tmp_path, [row(0, "ok", minutes=1)])

@@ -103,7 +103,7 @@ def _reference_value(path: Path, point: dict, reference: str, values: dict) -> f
     if reference in values:
         where = point[reference][1]
         return _number(path, f"{where} {reference}", values[reference])
-    default = {f.name: f.default for f in params_module.fields()}[reference]
+    default: Any = {f.name: f.default for f in params_module.fields()}[reference]
     if default is None:
         raise SweepError(
             f"{path}: a ratio refers to {reference}, which has no fixed default: set {reference} "

@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 from bandsweep import _display
 from bandsweep.params import field_names
@@ -161,7 +162,7 @@ def _cell(row: dict, metric: str) -> tuple[str, bool]:
     return (f"{text} [{n}/{n_ok}]", True) if n < n_ok else (text, False)
 
 
-def _lines(table, x: str, by: Sequence[str]) -> list[tuple[str, object]]:
+def _lines(table: Any, x: str, by: Sequence[str]) -> list[tuple[str, Any]]:
     """(label, rows) of each line of a plot against ``x``: one per combination of the other
     swept parameters that vary at a fixed ``x`` (those fixed by ``x`` add no line)."""
     others = [q for q in by if q != x and table.groupby(x, observed=True)[q].nunique().max() > 1]

@@ -1,0 +1,139 @@
+"""The Dask backend: connecting to a scheduler, and the runs as futures, a bounded window of
+them in flight, each run a scheduler gives up on recorded as failed."""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+from collections.abc import Iterator, Sequence
+from typing import Any
+
+from bandsweep.sweep.local import Task, _death_message
+from bandsweep.sweep.task import TaskFunction, _describe, failed_record
+
+SCHEDULER_ENV = "DASK_SCHEDULER_ADDRESS"
+#: Seconds to wait for a Dask scheduler to answer and for its first worker.
+WAIT_FOR_WORKERS = 30.0
+#: Without workers, a Dask sweep says so this often (seconds).
+NO_WORKERS_NOTE_SECONDS = 30.0
+
+
+class SchedulerError(OSError):
+    """The Dask scheduler cannot be reached, or has no workers."""
+
+
+def connect(scheduler: str, wait: float = WAIT_FOR_WORKERS):
+    """A ``distributed.Client`` of a scheduler with at least one worker.
+
+    Raises
+    ------
+    SchedulerError
+        No scheduler at ``scheduler``, or no worker connected to it within ``wait`` seconds.
+    """
+    try:
+        from distributed import Client
+    except ImportError:
+        raise SchedulerError(
+            "a Dask scheduler needs dask and distributed: pip install 'bandsweep[cluster]'"
+        ) from None
+    try:
+        client = Client(scheduler, timeout=f"{wait}s")
+    except Exception as exc:  # OSError, or ValueError/KeyError of an address Dask cannot use
+        why = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
+        raise SchedulerError(f"cannot reach the Dask scheduler at {scheduler}: {why}") from None
+    try:
+        client.wait_for_workers(1, timeout=wait)
+    except (OSError, TimeoutError):
+        client.close()
+        raise SchedulerError(
+            f"no Dask worker is connected to {scheduler} (waited {wait:g} s): start some with "
+            f"'dask worker {scheduler} --nthreads 1'"
+        ) from None
+    return client
+
+
+def on_dask(
+    tasks: Sequence[Task],
+    client: Any,
+    task: TaskFunction,
+    *,
+    worker_timeout: float | None = None,
+    stream: Any = None,
+) -> Iterator[dict]:
+    """The tasks as Dask futures, a bounded window of them in flight, in completion order.
+
+    joblib's Dask backend would run the same tasks, but it never reports a task the scheduler
+    gives up on (a ``KilledWorker`` after repeated worker deaths): joblib 1.6 waits for it
+    forever. Futures report it, so that run alone is recorded as failed. When no worker is
+    left, a note says so every ``NO_WORKERS_NOTE_SECONDS``, and after ``worker_timeout``
+    seconds without workers a :class:`SchedulerError` ends the sweep (completed runs are
+    saved by the caller).
+    """
+    import uuid
+
+    from distributed import wait
+
+    pending = iter(tasks)
+    in_flight: dict[str, tuple[Any, str]] = {}  # future key -> (future, run_id)
+    stream = sys.stderr if stream is None else stream
+    alone_since: float | None = None
+    last_note = -math.inf
+
+    def top_up() -> None:
+        """Keep two runs per worker thread in flight, as workers come and go."""
+        window = 2 * max(1, sum(client.nthreads().values()))
+        while len(in_flight) < window and (args := next(pending, None)) is not None:
+            key = f"bandsweep-{args[0]}-{uuid.uuid4().hex[:8]}"
+            future = client.submit(task, *args, key=key, pure=False)
+            in_flight[future.key] = (future, args[0])
+
+    top_up()
+    while in_flight:
+        try:
+            done, _ = wait(
+                [f for f, _ in in_flight.values()], timeout=1.0, return_when="FIRST_COMPLETED"
+            )
+        except TimeoutError:
+            done = set()
+        if not done:
+            now = time.monotonic()
+            if client.nthreads():
+                alone_since = None
+                continue
+            alone_since = now if alone_since is None else alone_since
+            waited = now - alone_since
+            if worker_timeout is not None and waited >= worker_timeout:
+                raise SchedulerError(
+                    f"no Dask worker has been connected to {client.scheduler.address} for "
+                    f"{waited:.0f} s (--worker-timeout {worker_timeout:g}): the completed runs "
+                    "are saved; start workers and run the same command again to resume"
+                )
+            if now - last_note >= NO_WORKERS_NOTE_SECONDS:
+                last_note = now
+                limit = "" if worker_timeout is None else f", giving up after {worker_timeout:g} s"
+                print(
+                    f"bandsweep: no Dask worker is connected to {client.scheduler.address}: "
+                    f"{len(in_flight)} runs waiting for one (for {waited:.0f} s{limit}; start "
+                    "workers, or Ctrl-C: the completed runs are saved)",
+                    file=stream,
+                    flush=True,
+                )
+            continue
+        for future in done:
+            _, run_id = in_flight.pop(future.key)
+            yield _future_record(future, run_id)
+            future.release()
+        top_up()
+
+
+def _future_record(future, run_id: str) -> dict:
+    if future.status == "finished":
+        return future.result()
+    try:  # the task never raises: an error here is the scheduler giving up on the task
+        error = future.exception()
+    except BaseException as exc:  # a cancelled future raises instead of returning
+        error = exc
+    if type(error).__name__ == "KilledWorker":
+        return failed_record(run_id, _death_message(error))
+    return failed_record(run_id, f"Dask did not run the task: {_describe(error)}")

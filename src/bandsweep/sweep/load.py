@@ -1,0 +1,205 @@
+"""Reading a sweep directory into pandas: the runs, failures, profiles and snapshots tables,
+one row per run, in the declared schemas."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pyarrow as pa
+import pyarrow.compute as pc
+
+from bandsweep.sweep.parts import (
+    _PART,
+    DAMAGE_ERRORS,
+    METADATA_KEY,
+    StoreError,
+    _checked_tables,
+    _first_line,
+    is_part,
+    read_declared,
+    read_parts,
+    single_profiles_path,
+)
+from bandsweep.sweep.schema import (
+    CATEGORIES,
+    DONE_STATUSES,
+    FAILURES,
+    PROFILES,
+    PROFILES_SCHEMA,
+    RUNS,
+    RUNS_SCHEMA,
+    SCHEMAS,
+    SNAPSHOTS,
+    SNAPSHOTS_SCHEMA,
+    STATUS_FAILED,
+)
+
+
+def _runs_path(path: Path) -> tuple[Path, bool]:
+    """(where the runs parts are, whether ``path`` is a single file from ``simulate --out``)."""
+    path = Path(path)
+    if path.is_file():
+        return path, True
+    if not (path / RUNS).is_dir():
+        raise FileNotFoundError(f"{path} is not a sweep directory (no {RUNS}/ inside)")
+    return path / RUNS, False
+
+
+def _latest_rows(table: pa.Table, failed: bool = False):
+    """One row per run_id: the latest done row; with ``failed``, the latest failed row of the
+    runs that have no done row is added."""
+    import pandas as pd
+
+    frame = _to_pandas(table)
+    done = frame["status"].isin(DONE_STATUSES).astype(int)
+    keys = {"run_id": frame["run_id"], "done": done, "at": frame["completed_at"]}
+    order = pd.DataFrame({**keys, "part": frame[_PART]})
+    order = order.sort_values(["run_id", "done", "at", "part"], kind="stable", na_position="first")
+    keep = order.drop_duplicates("run_id", keep="last")
+    if not failed:
+        keep = keep[keep["done"] == 1]
+    return frame.loc[keep.index].sort_values("run_id", kind="stable").reset_index(drop=True)
+
+
+def _to_pandas(table: pa.Table):
+    """pandas frame with numpy dtypes where there are no nulls, nullable ones where there are."""
+    import pandas as pd
+
+    columns = {}
+    for name in table.column_names:
+        column = table[name]
+        if column.null_count and pa.types.is_boolean(column.type):
+            columns[name] = pd.array(column.to_pylist(), dtype="boolean")
+        elif column.null_count and pa.types.is_integer(column.type):
+            columns[name] = pd.array(column.to_pylist(), dtype="Int64")
+        else:
+            columns[name] = column.to_pandas()
+    frame = pd.DataFrame(columns)
+    for name, categories in CATEGORIES.items():
+        if name in frame:
+            frame[name] = pd.Categorical(frame[name], categories=categories)
+    return frame
+
+
+def _single_file(source: Path, schema: pa.Schema = RUNS_SCHEMA) -> pa.Table:
+    """A runs (profiles) file of ``simulate --out``, refused when it is not bandsweep's."""
+    try:
+        if not is_part(source):
+            raise StoreError(
+                f"{source} is not a bandsweep table (no '{METADATA_KEY.decode()}' schema metadata)"
+            )
+        table = read_declared(source, schema)
+    except DAMAGE_ERRORS as exc:
+        raise StoreError(f"{source} is damaged or not Parquet ({_first_line(exc)})") from None
+    return table.append_column(_PART, pa.array([source.name] * len(table), pa.string()))
+
+
+def _runs_and_failures(path: Path, failures: bool) -> pa.Table | None:
+    source, single = _runs_path(Path(path))
+    if single:
+        return _single_file(source)
+    tables = [read_parts(source)]
+    if failures:
+        tables.append(read_parts(Path(path) / FAILURES))
+    tables = [t for t in tables if t is not None]
+    return pa.concat_tables(tables, promote_options="permissive") if tables else None
+
+
+def load(path: str | Path, *, failed: bool = False):
+    """The runs table of a sweep directory as a DataFrame, one row per run, sorted by run_id.
+
+    Parameters
+    ----------
+    path
+        A sweep directory, or a runs file written by ``bandsweep simulate --out``.
+    failed
+        Also return the runs that have no ok or diverged result, as their latest failed
+        attempt (from ``failures/``); by default the table is exactly what
+        ``pd.read_parquet(DIR / "runs")`` gives.
+
+    Returns
+    -------
+    pandas.DataFrame
+        Columns as in :func:`runs_schema`: parameters and metrics side by side, ready for
+        ``groupby``. ``model``, ``penalty``, ``transport`` and ``status`` are categorical.
+        Damaged parts are skipped with a one-line :class:`StoreWarning` naming their runs;
+        Parquet files without bandsweep's schema metadata are ignored.
+    """
+    table = _runs_and_failures(Path(path), failed)
+    if table is None:
+        return _to_pandas(RUNS_SCHEMA.empty_table())
+    return _latest_rows(table, failed).drop(columns=_PART)
+
+
+def load_failures(path: str | Path):
+    """Every failed attempt of a sweep directory (``failures/``), sorted by run_id and time:
+    the runs schema, status ``failed``, the exception or worker death in ``error``. A run
+    retried with success keeps its failed attempts here; :func:`load` has its result."""
+    tables = [read_parts(Path(path) / FAILURES)]
+    legacy = read_parts(Path(path) / RUNS)  # directories of older versions kept them in runs/
+    if legacy is not None:
+        tables.append(legacy.filter(pc.equal(legacy["status"], STATUS_FAILED)))
+    tables = [t for t in tables if t is not None and t.num_rows]
+    if not tables:
+        return _to_pandas(RUNS_SCHEMA.empty_table())
+    frame = _to_pandas(pa.concat_tables(tables, promote_options="permissive"))
+    frame = frame.sort_values(["run_id", "completed_at"], kind="stable")
+    return frame.drop(columns=_PART).reset_index(drop=True)
+
+
+def load_profiles(path: str | Path):
+    """The profiles table of a sweep directory (long format), sorted by run_id and row.
+
+    Columns: ``run_id``, ``row`` (0 at the bottom wall, ascending ``y``), ``y``, ``velocity``,
+    ``speed``, ``density``, ``flux``. Only the profiles of the runs :func:`load` returns are
+    included (failed runs have none).
+    """
+    source, single = _runs_path(Path(path))
+    if single:
+        _single_file(source)
+        profiles = _single_file(single_profiles_path(source), PROFILES_SCHEMA)
+        frame = profiles.drop_columns(_PART).to_pandas()
+        return frame.sort_values(["run_id", "row"], kind="stable").reset_index(drop=True)
+    return _partner_rows(Path(path), PROFILES, ["run_id", "row"])
+
+
+def load_snapshots(path: str | Path):
+    """The snapshots table of a sweep directory (long format), sorted by run_id, step, i, j.
+
+    Columns: ``run_id``, ``step``, ``i`` (lattice row, 0 at the top wall), ``j``, ``y``
+    (``1 - i/(ny-1)``), ``vx``, ``vy``, ``psi``. Only runs :func:`load` returns are included;
+    a sweep without ``snapshots`` gives an empty table.
+    """
+    _, single = _runs_path(Path(path))
+    if single:
+        return SNAPSHOTS_SCHEMA.empty_table().to_pandas()
+    return _partner_rows(Path(path), SNAPSHOTS, ["run_id", "step", "i", "j"])
+
+
+def _partner_rows(out: Path, table: str, keys: list[str]):
+    """The rows of the paired ``table`` (profiles, snapshots) that belong to the runs
+    :func:`load` returns, each from the part paired with that run's runs part, sorted by
+    ``keys``; an empty frame of the declared schema when there are none."""
+    import pandas as pd
+
+    runs = read_parts(out / RUNS, columns=["run_id", "status", "completed_at"])
+    empty = SCHEMAS[table].empty_table().to_pandas()
+    if runs is None:
+        return empty
+    chosen = _latest_rows(runs)
+    frames = []
+    tables = dict(_paired_tables(out / table, set(chosen[_PART])))
+    for part, group in chosen.groupby(_PART, sort=True):
+        if part in tables:
+            frame = tables[part].to_pandas()
+            frames.append(frame[frame["run_id"].isin(set(group["run_id"]))])
+    if not frames:
+        return empty
+    frame = pd.concat(frames, ignore_index=True)
+    return frame.sort_values(keys, kind="stable").reset_index(drop=True)
+
+
+def _paired_tables(directory: Path, names: set[str]):
+    """(name, table) of the parts of ``directory`` named in ``names``, checked."""
+    for path, table in _checked_tables(directory, names=names):
+        yield path.name, table

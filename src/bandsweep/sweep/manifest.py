@@ -1,0 +1,95 @@
+"""Provenance and the manifest: versions and git commit, timestamps, and ``manifest.json``."""
+
+from __future__ import annotations
+
+import datetime as dt
+import functools
+import json
+import subprocess
+import sys
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pyarrow as pa
+
+from bandsweep.sweep.parts import StoreError, write_json_atomic
+
+MANIFEST = "manifest.json"
+MANIFEST_FORMAT = "bandsweep-sweep/1"
+
+
+@functools.lru_cache(maxsize=1)
+def git_commit() -> str | None:
+    """``git rev-parse HEAD`` of the package's source tree, or None outside a git checkout."""
+    here = Path(__file__).resolve().parent
+    try:
+        out = subprocess.run(
+            ["git", "rev-parse", "HEAD"], cwd=here, capture_output=True, text=True, timeout=5
+        )
+    except (OSError, subprocess.SubprocessError):
+        return None
+    if out.returncode != 0:
+        return None
+    return out.stdout.strip() or None
+
+
+def versions() -> dict[str, str | None]:
+    """Versions of bandsweep and the libraries that decide its numbers."""
+    import numba
+
+    import bandsweep
+
+    return {
+        "bandsweep": bandsweep.__version__,
+        "numpy": np.__version__,
+        "numba": numba.__version__,
+        "pyarrow": pa.__version__,
+        "python": sys.version.split()[0],
+        "git_commit": git_commit(),
+    }
+
+
+def utc_now() -> dt.datetime:
+    """The current time, timezone-aware UTC."""
+    return dt.datetime.now(dt.UTC)
+
+
+def isoformat(moment: dt.datetime | None) -> str | None:
+    """ISO 8601 text to the second (None stays None), for the manifest."""
+    return None if moment is None else moment.isoformat(timespec="seconds")
+
+
+def read_manifest(out: Path) -> dict[str, Any]:
+    """The manifest of a sweep directory (an empty one if there is none yet).
+
+    Raises
+    ------
+    StoreError
+        The manifest is not a readable JSON object (it is never overwritten then: move it
+        aside and run again, bandsweep rebuilds what it needs from the parts).
+    """
+    path = Path(out) / MANIFEST
+    if not path.exists():
+        return {"format": MANIFEST_FORMAT, "sessions": [], "superseded_parts": []}
+    try:
+        manifest = json.loads(path.read_text(encoding="utf-8"))
+        if not isinstance(manifest, dict):
+            raise ValueError(f"a JSON {type(manifest).__name__}, not an object")
+        if not isinstance(manifest.setdefault("sessions", []), list):
+            raise ValueError("'sessions' is not a list")
+        if not isinstance(manifest.setdefault("superseded_parts", []), list):
+            raise ValueError("'superseded_parts' is not a list")
+    except (OSError, UnicodeDecodeError, ValueError) as exc:
+        reason = exc.strerror if isinstance(exc, OSError) and exc.strerror else exc
+        raise StoreError(
+            f"{path} is damaged ({reason}): move it aside and run again (the results are "
+            "in the parts; a new manifest is started)"
+        ) from None
+    return manifest
+
+
+def write_manifest(out: Path, manifest: Mapping[str, Any]) -> None:
+    """Replace the manifest of a sweep directory atomically."""
+    write_json_atomic(dict(manifest), Path(out) / MANIFEST)

@@ -1,0 +1,283 @@
+"""Part files on disk: atomic checksummed writes, checked reads through the declared schemas,
+the directory lock, and the clean-up of what a killed session left behind."""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import uuid
+import warnings
+from collections.abc import Iterable, Iterator, Sequence
+from pathlib import Path
+from typing import Any
+
+import pyarrow as pa
+import pyarrow.dataset as ds
+import pyarrow.parquet as pq
+
+from bandsweep.sweep.schema import FAILURES, PAIRED, SCHEMAS, reading_schema
+
+#: Where damaged parts are set aside, one subdirectory per table.
+QUARANTINE = "quarantine"
+TMP_PREFIX = ".tmp-"
+#: Schema metadata key holding the provenance JSON in every part file; a Parquet file without
+#: it is not one of bandsweep's parts.
+METADATA_KEY = b"bandsweep"
+#: Every part is written with CRC checksums on its pages, and every read verifies them: a bit
+#: flip or a truncation is an error, never a silently different value.
+WRITE_OPTIONS = {"write_page_checksum": True}
+READ_OPTIONS = {"page_checksum_verification": True}
+#: What pyarrow raises for a damaged file (bad magic, truncated, CRC mismatch, bad thrift).
+DAMAGE_ERRORS = (pa.ArrowException, OSError, ValueError, EOFError)
+_PART = "_part"  # transient column naming the part a row was read from
+
+
+class StoreError(RuntimeError):
+    """A sweep directory that cannot be used as asked (in use, made with another seed,
+    not writable, a damaged manifest), or a file that is not one of bandsweep's."""
+
+
+class StoreWarning(UserWarning):
+    """Something in a sweep directory was skipped or set aside (a damaged or foreign part)."""
+
+
+def check_target(path: Path) -> None:
+    """Refuse to replace anything but a regular file (a device, a directory, a FIFO)."""
+    if path.exists() and not path.is_file():
+        raise StoreError(f"{path} exists and is not a regular file: refusing to replace it")
+
+
+def write_table_atomic(table: pa.Table, path: Path) -> Path:
+    """Write a Parquet file (with page checksums) to a hidden temporary name beside ``path``,
+    flush it to disk, then rename it into place; never writes into a non-regular file."""
+    tmp = stage(table, path)  # the rename must not outlive the data on a power cut: fsynced
+    try:
+        os.replace(tmp, path)
+    finally:
+        with contextlib.suppress(FileNotFoundError):
+            tmp.unlink()
+    return path
+
+
+def write_json_atomic(data: Any, path: Path) -> Path:
+    """Write JSON to a hidden temporary name beside ``path``, then rename it."""
+    check_target(path)
+    tmp = path.with_name(f"{TMP_PREFIX}{path.name}-{uuid.uuid4().hex[:8]}")
+    try:
+        tmp.write_text(json.dumps(data, indent=2, sort_keys=False) + "\n", encoding="utf-8")
+        os.replace(tmp, path)
+    finally:
+        with contextlib.suppress(FileNotFoundError):
+            tmp.unlink()
+    return path
+
+
+def part_name(run_ids: Iterable[str]) -> str:
+    """``part-<first run_id>-<uuid>.parquet``; the uuid keeps names unique across sessions."""
+    return f"part-{min(run_ids)}-{uuid.uuid4().hex[:12]}.parquet"
+
+
+def stage(table: pa.Table, path: Path) -> Path:
+    """``table`` written, with page checksums and fsync, to a hidden name beside ``path``."""
+    check_target(path)
+    tmp = path.with_name(f"{TMP_PREFIX}{path.name}-{uuid.uuid4().hex[:8]}")
+    try:
+        with open(tmp, "wb") as fh:
+            pq.write_table(table, fh, **WRITE_OPTIONS)
+            fh.flush()
+            os.fsync(fh.fileno())
+    except BaseException:
+        with contextlib.suppress(FileNotFoundError):
+            tmp.unlink()
+        raise
+    return tmp
+
+
+def remove_parts(out: Path, names: Iterable[str]) -> None:
+    """Delete parts (runs part first, so no run ever points at missing profiles)."""
+    for name in names:
+        for sub in PAIRED:
+            with contextlib.suppress(FileNotFoundError):
+                (out / sub / name).unlink()
+
+
+def remove_temporaries(out: Path) -> None:
+    """Delete ``.tmp-*`` files a killed session left behind (only ever hidden partial files)."""
+    for sub in (*PAIRED, FAILURES, "."):
+        directory = out / sub
+        if directory.is_dir():
+            for entry in directory.iterdir():
+                if entry.name.startswith(TMP_PREFIX):
+                    with contextlib.suppress(FileNotFoundError):
+                        entry.unlink()
+
+
+@contextlib.contextmanager
+def locked(out: Path):
+    """Hold an exclusive lock on a sweep directory for the session's lifetime.
+
+    The lock is ``flock`` on the directory itself, not on a file inside it: no stale or
+    deleted file can fake it, and the operating system releases it even on kill -9.
+    """
+    try:
+        import fcntl
+    except ImportError:  # no flock (Windows): run unlocked
+        out.mkdir(parents=True, exist_ok=True)
+        yield
+        return
+    out.mkdir(parents=True, exist_ok=True)
+    fd = os.open(out, os.O_RDONLY | getattr(os, "O_DIRECTORY", 0))
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise StoreError(f"{out} is in use by another bandsweep process") from None
+        yield
+    finally:
+        os.close(fd)  # releases the lock
+
+
+def check_writable(directory: Path, what: str = "output directory") -> None:
+    """Refuse a directory that cannot be written (or created) before any work is done.
+
+    A probe file is created and removed: permission bits alone say nothing for root, nor for
+    an immutable or read-only file system.
+    """
+    directory = Path(directory)
+    if str(directory) == "":
+        raise StoreError(f"the {what} is empty: give a directory")
+    existing = directory
+    while not existing.exists():
+        if existing.parent == existing:
+            break
+        existing = existing.parent
+    if existing.exists() and not existing.is_dir():
+        raise StoreError(f"{what} {directory}: {existing} is not a directory")
+    try:
+        with open(existing / f"{TMP_PREFIX}probe-{uuid.uuid4().hex[:8]}", "xb") as fh:
+            probe = Path(fh.name)
+        probe.unlink()
+    except OSError as exc:
+        raise StoreError(
+            f"{what} {directory}: cannot write in {existing} ({exc.strerror or exc})"
+        ) from None
+
+
+def part_files(directory: Path) -> list[Path]:
+    """Visible ``*.parquet`` files of a part directory, sorted (hidden and ``_`` files skipped,
+    as pyarrow's dataset discovery does)."""
+    if not directory.is_dir():
+        return []
+    return sorted(
+        p
+        for p in directory.iterdir()
+        if p.suffix == ".parquet" and not p.name.startswith((".", "_"))
+    )
+
+
+def read_part(path: Path, columns: Sequence[str] | None = None) -> pa.Table:
+    """One part as it was written, its page checksums verified (raises one of
+    :data:`DAMAGE_ERRORS`)."""
+    return pq.read_table(path, columns=columns, **READ_OPTIONS)
+
+
+_SCAN_FORMAT = ds.ParquetFileFormat(
+    default_fragment_scan_options=ds.ParquetFragmentScanOptions(**READ_OPTIONS)
+)
+
+
+def read_declared(path: Path, schema: pa.Schema, columns: Sequence[str] | None = None) -> pa.Table:
+    """One part read through its table's declared ``schema``, page checksums verified: the
+    declared types, a declared column the part lacks (written by an older version) as nulls,
+    and the part's undeclared columns (ratio keys, a column of an older version) kept; its
+    schema metadata (the provenance) is kept too."""
+    found = pq.read_schema(path)
+    dataset = ds.dataset(str(path), schema=reading_schema(schema, found), format=_SCAN_FORMAT)
+    table = dataset.to_table(columns=None if columns is None else list(columns))
+    return table.replace_schema_metadata(found.metadata)
+
+
+def is_part(path: Path) -> bool:
+    """Whether a Parquet file is one of bandsweep's (its schema metadata says so)."""
+    return METADATA_KEY in (pq.read_schema(path).metadata or {})
+
+
+def _checked_tables(
+    directory: Path, columns: Sequence[str] | None = None, names: Iterable[str] | None = None
+) -> Iterator[tuple[Path, pa.Table]]:
+    """(path, table) of every readable bandsweep part of ``directory`` (or of those of its
+    parts named in ``names``); damaged and foreign files are skipped with a one-line
+    :class:`StoreWarning` (a session sets damaged parts aside and recomputes their runs)."""
+    paths = part_files(directory)
+    if names is not None:
+        paths = [directory / name for name in sorted(names) if (directory / name).exists()]
+    for path in paths:
+        try:
+            if not is_part(path):
+                warnings.warn(
+                    f"{path} is not a bandsweep part (no '{METADATA_KEY.decode()}' schema "
+                    "metadata): ignored",
+                    StoreWarning,
+                    stacklevel=3,
+                )
+                continue
+            declared = SCHEMAS.get(directory.name)
+            if declared is None:
+                table = read_part(path, columns)
+            else:
+                table = read_declared(path, declared, columns)
+        except DAMAGE_ERRORS as exc:
+            warnings.warn(
+                f"{path} is damaged ({_first_line(exc)}), skipped; it held {held_runs(path)}; "
+                "run the sweep again to set it aside and recompute them",
+                StoreWarning,
+                stacklevel=3,
+            )
+            continue
+        yield path, table
+
+
+def read_parts(directory: Path, columns: Sequence[str] | None = None) -> pa.Table | None:
+    """All readable parts of a directory as one table with a ``_part`` column; None when there
+    are none.
+
+    Every part is read through its table's declared schema (:func:`read_declared`): a part of
+    an older version without a newer column has nulls there.
+    """
+    tables = [
+        table.append_column(_PART, pa.array([path.name] * len(table), pa.string()))
+        for path, table in _checked_tables(directory, columns)
+    ]
+    if not tables:
+        return None
+    return pa.concat_tables(tables, promote_options="permissive")
+
+
+def _first_line(exc: BaseException) -> str:
+    text = str(exc).strip().splitlines()
+    return f"{type(exc).__name__}: {text[0] if text else ''}".rstrip(": ")
+
+
+def held_runs(path: Path) -> str:
+    """The runs a (possibly damaged) part held, read from it or from its partner parts."""
+    out = path.parent.parent
+    for candidate in [path] + [out / sub / path.name for sub in PAIRED if sub != path.parent.name]:
+        try:
+            run_ids = sorted(set(read_part(candidate, ["run_id"])["run_id"].to_pylist()))
+        except (*DAMAGE_ERRORS, KeyError):
+            continue
+        return f"{len(run_ids)} runs: {', '.join(run_ids)}"
+    first = path.name.split("-")[1] if path.name.count("-") >= 2 else "?"
+    return f"runs from {first} on (their ids are unreadable)"
+
+
+def single_profiles_path(runs_file: Path) -> Path:
+    """Where ``simulate --out run.parquet`` puts the profiles: ``run.profiles.parquet``."""
+    return runs_file.with_name(f"{runs_file.stem}.profiles{runs_file.suffix}")
+
+
+def provenance_of(path: str | Path) -> dict[str, Any]:
+    """The provenance stored in a Parquet part's schema metadata."""
+    metadata = pq.read_schema(path).metadata or {}
+    return json.loads(metadata.get(METADATA_KEY, b"{}"))

@@ -1,0 +1,200 @@
+"""The declared schemas of a sweep directory's tables: runs, failures, profiles and snapshots.
+
+Every part is written with these schemas and read back through them
+(``pyarrow.dataset.dataset(path, schema=...)``), so a table's columns and their types never
+depend on what a session happened to compute: a column that a part lacks (a part written by an
+older version, before the column existed) reads as null. The Params columns come from
+:data:`bandsweep.params.FIELD_KINDS`; the metric columns from :data:`METRIC_COLUMNS`, which a
+test holds equal to what ``bandsweep.simulate`` returns.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import pyarrow as pa
+
+from bandsweep import params as params_module
+from bandsweep.sweep.definition import RATIO_SEPARATOR
+
+#: The tables of a sweep directory, each a subdirectory of parts.
+RUNS = "runs"
+PROFILES = "profiles"
+SNAPSHOTS = "snapshots"
+FAILURES = "failures"
+#: Tables whose parts pair by file name: a runs part and the profiles (snapshots) of its runs.
+PAIRED = (RUNS, PROFILES, SNAPSHOTS)
+
+STATUS_OK = "ok"
+STATUS_DIVERGED = "diverged"
+STATUS_FAILED = "failed"
+STATUSES = (STATUS_OK, STATUS_DIVERGED, STATUS_FAILED)
+#: A run with one of these statuses is not run again (failed runs are retried).
+DONE_STATUSES = (STATUS_OK, STATUS_DIVERGED)
+#: Columns that differ between otherwise identical runs (leave them out of equality checks).
+TIMING_COLUMNS = ("runtime", "completed_at")
+#: Columns the loaders turn into pandas categoricals, with their categories.
+CATEGORIES = {
+    "model": params_module.MODELS,
+    "penalty": params_module.PENALTIES,
+    "transport": params_module.TRANSPORTS,
+    "status": STATUSES,
+}
+
+#: The metric columns of the runs table, in order, with their kind. These are the keys of a
+#: run's ``Result.metrics``: the band metrics of the profile of record (``bands``), the same
+#: on the requested rate (suffix ``_rate``, ``metrics.RATE_METRICS``), the bootstrap errors
+#: and the stationarity of the window (``blocks``), the density field and the agglomeration
+#: lifetimes. Every metric column is nullable: a failed run has none, and a diverged run has
+#: no integer or boolean metric (its NaN is stored as null).
+METRIC_COLUMNS: dict[str, str] = {
+    "band_center": "float",
+    "band_width": "float",
+    "erf_offset": "float",
+    "erf_amplitude": "float",
+    "fit_r2": "float",
+    "fit_rmse": "float",
+    "fit_converged": "bool",
+    "band_resolved": "bool",
+    "band_at_wall": "str",
+    "band_near_wall": "str",
+    "fit_on_bound": "bool",
+    "width_10_90": "float",
+    "width_10_90_cells": "float",
+    "center_moment": "float",
+    "width_moment": "float",
+    "zero_crossing": "float",
+    "zero_crossings": "int",
+    "stagnant_fraction": "float",
+    "stagnant_rows_bottom": "int",
+    "stagnant_rows_top": "int",
+    "wall_decay_length": "float",
+    "band_center_rate": "float",
+    "band_width_rate": "float",
+    "width_10_90_rate": "float",
+    "width_10_90_cells_rate": "float",
+    "zero_crossing_rate": "float",
+    "fit_r2_rate": "float",
+    "band_at_wall_rate": "str",
+    "stagnant_rows_bottom_rate": "int",
+    "stagnant_rows_top_rate": "int",
+    "band_center_err": "float",
+    "band_width_err": "float",
+    "n_boot_converged": "int",
+    "interior_overshoot": "float",
+    "stationary": "bool",
+    "drift_z": "float",
+    "half_z": "float",
+    "trend_z": "float",
+    "density_mean": "float",
+    "density_spread": "float",
+    "density_min": "float",
+    "density_max": "float",
+    "agglomerated_fraction": "float",
+    "vz_mean": "float",
+    "agglomeration_time_fraction": "float",
+    "agglomeration_episodes": "int",
+    "agglomeration_censored_fraction": "float",
+    "agglomeration_lifetime_mean": "float",
+    "agglomeration_lifetime_p95": "float",
+    "agglomeration_lifetime_max": "float",
+    "agglomeration_longest_censored": "float",
+}
+
+#: Columns of the profiles table after ``run_id`` and ``row``, one value per lattice row.
+PROFILE_COLUMNS = ("y", "velocity", "speed", "density", "flux", "force")
+#: Fields of the snapshots table, one value per cell and recorded step.
+SNAPSHOT_FIELDS = ("vx", "vy", "psi")
+
+ARROW_KINDS = {"int": pa.int64(), "float": pa.float64(), "str": pa.string(), "bool": pa.bool_()}
+
+
+def params_fields() -> list[pa.Field]:
+    """Arrow fields of the Params columns (``seed`` excepted: it has its own uint64 column).
+
+    Nullable: a part written before a field existed (``static_friction``, the cubic lattice's
+    ``lattice``, ``nz``, ``components``) reads as null there.
+    """
+    kinds = params_module.FIELD_KINDS
+    return [pa.field(name, ARROW_KINDS[kind]) for name, kind in kinds.items() if name != "seed"]
+
+
+def metric_fields() -> list[pa.Field]:
+    """Arrow fields of :data:`METRIC_COLUMNS` (all nullable)."""
+    return [pa.field(name, ARROW_KINDS[kind]) for name, kind in METRIC_COLUMNS.items()]
+
+
+def runs_schema(extra_columns: Sequence[str] = ()) -> pa.Schema:
+    """Schema of the runs table (and of the failures table, the same columns).
+
+    Columns, in order: ``run_id``, ``replicate``, ``seed`` (uint64), the Params fields, the
+    ``extra_columns`` (float64, e.g. a sweep's ratio keys), ``status``, ``error``, ``runtime``
+    (seconds), ``steps_done``, ``completed_at`` (UTC), then the metrics. ``run_id``,
+    ``replicate``, ``seed`` and ``status`` are never null.
+    """
+    return pa.schema(
+        [
+            pa.field("run_id", pa.string(), nullable=False),
+            pa.field("replicate", pa.int64(), nullable=False),
+            pa.field("seed", pa.uint64(), nullable=False),
+            *params_fields(),
+            *(pa.field(name, pa.float64()) for name in extra_columns),
+            pa.field("status", pa.string(), nullable=False),
+            pa.field("error", pa.string()),  # None when ok
+            pa.field("runtime", pa.float64()),  # None for a worker death
+            pa.field("steps_done", pa.int64()),  # None when failed
+            pa.field("completed_at", pa.timestamp("us", tz="UTC")),
+            *metric_fields(),
+        ]
+    )
+
+
+RUNS_SCHEMA = runs_schema()
+FAILURES_SCHEMA = RUNS_SCHEMA
+
+#: Long format, one row per run and lattice row: ``row`` is 0 at the bottom wall (ascending y).
+PROFILES_SCHEMA = pa.schema(
+    [pa.field("run_id", pa.string(), nullable=False), pa.field("row", pa.int64(), nullable=False)]
+    + [pa.field(name, pa.float64()) for name in PROFILE_COLUMNS]
+)
+
+#: Long format, one row per cell and recorded step: i is the lattice row (0 at the top wall),
+#: j the column, y = 1 - i/(ny-1) the position across the gap.
+SNAPSHOTS_SCHEMA = pa.schema(
+    [
+        pa.field("run_id", pa.string(), nullable=False),
+        pa.field("step", pa.int64(), nullable=False),
+        pa.field("i", pa.int64(), nullable=False),
+        pa.field("j", pa.int64(), nullable=False),
+        pa.field("y", pa.float64()),
+    ]
+    + [pa.field(name, pa.float64()) for name in SNAPSHOT_FIELDS]
+)
+
+
+def reading_schema(declared: pa.Schema, found: pa.Schema) -> pa.Schema:
+    """The schema to read a part with: the declared one, plus the columns of the part's own
+    schema ``found`` that are not declared (a sweep's ratio keys, float64, placed after the
+    Params columns as they were written; a column of an older version, at the end)."""
+    names = set(declared.names)
+    extra = [f.remove_metadata() for f in found if f.name not in names]
+    if not extra:
+        return declared
+    ratios = [f for f in extra if RATIO_SEPARATOR in f.name]
+    others = [f for f in extra if RATIO_SEPARATOR not in f.name]
+    fields = list(declared)
+    if ratios and "status" in names:
+        at = declared.get_field_index("status")
+        fields[at:at] = ratios
+    else:
+        others = ratios + others
+    return pa.schema(fields + others)
+
+
+#: The declared schema of each table.
+SCHEMAS = {
+    RUNS: RUNS_SCHEMA,
+    FAILURES: FAILURES_SCHEMA,
+    PROFILES: PROFILES_SCHEMA,
+    SNAPSHOTS: SNAPSHOTS_SCHEMA,
+}

@@ -1,0 +1,126 @@
+"""The task every backend runs: one run simulated in a worker (or in this process), returned
+as a plain record; a bad run is recorded, never raised."""
+
+from __future__ import annotations
+
+import os
+import threading
+import time
+import traceback
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+from bandsweep.params import Params
+from bandsweep.sweep.schema import PROFILE_COLUMNS, STATUS_FAILED
+
+#: A local worker process checks this often (seconds) that the sweep's process still lives.
+PARENT_POLL_SECONDS = 0.5
+
+#: What a backend calls for each run: ``task(run_id, params, snapshot_steps) -> record``.
+#: The sweep's is :func:`run_task`; tests pass a wrapper of it that injects faults (a wrapper
+#: run on worker processes must be picklable: a module-level function or class).
+TaskFunction = Callable[[str, dict[str, Any], Sequence[int]], dict[str, Any]]
+
+_worker_ready: set[str] = set()  # per process: lattices whose kernels are loaded
+
+
+def _prepare_worker(lattice: str = "square") -> None:
+    """Once per process and lattice: one Numba thread (workers share the cores) and the
+    lattice's kernels loaded."""
+    import numba
+
+    numba.set_num_threads(1)
+    if lattice not in _worker_ready:
+        from bandsweep.run import warm_up
+
+        warm_up(lattice=lattice)
+        _worker_ready.add(lattice)
+
+
+def _follow_parent(parent_pid: int) -> None:
+    """In a local worker process (a child of the sweep's process), exit as soon as the parent
+    is gone (kill -9, SIGTERM): an orphaned worker would hold ~250 MB and the parent's pipes
+    for minutes. Dask workers are not the sweep's children and are left alone."""
+    if os.getpid() == parent_pid or os.getppid() != parent_pid or _worker_ready_parent:
+        return
+    _worker_ready_parent.append(parent_pid)
+
+    def watch() -> None:
+        while os.getppid() == parent_pid:
+            time.sleep(PARENT_POLL_SECONDS)
+        os._exit(0)
+
+    threading.Thread(target=watch, name="bandsweep-parent-watch", daemon=True).start()
+
+
+_worker_ready_parent: list[int] = []  # per process: the parent being watched, once
+
+
+def run_task(
+    run_id: str, params: dict[str, Any], snapshot_steps: Sequence[int] = ()
+) -> dict[str, Any]:
+    """Simulate one run and return its outcome as a plain record; never raises for a bad run.
+
+    Parameters
+    ----------
+    run_id
+        The run's content address (carried through for the parent to match results).
+    params
+        The resolved Params fields, seed included.
+    snapshot_steps
+        Steps at which to record the fields (the sweep file's ``snapshots``).
+
+    Returns
+    -------
+    dict
+        ``run_id``, ``status`` (ok, diverged or failed), ``error`` (None when ok), ``runtime``,
+        ``steps_done``, ``metrics`` (dict), ``profiles`` (dict of arrays, None if failed) and
+        ``snapshots`` (``{step: {"vx", "vy", "psi"}}``, None without snapshot steps).
+    """
+    from bandsweep.run import simulate
+
+    _prepare_worker(params.get("lattice", "square"))
+    t0 = time.perf_counter()
+    try:
+        result = simulate(Params(**params), snapshot_steps=snapshot_steps)
+    except Exception as exc:  # one bad run must not stop the sweep: record it
+        return failed_record(run_id, _describe(exc), time.perf_counter() - t0)
+    return outcome_record(run_id, result, time.perf_counter() - t0)
+
+
+def outcome_record(run_id: str, result, runtime: float) -> dict[str, Any]:
+    """The record of a run that completed (ok or diverged), from its ``Result``."""
+    profiles = {"y": result.y}
+    for name in PROFILE_COLUMNS[1:]:
+        profiles[name] = getattr(result, f"{name}_profile")
+    return {
+        "run_id": run_id,
+        "status": result.status,
+        "error": result.message or None,
+        "runtime": runtime,
+        "steps_done": int(result.steps_done),
+        "metrics": dict(result.metrics),
+        "profiles": profiles,
+        "snapshots": result.extra.get("snapshots"),
+    }
+
+
+def failed_record(run_id: str, error: str, runtime: float | None = None) -> dict[str, Any]:
+    """The record of a run that did not complete: no metrics, no profiles."""
+    return {
+        "run_id": run_id,
+        "status": STATUS_FAILED,
+        "error": error,
+        "runtime": runtime,
+        "steps_done": None,
+        "metrics": {},
+        "profiles": None,
+        "snapshots": None,
+    }
+
+
+def _describe(exc: BaseException) -> str:
+    where = traceback.extract_tb(exc.__traceback__)[-1:] if exc.__traceback__ else []
+    at = f" (at {Path(where[0].filename).name}:{where[0].lineno})" if where else ""
+    return f"{type(exc).__name__}: {exc}{at}"
