@@ -16,8 +16,8 @@ from bandsweep.run import simulate
 __version__ = "0.1.0"
 
 __all__ = [
-    "Params", "ParamsError", "Result", "__version__", "load", "load_dataset", "load_profiles",
-    "load_snapshots", "simulate",
+    "Params", "ParamsError", "Result", "__version__", "load", "load_dataset", "load_fields",
+    "load_profiles", "load_snapshots", "load_zones", "simulate",
 ]  # fmt: skip
 
 
@@ -41,6 +41,22 @@ def load_snapshots(path):
     from bandsweep.sweep.store import load_snapshots as _load_snapshots
 
     return _load_snapshots(path)
+
+
+def load_fields(path):
+    """Split-bottom velocity fields of a sweep directory (vx, density, flux per height and
+    line z, averaged along x and over time), long format, keyed by ``run_id``."""
+    from bandsweep.sweep.store import load_fields as _load_fields
+
+    return _load_fields(path)
+
+
+def load_zones(path):
+    """Split-bottom shear-zone fits of a sweep directory (centre and width across the splits
+    at each height, with bootstrap errors), keyed by ``run_id`` and ``height``."""
+    from bandsweep.sweep.store import load_zones as _load_zones
+
+    return _load_zones(path)
 
 
 def load_dataset(path, table="profiles"):

@@ -24,6 +24,8 @@ from bandsweep.sweep.schema import (
     CATEGORIES,
     DONE_STATUSES,
     FAILURES,
+    FIELDS,
+    FIELDS_SCHEMA,
     PROFILES,
     PROFILES_SCHEMA,
     RUNS,
@@ -32,6 +34,8 @@ from bandsweep.sweep.schema import (
     SNAPSHOTS,
     SNAPSHOTS_SCHEMA,
     STATUS_FAILED,
+    ZONES,
+    ZONES_SCHEMA,
 )
 
 
@@ -174,6 +178,29 @@ def load_snapshots(path: str | Path):
     if single:
         return SNAPSHOTS_SCHEMA.empty_table().to_pandas()
     return _partner_rows(Path(path), SNAPSHOTS, ["run_id", "step", "i", "j"])
+
+
+def load_fields(path: str | Path):
+    """The split-bottom cell's velocity fields of a sweep directory (long format), sorted by
+    run_id, height and z.
+
+    Columns: ``run_id``, ``height`` (0 at the glued bottom row), ``z`` (the line k across the
+    split), ``velocity`` (the time-averaged mass-flux velocity <flux>/<psi> of the line),
+    ``density``, ``flux``. Couette runs have none.
+    """
+    _, single = _runs_path(Path(path))
+    if single:
+        return FIELDS_SCHEMA.empty_table().to_pandas()
+    return _partner_rows(Path(path), FIELDS, ["run_id", "height", "z"])
+
+
+def load_zones(path: str | Path):
+    """The split-bottom cell's shear-zone fits of a sweep directory, one row per run and
+    height (``bandsweep.split_bottom.zone_fits``), sorted by run_id and height."""
+    _, single = _runs_path(Path(path))
+    if single:
+        return ZONES_SCHEMA.empty_table().to_pandas()
+    return _partner_rows(Path(path), ZONES, ["run_id", "height"])
 
 
 def _partner_rows(out: Path, table: str, keys: list[str]):

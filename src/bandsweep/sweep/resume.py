@@ -31,9 +31,8 @@ from bandsweep.sweep.schema import (
     DONE_STATUSES,
     FAILURES,
     PAIRED,
-    PROFILES,
+    PARTNERS,
     RUNS,
-    SNAPSHOTS,
     STATUS_FAILED,
 )
 from bandsweep.sweep.write import Entry, Index, drop_rows
@@ -97,11 +96,12 @@ def _move_failed_rows(out: Path, table: pa.Table, run_ids: set[str]) -> None:
 
 
 def _trim_partners(out: Path, index: Index) -> None:
-    """Profiles and snapshots parts keep only the runs their runs part holds."""
+    """Partner parts (profiles, snapshots, fields, zones) keep only the runs their runs part
+    holds."""
     kept: dict[str, set[str]] = {}
     for rid, entry in index.items():
         kept.setdefault(entry.part, set()).add(rid)
-    for sub in (PROFILES, SNAPSHOTS):
+    for sub in PARTNERS:
         for path, table in _checked_tables(out / sub, ["run_id"]):
             extra = set(table["run_id"].to_pylist()) - kept.get(path.name, set())
             if not extra:

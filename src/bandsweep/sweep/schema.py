@@ -21,9 +21,14 @@ from bandsweep.sweep.definition import RATIO_SEPARATOR
 RUNS = "runs"
 PROFILES = "profiles"
 SNAPSHOTS = "snapshots"
+FIELDS = "fields"
+ZONES = "zones"
 FAILURES = "failures"
-#: Tables whose parts pair by file name: a runs part and the profiles (snapshots) of its runs.
-PAIRED = (RUNS, PROFILES, SNAPSHOTS)
+#: Tables whose parts pair by file name: a runs part and the profiles (snapshots, and the
+#: split-bottom cell's velocity fields and shear-zone fits) of its runs.
+PAIRED = (RUNS, PROFILES, SNAPSHOTS, FIELDS, ZONES)
+#: The partner tables, written before the runs part that makes their runs done.
+PARTNERS = PAIRED[1:]
 
 STATUS_OK = "ok"
 STATUS_DIVERGED = "diverged"
@@ -109,6 +114,12 @@ METRIC_COLUMNS: dict[str, str] = {
 PROFILE_COLUMNS = ("y", "velocity", "speed", "density", "flux", "force")
 #: Fields of the snapshots table, one value per cell and recorded step.
 SNAPSHOT_FIELDS = ("vx", "vy", "psi")
+#: Columns of the split-bottom cell's fields table after ``run_id``, ``height`` and ``z``.
+FIELD_COLUMNS = ("velocity", "density", "flux")
+#: Columns of the split-bottom cell's zones table after ``run_id`` and ``height`` (floats),
+#: then ``ok`` (bool): the shear zone's fit across the splits at each height
+#: (``bandsweep.split_bottom.zone_fits``).
+ZONE_COLUMNS = ("centre", "centre_err", "width", "width_err", "amplitude", "r2")
 
 ARROW_KINDS = {"int": pa.int64(), "float": pa.float64(), "str": pa.string(), "bool": pa.bool_()}
 
@@ -176,6 +187,30 @@ SNAPSHOTS_SCHEMA = pa.schema(
 )
 
 
+#: Split-bottom cell, long format, one row per run, height and line k across the split: the
+#: time-averaged mass-flux velocity vx(h, z), density and x flux of the line (averaged along
+#: x). ``height`` is 0 at the glued bottom row, ny - 1 at the empty row above the surface.
+FIELDS_SCHEMA = pa.schema(
+    [
+        pa.field("run_id", pa.string(), nullable=False),
+        pa.field("height", pa.int64(), nullable=False),
+        pa.field("z", pa.int64(), nullable=False),
+    ]
+    + [pa.field(name, pa.float64()) for name in FIELD_COLUMNS]
+)
+
+#: Split-bottom cell, one row per run and height of the filling (1 .. ny - 2): the fit of
+#: the velocity across the splits (centre offset and width in cells, with bootstrap errors).
+ZONES_SCHEMA = pa.schema(
+    [
+        pa.field("run_id", pa.string(), nullable=False),
+        pa.field("height", pa.int64(), nullable=False),
+    ]
+    + [pa.field(name, pa.float64()) for name in ZONE_COLUMNS]
+    + [pa.field("ok", pa.bool_())]
+)
+
+
 def reading_schema(declared: pa.Schema, found: pa.Schema) -> pa.Schema:
     """The schema to read a part with: the declared one, plus the columns of the part's own
     schema ``found`` that are not declared (a sweep's ratio keys, float64, placed after the
@@ -201,4 +236,6 @@ SCHEMAS = {
     FAILURES: FAILURES_SCHEMA,
     PROFILES: PROFILES_SCHEMA,
     SNAPSHOTS: SNAPSHOTS_SCHEMA,
+    FIELDS: FIELDS_SCHEMA,
+    ZONES: ZONES_SCHEMA,
 }

@@ -23,7 +23,14 @@ part) and sets damaged parts aside. Parquet pages carry CRC checksums, verified 
 
 import pyarrow.parquet as pq
 
-from bandsweep.sweep.load import load, load_failures, load_profiles, load_snapshots
+from bandsweep.sweep.load import (
+    load,
+    load_failures,
+    load_fields,
+    load_profiles,
+    load_snapshots,
+    load_zones,
+)
 from bandsweep.sweep.manifest import (
     MANIFEST,
     MANIFEST_FORMAT,
@@ -142,8 +149,10 @@ __all__ = [
     "isoformat",
     "load",
     "load_failures",
+    "load_fields",
     "load_profiles",
     "load_snapshots",
+    "load_zones",
     "locked",
     "part_files",
     "part_name",

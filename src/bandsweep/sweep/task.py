@@ -103,6 +103,19 @@ def outcome_record(run_id: str, result, runtime: float) -> dict[str, Any]:
         "metrics": dict(result.metrics),
         "profiles": profiles,
         "snapshots": result.extra.get("snapshots"),
+        "fields": _split_fields(result),
+        "zones": result.extra.get("zones"),
+    }
+
+
+def _split_fields(result) -> dict[str, Any] | None:
+    """The split-bottom cell's velocity, density and flux fields (ny, nz), None otherwise."""
+    if result.flux_field is None:
+        return None
+    return {
+        "velocity": result.velocity_field,
+        "density": result.density_field,
+        "flux": result.flux_field,
     }
 
 
@@ -117,6 +130,8 @@ def failed_record(run_id: str, error: str, runtime: float | None = None) -> dict
         "metrics": {},
         "profiles": None,
         "snapshots": None,
+        "fields": None,
+        "zones": None,
     }
 
 

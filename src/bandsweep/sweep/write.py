@@ -30,8 +30,12 @@ from bandsweep.sweep.parts import (
 )
 from bandsweep.sweep.schema import (
     FAILURES,
+    FIELD_COLUMNS,
+    FIELDS,
+    FIELDS_SCHEMA,
     METRIC_COLUMNS,
     PAIRED,
+    PARTNERS,
     PROFILE_COLUMNS,
     PROFILES,
     PROFILES_SCHEMA,
@@ -40,6 +44,9 @@ from bandsweep.sweep.schema import (
     SNAPSHOTS,
     SNAPSHOTS_SCHEMA,
     STATUS_FAILED,
+    ZONE_COLUMNS,
+    ZONES,
+    ZONES_SCHEMA,
     runs_schema,
 )
 
@@ -109,6 +116,54 @@ def profiles_table(
         for (name, chunks), f in zip(columns.items(), PROFILES_SCHEMA, strict=True)
     }
     return pa.table(arrays, schema=_with_provenance(PROFILES_SCHEMA, provenance))
+
+
+def _table(columns: dict[str, list], schema: pa.Schema, provenance) -> pa.Table:
+    """An Arrow table of ``schema`` from lists of NumPy chunks per column."""
+    arrays = {
+        name: pa.array(np.concatenate(chunks) if chunks else [], type=f.type)
+        for (name, chunks), f in zip(columns.items(), schema, strict=True)
+    }
+    return pa.table(arrays, schema=_with_provenance(schema, provenance))
+
+
+def fields_table(
+    rows: Sequence[Mapping[str, Any]], provenance: Mapping[str, Any] | None = None
+) -> pa.Table:
+    """Long-format velocity fields of the split-bottom runs: ``row["fields"]`` holds (ny, nz)
+    arrays by ascending height."""
+    columns: dict[str, list] = {name: [] for name in FIELDS_SCHEMA.names}
+    for row in rows:
+        fields = row.get("fields")
+        if not fields:
+            continue
+        ny, nz = np.shape(fields["velocity"])
+        height, z = np.divmod(np.arange(ny * nz), nz)
+        columns["run_id"].append(np.full(ny * nz, row["run_id"], dtype=object))
+        columns["height"].append(height)
+        columns["z"].append(z)
+        for name in FIELD_COLUMNS:
+            columns[name].append(np.asarray(fields[name], dtype=np.float64).ravel())
+    return _table(columns, FIELDS_SCHEMA, provenance)
+
+
+def zones_table(
+    rows: Sequence[Mapping[str, Any]], provenance: Mapping[str, Any] | None = None
+) -> pa.Table:
+    """The shear-zone fits of the split-bottom runs, one row per height (``row["zones"]``: a
+    dict of aligned arrays, ``height`` and ``ZONE_COLUMNS`` and ``ok``)."""
+    columns: dict[str, list] = {name: [] for name in ZONES_SCHEMA.names}
+    for row in rows:
+        zones = row.get("zones")
+        if not zones:
+            continue
+        n = len(zones["height"])
+        columns["run_id"].append(np.full(n, row["run_id"], dtype=object))
+        columns["height"].append(np.asarray(zones["height"], dtype=np.int64))
+        for name in ZONE_COLUMNS:
+            columns[name].append(np.asarray(zones[name], dtype=np.float64))
+        columns["ok"].append(np.asarray(zones["ok"], dtype=bool))
+    return _table(columns, ZONES_SCHEMA, provenance)
 
 
 def snapshots_table(
@@ -241,6 +296,9 @@ def _write_done(
     }
     if any(row.get("snapshots") for row in done):
         tables[SNAPSHOTS] = snapshots_table(done, provenance)
+    if any(row.get("fields") for row in done):
+        tables[FIELDS] = fields_table(done, provenance)
+        tables[ZONES] = zones_table(done, provenance)
     staged: dict[str, Path] = {}
     rewrites: list[tuple[str, Path, Path | None]] = []  # (table, older part, its rewrite)
     try:
@@ -250,7 +308,7 @@ def _write_done(
         if index is not None:
             rewrites = _staged_rewrites(out, index, name, tables[RUNS])
         checkpoint("staged")
-        for sub in (PROFILES, SNAPSHOTS, RUNS):  # the runs part last: it makes the runs done
+        for sub in (*PARTNERS, RUNS):  # the runs part last: it makes the runs done
             if sub in staged:
                 if sub == RUNS:
                     checkpoint("profiles-renamed")
