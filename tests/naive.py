@@ -20,6 +20,10 @@ The second half is the cubic lattice (docs/model.md, "The cubic lattice"), writt
 section: arrays ``[component, i, k, j]``, periodic in j (last axis) and k, the square lattice's
 terms computed exactly as above (the same functions wherever they apply) and the extra terms
 added after them, so that a planar lattice one cell thick is the square lattice bit for bit.
+
+The last part is the split-bottom cell (docs/model.md, "The split-bottom cell"): the cubic
+update with a free surface on top (row 0 empty) and a bottom split into a moving strip and a
+part at rest, static friction acting cell by cell on the row above the part at rest.
 """
 
 from __future__ import annotations
@@ -171,16 +175,21 @@ def friction(c: Coefficients, touching, itself):
     return c.c1 * (np.heaviside(touching - itself, 0.5) - 0.5)
 
 
-def new_force(c: Coefficients, line1, line2, opposite, touching, itself, pen, eta):
+def new_force(c: Coefficients, line1, line2, opposite, touching, itself, pen, eta, rub=None):
     """S(t + tau) of eqs 2-5 / 7-10: the preset's average, the c1 friction, the c2 term ``pen``
-    (``penalty_*``) and the noise sigma eta. (c1 = c2 = 0 for ``simple`` unless set.)"""
+    (``penalty_*``) and the noise sigma eta. (c1 = c2 = 0 for ``simple`` unless set.) ``rub``:
+    where the c1 term acts (False: the touching face is the empty space above a free surface,
+    nothing to rub against; the split-bottom cell); everywhere when None."""
     if c.model == "simple":
         average = simple_average(line1, line2, opposite, touching, itself)
     elif c.model == "complete-literal":
         average = literal_average(c, line1, line2, opposite)
     else:
         average = stabilised_average(c, line1, line2, opposite, itself)
-    return average + friction(c, touching, itself) + pen + c.sigma * eta
+    rubbing = friction(c, touching, itself)
+    if rub is not None:
+        rubbing = np.where(rub, rubbing, 0.0)
+    return average + rubbing + pen + c.sigma * eta
 
 
 def s_exp(d, c: Coefficients):
@@ -415,8 +424,11 @@ def initial_state_cubic(params):
     """(force, psi, rate) at t = 0 ("The cubic lattice", *Walls*; sections 4a and 5).
 
     Interior forces 0 and psi 0.5; the glued rows carry XP = XM = F1 (top) and -F2 (bottom),
-    their other ten components 0, and the 2D wall velocity as vx (vy = vz = 0).
+    their other ten components 0, and the 2D wall velocity as vx (vy = vz = 0). The
+    split-bottom cell has its own (``initial_state_split``).
     """
+    if is_split_bottom(params):
+        return initial_state_split(params)
     c = Coefficients.from_params(params)
     ny, nz, nx = params.ny, params.nz, params.nx
     force = np.zeros((N_COMPONENTS_CUBIC, ny, nz, nx))
@@ -438,7 +450,9 @@ def plane_pair(a, before, after):
     return 0.5 * (before(a[I]) + after(a[I])), 0.5 * (above(a) + below(a))
 
 
-def force_update_cubic(force, psi, c: Coefficients, noise, planar: bool = False, slip=None):
+def force_update_cubic(
+    force, psi, c: Coefficients, noise, planar: bool = False, slip=None, resting=None
+):
     """F(t) -> F(t + tau) on the cubic lattice ("The cubic lattice", *The update*, table).
 
     Every component follows eqs 2-5 / 7-10 (``new_force``): along-line neighbours along the
@@ -446,14 +460,26 @@ def force_update_cubic(force, psi, c: Coefficients, noise, planar: bool = False,
     neighbour sharing the face; c2 term of the component's direction. The square lattice's four
     come first, computed exactly as in ``force_update``. ``planar``: the other eight stay as
     they are (0). Then static friction (``static_friction_cubic``), every k.
+
+    ``resting`` (the split-bottom cell, (nz, nx) bool from ``resting_cells``): row 0 is the
+    empty space above a free surface, so row 1's XP and ZU get no c1 term and its y penalty
+    only its bond below; static friction acts from below on the ``resting`` cells of row ny-2
+    only (``static_friction_split``).
     """
     I = INTERIOR
     n = noise[:, I]
-    px, py = penalty_x(psi, c), penalty_y(psi, c)
+    surface = resting is not None
+    px, py = penalty_x(psi, c), (penalty_y_surface if surface else penalty_y)(psi, c)
+    rub = None
+    if surface:
+        rub = np.ones((psi.shape[0] - 2, 1, 1), dtype=bool)
+        rub[0] = False  # row 1's top faces touch the empty row
     new = force.copy()
     xp, xm, yp, ym = force[XP], force[XM], force[YP], force[YM]
     # the square lattice's faces (eqs 2-5 / 7-10), in every plane k
-    new[XP, I] = new_force(c, right(xp[I]), left(xp[I]), xm[I], above(xm), xp[I], px, n[TERM_XP])
+    new[XP, I] = new_force(
+        c, right(xp[I]), left(xp[I]), xm[I], above(xm), xp[I], px, n[TERM_XP], rub
+    )
     new[XM, I] = new_force(c, right(xm[I]), left(xm[I]), xp[I], below(xp), xm[I], px, n[TERM_XM])
     new[YP, I] = new_force(c, above(yp), below(yp), ym[I], right(ym[I]), yp[I], py, n[TERM_YP])
     new[YM, I] = new_force(c, above(ym), below(ym), yp[I], left(yp[I]), ym[I], py, n[TERM_YM])
@@ -476,7 +502,7 @@ def force_update_cubic(force, psi, c: Coefficients, noise, planar: bool = False,
         # z on the top / bottom faces: line along k; touching ZD of (i-1, k, j) / ZU of
         # (i+1, k, j)
         new[ZU, I] = new_force(
-            c, front(zu[I]), back(zu[I]), zd[I], above(zd), zu[I], pz, n[TERM_ZU]
+            c, front(zu[I]), back(zu[I]), zd[I], above(zd), zu[I], pz, n[TERM_ZU], rub
         )
         new[ZD, I] = new_force(
             c, front(zd[I]), back(zd[I]), zu[I], below(zu), zd[I], pz, n[TERM_ZD]
@@ -489,7 +515,10 @@ def force_update_cubic(force, psi, c: Coefficients, noise, planar: bool = False,
         new[ZL, I] = new_force(
             c, *plane_pair(zl, back, front), zr[I], left(zr[I]), zl[I], pz, n[TERM_ZL]
         )
-    static_friction_cubic(new, c, planar, slip)
+    if surface:
+        static_friction_split(new, c, resting, slip)
+    else:
+        static_friction_cubic(new, c, planar, slip)
     return new
 
 
@@ -602,6 +631,17 @@ def row_sums(a):
     return a.reshape(a.shape[0], -1).sum(1)
 
 
+def profile_sums(force, psi, rate, realised):
+    """One step's row sums over k and j of vx, |vx|, psi, realised x flux and F_Rx."""
+    return [
+        row_sums(rate[0]),
+        row_sums(np.abs(rate[0])),
+        row_sums(psi),
+        row_sums(realised),
+        row_sums(resultant_x(force)),
+    ]
+
+
 def run_cubic(params, n_steps: int, noise=kernel_noise_cubic, slip=None):
     """As ``run`` on the cubic lattice: the final (force, psi, rate) and ``prof`` (5, ny), the
     row sums over k and j of vx, |vx|, psi, realised x flux and F_Rx over all steps."""
@@ -612,11 +652,118 @@ def run_cubic(params, n_steps: int, noise=kernel_noise_cubic, slip=None):
     prof = np.zeros((5, params.ny))
     for t in range(n_steps):
         force, psi, realised = step_cubic(force, psi, rate, c, noise(params, t), planar, slip)
-        prof += [
-            row_sums(rate[0]),
-            row_sums(np.abs(rate[0])),
-            row_sums(psi),
-            row_sums(realised),
-            row_sums(resultant_x(force)),
-        ]
+        prof += profile_sums(force, psi, rate, realised)
     return force, psi, rate, prof
+
+
+# ---------------------------------------------------------------------------------------------
+# The split-bottom cell (docs/model.md, "The split-bottom cell"), on the cubic lattice, written
+# from that section: row ny-1 is the glued bottom, a strip of ``strip_width`` lines k in the
+# middle of z carrying +F1 on its two x faces and the rest -F2; rows ny-2 .. 1 are the grains;
+# row 0 is the empty space above the free surface (psi 0, every force 0, never updated).
+#
+# The free-surface rules, for row 1 (nothing lies above it):
+# - no mass crosses its top face (as at a wall: ``psi_update_cubic`` already closes it);
+# - the touching face above its x+ (XP) and z-on-top (ZU) faces carries no force and exerts
+#   no kinetic friction: the c1 term of those two updates is dropped (the other terms see the
+#   empty row's zero force, as they see a wall face with no force);
+# - no penalty bond to the empty row: the c2 term of row 1's y direction has only its bond
+#   below (the d+ neighbour's term is absent);
+# - no static friction from above.
+# Static friction acts from below on the cells of row ny-2 above the part of the bottom at
+# rest (outside the strip, when F2 = 0), the planar rule of "Static friction" cell by cell.
+
+
+def split_strip(params) -> slice:
+    """The lines k of the moving strip: k0 = (nz - strip_width) // 2 .. k0 + strip_width - 1."""
+    k0 = (params.nz - params.strip_width) // 2
+    return slice(k0, k0 + params.strip_width)
+
+
+def is_split_bottom(params) -> bool:
+    return getattr(params, "geometry", "couette") == "split-bottom"
+
+
+def resting_cells(params) -> np.ndarray:
+    """(nz, nx) bool: the cells of row ny-2 that static friction holds from below, those above
+    the part of the bottom at rest (outside the strip), when F2 = 0; none otherwise."""
+    resting = np.full((params.nz, params.nx), params.F2 == 0)
+    resting[split_strip(params)] = False
+    return resting
+
+
+def initial_state_split(params):
+    """(force, psi, rate) at t = 0 of the split-bottom cell ("The split-bottom cell", *Rows*,
+    *The bottom*): interior forces 0 and psi 0.5; the bottom row's two x faces carry +F1 on the
+    strip and -F2 elsewhere, its other ten components 0, psi 0.5, and it moves at the wall
+    velocity of its force, K ln(1 + 2 k_f F1) on the strip and -K ln(1 + 2 k_f F2) elsewhere;
+    the empty row 0 has psi 0, no force and no rate."""
+    c = Coefficients.from_params(params)
+    ny, nz, nx = params.ny, params.nz, params.nx
+    strip = split_strip(params)
+    force = np.zeros((N_COMPONENTS_CUBIC, ny, nz, nx))
+    force[[XP, XM], ny - 1] = -params.F2
+    force[XP, ny - 1, strip] = params.F1
+    force[XM, ny - 1, strip] = params.F1
+    psi = np.full((ny, nz, nx), 0.5)
+    psi[0] = 0.0
+    rate = np.zeros((3, ny, nz, nx))
+    rate[0, ny - 1] = wall_velocity(c, -params.F2)
+    rate[0, ny - 1, strip] = wall_velocity(c, params.F1)
+    return force, psi, rate
+
+
+def penalty_y_surface(psi, c: Coefficients):
+    """c2 term of the y components with the free surface: row 1 has no bond to the empty row
+    above it, so only its bond below (d-) enters; every other row as ``penalty_y``."""
+    p = psi[INTERIOR]
+    d_plus = above(psi) - p
+    d_plus[0] = 0.0  # s(0) = 0: the bond is absent
+    return penalty(d_plus, below(psi) - p, c)
+
+
+def static_friction_split(new, c: Coefficients, resting, slip=None):
+    """Static friction from below on the ``resting`` cells of row ny-2 ("Static friction", cell
+    by cell): hold XM := -((XP + XF) + XB) where |(XP + XF) + XB| < F0 and ZD := -((ZU + ZR) +
+    ZL) where |(ZU + ZR) + ZL| < F0; printed XM := XP where |XP| < F0. Nothing from above. In
+    place; ``slip`` carries the permanent-slip masks (every cell of the row, used where
+    ``resting``)."""
+    if not resting.any():
+        return
+    i = new.shape[1] - 2
+    if not c.hold:
+        stuck = _stuck(c, slip, ("bottom", "x"), np.abs(new[XP, i]) < c.F0) & resting
+        new[XM, i] = np.where(stuck, new[XP, i], new[XM, i])
+        return
+    d = (new[XP, i] + new[XF, i]) + new[XB, i]
+    stuck = _stuck(c, slip, ("bottom", "x"), np.abs(d) < c.F0) & resting
+    new[XM, i] = np.where(stuck, -d, new[XM, i])
+    dz = (new[ZU, i] + new[ZR, i]) + new[ZL, i]
+    stuck = _stuck(c, slip, ("bottom", "z"), np.abs(dz) < c.F0) & resting
+    new[ZD, i] = np.where(stuck, -dz, new[ZD, i])
+
+
+def step_split(force, psi, rate, c: Coefficients, noise, resting, slip=None):
+    """One time step of the split-bottom cell: forces and static friction, then mass with the
+    six-face transport of the cubic lattice (row 1's top face and row ny-2's bottom face are
+    closed; the empty row receives nothing and keeps psi 0)."""
+    force = force_update_cubic(force, psi, c, noise, slip=slip, resting=resting)
+    psi, realised = psi_update_cubic(force, psi, rate, c, noise)
+    return force, psi, realised
+
+
+def run_split(params, n_steps: int, noise=kernel_noise_cubic, slip=None):
+    """As ``run_cubic`` for the split-bottom cell; also returns ``field`` (2, ny, nz), the sums
+    over j and over the steps of the realised x flux and the mass of every line along x (the
+    velocity field vx(h, z) = <flux> / <psi>, "What is measured")."""
+    force, psi, rate = initial_state_split(params)
+    c = Coefficients.from_params(params)
+    resting = resting_cells(params)
+    slip = {} if slip is None else slip
+    prof = np.zeros((5, params.ny))
+    field = np.zeros((2, params.ny, params.nz))
+    for t in range(n_steps):
+        force, psi, realised = step_split(force, psi, rate, c, noise(params, t), resting, slip)
+        prof += profile_sums(force, psi, rate, realised)
+        field += [realised.sum(-1), psi.sum(-1)]
+    return force, psi, rate, prof, field
