@@ -25,6 +25,7 @@ GOLDEN_PARAMS = dict(
     model="complete", penalty="gradient", transport="log1p", F1=1.0, F2=1.0, F0=0.1,
     sigma=0.01, sigma_psi=0.01, K=0.1, k_f=20.0, c1=0.03, c2=0.1, alpha=1.0, beta=1.0,
     epsilon=1.0, seed=0, static_friction="printed", static_slip="reversible", kappa=1.0,
+    geometry="couette", strip_width=0,
 )  # fmt: skip
 GOLDEN_JSON = (
     '{"params":{"F0":0.1,"F1":1.0,"F2":1.0,"K":0.1,"alpha":1.0,"beta":1.0,"c1":0.03,'
@@ -87,6 +88,17 @@ def test_square_run_ids_predate_the_lattice_fields_and_cubic_ones_carry_them():
     assert '"lattice":"cubic"' in text and '"nz":8' in text and '"components":"all"' in text
     assert run_id(cubic, 0) != run_id(square, 0)
     assert run_id(cubic, 0) != run_id(cubic.replace(components="planar"), 0)
+
+
+def test_couette_run_ids_predate_the_geometry_fields_and_split_bottom_ones_carry_them():
+    cubic = Params(**GOLDEN_PARAMS).replace(lattice="cubic", nz=8)
+    assert '"geometry"' not in canonical_json(cubic, 0)
+    assert '"strip_width"' not in canonical_json(cubic, 0)
+    split = cubic.replace(geometry="split-bottom", strip_width=3)
+    text = canonical_json(split, 0)
+    assert '"geometry":"split-bottom"' in text and '"strip_width":3' in text
+    assert run_id(split, 0) != run_id(cubic, 0)
+    assert run_id(split, 0) != run_id(split.replace(strip_width=4), 0)
 
 
 def test_run_id_is_content_addressed():

@@ -54,8 +54,12 @@ RUN_ID_HEX_CHARS = 16
 SQUARE_ONLY_DEFAULTS = ("lattice", "nz", "components")
 #: Fields that came later, left out of the canonical form at the value that reproduces the
 #: physics from before they existed: those run_ids (and result directories) stay valid, and a
-#: run at the new default static friction ("hold") gets a run_id of its own.
-LATER_FIELDS_OMITTED_AT = {"static_friction": "printed", "static_slip": "reversible", "kappa": 1.0}
+#: run at the new default static friction ("hold") gets a run_id of its own. The geometry
+#: fields came with the split-bottom cell: a Couette run (strip_width 0) keeps its run_id.
+LATER_FIELDS_OMITTED_AT = {
+    "static_friction": "printed", "static_slip": "reversible", "kappa": 1.0,
+    "geometry": "couette", "strip_width": 0,
+}  # fmt: skip
 
 
 class SweepError(ValueError):
