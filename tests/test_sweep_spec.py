@@ -92,6 +92,17 @@ def test_square_run_ids_predate_the_lattice_fields_and_cubic_ones_carry_them():
     assert run_id(cubic, 0) != run_id(cubic.replace(components="planar"), 0)
 
 
+def test_couette_run_ids_predate_the_geometry_fields_and_split_bottom_ones_carry_them():
+    cubic = Params(**GOLDEN_PARAMS).replace(lattice="cubic", nz=8)
+    assert '"geometry"' not in canonical_json(cubic, 0)
+    assert '"strip_width"' not in canonical_json(cubic, 0)
+    split = cubic.replace(geometry="split-bottom", strip_width=3)
+    text = canonical_json(split, 0)
+    assert '"geometry":"split-bottom"' in text and '"strip_width":3' in text
+    assert run_id(split, 0) != run_id(cubic, 0)
+    assert run_id(split, 0) != run_id(split.replace(strip_width=4), 0)
+
+
 def test_run_id_is_content_addressed():
     base = Params(nx=8, ny=8, steps=80, warmup=40)
     assert run_id(base, 0) != run_id(base, 1)
