@@ -685,10 +685,10 @@ def is_split_bottom(params) -> bool:
 
 
 def resting_cells(params) -> np.ndarray:
-    """(nz, nx) bool: the cells of row ny-2 that static friction holds from below, those above
-    the part of the bottom at rest (outside the strip), when F2 = 0; none otherwise."""
+    """(nz, nx) bool: the cells of row ny-2 that static friction holds from below: those above
+    a part of the bottom at rest, the rest of the bottom when F2 = 0, the strip when F1 = 0."""
     resting = np.full((params.nz, params.nx), params.F2 == 0)
-    resting[split_strip(params)] = False
+    resting[split_strip(params)] = params.F1 == 0
     return resting
 
 

@@ -64,7 +64,8 @@ def boundary(params: Params) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
     split-bottom: row 0 is the empty space above a free surface (closed, and free: no force
     from it), so nothing holds row 1 from above; static friction acts from below on the cells
-    of row ny - 2 above the part of the bottom at rest (outside the strip, when F2 = 0).
+    of row ny - 2 above a part of the bottom at rest (zero force: outside the strip when F2 = 0,
+    the experiment, or the strip itself when F1 = 0).
     """
     ny = params.ny
     held = np.zeros((2, ny, params.row_cells), dtype=np.uint8)
@@ -74,9 +75,7 @@ def boundary(params: Params) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     closed[arch.CLOSED_BELOW, ny - 2] = 1
     if params.split_bottom:
         free[arch.FREE_ABOVE, 1] = 1
-        resting = held[arch.HELD_BELOW, ny - 2].reshape(params.nz, params.nx)
-        resting[:] = params.F2 == 0
-        resting[params.strip.start : params.strip.stop] = 0
+        held[arch.HELD_BELOW, ny - 2] = bottom_force(params).ravel() == 0
     else:
         held[arch.HELD_ABOVE, 1] = params.F1 == 0
         held[arch.HELD_BELOW, ny - 2] = params.F2 == 0
