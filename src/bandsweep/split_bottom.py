@@ -1,0 +1,439 @@
+"""Measures of the split-bottom cell: the shear zone's centre and width at each height.
+
+The linear split-bottom cell (docs/model.md, "The split-bottom cell") is periodic in z with a
+moving strip of lines ``k in strip`` in the middle of the bottom, so two splits, at
+``split_left = strip.start - 1/2`` and ``split_right = strip.stop - 1/2`` (cell centres at
+integer z). At each height h = 1 .. H of the filling the velocity across z, in units of the
+strip speed V, is fitted with the two mirror-image zones of Fenistein and van Hecke's form
+(Nature 425, 256, 2003; one zone is ``v/V = 1/2 [1 + erf((z - z_c) / W)]``), summed over the
+periodic images::
+
+    v(z)/V = A/2 sum_n [erf((z - z_L + n nz) / W) - erf((z - z_R + n nz) / W)],
+    z_L = split_left - c,   z_R = split_right + c.
+
+``c`` is the zone centre's offset from its split, the same on both sides by the cell's mirror
+symmetry about the strip centre: ``c > 0`` moved outward (away from the strip, over the part at
+rest), ``c < 0`` inward (over the strip). Everything here is a pure function of NumPy arrays
+(or of a :class:`~bandsweep.result.Result` of the split-bottom cell, read once into a
+:class:`SplitField`); a fit that fails or stops on a bound gives NaN, never an exception.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+import pandas as pd
+from scipy.optimize import least_squares
+from scipy.special import erf
+
+from bandsweep.metrics import mass_velocity
+
+#: Bootstrap resamples of the time blocks (as the planar cell's ``BOOTSTRAP_SAMPLES`` order).
+BOOTSTRAP_SAMPLES = 200
+#: A zone narrower than this (cells) is a step between two lines: its width is not measured.
+RESOLVED_WIDTH = 0.5
+#: Bounds of the width, cells: below the lower one the zone is a step; at the upper one (the
+#: period) the two zones have merged into a nearly flat profile and W trades against A.
+WIDTH_MIN = 0.05
+#: Bounds of the amplitude: A > 0 (the moving side moves along +x), at most 10 strip speeds.
+AMPLITUDE_BOUNDS = (1e-6, 10.0)
+#: A parameter within this fraction of its range of a bound is on it: not a measurement.
+ON_BOUND_TOL = 1e-6
+#: erf(x) is 1 to double precision beyond this: images farther away than it do not count.
+ERF_REACH = 6.0
+#: The moving region above the strip centre ends where v/V falls below this level.
+DOME_LEVEL = 0.5
+#: The zone_fits columns (``ok``, ``resolved``, ``on_bound`` are flags).
+COLUMNS = (
+    "height", "centre", "centre_err", "width", "width_err", "amplitude", "r2", "ok",
+    "resolved", "on_bound", "n_boot_converged",
+)  # fmt: skip
+_LM_ITERATIONS = 30  # batched Levenberg-Marquardt steps of a bootstrap refit (from the full fit)
+_LM_TOL = 1e-6  # relative parameter change below which a refit has converged
+_TWO_OVER_SQRT_PI = 2.0 / math.sqrt(math.pi)
+
+
+class SplitField(NamedTuple):
+    """A split-bottom run's velocity field, as the measures read it.
+
+    ``velocity``: (ny, nz) x velocity of each line along x, ascending height (row 0 the glued
+    bottom, rows 1 .. ny-2 the filling, row ny-1 the empty row above it); ``block_velocity``:
+    the same per time block (blocks, ny, nz), or None (no errors); ``strip``: the lines k of the
+    moving strip; ``strip_speed``: V, the unit of the fits.
+    """
+
+    velocity: np.ndarray
+    block_velocity: np.ndarray | None
+    strip: range
+    strip_speed: float
+
+    @classmethod
+    def of(cls, source) -> SplitField:
+        """``source`` itself if a SplitField, else the one of a split-bottom Result."""
+        if isinstance(source, SplitField):
+            return source
+        if getattr(source, "flux_field", None) is None:
+            raise ValueError("split-bottom measures need a Result of geometry='split-bottom'")
+        blocks = mass_velocity(source.block_flux_field, source.block_density_field)
+        return cls(source.velocity_field, blocks, source.params.strip, float(source.wall_speed))
+
+    @property
+    def nz(self) -> int:
+        return int(np.shape(self.velocity)[1])
+
+    @property
+    def splits(self) -> tuple[float, float]:
+        """z of the left and right splits (the strip's edges, between cell centres)."""
+        return self.strip.start - 0.5, self.strip.stop - 0.5
+
+    @property
+    def filling(self) -> int:
+        """H, the height of the filling in cells."""
+        return int(np.shape(self.velocity)[0]) - 2
+
+
+# -- the two-zone model -----------------------------------------------------------------------
+def _images(z, edges, width, nz: int) -> np.ndarray:
+    """Image offsets n nz, n = -N .. N: enough that every image left out has its edge more
+    than ``ERF_REACH`` widths from every z (its erf is +-1 and cancels between the edges)."""
+    span = float(np.max(np.abs(np.subtract.outer(np.asarray(edges).ravel(), [z.min(), z.max()]))))
+    reach = max(0, math.ceil((ERF_REACH * float(np.max(width)) + span) / nz) - 1)
+    return nz * np.arange(-reach, reach + 1, dtype=float)
+
+
+def zone_profile(z, amplitude, centre, width, splits, nz: int) -> np.ndarray:
+    """v(z)/V of the periodic two-zone model; parameters may be arrays of shape (m,) (then
+    the result is (m, len(z)))."""
+    z = np.asarray(z, dtype=float)
+    a, c, w = (np.asarray(p, dtype=float)[..., None, None] for p in (amplitude, centre, width))
+    shift = _images(z, [splits[0] - c, splits[1] + c], w, nz)[:, None]
+    left = erf((z - (splits[0] - c) + shift) / w)
+    right = erf((z - (splits[1] + c) + shift) / w)
+    return 0.5 * a[..., 0, :] * (left - right).sum(axis=-2)
+
+
+def _model_and_jacobian(p: np.ndarray, z: np.ndarray, splits, nz: int):
+    """Model (m, n) and Jacobian (m, n, 3) in (A, c, W) for parameter rows ``p`` (m, 3)."""
+    a, c, w = (p[:, i, None, None] for i in range(3))
+    shift = _images(z, [splits[0] - c, splits[1] + c], w, nz)[:, None]
+    s_left = (z - (splits[0] - c) + shift) / w
+    s_right = (z - (splits[1] + c) + shift) / w
+    g_left = _TWO_OVER_SQRT_PI * np.exp(-s_left * s_left)
+    g_right = _TWO_OVER_SQRT_PI * np.exp(-s_right * s_right)
+    shape = 0.5 * (erf(s_left) - erf(s_right)).sum(axis=1)
+    d_centre = (0.5 * a / w * (g_left + g_right)).sum(axis=1)
+    d_width = (0.5 * a / w * (g_right * s_right - g_left * s_left)).sum(axis=1)
+    model = p[:, 0, None] * shape
+    return model, np.stack([shape, d_centre, d_width], axis=-1)
+
+
+def _bounds(field: SplitField) -> tuple[np.ndarray, np.ndarray]:
+    """(A, c, W) bounds: c from both zones at the strip centre to both at the resting part's."""
+    width = len(field.strip)
+    low = np.array([AMPLITUDE_BOUNDS[0], -0.5 * width, WIDTH_MIN])
+    high = np.array([AMPLITUDE_BOUNDS[1], 0.5 * (field.nz - width), float(field.nz)])
+    return low, high
+
+
+# -- fits ---------------------------------------------------------------------------------------
+def _fit_one(z: np.ndarray, u: np.ndarray, field: SplitField) -> np.ndarray | None:
+    """Best (A, c, W) of a few starts by scipy's bounded least squares; None if it failed."""
+    if not np.all(np.isfinite(u)) or np.ptp(u) == 0:
+        return None
+    low, high = _bounds(field)
+    splits, nz = field.splits, field.nz
+    middle = list(field.strip)[len(field.strip) // 2]
+    amp = float(np.clip(u[middle], *AMPLITUDE_BOUNDS)) if u[middle] > 0 else float(u.max())
+
+    def residuals(p):
+        return _model_and_jacobian(p[None], z, splits, nz)[0][0] - u
+
+    def jacobian(p):
+        return _model_and_jacobian(p[None], z, splits, nz)[1][0]
+
+    best = None
+    for w0 in (0.6, 2.0, 0.25 * nz):
+        p0 = np.clip([max(amp, 1e-3), 0.0, w0], low, high)
+        try:
+            fit = least_squares(
+                residuals, p0, jac=jacobian, bounds=(low, high), x_scale="jac",
+                xtol=1e-10, ftol=1e-10, gtol=1e-10, max_nfev=200,
+            )  # fmt: skip
+        except (ValueError, np.linalg.LinAlgError):
+            continue
+        if np.all(np.isfinite(fit.x)) and (best is None or fit.cost < best.cost):
+            best = fit
+    return None if best is None else best.x
+
+
+def _on_bound(p: np.ndarray, low: np.ndarray, high: np.ndarray) -> bool:
+    """Centre or amplitude on a bound, or width on its upper one (the lower one is a step)."""
+    tol = ON_BOUND_TOL * (high - low)
+    near = (p - low <= tol) | (high - p <= tol)
+    return bool(near[0] or near[1] or high[2] - p[2] <= tol[2])
+
+
+def refit_batch(
+    z, u, start, field: SplitField, iterations: int = _LM_ITERATIONS
+) -> tuple[np.ndarray, np.ndarray]:
+    """Levenberg-Marquardt refits of many profiles ``u`` (m, nz) at once, from ``start``
+    (m, 3), projected onto the bounds: the bootstrap's resamples, close to the full fit.
+
+    Returns the parameters (m, 3) and whether each refit converged (m,)."""
+    z = np.asarray(z, dtype=float)
+    low, high = _bounds(field)
+    p = np.clip(np.array(start, dtype=float), low, high)
+    lam = np.full(len(p), 1e-3)
+    model, jac = _model_and_jacobian(p, z, field.splits, field.nz)
+    cost = np.sum((model - u) ** 2, axis=1)
+    done = np.zeros(len(p), dtype=bool)
+    for _ in range(iterations):
+        act = np.flatnonzero(~done)  # converged refits drop out of the batch
+        if act.size == 0:
+            break
+        r = model[act] - u[act]
+        jtj = np.einsum("mni,mnj->mij", jac[act], jac[act])
+        grad = np.einsum("mni,mn->mi", jac[act], r)
+        scale = np.eye(3) * jtj.diagonal(axis1=1, axis2=2)[:, None]
+        damped = jtj + lam[act, None, None] * scale + 1e-12 * np.eye(3)
+        step = -np.linalg.solve(damped, grad[..., None])[..., 0]
+        trial = np.clip(p[act] + step, low, high)
+        t_model, t_jac = _model_and_jacobian(trial, z, field.splits, field.nz)
+        t_cost = np.sum((t_model - u[act]) ** 2, axis=1)
+        better = t_cost <= cost[act]
+        change = np.max(np.abs(trial - p[act]) / (np.abs(p[act]) + 1e-3), axis=1)
+        up = act[better]
+        p[up], model[up], jac[up], cost[up] = (
+            trial[better], t_model[better], t_jac[better], t_cost[better],
+        )  # fmt: skip
+        lam[act] = np.where(better, lam[act] / 3.0, lam[act] * 4.0)
+        done[act] = (better & (change < _LM_TOL)) | (lam[act] > 1e8)  # 1e8: no step lowers it
+    return p, done
+
+
+def _r2(u: np.ndarray, model: np.ndarray) -> float:
+    ss_tot = float(np.sum((u - u.mean()) ** 2))
+    return 1.0 - float(np.sum((u - model) ** 2)) / ss_tot
+
+
+def zone_fits(source, n_boot: int = BOOTSTRAP_SAMPLES, seed: int = 0) -> pd.DataFrame:
+    """The two-zone fit at each height h = 1 .. H, with bootstrap errors over time blocks.
+
+    Parameters
+    ----------
+    source : Result or SplitField
+        A split-bottom run (or its velocity field, block fields, strip and strip speed).
+    n_boot : int
+        Bootstrap resamples of the time blocks (0: no errors).
+    seed : int
+        Seed of the resampling (``np.random.default_rng(seed)``): reproducible errors.
+
+    Returns
+    -------
+    DataFrame, one row per height (index ``height``), columns ``COLUMNS``:
+        ``centre`` (c, cells; > 0 outward), ``width`` (W, cells), ``amplitude`` (A, in strip
+        speeds), ``r2`` of the fit on v/V; ``centre_err``, ``width_err``: standard deviation
+        (ddof 1) of c and W over refits of resamples of the blocks with replacement (each on
+        the resample's mean of the block velocities), NaN with fewer than two blocks or two
+        converged refits; ``n_boot_converged`` counts them. ``ok`` False (all values NaN)
+        when the line is flat, the fit failed, or c, A or the upper bound of W stopped it
+        (``on_bound``). ``resolved`` False when W < 0.5 cells: the zone is a step between two
+        lines, c is only known within that cell and W (and its error) is NaN.
+    """
+    field = SplitField.of(source)
+    u_all = np.asarray(field.velocity, dtype=float) / field.strip_speed
+    heights = np.arange(1, field.filling + 1)
+    z = np.arange(field.nz, dtype=float)
+    low, high = _bounds(field)
+    rows = []
+    params = np.full((heights.size, 3), np.nan)
+    for i, h in enumerate(heights):
+        u = u_all[h]
+        p = _fit_one(z, u, field)
+        row = dict.fromkeys(COLUMNS, math.nan) | {
+            "height": int(h), "ok": False, "resolved": False, "on_bound": False,
+            "n_boot_converged": 0,
+        }  # fmt: skip
+        if p is not None:
+            row["on_bound"] = _on_bound(p, low, high)
+            row["ok"] = not row["on_bound"]
+        if row["ok"]:
+            params[i] = p
+            model = zone_profile(z, *p, field.splits, field.nz)
+            row |= {"amplitude": p[0], "centre": p[1], "width": p[2], "r2": _r2(u, model)}
+            row["resolved"] = bool(p[2] >= RESOLVED_WIDTH)
+        rows.append(row)
+    frame = pd.DataFrame(rows, columns=list(COLUMNS)).set_index("height", drop=False)
+    errors = _bootstrap(field, heights, params, n_boot, seed)
+    if errors is not None:
+        frame["centre_err"], frame["width_err"], frame["n_boot_converged"] = errors
+        frame.loc[~frame["resolved"], ["width", "width_err"]] = math.nan
+    else:
+        frame.loc[~frame["resolved"], "width"] = math.nan
+    return frame
+
+
+def _bootstrap(field: SplitField, heights, params, n_boot: int, seed: int):
+    """Standard errors of c and W per height over block resamples (None: no blocks)."""
+    blocks = field.block_velocity
+    if blocks is None or n_boot < 2 or len(blocks) < 2:
+        return None
+    if seed is None:
+        raise ValueError("seed must be given: bootstrap errors are meant to be reproducible")
+    blocks = np.asarray(blocks, dtype=float)[:, heights] / field.strip_speed
+    n_blocks = len(blocks)
+    picks = np.random.default_rng(seed).integers(0, n_blocks, size=(n_boot, n_blocks))
+    counts = np.stack([np.bincount(p, minlength=n_blocks) for p in picks]) / n_blocks
+    means = np.tensordot(counts, blocks, axes=1)  # (n_boot, heights, nz)
+    fitted = np.flatnonzero(np.all(np.isfinite(params), axis=1))
+    centre_err = np.full(heights.size, np.nan)
+    width_err = np.full(heights.size, np.nan)
+    kept = np.zeros(heights.size, dtype=int)
+    if fitted.size == 0:
+        return centre_err, width_err, kept
+    z = np.arange(field.nz, dtype=float)
+    for i in fitted:  # height by height: each needs only the images of its own width
+        u = means[:, i]
+        p, converged = refit_batch(z, u, np.repeat(params[i : i + 1], n_boot, axis=0), field)
+        sample = p[converged & np.all(np.isfinite(u), axis=1)]
+        kept[i] = len(sample)
+        if kept[i] >= 2:
+            centre_err[i], width_err[i] = sample[:, 1:].std(axis=0, ddof=1)
+    return centre_err, width_err, kept
+
+
+# -- run metrics --------------------------------------------------------------------------------
+def _crossing_down(h: np.ndarray, u: np.ndarray, level: float) -> float:
+    """The first height where ``u``, walked upward, falls below ``level`` (interpolated)."""
+    below = u < level
+    if not below.any():
+        return math.nan
+    k = int(np.argmax(below))
+    if k == 0:
+        return float(h[0])
+    return float(h[k - 1] + (level - u[k - 1]) * (h[k] - h[k - 1]) / (u[k] - u[k - 1]))
+
+
+def centre_line_velocity(source) -> np.ndarray:
+    """v/V above the strip centre at heights 0 .. H (the mean of the middle line or two)."""
+    field = SplitField.of(source)
+    lines = list(field.strip)
+    middle = lines[(len(lines) - 1) // 2 : len(lines) // 2 + 1]
+    u = np.asarray(field.velocity, dtype=float)[: field.filling + 1, middle]
+    return u.mean(axis=1) / field.strip_speed
+
+
+def split_metrics(source, fits: pd.DataFrame | None = None, **fit_options) -> dict:
+    """Scalar metrics of one split-bottom run (floats NaN when undefined).
+
+    ``fits`` is its :func:`zone_fits` table (computed with ``fit_options`` when not given).
+    """
+    field = SplitField.of(source)
+    if fits is None:
+        fits = zone_fits(field, **fit_options)
+    top = fits.loc[field.filling]
+    u = centre_line_velocity(field)
+    dome = _crossing_down(np.arange(u.size, dtype=float), u, DOME_LEVEL)
+    return {
+        #: W at the surface h = H, cells (NaN when the fit failed or the zone is a step)
+        "surface_width": float(top["width"]),
+        #: bootstrap standard error of surface_width
+        "surface_width_err": float(top["width_err"]),
+        #: c at the surface, cells (> 0: the zone's centre moved outward, away from the strip)
+        "surface_centre": float(top["centre"]),
+        #: bootstrap standard error of surface_centre
+        "surface_centre_err": float(top["centre_err"]),
+        #: A at the surface, in strip speeds (the moving side's velocity over the strip's)
+        "surface_amplitude": float(top["amplitude"]),
+        #: R^2 of the surface fit
+        "surface_r2": float(top["r2"]),
+        #: height where v/V above the strip centre falls below 1/2: the top of the dome
+        "dome_height": dome,
+        #: the moving region above the strip reaches the surface (no dome below it)
+        "reaches_surface": bool(np.all(np.isfinite(u)) and not math.isfinite(dome)),
+        #: V, the strip's speed, cells per step (the unit of the fits)
+        "strip_speed": float(field.strip_speed),
+        #: dW/dh, least squares over the heights with a resolved width (NaN with fewer than 3)
+        "zone_width_slope": _slope(fits["height"], fits["width"]),
+    }
+
+
+def _slope(h, w) -> float:
+    h, w = np.asarray(h, dtype=float), np.asarray(w, dtype=float)
+    keep = np.isfinite(w)
+    if keep.sum() < 3:
+        return math.nan
+    return float(np.polyfit(h[keep], w[keep], 1)[0])
+
+
+# -- collapse of the surface profiles -----------------------------------------------------------
+class SurfaceProfile(NamedTuple):
+    """One filling's surface profile v/V against z, its splits and its fitted zone."""
+
+    z: np.ndarray
+    u: np.ndarray
+    splits: tuple[float, float]
+    nz: int
+    centre: float
+    width: float
+    amplitude: float = 1.0
+    label: object = None
+
+
+def surface_profile(source, fits: pd.DataFrame | None = None, label=None) -> SurfaceProfile:
+    """The surface row (h = H) of a split-bottom run with its zone fit, for :func:`collapse`."""
+    field = SplitField.of(source)
+    fits = zone_fits(field, n_boot=0) if fits is None else fits
+    top = fits.loc[field.filling]
+    u = np.asarray(field.velocity, dtype=float)[field.filling] / field.strip_speed
+    return SurfaceProfile(
+        np.arange(field.nz, dtype=float), u, field.splits, field.nz,
+        float(top["centre"]), float(top["width"]), float(top["amplitude"]), label,
+    )  # fmt: skip
+
+
+def collapse(profiles) -> pd.DataFrame:
+    """Fold every filling's surface profile onto one axis, ``x = (z - z_c) / W``.
+
+    Each point belongs to the zone of its nearer split (periodic distance); ``x`` is measured
+    from that zone's centre (``z_L = split_left - c``, ``z_R = split_right + c``), positive
+    towards the strip (the moving side), negative over the part at rest, so that every zone of
+    every filling should lie on ``1/2 [1 + erf(x)]``. Columns: ``label`` (the profile's, or
+    its index), ``side`` (``"left"``/``"right"``), ``x`` and ``u``, v/V over the amplitude A.
+    Profiles whose centre or width is not finite are left out.
+    """
+    parts = []
+    for index, prof in enumerate(profiles):
+        if not (math.isfinite(prof.centre) and math.isfinite(prof.width) and prof.width > 0):
+            continue
+        z = np.asarray(prof.z, dtype=float)
+        u = np.asarray(prof.u, dtype=float) / prof.amplitude
+        nz = prof.nz
+        left, right = prof.splits[0] - prof.centre, prof.splits[1] + prof.centre
+        d_left = (z - left + 0.5 * nz) % nz - 0.5 * nz  # signed periodic distance, (-nz/2, nz/2]
+        d_right = (right - z + 0.5 * nz) % nz - 0.5 * nz
+        near_left = np.abs(d_left) <= np.abs(d_right)
+        x = np.where(near_left, d_left, d_right) / prof.width
+        label = index if prof.label is None else prof.label
+        parts.append(
+            pd.DataFrame(
+                {"label": [label] * z.size, "side": np.where(near_left, "left", "right"),
+                 "x": x, "u": u}
+            )
+        )  # fmt: skip
+    if not parts:
+        return pd.DataFrame(columns=["label", "side", "x", "u"])
+    return pd.concat(parts, ignore_index=True)
+
+
+def collapse_rms(folded: pd.DataFrame, x_max: float = 2.0) -> float:
+    """Root-mean-square deviation of a :func:`collapse` from ``1/2 [1 + erf(x)]`` over the
+    points with ``|x| <= x_max`` (the zone itself: the plateaus agree with any step); NaN when
+    there is none. Small (a few percent of the step) when the fillings collapse."""
+    near = np.abs(folded["x"].to_numpy(dtype=float)) <= x_max
+    if not near.any():
+        return math.nan
+    x, u = folded["x"].to_numpy(dtype=float)[near], folded["u"].to_numpy(dtype=float)[near]
+    return float(np.sqrt(np.mean((u - 0.5 * (1.0 + erf(x))) ** 2)))
