@@ -10,6 +10,7 @@ from scipy.special import erf
 from bandsweep import Params, simulate
 from bandsweep.split_bottom import (
     COLUMNS,
+    SPLIT_METRICS,
     SplitField,
     SurfaceProfile,
     centre_line_velocity,
@@ -28,7 +29,7 @@ Z = np.arange(NZ, dtype=float)
 METRIC_KEYS = {
     "surface_width", "surface_width_err", "surface_centre", "surface_centre_err",
     "surface_amplitude", "surface_r2", "dome_height", "reaches_surface", "strip_speed",
-    "zone_width_slope",
+    "strip_rate", "zone_width_slope",
 }  # fmt: skip
 
 
@@ -204,8 +205,14 @@ def test_split_metrics_of_a_tiny_simulated_cell():
     )
     result = simulate(params)
     metrics = split_metrics(result, n_boot=20)
-    assert set(metrics) == METRIC_KEYS
+    assert list(metrics) == list(SPLIT_METRICS) and set(SPLIT_METRICS) == METRIC_KEYS
     assert math.isfinite(metrics["strip_speed"]) and metrics["strip_speed"] > 0
+    # V is the glued strip row's <flux>/<psi>: its rate over its mass, half a cell
+    assert metrics["strip_rate"] == result.wall_speed
+    bottom = result.density_field[0, params.strip.start]
+    assert metrics["strip_speed"] == pytest.approx(result.wall_speed / bottom, rel=1e-9)
+    rate = split_metrics(SplitField.of(result, unit="rate"), n_boot=0)
+    assert rate["strip_speed"] == result.wall_speed
     fits = zone_fits(result, n_boot=20)
     assert list(fits["height"]) == list(range(1, 9))
     assert all(isinstance(v, (float, bool)) for v in metrics.values())

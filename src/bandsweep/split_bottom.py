@@ -61,23 +61,38 @@ class SplitField(NamedTuple):
     ``velocity``: (ny, nz) x velocity of each line along x, ascending height (row 0 the glued
     bottom, rows 1 .. ny-2 the filling, row ny-1 the empty row above it); ``block_velocity``:
     the same per time block (blocks, ny, nz), or None (no errors); ``strip``: the lines k of the
-    moving strip; ``strip_speed``: V, the unit of the fits.
+    moving strip; ``strip_speed``: V, the unit of the fits; ``strip_rate``: the strip's
+    transport rate (``Result.wall_speed``), NaN when not known.
     """
 
     velocity: np.ndarray
     block_velocity: np.ndarray | None
     strip: range
     strip_speed: float
+    strip_rate: float = math.nan
 
     @classmethod
-    def of(cls, source) -> SplitField:
-        """``source`` itself if a SplitField, else the one of a split-bottom Result."""
+    def of(cls, source, unit: str = "strip") -> SplitField:
+        """``source`` itself if a SplitField, else the one of a split-bottom Result.
+
+        ``unit`` is V: ``"strip"``, the strip's speed in the velocity field's own unit, the
+        mass velocity <flux>/<psi> of the glued bottom row over the strip (its transport rate
+        over its mass: twice ``Result.wall_speed`` for the half-filled glued row); or
+        ``"rate"``, ``Result.wall_speed`` itself (K ln(1 + 2 k_f F1), capacity per step).
+        """
         if isinstance(source, SplitField):
             return source
+        if unit not in ("strip", "rate"):
+            raise ValueError(f"unit={unit!r} must be 'strip' or 'rate'")
         if getattr(source, "flux_field", None) is None:
             raise ValueError("split-bottom measures need a Result of geometry='split-bottom'")
+        velocity, strip = source.velocity_field, source.params.strip
+        rate = float(source.wall_speed)
         blocks = mass_velocity(source.block_flux_field, source.block_density_field)
-        return cls(source.velocity_field, blocks, source.params.strip, float(source.wall_speed))
+        speed = float(np.mean(velocity[0, strip.start : strip.stop]))
+        if unit == "rate" or not (math.isfinite(speed) and speed > 0):
+            speed = rate
+        return cls(velocity, blocks, strip, speed, rate)
 
     @property
     def nz(self) -> int:
@@ -325,10 +340,30 @@ def centre_line_velocity(source) -> np.ndarray:
     return u.mean(axis=1) / field.strip_speed
 
 
+#: The keys of :func:`split_metrics`, each with its one-line meaning.
+SPLIT_METRICS = {
+    "surface_width": "W at the surface h = H, cells (NaN: no fit, or the zone is a step)",
+    "surface_width_err": "bootstrap standard error of surface_width over the time blocks",
+    "surface_centre": "c at the surface, cells (> 0: the zone moved outward, off the strip)",
+    "surface_centre_err": "bootstrap standard error of surface_centre over the time blocks",
+    "surface_amplitude": "A at the surface: the moving side's velocity in strip speeds",
+    "surface_r2": "R^2 of the surface row's fit on v/V",
+    "dome_height": "height where v/V above the strip centre falls below 1/2: the dome's top",
+    "reaches_surface": "the moving region above the strip reaches the surface (no dome)",
+    "strip_speed": "V, the moving strip's speed in cells per step: the unit of the fits",
+    "strip_rate": "the strip's transport rate, Result.wall_speed (NaN if not known)",
+    "zone_width_slope": "dW/dh, least squares over the heights with a resolved width",
+}
+
+
 def split_metrics(source, fits: pd.DataFrame | None = None, **fit_options) -> dict:
-    """Scalar metrics of one split-bottom run (floats NaN when undefined).
+    """Scalar metrics of one split-bottom run, the keys of ``SPLIT_METRICS`` (floats, NaN
+    when undefined; ``reaches_surface`` a bool, False for an invalid field).
 
     ``fits`` is its :func:`zone_fits` table (computed with ``fit_options`` when not given).
+    ``dome_height`` is interpolated linearly between the heights either side of the first
+    one, from the bottom row up, where v/V above the strip centre is below 1/2 (NaN if none);
+    ``zone_width_slope`` needs three heights with a resolved width.
     """
     field = SplitField.of(source)
     if fits is None:
@@ -337,25 +372,16 @@ def split_metrics(source, fits: pd.DataFrame | None = None, **fit_options) -> di
     u = centre_line_velocity(field)
     dome = _crossing_down(np.arange(u.size, dtype=float), u, DOME_LEVEL)
     return {
-        #: W at the surface h = H, cells (NaN when the fit failed or the zone is a step)
         "surface_width": float(top["width"]),
-        #: bootstrap standard error of surface_width
         "surface_width_err": float(top["width_err"]),
-        #: c at the surface, cells (> 0: the zone's centre moved outward, away from the strip)
         "surface_centre": float(top["centre"]),
-        #: bootstrap standard error of surface_centre
         "surface_centre_err": float(top["centre_err"]),
-        #: A at the surface, in strip speeds (the moving side's velocity over the strip's)
         "surface_amplitude": float(top["amplitude"]),
-        #: R^2 of the surface fit
         "surface_r2": float(top["r2"]),
-        #: height where v/V above the strip centre falls below 1/2: the top of the dome
         "dome_height": dome,
-        #: the moving region above the strip reaches the surface (no dome below it)
         "reaches_surface": bool(np.all(np.isfinite(u)) and not math.isfinite(dome)),
-        #: V, the strip's speed, cells per step (the unit of the fits)
         "strip_speed": float(field.strip_speed),
-        #: dW/dh, least squares over the heights with a resolved width (NaN with fewer than 3)
+        "strip_rate": float(field.strip_rate),
         "zone_width_slope": _slope(fits["height"], fits["width"]),
     }
 
