@@ -113,10 +113,11 @@ def test_flat_and_invalid_fields_give_nan_not_an_exception():
 
 def test_step_zone_is_not_resolved():
     # a zone much narrower than a cell: the centre is reported, the width is NaN
-    field, _ = synthetic(1.0, 0.0, 0.1, noise=0.0)
-    fits = zone_fits(field, n_boot=0)
+    field, _ = synthetic(1.0, 0.0, 0.1, noise=0.01)
+    fits = zone_fits(field, n_boot=20)
     assert fits["ok"].all() and not fits["resolved"].any()
     assert fits["width"].isna().all() and (fits["centre"].abs() < 0.5).all()
+    assert fits[["width_err", "centre_err"]].isna().all().all()
 
 
 def test_bootstrap_is_reproducible_and_optional():

@@ -239,7 +239,8 @@ def zone_fits(source, n_boot: int = BOOTSTRAP_SAMPLES, seed: int = 0) -> pd.Data
     Parameters
     ----------
     source : Result or SplitField
-        A split-bottom run (or its velocity field, block fields, strip and strip speed).
+        A split-bottom run (or its velocity field, block fields, strip and strip speed V; a
+        Result's V is the glued strip row's <flux>/<psi>, see :meth:`SplitField.of`).
     n_boot : int
         Bootstrap resamples of the time blocks (0: no errors).
     seed : int
@@ -255,7 +256,8 @@ def zone_fits(source, n_boot: int = BOOTSTRAP_SAMPLES, seed: int = 0) -> pd.Data
         converged refits; ``n_boot_converged`` counts them. ``ok`` False (all values NaN)
         when the line is flat, the fit failed, or c, A or the upper bound of W stopped it
         (``on_bound``). ``resolved`` False when W < 0.5 cells: the zone is a step between two
-        lines, c is only known within that cell and W (and its error) is NaN.
+        lines, c is only known within that cell (|c| < 1/2: the zone is at the split) and W
+        and both errors are NaN.
     """
     field = SplitField.of(source)
     u_all = np.asarray(field.velocity, dtype=float) / field.strip_speed
@@ -284,7 +286,9 @@ def zone_fits(source, n_boot: int = BOOTSTRAP_SAMPLES, seed: int = 0) -> pd.Data
     errors = _bootstrap(field, heights, params, n_boot, seed)
     if errors is not None:
         frame["centre_err"], frame["width_err"], frame["n_boot_converged"] = errors
-        frame.loc[~frame["resolved"], ["width", "width_err"]] = math.nan
+        # a step's c sits anywhere in a flat valley of the cost within its cell: the scatter
+        # of the refits is where they stopped, not an error
+        frame.loc[~frame["resolved"], ["width", "width_err", "centre_err"]] = math.nan
     else:
         frame.loc[~frame["resolved"], "width"] = math.nan
     return frame
