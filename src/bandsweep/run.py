@@ -107,7 +107,12 @@ def simulate(
     result = build_result(params, state, block_prof, sizes, series_chunks, diverged, t0,
                           block_field if params.split_bottom else None)  # fmt: skip
     lifetimes = agglomeration.undefined_metrics() if diverged else sampler.episodes.metrics()
-    result.metrics = metrics.merged(result.metrics, lifetimes)
+    from bandsweep import split_bottom  # pandas: only when a run ends, not at import
+
+    split, zones = split_bottom.run_split_metrics(result)
+    result.metrics = metrics.merged(result.metrics, lifetimes, split)
+    if zones is not None:
+        result.extra["zones"] = zones
     if snapshot_steps:
         result.extra["snapshots"] = snapshots.snapshots
     return result

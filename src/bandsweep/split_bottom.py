@@ -467,3 +467,18 @@ def collapse_rms(folded: pd.DataFrame, x_max: float = 2.0) -> float:
         return math.nan
     x, u = folded["x"].to_numpy(dtype=float)[near], folded["u"].to_numpy(dtype=float)[near]
     return float(np.sqrt(np.mean((u - 0.5 * (1.0 + erf(x))) ** 2)))
+
+
+def run_split_metrics(result) -> tuple[dict, dict | None]:
+    """The split metrics of any run (NaN outside the split-bottom cell or for a diverged run,
+    and ``reaches_surface`` False outside it, as a diverged run's flags are NaN: every run has
+    the same metric columns) and its zone fits as a dict of aligned arrays (None outside the
+    split-bottom cell)."""
+    undefined = dict.fromkeys(SPLIT_METRICS, math.nan)
+    if getattr(result, "flux_field", None) is None:
+        return undefined | {"reaches_surface": False}, None
+    if not result.ok:
+        return undefined, None
+    fits = zone_fits(result, seed=result.params.seed % 2**32)
+    zones = {name: fits[name].to_numpy() for name in COLUMNS}
+    return split_metrics(result, fits), zones

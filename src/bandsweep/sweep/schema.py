@@ -108,6 +108,18 @@ METRIC_COLUMNS: dict[str, str] = {
     "agglomeration_lifetime_p95": "float",
     "agglomeration_lifetime_max": "float",
     "agglomeration_longest_censored": "float",
+    # the split-bottom cell (``split_bottom.SPLIT_METRICS``; NaN in the Couette geometry)
+    "surface_width": "float",
+    "surface_width_err": "float",
+    "surface_centre": "float",
+    "surface_centre_err": "float",
+    "surface_amplitude": "float",
+    "surface_r2": "float",
+    "dome_height": "float",
+    "reaches_surface": "bool",
+    "strip_speed": "float",
+    "strip_rate": "float",
+    "zone_width_slope": "float",
 }
 
 #: Columns of the profiles table after ``run_id`` and ``row``, one value per lattice row.
