@@ -5,6 +5,7 @@ entry point are in :mod:`bandsweep.cli`), and the exit codes they return.
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import signal
 import sys
@@ -113,12 +114,14 @@ def _describe_result(result) -> str:
     p, m = result.params, result.metrics
     status = f"{result.status}: {result.message}" if result.message else result.status
     lines = [f"status          {status}"]
-    if "band_center" in m:
+    if p.split_bottom:
+        lines += _describe_split(m)
+    elif "band_center" in m:
         lines.append(
             f"band centre     {_value(m, 'band_center', 'band_center_err')}"
             "   (y: 0 at the F2 wall, 1 at the F1 wall)"
         )
-    if "band_width" in m:
+    if "band_width" in m and not p.split_bottom:
         lines.append(f"band width      {_value(m, 'band_width', 'band_width_err')}")
     if "density_spread" in m:
         lines.append(f"density spread  {_value(m, 'density_spread', None)}")
@@ -127,6 +130,30 @@ def _describe_result(result) -> str:
         f"{_lattice_size(p)} cells, model {p.model})"
     )
     return "\n".join(lines)
+
+
+def _describe_split(m: dict) -> list[str]:
+    """The split-bottom cell's surface zone and plug (``split_bottom.SPLIT_METRICS``)."""
+
+    def number(key: str, err: str | None = None) -> str:
+        value = m.get(key, math.nan)
+        if not math.isfinite(value):
+            return "none"
+        e = m.get(err, math.nan) if err else math.nan
+        return f"{value:.3f}" + (f" ± {e:.3f}" if math.isfinite(e) else "")
+
+    width = number("surface_width", "surface_width_err")
+    return [
+        "surface zone    width W "
+        + (width if width != "none" else "< 0.5 cell (a step at the split)")
+        + f", centre {number('surface_centre', 'surface_centre_err')} cells from the split",
+        f"plug            {number('surface_amplitude')} of the strip speed at the surface; "
+        + (
+            "reaches the surface"
+            if m.get("reaches_surface") is True
+            else f"closes (dome) at height {number('dome_height')}"
+        ),
+    ]
 
 
 def _lattice_size(p) -> str:

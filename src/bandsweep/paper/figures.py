@@ -403,4 +403,7 @@ def draw_all(tables: Tables, out: Path, progress=None) -> list[Path]:
     if mapped is not None:
         paths.append(mapped)
         note(mapped)
+    from bandsweep.paper.split_cell import draw_split
+
+    paths += draw_split(tables, out, note)
     return paths

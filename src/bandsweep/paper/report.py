@@ -153,6 +153,11 @@ def report_markdown(tables: Tables) -> str:
     found = search.search_markdown(tables)
     if found:
         parts += ["### Do all the claims hold anywhere? (the claims search)", "", *found, ""]
+    from bandsweep.paper.split_cell import split_markdown
+
+    split = split_markdown(tables)
+    if split:
+        parts += ["### The split-bottom cell (section 3, reference [6])", "", *split, ""]
     failed: list[str] = []
     laws = width_laws(tables, failed)
     if laws or failed:

@@ -43,10 +43,27 @@ WALL_CASES = {"F1 = F2": 1.0, "F1 = 2 F2": 0.5, "F2 = 0": 0.0}
 #: runs "at the paper's values".
 READING_COLUMNS = ("model", "penalty", "transport", "static_friction", "epsilon")
 #: Columns that came after the first tables, with the value those tables were computed with.
-LEGACY_COLUMNS = {"static_friction": "printed", "static_slip": "reversible", "kappa": 1.0}
+LEGACY_COLUMNS = {
+    "static_friction": "printed",
+    "static_slip": "reversible",
+    "kappa": 1.0,
+    "geometry": "couette",
+    "strip_width": 0,
+}
 WALL_COLUMNS = ("F1", "F2")
 #: The lattice columns and their square-lattice values (tables older than the cubic lattice).
 LATTICE_DEFAULTS = {"lattice": "square", "nz": 1, "components": "all"}
+
+
+@dataclass
+class SplitTables:
+    """The split-bottom runs of the sweeps (``geometry = "split-bottom"``): their runs, their
+    velocity fields and their zone fits (``bandsweep.load_fields``, ``load_zones``), each
+    with the ``sweep`` column; None where there are none."""
+
+    runs: object = None
+    fields: object = None
+    zones: object = None
 
 
 @dataclass
@@ -66,6 +83,8 @@ class Tables:
     readings: dict = field(default_factory=lambda: dict(READINGS))
     #: :func:`profile_measures`, computed once for the claims that need them.
     _measures: object = field(default=None, init=False, repr=False, compare=False)
+    #: The split-bottom runs, kept apart: every claim is about the planar Couette cell.
+    split: SplitTables = field(default_factory=SplitTables)
 
 
 def load_tables(directories: Iterable[str | Path], reference: Params | None = None) -> Tables:
@@ -74,7 +93,7 @@ def load_tables(directories: Iterable[str | Path], reference: Params | None = No
 
     from bandsweep.sweep import store
 
-    runs, profiles, snapshots = [], [], []
+    runs, profiles, snapshots, fields, zones = [], [], [], [], []
     for directory in directories:
         directory = Path(directory)
         name, sweep_file = _sweep_identity(directory)
@@ -82,6 +101,8 @@ def load_tables(directories: Iterable[str | Path], reference: Params | None = No
         runs.append(store.load(directory).assign(**tag))
         profiles.append(store.load_profiles(directory).assign(**tag))
         snapshots.append(store.load_snapshots(directory).assign(**tag))
+        fields.append(store.load_fields(directory).assign(**tag))
+        zones.append(store.load_zones(directory).assign(**tag))
     if not runs:
         raise ValueError("no sweep directory given")
     frame = pd.concat(runs, ignore_index=True)
@@ -93,13 +114,27 @@ def load_tables(directories: Iterable[str | Path], reference: Params | None = No
     frame["nz"] = frame["nz"].astype(int)
     for column in (
         "model", "penalty", "transport", "status", "lattice", "components", "static_friction",
-        "static_slip",
+        "static_slip", "geometry",
     ):  # fmt: skip
         frame[column] = frame[column].astype(str)
     frame["wall_ratio"] = frame["F2"] / frame["F1"]
     profiles = pd.concat(profiles, ignore_index=True)
+    is_split = frame["geometry"] == "split-bottom"
+    split = SplitTables(
+        frame[is_split].reset_index(drop=True),
+        pd.concat(fields, ignore_index=True),
+        pd.concat(zones, ignore_index=True),
+    )
+    frame = frame[~is_split].reset_index(drop=True)
+    keys = set(zip(frame["sweep"], frame["run_id"], strict=True))
+    planar = [k in keys for k in zip(profiles["sweep"], profiles["run_id"], strict=True)]
+    profiles = profiles[np.asarray(planar, dtype=bool)].reset_index(drop=True)
     frame = refresh_band_metrics(frame, profiles)
-    return Tables(frame, profiles, pd.concat(snapshots, ignore_index=True), reference or Params())
+    tables = Tables(
+        frame, profiles, pd.concat(snapshots, ignore_index=True), reference or Params()
+    )
+    tables.split = split
+    return tables
 
 
 def refresh_band_metrics(runs, profiles):

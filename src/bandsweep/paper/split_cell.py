@@ -1,0 +1,358 @@
+"""The split-bottom cell against its experiments: summary, W(H) law, collapse, dome, figures.
+
+Reads the split-bottom runs of sweep directories (``Tables.split``: their runs, fields and
+zone fits, ``bandsweep.split_bottom``) and writes what docs/results.md's "The split-bottom
+cell" says: per reading and filling H, the surface zone's width W (erf width, cells) and
+centre, the plug's speed, whether the moving region reaches the surface or closes into a dome;
+the exponent of W(H) against Fenistein and van Hecke's H^(2/3); the collapse of the surface
+profiles onto an error function; and the figures that show it.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from bandsweep import split_bottom
+from bandsweep.paper.canvas import figure, save
+from bandsweep.paper.measures import PowerLaw, fit_power_law, fmt, mean_sem
+from bandsweep.paper.tables import Tables, reading_of
+
+#: The readings the section reports, in this order (others are listed after them).
+SPLIT_READINGS = ("complete", "epsilon=0.01", "static=printed")
+#: The experiments' width law at the surface, W ~ H^(2/3) (Fenistein and van Hecke 2003).
+EXPERIMENT_EXPONENT = 2.0 / 3.0
+
+
+def split_runs(tables: Tables):
+    """The split-bottom runs that completed, with their reading, H and strip width."""
+    runs = tables.split.runs
+    if runs is None or not len(runs):
+        return None
+    ok = runs[runs["status"] == "ok"].copy()
+    if not len(ok):
+        return None
+    ok["reading"] = [reading_of(row) for _, row in ok.iterrows()]
+    ok["filling"] = ok["ny"].astype(int) - 2
+    return ok
+
+
+def filling_summary(tables: Tables):
+    """One row per (sweep, reading, strip width, filling H): replicate means of the surface
+    zone and of the plug, and the share of heights whose zone is a step (W < 0.5 cells)."""
+    import pandas as pd
+
+    runs = split_runs(tables)
+    if runs is None:
+        return None
+    zones = tables.split.zones
+    rows = []
+    keys = ["sweep", "reading", "strip_width", "nz", "filling"]
+    for values, group in runs.groupby(keys, sort=True):
+        z = zones[zones["run_id"].isin(set(group["run_id"])) & (zones["sweep"] == values[0])]
+        fitted = z[z["ok"].astype(bool)]
+        width, width_err, n_width = mean_sem(group["surface_width"])
+        centre, centre_err, _ = mean_sem(group["surface_centre"])
+        amplitude, amplitude_err, _ = mean_sem(group["surface_amplitude"])
+        dome, _, n_dome = mean_sem(group["dome_height"])
+        rows.append(
+            dict(
+                zip(keys, values, strict=True),
+                replicates=len(group),
+                surface_width=width, surface_width_err=width_err, resolved_runs=n_width,
+                surface_centre=centre, surface_centre_err=centre_err,
+                surface_amplitude=amplitude, surface_amplitude_err=amplitude_err,
+                step_share=_step_share(fitted),
+                reaches_surface=float(group["reaches_surface"].astype(float).mean()),
+                dome_height=dome, dome_runs=n_dome,
+                stationary=float(group["stationary"].astype(float).mean()),
+            )
+        )  # fmt: skip
+    return pd.DataFrame(rows)
+
+
+def _step_share(fitted) -> float:
+    """Share of the fitted heights whose zone is a step: no width (W < 0.5 cells)."""
+    if not len(fitted):
+        return math.nan
+    return float(fitted["width"].isna().mean())
+
+
+def width_law(summary, reading: str, strip_width: int | None = None) -> PowerLaw | str:
+    """The power law W(H) at the surface of one reading, or why there is none."""
+    rows = summary[summary["reading"] == reading]
+    if strip_width is not None:
+        rows = rows[rows["strip_width"] == strip_width]
+    try:
+        return fit_power_law(
+            rows["filling"], rows["surface_width"], rows["surface_width_err"], "H", reading
+        )
+    except (ValueError, np.linalg.LinAlgError) as exc:
+        resolved = int(np.isfinite(rows["surface_width"]).sum())
+        return f"no W(H) law ({resolved} of {len(rows)} fillings have a resolved width: {exc})"
+
+
+def surface_profiles(tables: Tables, runs):
+    """The surface profile (v/V against z, with its zone fit) of each run, for the collapse."""
+    fields, zones = tables.split.fields, tables.split.zones
+    profiles = []
+    for _, run in runs.iterrows():
+        key = (fields["sweep"] == run["sweep"]) & (fields["run_id"] == run["run_id"])
+        top = fields[key & (fields["height"] == run["filling"])].sort_values("z")
+        fit = zones[
+            (zones["sweep"] == run["sweep"])
+            & (zones["run_id"] == run["run_id"])
+            & (zones["height"] == run["filling"])
+        ]
+        if not len(top) or not len(fit) or not run["strip_speed"] > 0:
+            continue
+        strip = range(
+            (int(run["nz"]) - int(run["strip_width"])) // 2,
+            (int(run["nz"]) - int(run["strip_width"])) // 2 + int(run["strip_width"]),
+        )
+        profiles.append(
+            split_bottom.SurfaceProfile(
+                top["z"].to_numpy(dtype=float), top["velocity"].to_numpy() / run["strip_speed"],
+                (strip.start - 0.5, strip.stop - 0.5), int(run["nz"]),
+                float(fit["centre"].iloc[0]), float(fit["width"].iloc[0]),
+                float(fit["amplitude"].iloc[0]), int(run["filling"]),
+            )
+        )  # fmt: skip
+    return profiles
+
+
+def collapse_of(tables: Tables, reading: str):
+    """(folded profiles, rms from the erf, fillings with a resolved zone) of one reading."""
+    runs = split_runs(tables)
+    if runs is None:
+        return None, math.nan, 0
+    chosen = runs[runs["reading"] == reading]
+    profiles = surface_profiles(tables, chosen)
+    folded = split_bottom.collapse(profiles)
+    resolved = len({p.label for p in profiles if math.isfinite(p.width)})
+    return folded, split_bottom.collapse_rms(folded) if len(folded) else math.nan, resolved
+
+
+# -- markdown -------------------------------------------------------------------------------------
+def split_markdown(tables: Tables) -> list[str]:
+    """The generated part of docs/results.md's "The split-bottom cell" (empty: no such runs)."""
+    summary = filling_summary(tables)
+    if summary is None or not len(summary):
+        return []
+    runs = split_runs(tables)
+    cost = runs["runtime"].sum() / 3600.0
+    lines = [
+        f"{len(runs)} runs in {summary['sweep'].nunique()} sweeps "
+        f"({', '.join(sorted(summary['sweep'].unique()))}), {cost:.2f} core-hours; one run of "
+        f"the deepest filling took {runs.loc[runs['filling'].idxmax(), 'runtime']:.0f} s. "
+        "W is the erf width of the surface zone (cells; a step narrower than 0.5 cell has "
+        "none), c its centre's offset from the split (cells, > 0 outward), A the plug's "
+        "speed over the strip's, 'steps' the share of heights whose zone is a step.",
+        "",
+        "| sweep | reading | strip | H | W (cells) | c (cells) | A | steps | reaches surface "
+        "| dome height | stationary |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    order = {r: i for i, r in enumerate(SPLIT_READINGS)}
+    summary = summary.sort_values(
+        ["sweep", "reading", "strip_width", "filling"],
+        key=lambda c: c.map(lambda r: order.get(r, len(order))) if c.name == "reading" else c,
+    )
+    for _, row in summary.iterrows():
+        n = int(row["replicates"])
+        width = (
+            fmt(row["surface_width"], row["surface_width_err"], int(row["resolved_runs"]), 2)
+            if row["resolved_runs"]
+            else "< 0.5 (step)"
+        )
+        lines.append(
+            f"| {row['sweep']} | {row['reading']} | {int(row['strip_width'])} | "
+            f"{int(row['filling'])} | {width} | "
+            f"{fmt(row['surface_centre'], row['surface_centre_err'], n, 2)} | "
+            f"{fmt(row['surface_amplitude'], row['surface_amplitude_err'], n, 2)} | "
+            f"{row['step_share']:.0%} | {row['reaches_surface']:.0%} | "
+            + (f"{row['dome_height']:.1f}" if row["dome_runs"] else "none")
+            + f" | {row['stationary']:.0%} |"
+        )
+    lines.append("")
+    for reading in _readings(summary):
+        law = width_law(summary, reading)
+        _, rms, resolved = collapse_of(tables, reading)
+        text = law.describe() if isinstance(law, PowerLaw) else law
+        collapse = (
+            f"the surface profiles of {resolved} fillings fold onto 1/2[1 + erf((z - z_c)/W)] "
+            f"with an rms deviation of {rms:.3f} (strip speeds)"
+            if resolved
+            else "no collapse can be made: no filling has a resolved surface zone"
+        )
+        lines.append(f"- **{reading}**: {text}; {collapse}.")
+    lines.append("")
+    lines += _comparison(summary)
+    return lines
+
+
+def _readings(summary) -> list[str]:
+    present = list(dict.fromkeys(summary["reading"]))
+    return [r for r in SPLIT_READINGS if r in present] + [
+        r for r in present if r not in SPLIT_READINGS
+    ]
+
+
+def _comparison(summary) -> list[str]:
+    """The comparison with the experiments, in words, from the numbers above."""
+    resolved = summary["resolved_runs"] > 0
+    steps = float(summary["step_share"].mean())
+    widens = any(
+        isinstance(law, PowerLaw) and law.exponent - 2 * law.exponent_err > 0
+        for law in (width_law(summary, r) for r in _readings(summary))
+    )
+    domes = summary[summary["dome_runs"] > 0]
+    lines = [
+        "Against the experiments (Fenistein and van Hecke 2003 and their follow-ups): there, "
+        "the surface profiles of all fillings collapse onto an error function, W grows as "
+        f"H^({EXPERIMENT_EXPONENT:.2f}) (cylindrical cell), shallow layers give narrow zones "
+        "and deep ones wide zones of tens of grains, and in deep layers the zone closes "
+        "below the surface into a dome.",
+        "",
+        f"- Does the arch model widen? {'Yes' if widens else 'No'}: "
+        f"{int(resolved.sum())} of {len(summary)} (reading, filling) cases have a resolved "
+        f"surface zone, and on average {steps:.0%} of the heights of a run have a zone "
+        "narrower than half a cell: the velocity jumps from the plug to rest between two "
+        "lines of cells, at the split, at every height.",
+        "- Do the profiles collapse? "
+        + (
+            "Only the resolved cases can be folded (above)."
+            if resolved.any()
+            else "There is nothing to collapse: a step has no width to scale by."
+        ),
+        "- Does the zone close into a dome? "
+        + (
+            f"In {len(domes)} cases the plug's speed over the strip centre falls below half "
+            f"the strip's, at heights {', '.join(f'{h:.1f}' for h in domes['dome_height'])} "
+            f"(fillings {', '.join(str(int(h)) for h in domes['filling'])})."
+            if len(domes)
+            else "No: the region above the strip moves as one plug up to the surface in every "
+            "case, slowing with height (A at the surface above) but never below half the "
+            "strip's speed."
+        ),
+    ]
+    return lines
+
+
+# -- figures --------------------------------------------------------------------------------------
+def _field(tables: Tables, run) -> np.ndarray:
+    """v/V of a run as an (ny, nz) array, ascending height."""
+    fields = tables.split.fields
+    rows = fields[(fields["sweep"] == run["sweep"]) & (fields["run_id"] == run["run_id"])]
+    grid = np.full((int(run["ny"]), int(run["nz"])), np.nan)
+    grid[rows["height"].to_numpy(), rows["z"].to_numpy()] = rows["velocity"].to_numpy()
+    return grid / run["strip_speed"]
+
+
+def cross_section_figure(tables: Tables, reading: str, path: Path) -> Path | None:
+    """The velocity field v/V in the (z, h) cross-section of the shallowest and the deepest
+    filling of one reading, with the contours v/V = 0.1, 0.5, 0.9 and the splits."""
+    runs = split_runs(tables)
+    chosen = None if runs is None else runs[runs["reading"] == reading]
+    if chosen is None or not len(chosen):
+        return None
+    picks = [chosen[chosen["filling"] == h].iloc[0] for h in sorted({chosen["filling"].min(),
+             chosen["filling"].max()})]  # fmt: skip
+    fig = figure(5.2 * len(picks), 4.6)
+    axes = fig.subplots(1, len(picks), squeeze=False)[0]
+    image = None
+    for ax, run in zip(axes, picks, strict=True):
+        u = _field(tables, run)[: int(run["filling"]) + 1]
+        image = ax.imshow(u, origin="lower", cmap="viridis", vmin=0.0, vmax=1.0,
+                          aspect="auto", interpolation="nearest")  # fmt: skip
+        ax.contour(u, levels=[0.1, 0.5, 0.9], colors=["w", "r", "w"], linewidths=1.0)
+        k0 = (int(run["nz"]) - int(run["strip_width"])) // 2
+        for z in (k0 - 0.5, k0 + int(run["strip_width"]) - 0.5):
+            ax.axvline(z, color="k", linestyle=":", linewidth=1.0)
+        ax.set_title(f"H = {int(run['filling'])} cells, strip {int(run['strip_width'])}")
+        ax.set_xlabel("z (cells; dotted: the splits)")
+        ax.set_ylabel("height h (cells; 0 = the glued bottom)")
+    if image is not None:
+        fig.colorbar(image, ax=list(axes), label="v / V (strip speed); red: 1/2")
+    fig.suptitle(f"Split-bottom cell, {reading}: the velocity field across the split")
+    return save(fig, path)
+
+
+def zone_figure(tables: Tables, reading: str, path: Path) -> Path | None:
+    """(a) the surface profiles v/V against the distance from the split for every filling,
+    with the experiments' erf for W = 1 and W = H^(2/3) cells; (b) the plug's speed above the
+    strip centre against height (the dome test, 1/2 dashed)."""
+    runs = split_runs(tables)
+    chosen = None if runs is None else runs[runs["reading"] == reading]
+    if chosen is None or not len(chosen):
+        return None
+    from scipy.special import erf
+
+    fig = figure(15.0, 4.2)
+    ax_s, ax_c, ax_f = fig.subplots(1, 3)
+    fillings = sorted(chosen["filling"].unique())
+    colors = [f"C{i % 10}" for i in range(len(fillings))]
+    for h, color in zip(fillings, colors, strict=True):
+        run = chosen[chosen["filling"] == h].iloc[0]
+        u = _field(tables, run)
+        k0 = (int(run["nz"]) - int(run["strip_width"])) // 2
+        d = np.arange(int(run["nz"])) - (k0 - 0.5)  # from the left split, + over the strip
+        half = slice(0, k0 + int(run["strip_width"]) // 2)
+        ax_s.plot(d[half], u[h, half], "o-", color=color, markersize=3, label=f"H = {h}")
+        ax_c.plot(split_bottom.centre_line_velocity(
+            split_bottom.SplitField(u, None, range(k0, k0 + int(run["strip_width"])), 1.0)),
+            np.arange(h + 1), color=color, label=f"H = {h}")  # fmt: skip
+    x = np.linspace(-8, 8, 200)
+    ax_s.plot(x, 0.5 * (1 + erf(x)), "k--", linewidth=1.0, label="erf, W = 1 cell")
+    deep = max(fillings) ** EXPERIMENT_EXPONENT
+    ax_s.plot(x, 0.5 * (1 + erf(x / deep)), "k:", linewidth=1.0,
+              label=f"erf, W = H^(2/3) = {deep:.1f}")  # fmt: skip
+    ax_s.set_xlabel("z - z_split (cells; > 0 over the strip)")
+    ax_s.set_ylabel("v / V at the surface")
+    ax_s.set_title("(a) surface profiles across the split")
+    ax_s.legend(fontsize=7)
+    ax_c.axvline(0.5, color="k", linestyle="--", linewidth=1.0)
+    ax_c.set_xlabel("v / V above the strip centre")
+    ax_c.set_ylabel("height h (cells)")
+    ax_c.set_title("(b) the plug over the strip (dome below 1/2)")
+    ax_c.set_xlim(0, 1.05)
+    folded, rms, resolved = collapse_of(tables, reading)
+    if resolved:
+        for h, color in zip(fillings, colors, strict=True):
+            part = folded[folded["label"] == h]
+            ax_f.plot(part["x"], part["u"], "o", color=color, markersize=3, label=f"H = {h}")
+        ax_f.plot(x, 0.5 * (1 + erf(x)), "k--", linewidth=1.0, label="1/2 [1 + erf(x)]")
+        ax_f.set_title(f"(c) collapse, rms {rms:.3f}")
+        ax_f.legend(fontsize=7)
+    else:
+        ax_f.text(
+            0.5,
+            0.5,
+            "no filling has a resolved zone\n(W < 0.5 cell: a step)\nnothing to collapse",
+            ha="center",
+            va="center",
+            transform=ax_f.transAxes,
+        )
+        ax_f.set_title("(c) collapse")
+    ax_f.set_xlabel("(z - z_c) / W")
+    ax_f.set_ylabel("v / (A V)")
+    fig.suptitle(f"Split-bottom cell, {reading}")
+    return save(fig, path)
+
+
+def draw_split(tables: Tables, out: Path, note=lambda _p: None) -> list[Path]:
+    """Every split-bottom figure the tables allow."""
+    runs = split_runs(tables)
+    if runs is None:
+        return []
+    paths = []
+    for reading in _readings(runs):
+        slug = reading.replace("=", "-")
+        for draw, name in ((cross_section_figure, "cross-section"), (zone_figure, "zones")):
+            path = draw(tables, reading, out / f"split-bottom-{name}-{slug}.png")
+            if path is not None:
+                paths.append(path)
+                note(path)
+    return paths

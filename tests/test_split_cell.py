@@ -1,0 +1,122 @@
+"""The split-bottom cell end to end: sweep -> fields and zones tables -> report and figures."""
+
+import numpy as np
+import pytest
+
+from bandsweep import load_fields, load_zones, simulate, split_bottom
+from bandsweep.cli import main
+from bandsweep.paper import report, split_cell
+from bandsweep.paper.tables import load_tables
+from bandsweep.params import Params
+from bandsweep.sweep import spec
+from bandsweep.sweep.runner import run_sweep
+
+SPLIT = """
+seed = 11
+replicates = 2
+[base]
+lattice = "cubic"
+geometry = "split-bottom"
+nx = 4
+nz = 12
+strip_width = 6
+steps = 500
+warmup = 250
+[[zip]]
+ny = [8, 10, 12]
+"""
+PLANAR = """
+seed = 12
+replicates = 1
+[base]
+nx = 8
+ny = 10
+steps = 300
+warmup = 150
+F2 = 0.0
+"""
+
+
+@pytest.fixture(scope="module")
+def sweeps(tmp_path_factory):
+    root = tmp_path_factory.mktemp("split")
+    outs = []
+    for name, text in (("split-tiny", SPLIT), ("planar-tiny", PLANAR)):
+        path = root / f"{name}.toml"
+        path.write_text(text)
+        run_sweep(spec.load_sweep(path), root / name, jobs=1, quiet=True)
+        outs.append(root / name)
+    return outs
+
+
+def test_fields_and_zones_are_stored_per_run_height_and_line(sweeps):
+    split, planar = sweeps
+    fields, zones = load_fields(split), load_zones(split)
+    assert sorted(fields.groupby("run_id").size()) == sorted([8 * 12, 10 * 12, 12 * 12] * 2)
+    assert sorted(zones.groupby("run_id").size()) == sorted([6, 8, 10] * 2)
+    assert load_fields(planar).empty and load_zones(planar).empty
+    # the stored field is the run's own: recompute one run and compare
+    params = Params(lattice="cubic", geometry="split-bottom", nx=4, nz=12, strip_width=6,
+                    ny=8, steps=500, warmup=250)  # fmt: skip
+    runs = load_tables([split]).split.runs
+    row = runs[(runs["ny"] == 8) & (runs["replicate"] == 0)].iloc[0]
+    result = simulate(params, seed=int(row["seed"]))
+    stored = fields[fields["run_id"] == row["run_id"]].sort_values(["height", "z"])
+    np.testing.assert_array_equal(stored["velocity"].to_numpy().reshape(8, 12),
+                                  result.velocity_field)  # fmt: skip
+    fits = split_bottom.zone_fits(result, seed=int(row["seed"]) % 2**32)
+    stored_zones = zones[zones["run_id"] == row["run_id"]].sort_values("height")
+    np.testing.assert_array_equal(stored_zones["amplitude"].to_numpy(), fits["amplitude"])
+
+
+def test_split_runs_are_kept_apart_from_the_claims(sweeps):
+    tables = load_tables(sweeps)
+    assert set(tables.runs["geometry"]) == {"couette"}
+    assert len(tables.split.runs) == 6 and set(tables.split.runs["geometry"]) == {"split-bottom"}
+    assert set(tables.profiles["run_id"]) == set(tables.runs["run_id"])
+
+
+def test_the_report_has_a_row_per_filling_and_says_what_the_model_does(sweeps):
+    tables = load_tables(sweeps)
+    summary = split_cell.filling_summary(tables)
+    assert summary["filling"].tolist() == [6, 8, 10]
+    assert (summary["replicates"] == 2).all()
+    lines = split_cell.split_markdown(tables)
+    table = [line for line in lines if line.startswith("| split-tiny")]
+    assert len(table) == 3
+    text = "\n".join(lines)
+    for question in ("Does the arch model widen?", "Do the profiles collapse?", "dome"):
+        assert question in text
+    assert "### The split-bottom cell" in report.report_markdown(tables)
+
+
+def test_width_law_is_a_reason_not_an_error_when_no_filling_is_resolved(sweeps):
+    summary = split_cell.filling_summary(load_tables(sweeps))
+    summary["surface_width"] = np.nan
+    law = split_cell.width_law(summary, "complete")
+    assert isinstance(law, str) and "0 of 3 fillings" in law
+    summary["surface_width"] = 0.8 * summary["filling"] ** 0.5
+    summary["surface_width_err"] = 0.01
+    fitted = split_cell.width_law(summary, "complete")
+    assert abs(fitted.exponent - 0.5) < 1e-6
+
+
+def test_figures_are_drawn(sweeps, tmp_path):
+    paths = split_cell.draw_split(load_tables(sweeps), tmp_path)
+    names = sorted(p.name for p in paths)
+    assert names == ["split-bottom-cross-section-complete.png", "split-bottom-zones-complete.png"]
+    assert all(p.stat().st_size > 1000 for p in paths)
+
+
+def test_cli_figures_and_claims_take_split_sweeps(sweeps, tmp_path, capsys):
+    assert main(["figures", str(sweeps[0]), "--out", str(tmp_path / "figs")]) == 0
+    assert (tmp_path / "figs" / "split-bottom-zones-complete.png").exists()
+    assert main(["claims", *map(str, sweeps)]) == 0
+    assert "The split-bottom cell" in capsys.readouterr().out
+
+
+def test_simulate_cli_reports_the_surface_zone(capsys):
+    args = "--lattice cubic --geometry split-bottom --nx 4 --nz 12 --ny 8 --steps 300"
+    code = main(["simulate", *args.split(), "--warmup", "150", "--quiet"])
+    out = capsys.readouterr().out
+    assert code == 0 and "surface zone" in out and "plug" in out and "band centre" not in out
