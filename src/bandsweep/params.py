@@ -65,55 +65,18 @@ def _field_kinds() -> dict[str, str]:
 class Params:
     """Parameters of one run of the arch model.
 
-    Lattice and run length
-        lattice : ``"square"`` (cells (i, j), the paper's model) or ``"cubic"`` (cells
-            (i, k, j), docs/model.md "The cubic lattice").
-        nx : cells along the walls in the driving direction x (periodic axis, index j).
-        ny : cells across the gap (index i, row 0 glued to the top wall, row ny-1 to the bottom
-            wall), walls included.
-        nz : cubic lattice only: cells along the second wall direction z (periodic, index k);
-            defaults to ``nx``. Always 1 on the square lattice.
-        components : cubic lattice only: ``"all"`` (the twelve face components) or
-            ``"planar"`` (only the square lattice's four, no z transport: independent square
-            planes, the strict-extension check).
-        geometry : ``"couette"`` (planar Couette flow between the two driven walls, the paper's
-            set-up) or ``"split-bottom"`` (cubic lattice only: the linear split-bottom cell of
-            section 3, docs/model.md "The split-bottom cell"; a free surface on top of ny - 2
-            rows of grains and a glued bottom row with a moving strip in the middle of z,
-            periodic in z, so two splits).
-        strip_width : split-bottom only: cells of the moving strip across z (1 .. nz - 1;
-            default nz // 2).
-        steps : total time steps tau.  warmup : steps discarded before averaging profiles.
-    Model
-        model : ``"complete"`` (eqs 7-11, stabilised), ``"complete-literal"`` (eqs 7-11 as
-            printed) or ``"simple"`` (eqs 2-6).
-        penalty : c2 density term, ``"gradient"`` (push away from the denser neighbour) or
-            ``"printed"`` (both neighbour terms with the same sign, as printed).
-        transport : ``"log1p"`` (eq 6, K ln(1 + k_f|F_R|)) or ``"threshold"`` (eq 1,
-            K ln(k_f|F_R|) above f0 = 1/k_f, zero below).
-    Physics (force unit: the one F1, F2, F0 and sigma are given in)
-        F1 : wall force on the top wall, +x (split-bottom: on the moving strip, +x).
-        F2 : wall force on the bottom wall, -x (split-bottom: on the rest of the bottom; its
-            default there is 0, the experiment's part at rest, with static friction).
-        F0 : static-friction threshold at a wall with zero force.
-        static_friction : ``"hold"`` (the wall-side force cancels the rest of the cell's
-            lateral force while that is below F0: no lateral transport, the purpose the paper
-            states) or ``"printed"`` (the wall-side force equals the opposite one, as printed
-            at the end of section 4b, which doubles the resultant).
-        static_slip : ``"reversible"`` (the threshold is checked at every step) or
-            ``"permanent"`` (a cell whose force once reaches F0 follows the regular equation
-            for the rest of the run: the paper's "afterwards").
-        sigma : std of the edge-force noise eta.  sigma_psi : std of the transport noise.
-        K : transport time scale (mass per step).  k_f : force scale (1 / f0).
-        c1 : kinetic friction.  c2 : density penalty.  alpha, beta : weights of the
-            along-line average and of the opposite edge.  epsilon : regulariser of the penalty.
-        kappa : the constant in the argument of the penalty's exponential, e^(kappa |d|)
-            (the paper: "an arbitrary constant ... is not shown"; 1 by default).
-        seed : seed of the run's noise (a 64-bit unsigned integer).
+    Every field's one line of help is in :data:`bandsweep.params_help.FIELD_HELP` (the one
+    text the CLI, docs/model.md's parameter table and the list below show), its unit, range
+    and the reason for the range in docs/model.md's "Parameters". Forces (F1, F2, F0, sigma,
+    c1, c2) are in the unit the walls are driven in.
 
     ``c1``, ``c2`` and ``F0`` default to the preset's values (0 for ``simple``, which has no
     friction of either kind; 0.03, 0.1 and 0.1 for the complete presets); an explicit value
-    overrides the preset.
+    overrides the preset. ``nz`` defaults to ``nx`` on the cubic lattice (1 on the square
+    one), ``F2`` to 1 (0 in the split-bottom cell: its resting part) and ``strip_width`` to
+    ``nz // 2`` in the split-bottom cell (0 otherwise).
+
+    Fields
     """
 
     lattice: str = "square"
@@ -377,3 +340,20 @@ def _at_least(name: str, value: int, low: int) -> None:
 
 #: The kind of each field ('int', 'float', 'str'), from the type hints.
 FIELD_KINDS = _field_kinds()
+
+
+def _field_list() -> str:
+    """The docstring's list of fields, from ``FIELD_HELP`` (help text in one place)."""
+    import textwrap
+
+    from bandsweep.params_help import FIELD_HELP
+
+    lines = []
+    for name in field_names():
+        lines.append(f"        {name} : {FIELD_KINDS[name]}")
+        lines += textwrap.wrap(FIELD_HELP[name], 84, initial_indent=" " * 12,
+                               subsequent_indent=" " * 12)  # fmt: skip
+    return "\n".join(lines) + "\n"
+
+
+Params.__doc__ = (Params.__doc__ or "") + _field_list()
