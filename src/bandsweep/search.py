@@ -28,6 +28,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any, cast
 
 import numpy as np
 
@@ -56,7 +57,7 @@ POINT_CLAIMS = (
 DEFAULT_POINTS = 64
 DEFAULT_SEED = 560
 #: The lattice and run length of every search run: the paper reproduction's (docs/results.md).
-RUN = {"nx": 32, "ny": 32, "steps": 20000, "warmup": 10000}
+RUN: dict[str, Any] = {"nx": 32, "ny": 32, "steps": 20000, "warmup": 10000}
 SNAPSHOTS = (1, 20000)  # enough for claim 8: the organisation at the start and at the end
 
 
@@ -157,7 +158,7 @@ def _point_tables(tables: Tables, point: dict[str, float]) -> Tables:
     snapshots = tables.snapshots
     if len(snapshots):
         snapshots = snapshots.merge(keys, on=["sweep", "run_id"])
-    reference = Params(**RUN, **point)
+    reference = Params(**RUN, **cast(dict[str, Any], point))  # the axes are float fields
     # epsilon is an axis of the search, not part of a reading here
     readings = {"simple": READINGS["simple"]} | {
         name: {k: v for k, v in READINGS[name].items() if k != "epsilon"}

@@ -17,6 +17,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from pathlib import Path
+from typing import cast
 
 import numpy as np
 from matplotlib.ticker import LogLocator, NullFormatter, ScalarFormatter
@@ -354,6 +355,7 @@ def draw_all(tables: Tables, out: Path, progress=None) -> list[Path]:
 
     searched = (search.SWEEP_NAME, search.SIMPLE_SWEEP_NAME)
     for sweep, rows in runs.groupby("sweep", sort=True):
+        sweep = cast(str, sweep)  # the sweep column holds names
         if sweep in searched:  # a design, not configurations to draw: the map below
             continue
         if {"square", "cubic"} <= set(rows["lattice"]):
@@ -376,7 +378,8 @@ def draw_all(tables: Tables, out: Path, progress=None) -> list[Path]:
         # one Figure 1 per reading and lattice, named by the model (and what else differs)
         groups = runs[shot].groupby(list(SNAPSHOT_GROUP), sort=True)
         for values, rows in groups:
-            group = dict(zip(SNAPSHOT_GROUP, values, strict=True))
+            # the reading and lattice columns hold names
+            group = cast(dict[str, str], dict(zip(SNAPSHOT_GROUP, values, strict=True)))
             suffix = "".join(
                 f"-{group[c]}"
                 for c in SNAPSHOT_GROUP[1:]

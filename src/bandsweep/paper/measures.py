@@ -6,12 +6,16 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 
 from bandsweep.metrics import mass_velocity
 from bandsweep.paper.tables import Tables, at_paper_values, reading_mask
 from bandsweep.params import PRESET_DEFAULTS
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 #: A band is a localised transition: an erf fit that converged inside the gap (not on a bound)
 #: and explains at least 90 percent of the profile's variance (``fit_r2``), and a 10-90
@@ -131,7 +135,7 @@ def phase_grid(runs, x: str, y: str):
 PHASE_AXES = (("c1", "c2"), ("k_f", "sigma"))
 
 
-def phase_sweeps(tables: Tables) -> list[tuple[str, str, str, object]]:
+def phase_sweeps(tables: Tables) -> list[tuple[str, str, str, pd.DataFrame]]:
     """(sweep name, x, y, runs) of the sweeps that cross a pair of :data:`PHASE_AXES` over at
     least 3 x 3 values at F1 = F2, every other parameter but sigma_psi fixed."""
     found = []
@@ -140,6 +144,7 @@ def phase_sweeps(tables: Tables) -> list[tuple[str, str, str, object]]:
         "sigma", "F0", "ny", "nx", "nz", "lattice", "steps",
     )  # fmt: skip
     for name, rows in tables.runs.groupby("sweep", sort=True):
+        name = cast(str, name)  # the sweep column holds names
         if name.startswith("search-claims"):  # a design over six axes, not a 2-D grid
             continue
         rows = rows[np.isclose(rows["wall_ratio"], 1.0)]
@@ -336,8 +341,11 @@ def lattice_comparison(tables: Tables) -> list[dict]:
         if rows["lattice"].nunique() < 2:
             continue
         for ratio, at_ratio in rows.groupby("wall_ratio", sort=True):
-            entry = {"sweep": sweep, "sweep_file": sweep_files(at_ratio), "wall_ratio": ratio}
+            entry: dict[str, Any] = {
+                "sweep": sweep, "sweep_file": sweep_files(at_ratio), "wall_ratio": ratio,
+            }  # fmt: skip
             for lattice, part in at_ratio.groupby("lattice"):
+                lattice = cast(str, lattice)  # the lattice column holds names
                 entry[lattice] = {
                     name: mean_sem(part[name])
                     for name in ("band_center", "band_width", "width_10_90", "vz_mean")

@@ -13,16 +13,20 @@ import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from bandsweep.metrics import mass_velocity
 from bandsweep.params import PRESET_DEFAULTS, Params
 
+if TYPE_CHECKING:
+    import pandas as pd
+
 #: The readings of the model the verdicts are given for: name -> required column values. Every
 #: complete reading but "static=printed" uses the static friction that holds (docs/model.md,
 #: departure 10); the epsilon readings are the paper's "small" epsilon (departure 5).
-_COMPLETE = {
+_COMPLETE: dict[str, str | float] = {
     "model": "complete", "penalty": "gradient", "transport": "log1p",
     "static_friction": "hold", "epsilon": 1.0,
 }  # fmt: skip
@@ -57,15 +61,15 @@ class Tables:
     (``sweep``, ``run_id``): two sweeps may hold the same run with different seeds.
     """
 
-    runs: object
-    profiles: object
-    snapshots: object
+    runs: pd.DataFrame
+    profiles: pd.DataFrame
+    snapshots: pd.DataFrame
     #: The parameter values that count as "the paper's" (default: the Params defaults).
     reference: Params = field(default_factory=Params)
     #: The readings judged (default :data:`READINGS`).
     readings: dict = field(default_factory=lambda: dict(READINGS))
     #: :func:`profile_measures`, computed once for the claims that need them.
-    _measures: object = field(default=None, init=False, repr=False, compare=False)
+    _measures: pd.DataFrame | None = field(default=None, init=False, repr=False, compare=False)
 
 
 def load_tables(directories: Iterable[str | Path], reference: Params | None = None) -> Tables:
