@@ -19,6 +19,7 @@ class Progress:
 
     def __init__(self, total: int, *, unit: str = "run", quiet: bool = False, stream=None):
         self.stream = sys.stderr if stream is None else stream
+        self.counts: Counter[str]  # the work done, by status
         self.total, self.unit, self.done, self.counts = total, unit, 0, Counter()
         self.quiet = quiet or total == 0
         self.t0 = self.last_log = time.monotonic()

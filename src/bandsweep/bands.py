@@ -474,6 +474,8 @@ def band_metrics(
     scale = _wall_speed(v, wall_speed)
     center_m, width_m = _shear_rate_moments(y, v)
     level = at_rest_level(scale, float(noise_speed))
+    rows_bottom: float  # rows at rest, or NaN
+    rows_top: float
     if scale > 0:
         stagnant = float(np.mean(mean_speed < level))
         rows_bottom = stagnant_rows(mean_speed, level)

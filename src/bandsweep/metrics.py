@@ -23,7 +23,7 @@ from bandsweep.bands import (  # noqa: F401  (re-exported)
 from bandsweep.blocks import MIN_STATIONARITY_BLOCKS, bootstrap_band, stationarity
 
 
-def undefined_metrics() -> dict[str, float | bool]:
+def undefined_metrics() -> dict[str, float | bool | str]:
     """The keys of ``band_metrics``, ``bootstrap_band`` and ``stationarity`` with NaN (False
     for the flags): what a run that has no valid profile (a diverged one) reports."""
     y = np.linspace(0.0, 1.0, MIN_ROWS)

@@ -81,7 +81,7 @@ class AgglomerationSampler:
 
     def __init__(self, params: Params) -> None:
         every = agglomeration.SAMPLE_EVERY
-        self.trigger = Periodic(every, phase=params.warmup)
+        self.trigger: Trigger = Periodic(every, phase=params.warmup)
         self.episodes = agglomeration.EpisodeCounter((params.ny - 2) * params.row_cells, every)
 
     def observe(self, state: State) -> None:
@@ -94,7 +94,7 @@ class Snapshots:
     k = nz // 2, the one ``plot_snapshot`` shows)."""
 
     def __init__(self, steps: Iterable[int]) -> None:
-        self.trigger = On(steps)
+        self.trigger: Trigger = On(steps)
         self.snapshots: dict[int, dict[str, np.ndarray]] = {}
 
     def observe(self, state: State) -> None:

@@ -11,7 +11,7 @@ import math
 import numbers
 import typing
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, cast
 
 MODELS = ("complete", "complete-literal", "simple")
 PENALTIES = ("gradient", "printed")
@@ -186,7 +186,7 @@ class Params:
         _at_least("nx", self.nx, MIN_NX)
         _at_least("ny", self.ny, MIN_NY)
         if self.lattice == "cubic":
-            _at_least("nz", self.nz, 1 if self.components == "planar" else MIN_NZ)
+            _at_least("nz", cast(int, self.nz), 1 if self.components == "planar" else MIN_NZ)
         if self.cells > MAX_CELLS:
             raise ParamsError(
                 "nx",
@@ -229,12 +229,12 @@ class Params:
     @property
     def cells(self) -> int:
         """Cells of the lattice, glued wall rows included."""
-        return self.nx * self.ny * self.nz
+        return self.nx * self.ny * cast(int, self.nz)  # nz is resolved by __post_init__
 
     @property
     def row_cells(self) -> int:
         """Cells of one row across the gap (one value of i): nx, or nx * nz when cubic."""
-        return self.nx * self.nz
+        return self.nx * cast(int, self.nz)
 
 
 def fields() -> tuple[dataclasses.Field, ...]:
@@ -252,7 +252,7 @@ def _as_int(name: str, value: Any) -> int:
     integral = isinstance(value, numbers.Integral)
     if not integral and not (math.isfinite(value) and float(value).is_integer()):
         raise ParamsError(name, f"{name}={value!r} must be an integer")
-    return int(value)
+    return int(cast(typing.SupportsInt, value))  # typeshed's numbers.Real lacks __int__
 
 
 def _as_float(name: str, value: Any) -> float:

@@ -19,6 +19,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from matplotlib.axes import Axes
@@ -148,7 +149,9 @@ def plot_snapshot(
     rows, cols = _every_nth(ny, max_arrows, keep_ends=True), _every_nth(nx, max_arrows)
     x, y = np.meshgrid(cols, y_rows[rows])
     u, v = vx[np.ix_(rows, cols)], vy[np.ix_(rows, cols)]
-    style = {"scale_units": "width", "scale": _arrow_scale(u, v, cols.size), "pivot": "middle"}
+    style: dict[str, Any] = {
+        "scale_units": "width", "scale": _arrow_scale(u, v, cols.size), "pivot": "middle",
+    }  # fmt: skip
     wall = np.isin(rows, [0, ny - 1])
     inner = (x[~wall], y[~wall], u[~wall], v[~wall])
     if color_by_speed:

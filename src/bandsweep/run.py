@@ -111,7 +111,7 @@ def checked_snapshot_steps(steps: Iterable[int], total: int) -> list[int]:
     """Sorted distinct snapshot steps, each an integer in [0, total]; ValueError otherwise."""
     if isinstance(steps, str | bytes) or not isinstance(steps, Iterable):
         raise ValueError(f"snapshot_steps={steps!r} must be a list of integer steps")
-    checked = set()
+    checked: set[int] = set()
     for step in steps:
         if isinstance(step, bool) or not isinstance(step, numbers.Integral):
             raise ValueError(f"snapshot step {step!r} must be an integer")
@@ -129,7 +129,7 @@ def warm_up(*, parallel: bool = False, lattice: str = "square") -> Result:
     cache and concurrent compiles cannot race on it, and once in each worker. The tiny run's
     metrics tell a sweep which metric columns its tables have (the same on either lattice).
     """
-    shape = {"nx": 4, "ny": 8}
+    shape: dict[str, Any] = {"nx": 4, "ny": 8}
     if lattice == "cubic":
         shape = {**shape, "lattice": "cubic", "nz": 3}
     result = simulate(Params(**shape, steps=3, warmup=1, seed=0))

@@ -7,6 +7,7 @@ The scratch buffers of the kernels that advance it are not state: they live in
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import cast
 
 import numpy as np
 
@@ -32,7 +33,7 @@ class State:
 
 def lattice_shape(params: Params) -> tuple[int, ...]:
     """Cells of the lattice: (ny, nx), or (ny, nz, nx) on the cubic one."""
-    return (params.ny, params.nz, params.nx) if params.cubic else (params.ny, params.nx)
+    return (params.ny, cast(int, params.nz), params.nx) if params.cubic else (params.ny, params.nx)
 
 
 def initial_state(params: Params) -> State:

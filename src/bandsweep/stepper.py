@@ -44,7 +44,8 @@ def advance(
     if use_parallel:
         import numba
 
-        workspace.scratch_rows(numba.config.NUMBA_NUM_THREADS)
+        # numba.config sets its settings with globals()[name] = value: mypy cannot see them
+        workspace.scratch_rows(numba.config.NUMBA_NUM_THREADS)  # type: ignore[attr-defined]
     cubic = params.cubic
     flat = flat_rows if cubic else (lambda a: a)
     lattice = step.Lattice(flat(state.force), flat(state.psi), flat(state.rate), flat(state.stuck))
@@ -82,7 +83,8 @@ def _numba_threads(threads: int | None):
     import numba
 
     before = numba.get_num_threads()
-    numba.set_num_threads(max(1, min(threads, numba.config.NUMBA_NUM_THREADS)))
+    # numba.config sets its settings with globals()[name] = value: mypy cannot see them
+    numba.set_num_threads(max(1, min(threads, numba.config.NUMBA_NUM_THREADS)))  # type: ignore[attr-defined]
     try:
         yield
     finally:
