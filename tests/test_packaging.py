@@ -72,12 +72,19 @@ def test_the_extras():
     assert {"cluster", "xarray", "test", "dev"} <= set(extras)
     assert {"dask", "distributed"} <= _requirement_names(extras["cluster"])
     assert "xarray" in _requirement_names(extras["xarray"])
-    assert {"ruff", "mypy"} <= _requirement_names(extras["dev"])
+    # .ci/run's lint step runs from the venv of the README's test command, which installs test
+    assert {"ruff", "mypy", "pandas-stubs"} <= _requirement_names(extras["test"])
     # the tests need the cluster and xarray extras, and the core needs neither
     assert any(text.startswith("bandsweep[") and "cluster" in text for text in extras["test"])
     assert any(text.startswith("bandsweep[") and "xarray" in text for text in extras["test"])
     core = _requirement_names(PYPROJECT["project"]["dependencies"])
     assert not {"dask", "distributed", "xarray"} & core
+
+
+def test_ci_runs_the_lint_step_from_the_test_venv():
+    ci = (ROOT / ".ci" / "run").read_text()
+    for command in ("ruff check .", "ruff format --check .", "mypy src/bandsweep"):
+        assert f"\n.venv/bin/{command}\n" in ci
 
 
 def test_the_package_ships_py_typed():
