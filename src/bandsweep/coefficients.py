@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import cast
+
 import numpy as np
 
 from bandsweep.kernels import arch
@@ -85,7 +87,7 @@ def boundary(params: Params) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 def bottom_force(params: Params) -> np.ndarray:
     """The x force of each cell of the bottom row, (nz, nx) (square lattice: (1, nx)): -F2,
     and +F1 on the strip of the split-bottom cell."""
-    force = np.full((params.nz, params.nx), -params.F2)
+    force = np.full((params.row_cells // params.nx, params.nx), -cast(float, params.F2))
     if params.split_bottom:
         force[params.strip.start : params.strip.stop] = params.F1
     return force
@@ -99,4 +101,4 @@ def wall_velocity(params: Params, wall_force: float) -> float:
 
 def force_limit(params: Params) -> float:
     # F0 is a threshold, not a force the lattice carries: it must not move the divergence test
-    return FORCE_LIMIT_FACTOR * max(params.F1, params.F2, 1.0 / params.k_f)
+    return FORCE_LIMIT_FACTOR * max(params.F1, cast(float, params.F2), 1.0 / params.k_f)

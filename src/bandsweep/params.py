@@ -180,13 +180,13 @@ class Params:
             )
         if self.F2 is None:
             object.__setattr__(self, "F2", 0.0)
-        nz = self.nz
-        if self.strip_width is None:
+        nz, width = cast(int, self.nz), self.strip_width
+        if width is None:
             object.__setattr__(self, "strip_width", nz // 2)
-        elif not 1 <= self.strip_width <= nz - 1:
+        elif not 1 <= width <= nz - 1:
             raise ParamsError(
                 "strip_width",
-                f"strip_width={self.strip_width} must be between 1 and nz-1={nz - 1}: the bottom "
+                f"strip_width={width} must be between 1 and nz-1={nz - 1}: the bottom "
                 "needs a moving strip and a part at rest",
             )
 
@@ -252,8 +252,9 @@ class Params:
     @property
     def strip(self) -> range:
         """The lines k of the moving strip (split-bottom: the middle of z; empty otherwise)."""
-        k0 = (self.nz - self.strip_width) // 2
-        return range(k0, k0 + self.strip_width)
+        width = cast(int, self.strip_width)  # resolved by __post_init__, as nz
+        k0 = (cast(int, self.nz) - width) // 2
+        return range(k0, k0 + width)
 
     @property
     def cells(self) -> int:

@@ -94,12 +94,13 @@ def simulate(
     sizes = _block_sizes(params.averaging_steps, n_blocks)
     block_prof = np.full((n_blocks, n_profiles(params), params.ny), np.nan)
     # the split-bottom cell's velocity field vx(y, z): x flux and mass of each line, per block
-    block_field = np.full((n_blocks, 2, params.ny, params.nz), np.nan)
+    nz = params.row_cells // params.nx
+    block_field = np.full((n_blocks, 2, params.ny, nz), np.nan)
     for b, n in enumerate(sizes):
         if diverged:
             break
         prof = np.zeros((n_profiles(params), params.ny))
-        field = np.zeros((2, params.ny, params.nz)) if params.split_bottom else None
+        field = np.zeros((2, params.ny, nz)) if params.split_bottom else None
         diverged = run(n, prof, field)
         block_prof[b] = prof / (n * params.row_cells)
         if field is not None:

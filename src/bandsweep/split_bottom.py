@@ -276,9 +276,9 @@ def zone_fits(source, n_boot: int = BOOTSTRAP_SAMPLES, seed: int = 0) -> pd.Data
         if p is not None:
             row["on_bound"] = _on_bound(p, low, high)
             row["ok"] = not row["on_bound"]
-        if row["ok"]:
+        if row["ok"] and p is not None:
             params[i] = p
-            model = zone_profile(z, *p, field.splits, field.nz)
+            model = zone_profile(z, p[0], p[1], p[2], field.splits, field.nz)
             row |= {"amplitude": p[0], "centre": p[1], "width": p[2], "r2": _r2(u, model)}
             row["resolved"] = bool(p[2] >= RESOLVED_WIDTH)
         rows.append(row)
@@ -376,18 +376,23 @@ def split_metrics(source, fits: pd.DataFrame | None = None, **fit_options) -> di
     u = centre_line_velocity(field)
     dome = _crossing_down(np.arange(u.size, dtype=float), u, DOME_LEVEL)
     return {
-        "surface_width": float(top["width"]),
-        "surface_width_err": float(top["width_err"]),
-        "surface_centre": float(top["centre"]),
-        "surface_centre_err": float(top["centre_err"]),
-        "surface_amplitude": float(top["amplitude"]),
-        "surface_r2": float(top["r2"]),
+        "surface_width": _number(top, "width"),
+        "surface_width_err": _number(top, "width_err"),
+        "surface_centre": _number(top, "centre"),
+        "surface_centre_err": _number(top, "centre_err"),
+        "surface_amplitude": _number(top, "amplitude"),
+        "surface_r2": _number(top, "r2"),
         "dome_height": dome,
         "reaches_surface": bool(np.all(np.isfinite(u)) and not math.isfinite(dome)),
         "strip_speed": float(field.strip_speed),
         "strip_rate": float(field.strip_rate),
         "zone_width_slope": _slope(fits["height"], fits["width"]),
     }
+
+
+def _number(row, key: str) -> float:
+    """One value of a table row as a float (NaN stays NaN)."""
+    return float(np.asarray(row[key], dtype=float))
 
 
 def _slope(h, w) -> float:
@@ -420,7 +425,7 @@ def surface_profile(source, fits: pd.DataFrame | None = None, label=None) -> Sur
     u = np.asarray(field.velocity, dtype=float)[field.filling] / field.strip_speed
     return SurfaceProfile(
         np.arange(field.nz, dtype=float), u, field.splits, field.nz,
-        float(top["centre"]), float(top["width"]), float(top["amplitude"]), label,
+        _number(top, "centre"), _number(top, "width"), _number(top, "amplitude"), label,
     )  # fmt: skip
 
 

@@ -29,7 +29,7 @@ EXPERIMENT_EXPONENT = 2.0 / 3.0
 def split_runs(tables: Tables):
     """The split-bottom runs that completed, with their reading, H and strip width."""
     runs = tables.split.runs
-    if runs is None or not len(runs):
+    if not len(runs):
         return None
     ok = runs[runs["status"] == "ok"].copy()
     if not len(ok):

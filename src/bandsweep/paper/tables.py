@@ -59,15 +59,21 @@ WALL_COLUMNS = ("F1", "F2")
 LATTICE_DEFAULTS = {"lattice": "square", "nz": 1, "components": "all"}
 
 
+def _empty_frame() -> pd.DataFrame:
+    import pandas as pd
+
+    return pd.DataFrame()
+
+
 @dataclass
 class SplitTables:
     """The split-bottom runs of the sweeps (``geometry = "split-bottom"``): their runs, their
     velocity fields and their zone fits (``bandsweep.load_fields``, ``load_zones``), each
-    with the ``sweep`` column; None where there are none."""
+    with the ``sweep`` column; empty frames where there are none."""
 
-    runs: pd.DataFrame | None = None
-    fields: pd.DataFrame | None = None
-    zones: pd.DataFrame | None = None
+    runs: pd.DataFrame = field(default_factory=_empty_frame)
+    fields: pd.DataFrame = field(default_factory=_empty_frame)
+    zones: pd.DataFrame = field(default_factory=_empty_frame)
 
 
 @dataclass
