@@ -226,9 +226,15 @@ def _terminate(signum, frame):
 
 def _check_scheduler_address(address: str) -> None:
     """A Dask scheduler address: ``tcp://host:port`` (or another scheme Dask knows)."""
-    from distributed.comm import parse_address
-    from distributed.comm.addressing import parse_host_port
-    from distributed.comm.registry import backends
+    try:
+        from distributed.comm import parse_address
+        from distributed.comm.addressing import parse_host_port
+        from distributed.comm.registry import backends
+    except ImportError:  # without the cluster extra: one line, not a traceback
+        raise UsageError(
+            "--scheduler: a Dask scheduler needs dask and distributed: "
+            "pip install 'bandsweep[cluster]'"
+        ) from None
 
     try:
         scheme, location = parse_address(address, strict=False)
