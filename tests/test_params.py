@@ -73,6 +73,8 @@ BAD = [
     ("geometry", "ring", "geometry='ring'"),
     ("geometry", "split-bottom", "geometry='split-bottom' needs lattice='cubic'"),  # square
     ("strip_width", 4, "strip_width=4 applies only to geometry='split-bottom'"),
+    ("face_average", "plane", "face_average='plane' applies only to lattice='cubic'"),
+    ("face_average", "surface", "face_average='surface' is not valid"),
 ]
 
 
@@ -98,6 +100,11 @@ SPLIT = dict(lattice="cubic", geometry="split-bottom", nx=8, nz=16)
         (dict(strip_width=2.5), "strip_width", "strip_width=2.5 must be an integer"),
         (dict(components="planar"), "components", "components='planar' cannot run"),
         (dict(F1=0), "F1", "F1=0 and F2=0: the strip (F1)"),
+        (
+            dict(geometry="couette", strip_width=None, components="planar", face_average="plane"),
+            "face_average",
+            "face_average='plane' needs components='all'",
+        ),
     ],
 )
 def test_bad_split_bottom_combinations_name_their_field(changes, field, message):

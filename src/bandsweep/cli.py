@@ -41,9 +41,13 @@ CHOICES = {
     "static_friction": params_module.STATIC_FRICTIONS,
     "static_slip": params_module.STATIC_SLIPS,
     "geometry": params_module.GEOMETRIES,
+    "face_average": params_module.FACE_AVERAGES,
 }
 GROUPS = (
-    ("lattice and run length", ("lattice", "nx", "ny", "nz", "components", "steps", "warmup")),
+    (
+        "lattice and run length",
+        ("lattice", "nx", "ny", "nz", "components", "face_average", "steps", "warmup"),
+    ),
     ("geometry", ("geometry", "strip_width")),
     ("model", ("model", "penalty", "transport")),
 )

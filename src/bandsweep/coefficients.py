@@ -53,6 +53,7 @@ def kernel_inputs(params: Params) -> tuple[np.ndarray, np.ndarray]:
     flags[arch.STATIC_BOTTOM] = params.F2 == 0
     flags[arch.STATIC_HOLD] = params.static_friction == "hold"
     flags[arch.STATIC_PERMANENT] = params.static_slip == "permanent"
+    flags[arch.FACE_PLANE] = params.face_average == "plane"
     return coef, flags
 
 

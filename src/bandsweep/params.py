@@ -21,6 +21,7 @@ COMPONENTS = ("all", "planar")
 STATIC_FRICTIONS = ("hold", "printed")
 STATIC_SLIPS = ("reversible", "permanent")
 GEOMETRIES = ("couette", "split-bottom")
+FACE_AVERAGES = ("line", "plane")
 
 # Coefficients a preset supplies when the user leaves them unset. The simple model (eqs 2-6)
 # has no friction and no density term, and no static friction either: section 4b introduces it
@@ -84,6 +85,7 @@ class Params:
     ny: int = 32
     nz: int | None = None
     components: str = "all"
+    face_average: str = "line"
     geometry: str = "couette"
     strip_width: int | None = None
     steps: int = 20000
@@ -127,6 +129,7 @@ class Params:
             ("static_friction", STATIC_FRICTIONS),
             ("static_slip", STATIC_SLIPS),
             ("geometry", GEOMETRIES),
+            ("face_average", FACE_AVERAGES),
         ):
             value = getattr(self, name)
             if value not in allowed:
@@ -148,7 +151,18 @@ class Params:
                 raise ParamsError(
                     "components", f"components={self.components!r} applies only to lattice='cubic'"
                 )
+            if self.face_average != "line":
+                raise ParamsError(
+                    "face_average",
+                    f"face_average={self.face_average!r} applies only to lattice='cubic'",
+                )
             object.__setattr__(self, "nz", 1)
+        elif self.face_average != "line" and self.components != "all":
+            raise ParamsError(
+                "face_average",
+                f"face_average={self.face_average!r} needs components='all' (the plane of a "
+                "face couples the k neighbours of the square four)",
+            )
         elif self.nz is None:
             object.__setattr__(self, "nz", self.nx)
         self._resolve_geometry()

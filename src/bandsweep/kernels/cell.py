@@ -109,6 +109,15 @@ def without_friction(weights, free):
 
 
 @njit(**INLINE)
+def in_plane(line_sum, cross_sum, plane):
+    """The along-line sum of a face's component: along its own direction (the paper's line),
+    or with ``plane`` the mean of the face's four in-plane neighbours standing for the pair,
+    (L1 + L2 + L3 + L4) / 2, as x on the front faces always has (docs/model.md, departure of
+    face_average = "plane"). ``plane`` is a constant of each loop: LLVM drops the other."""
+    return 0.5 * (line_sum + cross_sum) if plane else line_sum
+
+
+@njit(**INLINE)
 def blown(a, b, c, d, limit):
     """1 if one of four new forces exceeds ``limit`` or is not finite (x != x is NaN); bitwise
     | so that the check compiles without branches."""
@@ -136,7 +145,8 @@ def store_faces(nf, i, m, faces, values, limit):
 
 @njit(**INLINE)
 def square_faces(
-    i, m, mjm, mjp, n, f, nf, bond_x, bond_y, noise, weights, w_up, w_down, c2, side, limit
+    i, m, mjm, mjp, mkm, mkp, n, f, nf, bond_x, bond_y, noise, weights, w_up, w_down, c2, side,
+    limit, plane,
 ):  # fmt: skip
     """New XP, XM, YP, YM of cell m of row i; returns 1 if one of them blew up, else 0.
 
@@ -144,7 +154,9 @@ def square_faces(
     cell below; the y+ (right) edge touches the y- edge of the cell at mjp, the y- edge the y+
     edge of the one at mjm. Horizontal edges line up along j, vertical edges along i.
     ``w_up`` and ``w_down`` are the weights of the faces that touch the rows above and below:
-    ``weights`` without friction where that face is a free surface.
+    ``weights`` without friction where that face is a free surface. ``plane`` (cubic,
+    face_average = "plane"): each line average spans the face's plane, the k -+ 1 neighbours
+    (mkm, mkp) too, halved (:func:`in_plane`).
     """
     xp = f[XP, i, m]
     xm = f[XM, i, m]
@@ -152,10 +164,10 @@ def square_faces(
     ym = f[YM, i, m]
     pen_x = penalty(c2, bond_x[i, mjm], bond_x[i, m], side)
     pen_y = penalty(c2, bond_y[i + 1, m], bond_y[i, m], side)
-    line_xp = f[XP, i, mjm] + f[XP, i, mjp]
-    line_xm = f[XM, i, mjm] + f[XM, i, mjp]
-    line_yp = f[YP, i - 1, m] + f[YP, i + 1, m]
-    line_ym = f[YM, i - 1, m] + f[YM, i + 1, m]
+    line_xp = in_plane(f[XP, i, mjm] + f[XP, i, mjp], f[XP, i, mkm] + f[XP, i, mkp], plane)
+    line_xm = in_plane(f[XM, i, mjm] + f[XM, i, mjp], f[XM, i, mkm] + f[XM, i, mkp], plane)
+    line_yp = in_plane(f[YP, i - 1, m] + f[YP, i + 1, m], f[YP, i, mkm] + f[YP, i, mkp], plane)
+    line_ym = in_plane(f[YM, i - 1, m] + f[YM, i + 1, m], f[YM, i, mkm] + f[YM, i, mkp], plane)
     new_xp = edge(line_xp, xm, f[XM, i - 1, m], xp, pen_x, noise[np.uint64(TERM_XP * n) + m], w_up)
     new_xm = edge(
         line_xm, xp, f[XP, i + 1, m], xm, pen_x, noise[np.uint64(TERM_XM * n) + m], w_down
@@ -172,7 +184,7 @@ def square_faces(
 
 @njit(**INLINE)
 def front_back_faces(
-    i, m, mjm, mjp, mkm, mkp, n, f, nf, bond_x, bond_y, noise, weights, c2, side, limit
+    i, m, mjm, mjp, mkm, mkp, n, f, nf, bond_x, bond_y, noise, weights, c2, side, limit, plane
 ):  # fmt: skip
     """x and y on the front and back faces of cell m of row i (cubic, docs/model.md table).
 
@@ -192,9 +204,9 @@ def front_back_faces(
     new_xf = edge(line, xb, f[XB, i, mkp], xf, pen_x, noise[np.uint64(TERM_XF * n) + m], weights)
     line = 0.5 * ((f[XB, i, mjm] + f[XB, i, mjp]) + (f[XB, i - 1, m] + f[XB, i + 1, m]))
     new_xb = edge(line, xf, f[XF, i, mkm], xb, pen_x, noise[np.uint64(TERM_XB * n) + m], weights)
-    line = f[YF, i - 1, m] + f[YF, i + 1, m]
+    line = in_plane(f[YF, i - 1, m] + f[YF, i + 1, m], f[YF, i, mjm] + f[YF, i, mjp], plane)
     new_yf = edge(line, yb, f[YB, i, mkp], yf, pen_y, noise[np.uint64(TERM_YF * n) + m], weights)
-    line = f[YB, i - 1, m] + f[YB, i + 1, m]
+    line = in_plane(f[YB, i - 1, m] + f[YB, i + 1, m], f[YB, i, mjm] + f[YB, i, mjp], plane)
     new_yb = edge(line, yf, f[YF, i, mkm], yb, pen_y, noise[np.uint64(TERM_YB * n) + m], weights)
     faces = (XF, XB, YF, YB)
     return store_faces(nf, i, m, faces, (new_xf, new_xb, new_yf, new_yb), limit)
@@ -202,7 +214,8 @@ def front_back_faces(
 
 @njit(**INLINE)
 def z_faces(
-    i, m, mjm, mjp, mkm, mkp, n, f, nf, bond_z, noise, weights, w_up, w_down, c2, side, limit
+    i, m, mjm, mjp, mkm, mkp, n, f, nf, bond_z, noise, weights, w_up, w_down, c2, side, limit,
+    plane,
 ):  # fmt: skip
     """z on the top, bottom, right and left faces of cell m of row i (cubic, docs/model.md).
 
@@ -216,9 +229,9 @@ def z_faces(
     zd = f[ZD, i, m]
     zr = f[ZR, i, m]
     zl = f[ZL, i, m]
-    line = f[ZU, i, mkm] + f[ZU, i, mkp]
+    line = in_plane(f[ZU, i, mkm] + f[ZU, i, mkp], f[ZU, i, mjm] + f[ZU, i, mjp], plane)
     new_zu = edge(line, zd, f[ZD, i - 1, m], zu, pen_z, noise[np.uint64(TERM_ZU * n) + m], w_up)
-    line = f[ZD, i, mkm] + f[ZD, i, mkp]
+    line = in_plane(f[ZD, i, mkm] + f[ZD, i, mkp], f[ZD, i, mjm] + f[ZD, i, mjp], plane)
     new_zd = edge(line, zu, f[ZU, i + 1, m], zd, pen_z, noise[np.uint64(TERM_ZD * n) + m], w_down)
     line = 0.5 * ((f[ZR, i, mkm] + f[ZR, i, mkp]) + (f[ZR, i - 1, m] + f[ZR, i + 1, m]))
     new_zr = edge(line, zl, f[ZL, i, mjp], zr, pen_z, noise[np.uint64(TERM_ZR * n) + m], weights)

@@ -40,6 +40,7 @@ from bandsweep.kernels.arch import (
     C2,
     CLOSED_ABOVE,
     CLOSED_BELOW,
+    FACE_PLANE,
     HELD_ABOVE,
     HELD_BELOW,
     KF,
@@ -190,22 +191,33 @@ def _force_segment(i, segs, s, f, nf, bx, by, bz, noise, coef, flags, limit, pla
     side = -1.0 if flags[PENALTY_GRADIENT] != 0 else 1.0
     m0, m1, off = _unpack(segs, s)
     bad = 0
+    if planar or flags[FACE_PLANE] == 0:  # the default: each line along its own direction
+        for mm in range(m0, m1):
+            m, mjm, mjp, mkm, mkp = _cell(mm, off)
+            bad += square_faces(i, m, mjm, mjp, mkm, mkp, n, f, nf, bx, by, noise, w, w_up,
+                                w_down, c2, side, limit, False)  # fmt: skip
+        if not planar:
+            for mm in range(m0, m1):
+                m, mjm, mjp, mkm, mkp = _cell(mm, off)
+                bad += front_back_faces(i, m, mjm, mjp, mkm, mkp, n, f, nf, bx, by, noise, w,
+                                        c2, side, limit, False)  # fmt: skip
+            for mm in range(m0, m1):
+                m, mjm, mjp, mkm, mkp = _cell(mm, off)
+                bad += z_faces(i, m, mjm, mjp, mkm, mkp, n, f, nf, bz, noise, w, w_up, w_down,
+                               c2, side, limit, False)  # fmt: skip
+        return bad
+    for mm in range(m0, m1):  # face_average = "plane" (cubic, all components)
+        m, mjm, mjp, mkm, mkp = _cell(mm, off)
+        bad += square_faces(i, m, mjm, mjp, mkm, mkp, n, f, nf, bx, by, noise, w, w_up, w_down,
+                            c2, side, limit, True)  # fmt: skip
     for mm in range(m0, m1):
-        m, mjm, mjp, _, _ = _cell(mm, off)
-        bad += square_faces(
-            i, m, mjm, mjp, n, f, nf, bx, by, noise, w, w_up, w_down, c2, side, limit
-        )
-    if not planar:
-        for mm in range(m0, m1):
-            m, mjm, mjp, mkm, mkp = _cell(mm, off)
-            bad += front_back_faces(
-                i, m, mjm, mjp, mkm, mkp, n, f, nf, bx, by, noise, w, c2, side, limit
-            )
-        for mm in range(m0, m1):
-            m, mjm, mjp, mkm, mkp = _cell(mm, off)
-            bad += z_faces(
-                i, m, mjm, mjp, mkm, mkp, n, f, nf, bz, noise, w, w_up, w_down, c2, side, limit
-            )
+        m, mjm, mjp, mkm, mkp = _cell(mm, off)
+        bad += front_back_faces(i, m, mjm, mjp, mkm, mkp, n, f, nf, bx, by, noise, w, c2, side,
+                                limit, True)  # fmt: skip
+    for mm in range(m0, m1):
+        m, mjm, mjp, mkm, mkp = _cell(mm, off)
+        bad += z_faces(i, m, mjm, mjp, mkm, mkp, n, f, nf, bz, noise, w, w_up, w_down, c2, side,
+                       limit, True)  # fmt: skip
     return bad
 
 

@@ -53,6 +53,7 @@ LEGACY_COLUMNS = {
     "kappa": 1.0,
     "geometry": "couette",
     "strip_width": 0,
+    "face_average": "line",
 }
 WALL_COLUMNS = ("F1", "F2")
 #: The lattice columns and their square-lattice values (tables older than the cubic lattice).
@@ -124,7 +125,7 @@ def load_tables(directories: Iterable[str | Path], reference: Params | None = No
     frame["nz"] = frame["nz"].astype(int)
     for column in (
         "model", "penalty", "transport", "status", "lattice", "components", "static_friction",
-        "static_slip", "geometry",
+        "static_slip", "geometry", "face_average",
     ):  # fmt: skip
         frame[column] = frame[column].astype(str)
     frame["wall_ratio"] = frame["F2"] / frame["F1"]

@@ -36,6 +36,7 @@ LATER_FIELDS_OMITTED_AT = {
     "kappa": 1.0,
     "geometry": "couette",
     "strip_width": 0,
+    "face_average": "line",
 }
 
 
