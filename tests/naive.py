@@ -451,7 +451,14 @@ def plane_pair(a, before, after):
 
 
 def force_update_cubic(
-    force, psi, c: Coefficients, noise, planar: bool = False, slip=None, resting=None
+    force,
+    psi,
+    c: Coefficients,
+    noise,
+    planar: bool = False,
+    slip=None,
+    resting=None,
+    face_plane: bool = False,
 ):
     """F(t) -> F(t + tau) on the cubic lattice ("The cubic lattice", *The update*, table).
 
@@ -465,6 +472,11 @@ def force_update_cubic(
     empty space above a free surface, so row 1's XP and ZU get no c1 term and its y penalty
     only its bond below; static friction acts from below on the ``resting`` cells of row ny-2
     only (``static_friction_split``).
+
+    ``face_plane`` (face_average = "plane"): every component's line is the mean of the four
+    in-plane neighbours of its face standing for the pair, (L1 + L2 + L3 + L4) / 2: half the
+    pair along its own direction and half the pair along the face's other in-plane direction
+    (XP, XM: k; YP, YM: k; YF, YB: j; ZU, ZD: j; the others already span their plane).
     """
     I = INTERIOR
     n = noise[:, I]
@@ -476,13 +488,29 @@ def force_update_cubic(
         rub[0] = False  # row 1's top faces touch the empty row
     new = force.copy()
     xp, xm, yp, ym = force[XP], force[XM], force[YP], force[YM]
+
     # the square lattice's faces (eqs 2-5 / 7-10), in every plane k
+    def line(a, own, across):
+        """The two along-line terms of component ``a``: its own pair, or with ``face_plane``
+        half of it and half the pair across (each pair a (before, after) of neighbours)."""
+        first, second = own[0](a), own[1](a)
+        if not face_plane:
+            return first, second
+        return 0.5 * (first + second), 0.5 * (across[0](a) + across[1](a))
+
+    along_j = (lambda b: right(b[I]), lambda b: left(b[I]))
+    along_i = (above, below)
+    along_k = (lambda b: front(b[I]), lambda b: back(b[I]))
     new[XP, I] = new_force(
-        c, right(xp[I]), left(xp[I]), xm[I], above(xm), xp[I], px, n[TERM_XP], rub
+        c, *line(xp, along_j, along_k), xm[I], above(xm), xp[I], px, n[TERM_XP], rub
     )
-    new[XM, I] = new_force(c, right(xm[I]), left(xm[I]), xp[I], below(xp), xm[I], px, n[TERM_XM])
-    new[YP, I] = new_force(c, above(yp), below(yp), ym[I], right(ym[I]), yp[I], py, n[TERM_YP])
-    new[YM, I] = new_force(c, above(ym), below(ym), yp[I], left(yp[I]), ym[I], py, n[TERM_YM])
+    new[XM, I] = new_force(c, *line(xm, along_j, along_k), xp[I], below(xp), xm[I], px, n[TERM_XM])
+    new[YP, I] = new_force(
+        c, *line(yp, along_i, along_k), ym[I], right(ym[I]), yp[I], py, n[TERM_YP]
+    )
+    new[YM, I] = new_force(
+        c, *line(ym, along_i, along_k), yp[I], left(yp[I]), ym[I], py, n[TERM_YM]
+    )
     if not planar:
         xf, xb, yf, yb = force[XF], force[XB], force[YF], force[YB]
         zu, zd, zr, zl = force[ZU], force[ZD], force[ZR], force[ZL]
@@ -497,15 +525,19 @@ def force_update_cubic(
         )
         # y on the front / back faces: line along i; touching YB of (i, k+1, j) / YF of
         # (i, k-1, j)
-        new[YF, I] = new_force(c, above(yf), below(yf), yb[I], front(yb[I]), yf[I], py, n[TERM_YF])
-        new[YB, I] = new_force(c, above(yb), below(yb), yf[I], back(yf[I]), yb[I], py, n[TERM_YB])
+        new[YF, I] = new_force(
+            c, *line(yf, along_i, along_j), yb[I], front(yb[I]), yf[I], py, n[TERM_YF]
+        )
+        new[YB, I] = new_force(
+            c, *line(yb, along_i, along_j), yf[I], back(yf[I]), yb[I], py, n[TERM_YB]
+        )
         # z on the top / bottom faces: line along k; touching ZD of (i-1, k, j) / ZU of
         # (i+1, k, j)
         new[ZU, I] = new_force(
-            c, front(zu[I]), back(zu[I]), zd[I], above(zd), zu[I], pz, n[TERM_ZU], rub
+            c, *line(zu, along_k, along_j), zd[I], above(zd), zu[I], pz, n[TERM_ZU], rub
         )
         new[ZD, I] = new_force(
-            c, front(zd[I]), back(zd[I]), zu[I], below(zu), zd[I], pz, n[TERM_ZD]
+            c, *line(zd, along_k, along_j), zu[I], below(zu), zd[I], pz, n[TERM_ZD]
         )
         # z on the right / left faces: line over the face's plane (k and i); touching ZL of
         # (i, k, j+1) / ZR of (i, k, j-1)
@@ -610,10 +642,19 @@ def psi_update_cubic(force, psi, rate, c: Coefficients, noise, planar: bool = Fa
     return new, realised
 
 
-def step_cubic(force, psi, rate, c: Coefficients, noise, planar: bool = False, slip=None):
+def step_cubic(
+    force,
+    psi,
+    rate,
+    c: Coefficients,
+    noise,
+    planar: bool = False,
+    slip=None,
+    face_plane: bool = False,
+):
     """One time step of the cubic lattice: forces, then mass. ``noise[term, i, k, j]`` has the
     layout of ``fill_step_noise_cubic`` (15 terms; 6 suffice when ``planar``)."""
-    force = force_update_cubic(force, psi, c, noise, planar, slip)
+    force = force_update_cubic(force, psi, c, noise, planar, slip, face_plane=face_plane)
     psi, realised = psi_update_cubic(force, psi, rate, c, noise, planar)
     return force, psi, realised
 
@@ -648,10 +689,13 @@ def run_cubic(params, n_steps: int, noise=kernel_noise_cubic, slip=None):
     force, psi, rate = initial_state_cubic(params)
     c = Coefficients.from_params(params)
     planar = params.components == "planar"
+    face_plane = params.face_average == "plane"
     slip = {} if slip is None else slip
     prof = np.zeros((5, params.ny))
     for t in range(n_steps):
-        force, psi, realised = step_cubic(force, psi, rate, c, noise(params, t), planar, slip)
+        force, psi, realised = step_cubic(
+            force, psi, rate, c, noise(params, t), planar, slip, face_plane
+        )
         prof += profile_sums(force, psi, rate, realised)
     return force, psi, rate, prof
 
@@ -743,11 +787,13 @@ def static_friction_split(new, c: Coefficients, resting, slip=None):
     new[ZD, i] = np.where(stuck, -dz, new[ZD, i])
 
 
-def step_split(force, psi, rate, c: Coefficients, noise, resting, slip=None):
+def step_split(force, psi, rate, c: Coefficients, noise, resting, slip=None, face_plane=False):
     """One time step of the split-bottom cell: forces and static friction, then mass with the
     six-face transport of the cubic lattice (row 1's top face and row ny-2's bottom face are
     closed; the empty row receives nothing and keeps psi 0)."""
-    force = force_update_cubic(force, psi, c, noise, slip=slip, resting=resting)
+    force = force_update_cubic(
+        force, psi, c, noise, slip=slip, resting=resting, face_plane=face_plane
+    )
     psi, realised = psi_update_cubic(force, psi, rate, c, noise)
     return force, psi, realised
 
@@ -762,8 +808,11 @@ def run_split(params, n_steps: int, noise=kernel_noise_cubic, slip=None):
     slip = {} if slip is None else slip
     prof = np.zeros((5, params.ny))
     field = np.zeros((2, params.ny, params.nz))
+    face_plane = params.face_average == "plane"
     for t in range(n_steps):
-        force, psi, realised = step_split(force, psi, rate, c, noise(params, t), resting, slip)
+        force, psi, realised = step_split(
+            force, psi, rate, c, noise(params, t), resting, slip, face_plane
+        )
         prof += profile_sums(force, psi, rate, realised)
         field += [realised.sum(-1), psi.sum(-1)]
     return force, psi, rate, prof, field

@@ -88,6 +88,24 @@ def test_kernel_matches_reference_cubic_options(penalty, transport):
     np.testing.assert_allclose(prof[: arch.N_PROF], prof_ref, **close)
 
 
+@pytest.mark.parametrize("model", MODELS)
+def test_kernel_matches_reference_face_average_plane(model):
+    # face_average = "plane": every face's line spans its plane (docs/model.md); the reference
+    # writes it from that text
+    params = cubic(small_params(model, "gradient", "log1p", "both", nx=5, ny=8), nz=4)
+    params = params.replace(face_average="plane")
+    state, prof, _, diverged = run_with_profile(params, 60)
+    force, psi, rate, prof_ref = naive.run_cubic(params, 60)
+    assert not diverged
+    close = dict(rtol=KERNEL_RTOL, atol=KERNEL_ATOL)
+    np.testing.assert_allclose(state.force, force, **close)
+    np.testing.assert_allclose(state.psi, psi, **close)
+    np.testing.assert_allclose(state.rate, rate, **close)
+    np.testing.assert_allclose(prof[: arch.N_PROF], prof_ref, **close)
+    line = params.replace(face_average="line")
+    assert not np.allclose(run_with_profile(line, 60)[0].force, state.force)
+
+
 def test_the_z_velocity_profile_sums_each_steps_vz():
     params = cubic(small_params("complete", "gradient", "log1p", "both"), nz=3)
     _, prof, *_ = run_with_profile(params, 30)

@@ -195,3 +195,25 @@ def test_simulate_gives_fields_of_shape_ny_nz():
     np.testing.assert_array_equal(result.density_field[-1], 0.0)
     np.testing.assert_array_equal(result.velocity_field[-1], 0.0)
     assert result.block_flux_field.shape[1:] == shape
+
+
+def test_a_one_line_strip_drives_only_its_line_with_line_averages_and_spreads_with_plane():
+    """The zone's width across z is zero by construction with face_average = "line": nothing
+    couples the x force of line k to lines k -+ 1 (docs/model.md, "The split-bottom cell").
+    A strip one line wide then moves its line alone, at every height; with "plane" the x
+    force spreads across z and the neighbours move with it."""
+    from bandsweep import simulate
+
+    base = dict(lattice="cubic", geometry="split-bottom", nx=4, nz=12, ny=10, strip_width=1,
+                steps=3000, warmup=1500, seed=3)  # fmt: skip
+    speeds = {}
+    for face_average in ("line", "plane"):
+        result = simulate(Params(**base, face_average=face_average))
+        k = result.params.strip.start
+        v = result.velocity_field[1:-1] / result.velocity_field[0, k]
+        speeds[face_average] = (v[:, k].min(), np.abs(v[:, [k - 1, k + 1]]).mean())
+        print(face_average, np.round(v[:, k - 2 : k + 3], 3))
+    strip, beside = speeds["line"]
+    # measured: the strip's line at 0.86-0.97 of the glued strip, its neighbours at 0.01-0.05
+    assert strip > 0.7 and beside < 0.12
+    assert speeds["plane"][1] > 2 * beside  # the plane average drags the neighbours along

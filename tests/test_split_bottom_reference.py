@@ -44,6 +44,8 @@ CASES = {
     "printed-penalty-threshold": dict(penalty="printed", transport="threshold"),
     "both-moving": dict(F2=0.5),  # no static friction anywhere
     "strip-at-rest": dict(F1=0.0, F2=1.0),  # the rest of the bottom drives, -x
+    "face-plane": dict(face_average="plane"),
+    "simple-face-plane": dict(model="simple", F0=F0_SIMPLE, face_average="plane"),
 }
 
 

@@ -100,7 +100,11 @@ class _Formatter(argparse.RawDescriptionHelpFormatter):
 
 
 #: Fields whose default depends on the geometry.
-GEOMETRY_DEFAULTS = {"F2": "1.0; 0 in the split-bottom cell", "strip_width": "nz // 2"}
+GEOMETRY_DEFAULTS = {
+    "F2": "1.0; 0 in the split-bottom cell",
+    "strip_width": "nz // 2",
+    "face_average": "line; plane in the split-bottom cell",
+}
 
 
 def _field_option(group, f) -> None:

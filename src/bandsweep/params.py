@@ -22,6 +22,12 @@ STATIC_FRICTIONS = ("hold", "printed")
 STATIC_SLIPS = ("reversible", "permanent")
 GEOMETRIES = ("couette", "split-bottom")
 FACE_AVERAGES = ("line", "plane")
+#: Fields whose default depends on the geometry: the split-bottom cell's lines couple across z
+#: only with face averages over the face's plane (docs/model.md, departure 12), the Couette
+#: cell keeps the results of the paper's 2D rule.
+GEOMETRY_DEFAULTS: dict[str, dict[str, str]] = {
+    "face_average": {"couette": "line", "split-bottom": "plane"},
+}
 
 # Coefficients a preset supplies when the user leaves them unset. The simple model (eqs 2-6)
 # has no friction and no density term, and no static friction either: section 4b introduces it
@@ -85,7 +91,7 @@ class Params:
     ny: int = 32
     nz: int | None = None
     components: str = "all"
-    face_average: str = "line"
+    face_average: str | None = None
     geometry: str = "couette"
     strip_width: int | None = None
     steps: int = 20000
@@ -132,6 +138,8 @@ class Params:
             ("face_average", FACE_AVERAGES),
         ):
             value = getattr(self, name)
+            if value is None and name in GEOMETRY_DEFAULTS:
+                continue  # resolved with the geometry
             if value not in allowed:
                 raise ParamsError(
                     name, f"{name}={value!r} is not valid: choose one of {', '.join(allowed)}"
@@ -151,13 +159,13 @@ class Params:
                 raise ParamsError(
                     "components", f"components={self.components!r} applies only to lattice='cubic'"
                 )
-            if self.face_average != "line":
+            if self.face_average not in (None, "line"):
                 raise ParamsError(
                     "face_average",
                     f"face_average={self.face_average!r} applies only to lattice='cubic'",
                 )
             object.__setattr__(self, "nz", 1)
-        elif self.face_average != "line" and self.components != "all":
+        elif self.face_average == "plane" and self.components != "all":
             raise ParamsError(
                 "face_average",
                 f"face_average={self.face_average!r} needs components='all' (the plane of a "
@@ -168,6 +176,10 @@ class Params:
         self._resolve_geometry()
 
     def _resolve_geometry(self) -> None:
+        if self.face_average is None:
+            object.__setattr__(
+                self, "face_average", GEOMETRY_DEFAULTS["face_average"][self.geometry]
+            )
         if self.strip_width is not None:
             object.__setattr__(self, "strip_width", _as_int("strip_width", self.strip_width))
         if self.geometry == "couette":
