@@ -133,7 +133,8 @@ def test_the_velocity_field_follows_the_split():
     # its mass, 2 K ln(1 + 2 k_f F1)), the lines far from it at most 0.03 of it. Tolerances:
     # 0.8 (twice the measured lag) and 0.1 (three times the largest far value; the cubic
     # interior drifts sideways by up to 0.1 of the wall speed, docs/model.md).
-    params = split_params(nz=16, ny=10, strip_width=8, steps=3000, warmup=1000, seed=1)
+    params = split_params(nz=16, ny=10, strip_width=8, steps=3000, warmup=1000, seed=1,
+                          face_average="line")  # fmt: skip
     result = simulate(params)
     assert result.ok
     v = result.velocity_field  # ascending height: row 0 the bottom row
@@ -145,6 +146,27 @@ def test_the_velocity_field_follows_the_split():
         assert (v[h, strip] > 0.8 * bottom).all(), h
         assert (v[h, strip] <= bottom * (1 + 1e-12)).all(), h
         assert (np.abs(v[h, far]) < 0.1 * bottom[0]).all(), h
+
+
+def test_with_plane_averages_the_zone_widens_with_height_and_mirrors_at_the_splits():
+    # the default face_average = "plane" couples the lines across z. Measured (seed 1, nz 32,
+    # strip k = 8 .. 23): at h = 1 the velocity falls from 0.75 to 0.03 of the strip's over
+    # three lines at each split (0.27 in the line just outside), at h = 2 over the whole
+    # resting part (0.19 .. 0.71); the two splits agree within 0.05. Tolerances: 0.1 of the
+    # strip speed for the mirror, and "wider" as a count of lines between 20 and 80 percent.
+    params = split_params(nz=32, ny=10, strip_width=16, steps=3000, warmup=1000, seed=1)
+    assert params.face_average == "plane"
+    v = simulate(params).velocity_field
+    u = v / v[0, params.strip.start]
+    k0, k1 = params.strip.start, params.strip.stop
+
+    def zone_lines(h):
+        top = u[h].max()
+        return int(((u[h] > 0.2 * top) & (u[h] < 0.8 * top)).sum())
+
+    assert 0.1 < u[1, k0 - 1] < 0.6 and 0.1 < u[1, k1] < 0.6  # not a one-line step
+    assert 2 <= zone_lines(1) < zone_lines(2)
+    np.testing.assert_allclose(u[1:4, k0 - 4 : k0 + 4], u[1:4, k1 + 3 : k1 - 5 : -1], atol=0.1)
 
 
 def test_serial_and_row_parallel_are_bit_identical():
@@ -212,8 +234,10 @@ def test_a_one_line_strip_drives_only_its_line_with_line_averages_and_spreads_wi
         k = result.params.strip.start
         v = result.velocity_field[1:-1] / result.velocity_field[0, k]
         speeds[face_average] = (v[:, k].min(), np.abs(v[:, [k - 1, k + 1]]).mean())
-        print(face_average, np.round(v[:, k - 2 : k + 3], 3))
     strip, beside = speeds["line"]
-    # measured: the strip's line at 0.86-0.97 of the glued strip, its neighbours at 0.01-0.05
-    assert strip > 0.7 and beside < 0.12
-    assert speeds["plane"][1] > 2 * beside  # the plane average drags the neighbours along
+    # measured (seed 3): the strip's line at 0.88-0.97 of the glued strip at every height, its
+    # neighbours at 0.00-0.26 (one of them drifts); with "plane" the one-line drive is averaged
+    # with the resting lines and dies out within two rows: 0.22 at h = 1, below 0.04 above
+    assert strip > 0.7 and beside < 0.15
+    plane_strip = speeds["plane"][0]
+    assert plane_strip < 0.1
