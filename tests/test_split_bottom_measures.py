@@ -29,7 +29,7 @@ Z = np.arange(NZ, dtype=float)
 METRIC_KEYS = {
     "surface_width", "surface_width_err", "surface_centre", "surface_centre_err",
     "surface_amplitude", "surface_r2", "dome_height", "reaches_surface", "strip_speed",
-    "strip_rate", "zone_width_slope",
+    "strip_rate", "zone_width_slope", "surface_rest_speed",
 }  # fmt: skip
 
 
@@ -157,6 +157,11 @@ def test_zone_reaching_the_surface_and_the_width_slope():
     assert metrics["surface_amplitude"] == pytest.approx(1.0, abs=0.01)
     assert metrics["zone_width_slope"] == pytest.approx(0.2, abs=0.01)
     assert metrics["strip_speed"] == 1.0
+    # the line farthest from both splits, at the surface: the clean profile there, within
+    # 3 noise sd of one block-mean cell (0.005 / sqrt(20))
+    far = (STRIP.stop + (NZ - len(STRIP)) // 2) % NZ
+    clean = zone_profile(np.arange(NZ, dtype=float), 1.0, 1.6, 4.2, SPLITS, NZ)[far]
+    assert metrics["surface_rest_speed"] == pytest.approx(clean, abs=3 * 0.005 / 20**0.5)
 
 
 # -- collapse ------------------------------------------------------------------------------------

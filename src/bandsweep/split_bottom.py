@@ -357,6 +357,9 @@ SPLIT_METRICS = {
     "strip_speed": "V, the moving strip's speed in cells per step: the unit of the fits",
     "strip_rate": "the strip's transport rate, Result.wall_speed (NaN if not known)",
     "zone_width_slope": "dW/dh, least squares over the heights with a resolved width",
+    "surface_rest_speed": "v/V at the surface above the middle of the part at rest (the line "
+    "farthest from both splits): 0 when the zone stays near the split, about A when the two "
+    "zones have met across the part at rest",
 }
 
 
@@ -387,7 +390,14 @@ def split_metrics(source, fits: pd.DataFrame | None = None, **fit_options) -> di
         "strip_speed": float(field.strip_speed),
         "strip_rate": float(field.strip_rate),
         "zone_width_slope": _slope(fits["height"], fits["width"]),
+        "surface_rest_speed": _rest_speed(field),
     }
+
+
+def _rest_speed(field: SplitField) -> float:
+    """v/V at the surface line farthest from both splits, over the part at rest."""
+    far = (field.strip.stop + (field.nz - len(field.strip)) // 2) % field.nz
+    return float(np.asarray(field.velocity, dtype=float)[field.filling, far] / field.strip_speed)
 
 
 def _number(row, key: str) -> float:

@@ -120,6 +120,7 @@ METRIC_COLUMNS: dict[str, str] = {
     "strip_speed": "float",
     "strip_rate": "float",
     "zone_width_slope": "float",
+    "surface_rest_speed": "float",
 }
 
 #: Columns of the profiles table after ``run_id`` and ``row``, one value per lattice row.
