@@ -85,8 +85,8 @@ def test_the_report_has_a_row_per_filling_and_says_what_the_model_does(sweeps):
     table = [line for line in lines if line.startswith("| split-tiny")]
     assert len(table) == 3
     text = "\n".join(lines)
-    for question in ("Does the arch model widen?", "Do the profiles collapse?", "dome"):
-        assert question in text
+    for part in ("W(H) at the surface", "collapse", "dome", "part at rest", "**complete**"):
+        assert part in text
     assert "### The split-bottom cell" in report.report_markdown(tables)
 
 

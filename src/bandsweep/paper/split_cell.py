@@ -20,8 +20,13 @@ from bandsweep.paper.canvas import figure, save
 from bandsweep.paper.measures import PowerLaw, fit_power_law, fmt, mean_sem
 from bandsweep.paper.tables import Tables, reading_of
 
-#: The readings the section reports, in this order (others are listed after them).
-SPLIT_READINGS = ("complete", "epsilon=0.01", "static=printed")
+#: The readings the section reports, in this order (others are listed after them): the
+#: planar readings' names, with "faces=line" where the face averages are not the split-bottom
+#: cell's default (docs/model.md, departure 12).
+SPLIT_READINGS = (
+    "complete", "complete, faces=line", "epsilon=0.01", "static=printed", "simple",
+    "simple, faces=line",
+)  # fmt: skip
 #: The experiments' width law at the surface, W ~ H^(2/3) (Fenistein and van Hecke 2003).
 EXPERIMENT_EXPONENT = 2.0 / 3.0
 
@@ -34,9 +39,25 @@ def split_runs(tables: Tables):
     ok = runs[runs["status"] == "ok"].copy()
     if not len(ok):
         return None
-    ok["reading"] = [reading_of(row) for _, row in ok.iterrows()]
+    ok["reading"] = [split_reading(row) for _, row in ok.iterrows()]
     ok["filling"] = ok["ny"].astype(int) - 2
     return ok
+
+
+def split_reading(run) -> str:
+    """The reading of a split-bottom run: the planar name, with the face averages when they
+    are not the cell's default ("plane")."""
+    name = reading_of(run)
+    faces = run.get("face_average", "line")
+    return name if faces == "plane" else f"{name}, faces={faces}"
+
+
+def rest_speed(tables: Tables, run) -> float:
+    """v/V at the surface above the middle of the part at rest (from the stored field)."""
+    u = _field(tables, run)
+    width, nz = int(run["strip_width"]), int(run["nz"])
+    far = ((nz - width) // 2 + width + (nz - width) // 2) % nz
+    return float(u[int(run["filling"]), far])
 
 
 def filling_summary(tables: Tables):
@@ -57,6 +78,7 @@ def filling_summary(tables: Tables):
         centre, centre_err, _ = mean_sem(group["surface_centre"])
         amplitude, amplitude_err, _ = mean_sem(group["surface_amplitude"])
         dome, _, n_dome = mean_sem(group["dome_height"])
+        rest, rest_err, _ = mean_sem([rest_speed(tables, run) for _, run in group.iterrows()])
         rows.append(
             dict(
                 zip(keys, values, strict=True),
@@ -66,7 +88,7 @@ def filling_summary(tables: Tables):
                 surface_amplitude=amplitude, surface_amplitude_err=amplitude_err,
                 step_share=_step_share(fitted),
                 reaches_surface=float(group["reaches_surface"].astype(float).mean()),
-                dome_height=dome, dome_runs=n_dome,
+                dome_height=dome, dome_runs=n_dome, rest_speed=rest, rest_speed_err=rest_err,
                 stationary=float(group["stationary"].astype(float).mean()),
             )
         )  # fmt: skip
@@ -136,6 +158,21 @@ def collapse_of(tables: Tables, reading: str):
 
 
 # -- markdown -------------------------------------------------------------------------------------
+def width_with_height(tables: Tables, reading: str):
+    """(H, {h: mean W over the replicates}) of the deepest filling of one reading, the heights
+    with a resolved zone in every replicate's fit."""
+    runs = split_runs(tables)
+    chosen = runs[runs["reading"] == reading]
+    if not len(chosen):
+        return None, {}
+    deepest = chosen[chosen["filling"] == chosen["filling"].max()]
+    zones = tables.split.zones
+    rows = zones[(zones["sweep"].isin(set(deepest["sweep"])))
+                 & zones["run_id"].isin(set(deepest["run_id"]))]  # fmt: skip
+    means = rows.groupby("height")["width"].mean()
+    return int(deepest["filling"].iloc[0]), {int(h): float(w) for h, w in means.items()}
+
+
 def split_markdown(tables: Tables) -> list[str]:
     """The generated part of docs/results.md's "The split-bottom cell" (empty: no such runs)."""
     summary = filling_summary(tables)
@@ -145,14 +182,16 @@ def split_markdown(tables: Tables) -> list[str]:
     cost = runs["runtime"].sum() / 3600.0
     lines = [
         f"{len(runs)} runs in {summary['sweep'].nunique()} sweeps "
-        f"({', '.join(sorted(summary['sweep'].unique()))}), {cost:.2f} core-hours; one run of "
-        f"the deepest filling took {runs.loc[runs['filling'].idxmax(), 'runtime']:.0f} s. "
-        "W is the erf width of the surface zone (cells; a step narrower than 0.5 cell has "
-        "none), c its centre's offset from the split (cells, > 0 outward), A the plug's "
-        "speed over the strip's, 'steps' the share of heights whose zone is a step.",
+        f"({', '.join(sorted(summary['sweep'].unique()))}), {cost:.2f} core-hours of runs; "
+        f"one run of the deepest filling took {runs.loc[runs['filling'].idxmax(), 'runtime']:.0f}"
+        " s. W: the erf width of the surface zone (cells; a step narrower than half a cell has "
+        "none); c: its centre's offset from the split (cells, > 0 outward); A: the speed over "
+        "the strip at the surface; rest: the speed at the surface above the middle of the part "
+        "at rest (all speeds in strip speeds); steps: the share of heights whose zone is a "
+        "step; dome: the height where the speed over the strip centre falls below 1/2.",
         "",
-        "| sweep | reading | strip | H | W (cells) | c (cells) | A | steps | reaches surface "
-        "| dome height | stationary |",
+        "| sweep | reading | strip / nz | H | W (cells) | c (cells) | A | rest | steps | dome "
+        "| stationary |",
         "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     order = {r: i for i, r in enumerate(SPLIT_READINGS)}
@@ -162,34 +201,28 @@ def split_markdown(tables: Tables) -> list[str]:
     )
     for _, row in summary.iterrows():
         n = int(row["replicates"])
+        resolved = int(row["resolved_runs"])
         width = (
-            fmt(row["surface_width"], row["surface_width_err"], int(row["resolved_runs"]), 2)
-            if row["resolved_runs"]
+            fmt(row["surface_width"], row["surface_width_err"], resolved, 2)
+            if resolved
             else "< 0.5 (step)"
         )
+        centre = (
+            fmt(row["surface_centre"], row["surface_centre_err"], n, 2)
+            if resolved
+            else "at the split"
+        )
         lines.append(
-            f"| {row['sweep']} | {row['reading']} | {int(row['strip_width'])} | "
-            f"{int(row['filling'])} | {width} | "
-            f"{fmt(row['surface_centre'], row['surface_centre_err'], n, 2)} | "
+            f"| {row['sweep']} | {row['reading']} | {int(row['strip_width'])} / "
+            f"{int(row['nz'])} | {int(row['filling'])} | {width} | {centre} | "
             f"{fmt(row['surface_amplitude'], row['surface_amplitude_err'], n, 2)} | "
-            f"{row['step_share']:.0%} | {row['reaches_surface']:.0%} | "
+            f"{fmt(row['rest_speed'], row['rest_speed_err'], n, 2)} | "
+            f"{row['step_share']:.0%} | "
             + (f"{row['dome_height']:.1f}" if row["dome_runs"] else "none")
             + f" | {row['stationary']:.0%} |"
         )
     lines.append("")
-    for reading in _readings(summary):
-        law = width_law(summary, reading)
-        _, rms, resolved = collapse_of(tables, reading)
-        text = law.describe() if isinstance(law, PowerLaw) else law
-        collapse = (
-            f"the surface profiles of {resolved} fillings fold onto 1/2[1 + erf((z - z_c)/W)] "
-            f"with an rms deviation of {rms:.3f} (strip speeds)"
-            if resolved
-            else "no collapse can be made: no filling has a resolved surface zone"
-        )
-        lines.append(f"- **{reading}**: {text}; {collapse}.")
-    lines.append("")
-    lines += _comparison(summary)
+    lines += _comparison(tables, summary)
     return lines
 
 
@@ -200,44 +233,65 @@ def _readings(summary) -> list[str]:
     ]
 
 
-def _comparison(summary) -> list[str]:
-    """The comparison with the experiments, in words, from the numbers above."""
-    resolved = summary["resolved_runs"] > 0
-    steps = float(summary["step_share"].mean())
-    widens = any(
-        isinstance(law, PowerLaw) and law.exponent - 2 * law.exponent_err > 0
-        for law in (width_law(summary, r) for r in _readings(summary))
-    )
-    domes = summary[summary["dome_runs"] > 0]
+def _comparison(tables: Tables, summary) -> list[str]:
+    """The comparison with the experiments, reading by reading, from the numbers above."""
     lines = [
         "Against the experiments (Fenistein and van Hecke 2003 and their follow-ups): there, "
         "the surface profiles of all fillings collapse onto an error function, W grows as "
         f"H^({EXPERIMENT_EXPONENT:.2f}) (cylindrical cell), shallow layers give narrow zones "
         "and deep ones wide zones of tens of grains, and in deep layers the zone closes "
-        "below the surface into a dome.",
+        "below the surface into a dome. Reading by reading, from the table:",
         "",
-        f"- Does the arch model widen? {'Yes' if widens else 'No'}: "
-        f"{int(resolved.sum())} of {len(summary)} (reading, filling) cases have a resolved "
-        f"surface zone, and on average {steps:.0%} of the heights of a run have a zone "
-        "narrower than half a cell: the velocity jumps from the plug to rest between two "
-        "lines of cells, at the split, at every height.",
-        "- Do the profiles collapse? "
-        + (
-            "Only the resolved cases can be folded (above)."
-            if resolved.any()
-            else "There is nothing to collapse: a step has no width to scale by."
-        ),
-        "- Does the zone close into a dome? "
-        + (
-            f"In {len(domes)} cases the plug's speed over the strip centre falls below half "
-            f"the strip's, at heights {', '.join(f'{h:.1f}' for h in domes['dome_height'])} "
-            f"(fillings {', '.join(str(int(h)) for h in domes['filling'])})."
-            if len(domes)
-            else "No: the region above the strip moves as one plug up to the surface in every "
-            "case, slowing with height (A at the surface above) but never below half the "
-            "strip's speed."
-        ),
     ]
+    for reading in _readings(summary):
+        rows = summary[summary["reading"] == reading]
+        law = width_law(summary, reading)
+        _, rms, resolved = collapse_of(tables, reading)
+        deepest, w_of_h = width_with_height(tables, reading)
+        shown = [h for h in sorted(w_of_h) if math.isfinite(w_of_h[h])]
+        profile = ", ".join(f"{w_of_h[h]:.1f}" for h in shown[:: max(1, len(shown) // 6)])
+        grows = len(shown) >= 3 and w_of_h[shown[-1]] > w_of_h[shown[0]]
+        steps = float(rows["step_share"].mean())
+        domes = rows[rows["dome_runs"] > 0]
+        merged = rows[rows["rest_speed"] > 0.5]
+        parts = [
+            f"W(H) at the surface: {law.describe() if isinstance(law, PowerLaw) else law}",
+            (
+                f"in the deepest filling (H = {deepest}) W grows with height, "
+                f"{profile} cells from h = {shown[0]} to {shown[-1]}"
+                if grows
+                else f"{steps:.0%} of the heights have a zone narrower than half a cell "
+                "(a step at the split)"
+                if steps > 0.5
+                else f"W does not grow with height in the deepest filling (H = {deepest})"
+            ),
+            (
+                f"the resolved surface profiles of {resolved} fillings fold onto "
+                f"1/2[1 + erf((z - z_c)/W)] with an rms deviation of {rms:.3f}"
+                if resolved >= 2
+                else "no collapse: fewer than two fillings have a resolved surface zone"
+            ),
+            (
+                "the speed over the strip centre falls below half the strip's (a dome) at "
+                + ", ".join(
+                    f"h = {d:.1f} of H = {int(h)} (strip {int(w)})"
+                    for d, h, w in zip(
+                        domes["dome_height"], domes["filling"], domes["strip_width"], strict=True
+                    )
+                )
+                if len(domes)
+                else "no dome: the region over the strip moves at more than half the strip's "
+                "speed up to the surface"
+            ),
+            (
+                "the two zones meet above the part at rest (surface there above half the strip "
+                f"speed) for H >= {int(merged['filling'].min())}"
+                if len(merged)
+                else "the surface above the middle of the part at rest stays below half the "
+                "strip's speed"
+            ),
+        ]
+        lines.append(f"- **{reading}**: " + "; ".join(parts) + ".")
     return lines
 
 
