@@ -14,10 +14,10 @@ One step, from forces F(t) and mass psi(t) (docs/model.md; the passes are in ``r
 
 Each lattice has one driver, serial (:func:`advance_square`, :func:`advance_cubic`) and
 row-parallel (``*_parallel``): all four are the same body (``_steps``, inlined), compiled with
-``prange`` as a plain ``range`` or with every pass split over rows on Numba's threads. The
-noise is a function of (seed, step, row, cell), every row writes only its own cells and its
-thread's scratch row, and the row sums are reduced in a fixed order, so serial and parallel
-are bit-identical.
+``prange`` as a plain ``range`` and the row passes inlined, or with every pass split over rows
+on Numba's threads (``_time_loop``). The noise is a function of (seed, step, row, cell), every
+row writes only its own cells and its thread's scratch row, and the row sums are reduced in a
+fixed order, so serial and parallel are bit-identical.
 
 Arguments are named structures of arrays (plain namedtuples, unpacked once by the driver).
 On the cubic lattice every array is passed with its (nz, nx) axes merged into one flat row of
@@ -69,92 +69,119 @@ Model = namedtuple("Model", "coef flags key force_limit nx planar")
 Record = namedtuple("Record", "prof series accumulate field")
 
 
-@njit(**{**JIT_OPTIONS, "inline": "always"})
-def _row_forces_and_rates(
-    i, step, key, cur, nxt, psi, rate, flux, bond_x, bond_y, bond_z, noise, bits, work,
-    row_stats, coef, flags, limit, planar, stuck, held, held_rows, closed, free, segs,
-):  # fmt: skip
-    """Steps 1-4a for row i; returns the number of blown-up cells. The row's draws are one
-    counter stream, ``out[term n + m]`` (docs/model.md, "The cubic lattice")."""
-    n = psi.shape[1]
-    n_draw = (NDRAW if planar else NDRAW_CUBIC) * n
-    fill_row_noise(row_key(key, step, i), bits[:n_draw], noise[:n_draw])
-    bad = force_row(i, segs, cur, nxt, bond_x, bond_y, bond_z, noise, coef, flags, limit, planar,
-                    work, stuck, held, held_rows,
-                    (free[FREE_ABOVE, i] != 0, free[FREE_BELOW, i] != 0))  # fmt: skip
-    rate_row(i, nxt, psi, rate, flux, noise, work, bits, row_stats, coef, flags, planar, closed)
-    return bad
+def _time_loop(bond_row, force_row, rate_row, limiter_row, psi_row):
+    """The time loop ``_steps`` over the given row passes (one body, compiled once per set).
 
-
-@njit(**{**JIT_OPTIONS, "inline": "always"})
-def _steps(lat, scr, bnd, mdl, rec, step0, n_steps, parallel, square):
-    """The body of every driver; ``prange`` is ``range`` in the serial ones.
-
-    ``parallel`` and ``square`` are constants of each driver. The serial drivers must not call
-    ``get_thread_id`` (its symbol exists only once Numba's threading layer is up, which a
-    serial kernel loaded from the cache does not start). On the square lattice ``planar`` and
-    the in-place psi update are constants too: LLVM then drops the cubic paths of the passes,
-    and the short rows (128 cells) run a quarter faster than with the switches read at run
-    time. The cubic lattice reads ``planar`` from the model and always goes through
-    ``psi_next`` (valid for any nz; in place is only valid for nz < 3).
-
-    The structures are unpacked once: an array taken out of a tuple is a new reference, and
-    counting references row by row costs a tenth of the time on a 128 x 128 lattice.
+    The serial drivers take the passes inlined (``inline="always"``: the same Python
+    functions compiled again, :func:`_inlined`). Called once per row and pass instead, with
+    some hundred words of arguments each, the square lattice of 32 x 32 runs a tenth slower
+    (the long rows of 512 cells do not notice). The parallel drivers call them: parfor fails
+    on their bodies inlined into a ``prange`` loop.
     """
-    force, psi, rate, stuck = lat
-    spare, flux, limiter, moved, bond_x, bond_y, bond_z, psi_next, noise, bits, work, stats = scr
-    held, closed, free = bnd
-    coef, flags, key, limit, nx, planar = mdl
-    planar = True if square else planar
-    prof, series, accumulate, field = rec
-    with_field = accumulate and field.shape[1] > 0
-    ny, n = psi.shape
-    segs = segments(n // nx, nx)
-    eps, kappa = coef[EPS], coef[KAPPA]
-    with_penalty = coef[C2] != 0.0
-    with_z = not planar
-    in_place = square  # no segment overlaps another (rows.psi_row)
-    threads = noise.shape[0]
-    row_bad = np.zeros(ny, dtype=np.int64)
-    held_rows = np.zeros((2, ny), dtype=np.uint8)  # rows with a held cell, once per call
-    for side in range(2):
-        for i in range(ny):
-            held_rows[side, i] = held[side, i].any()
-    cur = force
-    nxt = spare
-    done = 0
-    diverged = False
-    for s in range(n_steps):
-        step = step0 + s
-        if with_penalty:
-            for i in prange(1, ny):
-                bond_row(i, psi, eps, kappa, bond_x, bond_y, bond_z, with_z, nx,
-                         free[FREE_ABOVE, i] != 0)  # fmt: skip
-        for i in prange(1, ny - 1):
-            t = get_thread_id() % threads if parallel else 0
-            row_bad[i] = _row_forces_and_rates(
-                i, step, key, cur, nxt, psi, rate, flux, bond_x, bond_y, bond_z, noise[t],
-                bits[t], work[t], stats, coef, flags, limit, planar, stuck, held, held_rows,
-                closed, free, segs,
-            )  # fmt: skip
-        for i in prange(1, ny - 1):
-            limiter_row(i, segs, psi, flux, limiter, planar)
-        for i in prange(1, ny - 1):
-            psi_row(i, segs, psi, rate, flux, limiter, moved, psi_next, stats, planar, in_place)
-        wall_row_stats(0, cur, psi, rate, stats)
-        wall_row_stats(ny - 1, cur, psi, rate, stats)
-        if with_field:
-            for i in prange(ny):
-                field_row(i, psi, rate, moved, i == 0 or i == ny - 1, field, nx)
-        record(s, stats, accumulate, prof, series, n)
-        cur, nxt = nxt, cur
-        done = s + 1
-        if row_bad.any():
-            diverged = True
-            break
-    if done % 2 == 1:
-        force[:] = cur
-    return done, diverged
+
+    @njit(**{**JIT_OPTIONS, "inline": "always"})
+    def _row_forces_and_rates(
+        i, step, key, cur, nxt, psi, rate, flux, bond_x, bond_y, bond_z, noise, bits, work,
+        row_stats, coef, flags, limit, planar, stuck, held, held_rows, closed, free, segs,
+    ):  # fmt: skip
+        """Steps 1-4a for row i; returns the number of blown-up cells. The row's draws are one
+        counter stream, ``out[term n + m]`` (docs/model.md, "The cubic lattice")."""
+        n = psi.shape[1]
+        n_draw = (NDRAW if planar else NDRAW_CUBIC) * n
+        fill_row_noise(row_key(key, step, i), bits[:n_draw], noise[:n_draw])
+        bad = force_row(i, segs, cur, nxt, bond_x, bond_y, bond_z, noise, coef, flags, limit,
+                        planar, work, stuck, held, held_rows,
+                        (free[FREE_ABOVE, i] != 0, free[FREE_BELOW, i] != 0))  # fmt: skip
+        rate_row(i, nxt, psi, rate, flux, noise, work, bits, row_stats, coef, flags, planar,
+                 closed)  # fmt: skip
+        return bad
+
+    @njit(**{**JIT_OPTIONS, "inline": "always"})
+    def _steps(lat, scr, bnd, mdl, rec, step0, n_steps, parallel, square):
+        """The body of every driver; ``prange`` is ``range`` in the serial ones.
+
+        ``parallel`` and ``square`` are constants of each driver. The serial drivers must not
+        call ``get_thread_id`` (its symbol exists only once Numba's threading layer is up,
+        which a serial kernel loaded from the cache does not start). On the square lattice
+        ``planar`` and the in-place psi update are constants too: LLVM then drops the cubic
+        paths of the passes, and the short rows (128 cells) run a quarter faster than with the
+        switches read at run time. The cubic lattice reads ``planar`` from the model and always
+        goes through ``psi_next`` (valid for any nz; in place is only valid for nz < 3).
+
+        The structures are unpacked once: an array taken out of a tuple is a new reference,
+        and counting references row by row costs a tenth of the time on a 128 x 128 lattice.
+        """
+        force, psi, rate, stuck = lat
+        spare, flux, limiter, moved, bond_x, bond_y, bond_z, psi_next, noise, bits, work, stats = (
+            scr
+        )
+        held, closed, free = bnd
+        coef, flags, key, limit, nx, planar = mdl
+        planar = True if square else planar
+        prof, series, accumulate, field = rec
+        with_field = accumulate and field.shape[1] > 0
+        ny, n = psi.shape
+        segs = segments(n // nx, nx)
+        eps, kappa = coef[EPS], coef[KAPPA]
+        with_penalty = coef[C2] != 0.0
+        with_z = not planar
+        in_place = square  # no segment overlaps another (rows.psi_row)
+        threads = noise.shape[0]
+        row_bad = np.zeros(ny, dtype=np.int64)
+        held_rows = np.zeros((2, ny), dtype=np.uint8)  # rows with a held cell, once per call
+        for side in range(2):
+            for i in range(ny):
+                held_rows[side, i] = held[side, i].any()
+        cur = force
+        nxt = spare
+        done = 0
+        diverged = False
+        for s in range(n_steps):
+            step = step0 + s
+            if with_penalty:
+                for i in prange(1, ny):
+                    bond_row(i, psi, eps, kappa, bond_x, bond_y, bond_z, with_z, nx,
+                             free[FREE_ABOVE, i] != 0)  # fmt: skip
+            for i in prange(1, ny - 1):
+                t = get_thread_id() % threads if parallel else 0
+                row_bad[i] = _row_forces_and_rates(
+                    i, step, key, cur, nxt, psi, rate, flux, bond_x, bond_y, bond_z, noise[t],
+                    bits[t], work[t], stats, coef, flags, limit, planar, stuck, held, held_rows,
+                    closed, free, segs,
+                )  # fmt: skip
+            for i in prange(1, ny - 1):
+                limiter_row(i, segs, psi, flux, limiter, planar)
+            for i in prange(1, ny - 1):
+                psi_row(
+                    i, segs, psi, rate, flux, limiter, moved, psi_next, stats, planar, in_place
+                )
+            wall_row_stats(0, cur, psi, rate, stats)
+            wall_row_stats(ny - 1, cur, psi, rate, stats)
+            if with_field:
+                for i in prange(ny):
+                    field_row(i, psi, rate, moved, i == 0 or i == ny - 1, field, nx)
+            record(s, stats, accumulate, prof, series, n)
+            cur, nxt = nxt, cur
+            done = s + 1
+            if row_bad.any():
+                diverged = True
+                break
+        if done % 2 == 1:
+            force[:] = cur
+        return done, diverged
+
+    return _steps
+
+
+def _inlined(dispatcher):
+    """The same Python function compiled to be inlined into its caller (with the JIT off,
+    NUMBA_DISABLE_JIT=1, a kernel is its Python function)."""
+    return njit(**{**JIT_OPTIONS, "inline": "always"})(getattr(dispatcher, "py_func", dispatcher))
+
+
+_steps_serial = _time_loop(*(_inlined(f) for f in (bond_row, force_row, rate_row, limiter_row,
+                                                   psi_row)))  # fmt: skip
+_steps_parallel = _time_loop(bond_row, force_row, rate_row, limiter_row, psi_row)
 
 
 @njit(**JIT_OPTIONS)
@@ -165,26 +192,26 @@ def advance_square(lat, scr, bnd, mdl, rec, step0, n_steps):
     of steps done and whether the forces blew up (any |F| > ``force_limit`` or not finite),
     which ends the call early.
     """
-    return _steps(lat, scr, bnd, mdl, rec, step0, n_steps, False, True)
+    return _steps_serial(lat, scr, bnd, mdl, rec, step0, n_steps, False, True)
 
 
 @njit(**PARALLEL_JIT_OPTIONS)
 def advance_square_parallel(lat, scr, bnd, mdl, rec, step0, n_steps):
     """:func:`advance_square` with each pass split over rows on Numba's threads (bit-identical
     to it). ``scr.noise``, ``bits`` and ``work`` need one row per Numba thread."""
-    return _steps(lat, scr, bnd, mdl, rec, step0, n_steps, True, True)
+    return _steps_parallel(lat, scr, bnd, mdl, rec, step0, n_steps, True, True)
 
 
 @njit(**JIT_OPTIONS)
 def advance_cubic(lat, scr, bnd, mdl, rec, step0, n_steps):
     """:func:`advance_square` on the cubic lattice (each row flat, module docstring)."""
-    return _steps(lat, scr, bnd, mdl, rec, step0, n_steps, False, False)
+    return _steps_serial(lat, scr, bnd, mdl, rec, step0, n_steps, False, False)
 
 
 @njit(**PARALLEL_JIT_OPTIONS)
 def advance_cubic_parallel(lat, scr, bnd, mdl, rec, step0, n_steps):
     """:func:`advance_cubic` split over rows, as :func:`advance_square_parallel`."""
-    return _steps(lat, scr, bnd, mdl, rec, step0, n_steps, True, False)
+    return _steps_parallel(lat, scr, bnd, mdl, rec, step0, n_steps, True, False)
 
 
 #: The driver of each (lattice is cubic, row-parallel).
