@@ -46,6 +46,19 @@ class FaultyTask:
         return run_task(run_id, params, snapshot_steps)
 
 
+@dataclass(frozen=True)
+class NewerTask:
+    """:func:`run_task` as code newer than the sweep's own process would run it: its results
+    carry a metric the tables do not declare (a worker that imported an edited bandsweep)."""
+
+    def __call__(
+        self, run_id: str, params: dict[str, Any], snapshot_steps: Sequence[int] = ()
+    ) -> dict[str, Any]:
+        record = run_task(run_id, params, snapshot_steps)
+        record["metrics"] = {**record["metrics"], "a_metric_from_the_future": 1.0}
+        return record
+
+
 def kill_at(point: str) -> Callable[[str], None]:
     """A ``write.checkpoint`` that SIGKILLs this process when a chunk write reaches ``point``."""
 

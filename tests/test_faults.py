@@ -26,7 +26,7 @@ from bandsweep import cli
 from bandsweep.sweep import runner, store, write
 from bandsweep.sweep.spec import expand, load_sweep
 
-from faulty import FaultyTask, chunk_writes, kill_at
+from faulty import FaultyTask, NewerTask, chunk_writes, kill_at
 
 TINY = """\
 seed = 5
@@ -451,6 +451,18 @@ model = "complete-literal"
 [grid]
 c1 = [0.0, 0.01, 2.0]  # c1 = 2 makes the printed equations diverge (in ~100 steps)
 """
+
+
+def test_results_the_tables_cannot_hold_are_failures_and_the_sweep_goes_on(tmp_path):
+    path = tmp_path / "faulty.toml"
+    path.write_text(FAULTY)
+    sweep = load_sweep(path)
+    out = tmp_path / "out"
+    outcome = runner.run_sweep(sweep, out, jobs=1, quiet=True, task=NewerTask())
+    assert outcome.counts["failed"] == len(expand(sweep))
+    failures = store.load(out, failed=True)
+    assert failures["error"].str.contains("a_metric_from_the_future").all()
+    assert runner.run_sweep(sweep, out, jobs=1, quiet=True).counts.get("failed", 0) == 0
 
 
 @pytest.fixture(scope="module")

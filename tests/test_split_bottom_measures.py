@@ -29,7 +29,7 @@ Z = np.arange(NZ, dtype=float)
 METRIC_KEYS = {
     "surface_width", "surface_width_err", "surface_centre", "surface_centre_err",
     "surface_amplitude", "surface_r2", "dome_height", "reaches_surface", "strip_speed",
-    "strip_rate", "zone_width_slope", "surface_rest_speed",
+    "strip_rate", "zone_width_slope", "surface_rest_speed", "merge_height",
 }  # fmt: skip
 
 
@@ -222,3 +222,24 @@ def test_split_metrics_of_a_tiny_simulated_cell():
     fits = zone_fits(result, n_boot=20)
     assert list(fits["height"]) == list(range(1, 9))
     assert all(isinstance(v, (float, bool)) for v in metrics.values())
+
+
+def test_merge_height_is_where_the_part_at_rest_moves_at_half_the_strip_speed():
+    # the part at rest lifted uniformly by 0.1 h strip speeds under a plug of 0.9: it passes
+    # half the speed over the strip centre (0.45) first at h = 5; the fits of such rows, a
+    # bump on an offset, must not pass for zones (no amplitude above 1.5 strip speeds)
+    from bandsweep.split_bottom import merge_height
+
+    heights = np.arange(12)
+    field, _ = synthetic(0.9, 0.0, 1.0, noise=0.0)
+    velocity = np.array(field.velocity)
+    rest = np.ones(NZ, dtype=bool)
+    rest[STRIP.start : STRIP.stop] = False
+    velocity = np.tile(velocity[:1], (12, 1))
+    velocity[:, rest] = (0.1 * heights)[:, None]
+    velocity[:, ~rest] = 0.9
+    merged = SplitField(velocity, None, STRIP, 1.0)
+    assert merge_height(merged) == 5.0
+    fits = zone_fits(merged, n_boot=0)
+    assert (fits["amplitude"].dropna() <= 1.5).all()
+    assert math.isnan(merge_height(synthetic(0.9, 0.0, 1.0, noise=0.0)[0]))

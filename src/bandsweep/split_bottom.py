@@ -37,8 +37,11 @@ RESOLVED_WIDTH = 0.5
 #: Bounds of the width, cells: below the lower one the zone is a step; at the upper one (the
 #: period) the two zones have merged into a nearly flat profile and W trades against A.
 WIDTH_MIN = 0.05
-#: Bounds of the amplitude: A > 0 (the moving side moves along +x), at most 10 strip speeds.
-AMPLITUDE_BOUNDS = (1e-6, 10.0)
+#: Bounds of the amplitude: A > 0 (the moving side moves along +x), at most 1.5 strip speeds:
+#: no grain outruns the strip (measured at most 0.93 of it just above), and a fit that wants
+#: more trades amplitude for width on a profile without plateaus (the two zones have met
+#: above the part at rest, which then moves too): on the bound, it is no measurement.
+AMPLITUDE_BOUNDS = (1e-6, 1.5)
 #: A parameter within this fraction of its range of a bound is on it: not a measurement.
 ON_BOUND_TOL = 1e-6
 #: erf(x) is 1 to double precision beyond this: images farther away than it do not count.
@@ -360,6 +363,8 @@ SPLIT_METRICS = {
     "surface_rest_speed": "v/V at the surface above the middle of the part at rest (the line "
     "farthest from both splits): 0 when the zone stays near the split, about A when the two "
     "zones have met across the part at rest",
+    "merge_height": "the lowest height where the part at rest moves at more than half the "
+    "speed over the strip centre (the two zones have met above it; NaN: never)",
 }
 
 
@@ -391,7 +396,22 @@ def split_metrics(source, fits: pd.DataFrame | None = None, **fit_options) -> di
         "strip_rate": float(field.strip_rate),
         "zone_width_slope": _slope(fits["height"], fits["width"]),
         "surface_rest_speed": _rest_speed(field),
+        "merge_height": merge_height(field),
     }
+
+
+def merge_height(source) -> float:
+    """The lowest height h = 1 .. H where the line farthest from both splits moves at more
+    than half the speed over the strip centre (NaN if none): the two zones have met above the
+    part at rest, and the shear has left the split."""
+    field = SplitField.of(source)
+    far = (field.strip.stop + (field.nz - len(field.strip)) // 2) % field.nz
+    u = np.asarray(field.velocity, dtype=float)
+    strip = centre_line_velocity(field) * field.strip_speed
+    for h in range(1, field.filling + 1):
+        if strip[h] > 0 and u[h, far] > 0.5 * strip[h]:
+            return float(h)
+    return math.nan
 
 
 def _rest_speed(field: SplitField) -> float:

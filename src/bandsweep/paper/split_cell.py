@@ -60,25 +60,51 @@ def rest_speed(tables: Tables, run) -> float:
     return float(u[int(run["filling"]), far])
 
 
+def zones_of_today(tables: Tables):
+    """The zones table with today's validity rule (as ``refresh_band_metrics`` does for the
+    planar band): a fit whose amplitude reached ``split_bottom.AMPLITUDE_BOUNDS`` (older tables
+    allowed more) is no zone, its values NaN and ``ok`` False."""
+    zones = tables.split.zones.copy()
+    if not len(zones):
+        return zones
+    high = split_bottom.AMPLITUDE_BOUNDS[1] * (1 - split_bottom.ON_BOUND_TOL)
+    bad = zones["amplitude"] >= high
+    zones.loc[bad, ["centre", "centre_err", "width", "width_err", "amplitude", "r2"]] = math.nan
+    zones["ok"] = zones["ok"].astype(bool) & ~bad
+    return zones
+
+
+def merge_height(tables: Tables, run) -> float:
+    """The height where the two zones meet above the part at rest (from the stored field)."""
+    strip = range((int(run["nz"]) - int(run["strip_width"])) // 2,
+                  (int(run["nz"]) + int(run["strip_width"])) // 2)  # fmt: skip
+    return split_bottom.merge_height(
+        split_bottom.SplitField(_field(tables, run), None, strip, 1.0)
+    )
+
+
 def filling_summary(tables: Tables):
     """One row per (sweep, reading, strip width, filling H): replicate means of the surface
-    zone and of the plug, and the share of heights whose zone is a step (W < 0.5 cells)."""
+    zone (from the zone fits at h = H) and of the plug, the share of heights whose zone is a
+    step (W < 0.5 cells) and the height where the two zones meet above the part at rest."""
     import pandas as pd
 
     runs = split_runs(tables)
     if runs is None:
         return None
-    zones = tables.split.zones
+    zones = zones_of_today(tables)
     rows = []
     keys = ["sweep", "reading", "strip_width", "nz", "filling"]
     for values, group in runs.groupby(keys, sort=True):
         z = zones[zones["run_id"].isin(set(group["run_id"])) & (zones["sweep"] == values[0])]
         fitted = z[z["ok"].astype(bool)]
-        width, width_err, n_width = mean_sem(group["surface_width"])
-        centre, centre_err, _ = mean_sem(group["surface_centre"])
-        amplitude, amplitude_err, _ = mean_sem(group["surface_amplitude"])
+        top = z[z["height"] == values[-1]]
+        width, width_err, n_width = mean_sem(top["width"])
+        centre, centre_err, _ = mean_sem(top["centre"])
+        amplitude, amplitude_err, _ = mean_sem(top["amplitude"])
         dome, _, n_dome = mean_sem(group["dome_height"])
         rest, rest_err, _ = mean_sem([rest_speed(tables, run) for _, run in group.iterrows()])
+        merge, _, n_merge = mean_sem([merge_height(tables, run) for _, run in group.iterrows()])
         rows.append(
             dict(
                 zip(keys, values, strict=True),
@@ -89,6 +115,7 @@ def filling_summary(tables: Tables):
                 step_share=_step_share(fitted),
                 reaches_surface=float(group["reaches_surface"].astype(float).mean()),
                 dome_height=dome, dome_runs=n_dome, rest_speed=rest, rest_speed_err=rest_err,
+                merge_height=merge, merge_runs=n_merge,
                 stationary=float(group["stationary"].astype(float).mean()),
             )
         )  # fmt: skip
@@ -118,7 +145,7 @@ def width_law(summary, reading: str, strip_width: int | None = None) -> PowerLaw
 
 def surface_profiles(tables: Tables, runs):
     """The surface profile (v/V against z, with its zone fit) of each run, for the collapse."""
-    fields, zones = tables.split.fields, tables.split.zones
+    fields, zones = tables.split.fields, zones_of_today(tables)
     profiles = []
     for _, run in runs.iterrows():
         key = (fields["sweep"] == run["sweep"]) & (fields["run_id"] == run["run_id"])
@@ -166,7 +193,7 @@ def width_with_height(tables: Tables, reading: str):
     if not len(chosen):
         return None, {}
     deepest = chosen[chosen["filling"] == chosen["filling"].max()]
-    zones = tables.split.zones
+    zones = zones_of_today(tables)
     rows = zones[(zones["sweep"].isin(set(deepest["sweep"])))
                  & zones["run_id"].isin(set(deepest["run_id"]))]  # fmt: skip
     means = rows.groupby("height")["width"].mean()
@@ -188,11 +215,14 @@ def split_markdown(tables: Tables) -> list[str]:
         "none); c: its centre's offset from the split (cells, > 0 outward); A: the speed over "
         "the strip at the surface; rest: the speed at the surface above the middle of the part "
         "at rest (all speeds in strip speeds); steps: the share of heights whose zone is a "
-        "step; dome: the height where the speed over the strip centre falls below 1/2.",
+        "step; dome: the height where the speed over the strip centre falls below 1/2; merge: "
+        "the height where the part at rest moves at more than half the speed over the strip "
+        "(the zones have met above it). A surface fit that needs an amplitude above 1.5 strip "
+        "speeds (a bump on a moving background) is no zone: n/a.",
         "",
         "| sweep | reading | strip / nz | H | W (cells) | c (cells) | A | rest | steps | dome "
-        "| stationary |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+        "| merge | stationary |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     order = {r: i for i, r in enumerate(SPLIT_READINGS)}
     summary = summary.sort_values(
@@ -205,11 +235,15 @@ def split_markdown(tables: Tables) -> list[str]:
         width = (
             fmt(row["surface_width"], row["surface_width_err"], resolved, 2)
             if resolved
+            else "n/a"
+            if not math.isfinite(row["surface_amplitude"])
             else "< 0.5 (step)"
         )
         centre = (
             fmt(row["surface_centre"], row["surface_centre_err"], n, 2)
             if resolved
+            else "n/a"
+            if not math.isfinite(row["surface_amplitude"])
             else "at the split"
         )
         lines.append(
@@ -219,6 +253,8 @@ def split_markdown(tables: Tables) -> list[str]:
             f"{fmt(row['rest_speed'], row['rest_speed_err'], n, 2)} | "
             f"{row['step_share']:.0%} | "
             + (f"{row['dome_height']:.1f}" if row["dome_runs"] else "none")
+            + " | "
+            + (f"{row['merge_height']:.1f}" if row["merge_runs"] else "none")
             + f" | {row['stationary']:.0%} |"
         )
     lines.append("")
@@ -253,7 +289,7 @@ def _comparison(tables: Tables, summary) -> list[str]:
         grows = len(shown) >= 3 and w_of_h[shown[-1]] > w_of_h[shown[0]]
         steps = float(rows["step_share"].mean())
         domes = rows[rows["dome_runs"] > 0]
-        merged = rows[rows["rest_speed"] > 0.5]
+        merged = rows[rows["merge_runs"] > 0]
         parts = [
             f"W(H) at the surface: {law.describe() if isinstance(law, PowerLaw) else law}",
             (
@@ -284,11 +320,14 @@ def _comparison(tables: Tables, summary) -> list[str]:
                 "speed up to the surface"
             ),
             (
-                "the two zones meet above the part at rest (surface there above half the strip "
-                f"speed) for H >= {int(merged['filling'].min())}"
+                "the two zones meet above the part at rest (it moves at more than half the "
+                "speed over the strip) at "
+                + ", ".join(
+                    f"h = {m:.1f} of H = {int(h)}"
+                    for m, h in zip(merged["merge_height"], merged["filling"], strict=True)
+                )
                 if len(merged)
-                else "the surface above the middle of the part at rest stays below half the "
-                "strip's speed"
+                else "the part at rest stays below half the speed over the strip at every height"
             ),
         ]
         lines.append(f"- **{reading}**: " + "; ".join(parts) + ".")

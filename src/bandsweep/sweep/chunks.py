@@ -37,6 +37,9 @@ class ChunkWriter:
     oldest: float = 0.0  # monotonic time of the oldest unwritten record
     parts: list[str] = field(default_factory=list)
     error: OSError | None = None  # a failed write (the timer's too); the sweep then stops
+    #: (status it arrived with, run_id, error) of results recorded as failures because the
+    #: tables do not declare their metrics
+    undeclared: list[tuple[str, str, str]] = field(default_factory=list)
     _lock: threading.Lock = field(default_factory=threading.Lock)
     _stop: threading.Event = field(default_factory=threading.Event)
     _timer: threading.Thread | None = None
@@ -86,13 +89,40 @@ class ChunkWriter:
 
     def _write(self) -> None:
         if self.buffer:  # cleared only once written: a failed write can be tried again
-            name = store.write_chunk(
-                self.out, self.buffer, self.extra_columns, self.provenance,
-                index=self.index,
-            )  # fmt: skip
+            try:
+                name = store.write_chunk(
+                    self.out, self.buffer, self.extra_columns, self.provenance,
+                    index=self.index,
+                )  # fmt: skip
+            except store.SchemaError as exc:
+                # results whose metrics the tables do not declare (a worker that imported
+                # other code than this process): recorded as failures, so the sweep goes on
+                # and the next session computes them again, instead of stopping here
+                arrived = [(row["status"], row["run_id"]) for row in self.buffer]
+                self.buffer = [_undeclared(row, exc) for row in self.buffer]
+                self.undeclared += [
+                    (status, rid, row["error"])
+                    for (status, rid), row in zip(arrived, self.buffer, strict=True)
+                    if status != "failed"
+                ]
+                name = store.write_chunk(
+                    self.out, self.buffer, self.extra_columns, self.provenance,
+                    index=self.index,
+                )  # fmt: skip
             if name is not None:
                 self.parts.append(name)
             self.buffer = []
+
+
+def _undeclared(row: dict, exc: Exception) -> dict:
+    """A failed record in place of a result the tables cannot hold (its run's identity kept)."""
+    from bandsweep.sweep.task import failed_record
+
+    if row.get("status") == "failed":
+        return row
+    failed = failed_record(row["run_id"], f"{exc} (was bandsweep changed during the sweep?)",
+                           row.get("runtime"))  # fmt: skip
+    return {**row, **failed}
 
 
 class WriteError(store.StoreError):

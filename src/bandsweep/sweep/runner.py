@@ -319,6 +319,9 @@ def _session(sweep: Sweep, out: Path, runs: list[Run], opts: SweepOptions, clien
                 writer.flush()
             except OSError as exc:  # reported below as the session's error
                 writer.error = exc
+        for status, rid, error in writer.undeclared:  # counted as they arrived, saved as failed
+            outcome.counts[status] -= 1
+            _count(outcome, {"status": store.STATUS_FAILED, "run_id": rid, "error": error})
         outcome.wall_time = time.perf_counter() - t0
         manifest_error = _end_session(out, manifest, session, outcome, writer, force_since, runs)
     if writer.error is not None:

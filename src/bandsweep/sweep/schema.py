@@ -121,6 +121,7 @@ METRIC_COLUMNS: dict[str, str] = {
     "strip_rate": "float",
     "zone_width_slope": "float",
     "surface_rest_speed": "float",
+    "merge_height": "float",
 }
 
 #: Columns of the profiles table after ``run_id`` and ``row``, one value per lattice row.
