@@ -48,6 +48,9 @@ ON_BOUND_TOL = 1e-6
 ERF_REACH = 6.0
 #: The moving region above the strip centre ends where v/V falls below this level.
 DOME_LEVEL = 0.5
+#: The part at rest is dragged along when it moves faster than this (strip speeds): above the
+#: drift of a single line at rest (0.04-0.07, docs/model.md).
+MERGE_MIN_SPEED = 0.1
 #: The zone_fits columns (``ok``, ``resolved``, ``on_bound`` are flags).
 COLUMNS = (
     "height", "centre", "centre_err", "width", "width_err", "amplitude", "r2", "ok",
@@ -402,14 +405,16 @@ def split_metrics(source, fits: pd.DataFrame | None = None, **fit_options) -> di
 
 def merge_height(source) -> float:
     """The lowest height h = 1 .. H where the line farthest from both splits moves at more
-    than half the speed over the strip centre (NaN if none): the two zones have met above the
-    part at rest, and the shear has left the split."""
+    than half the speed over the strip centre, and at more than ``MERGE_MIN_SPEED`` strip
+    speeds (NaN if none): the two zones have met above the part at rest, and the shear has
+    left the split (a plug that dies out above the strip while nothing moves is a dome)."""
     field = SplitField.of(source)
     far = (field.strip.stop + (field.nz - len(field.strip)) // 2) % field.nz
     u = np.asarray(field.velocity, dtype=float)
     strip = centre_line_velocity(field) * field.strip_speed
     for h in range(1, field.filling + 1):
-        if strip[h] > 0 and u[h, far] > 0.5 * strip[h]:
+        moving = u[h, far] > MERGE_MIN_SPEED * field.strip_speed
+        if strip[h] > 0 and moving and u[h, far] > 0.5 * strip[h]:
             return float(h)
     return math.nan
 

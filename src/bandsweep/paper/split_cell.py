@@ -63,14 +63,28 @@ def rest_speed(tables: Tables, run) -> float:
 def zones_of_today(tables: Tables):
     """The zones table with today's validity rule (as ``refresh_band_metrics`` does for the
     planar band): a fit whose amplitude reached ``split_bottom.AMPLITUDE_BOUNDS`` (older tables
-    allowed more) is no zone, its values NaN and ``ok`` False."""
+    allowed more) is no zone, nor is a fit at or above the height where the two zones have met
+    above the part at rest (:func:`merge_height`: the profile is then a bump on a moving
+    background, and its "width" measures the background); their values are NaN, ``ok`` False.
+    Computed once per set of tables."""
+    cached = getattr(tables.split, "_today", None)
+    if cached is not None:
+        return cached
     zones = tables.split.zones.copy()
-    if not len(zones):
-        return zones
-    high = split_bottom.AMPLITUDE_BOUNDS[1] * (1 - split_bottom.ON_BOUND_TOL)
-    bad = zones["amplitude"] >= high
-    zones.loc[bad, ["centre", "centre_err", "width", "width_err", "amplitude", "r2"]] = math.nan
-    zones["ok"] = zones["ok"].astype(bool) & ~bad
+    if len(zones):
+        high = split_bottom.AMPLITUDE_BOUNDS[1] * (1 - split_bottom.ON_BOUND_TOL)
+        bad = (zones["amplitude"] >= high).to_numpy().copy()
+        runs = split_runs(tables)
+        merged = {} if runs is None else {
+            (run["sweep"], run["run_id"]): merge_height(tables, run) for _, run in runs.iterrows()
+        }  # fmt: skip
+        start = np.array([merged.get(k, math.nan) for k in zip(zones["sweep"], zones["run_id"],
+                                                               strict=True)])  # fmt: skip
+        bad |= np.isfinite(start) & (zones["height"].to_numpy() >= start)
+        values = ["centre", "centre_err", "width", "width_err", "amplitude", "r2"]
+        zones.loc[bad, values] = math.nan
+        zones["ok"] = zones["ok"].astype(bool) & ~bad
+    object.__setattr__(tables.split, "_today", zones)
     return zones
 
 
@@ -251,7 +265,8 @@ def split_markdown(tables: Tables) -> list[str]:
             f"{int(row['nz'])} | {int(row['filling'])} | {width} | {centre} | "
             f"{fmt(row['surface_amplitude'], row['surface_amplitude_err'], n, 2)} | "
             f"{fmt(row['rest_speed'], row['rest_speed_err'], n, 2)} | "
-            f"{row['step_share']:.0%} | "
+            + (f"{row['step_share']:.0%}" if math.isfinite(row["step_share"]) else "n/a")
+            + " | "
             + (f"{row['dome_height']:.1f}" if row["dome_runs"] else "none")
             + " | "
             + (f"{row['merge_height']:.1f}" if row["merge_runs"] else "none")
@@ -290,17 +305,23 @@ def _comparison(tables: Tables, summary) -> list[str]:
         steps = float(rows["step_share"].mean())
         domes = rows[rows["dome_runs"] > 0]
         merged = rows[rows["merge_runs"] > 0]
+        below = (
+            f"in the deepest filling (H = {deepest}) W grows with height, {profile} cells "
+            f"from h = {shown[0]} to {shown[-1]}"
+            if grows
+            else f"{steps:.0%} of the heights have a zone narrower than half a cell "
+            "(a step at the split)"
+            if steps > 0.5
+            else f"in the deepest filling (H = {deepest}) the only zones are W = "
+            + ", ".join(f"{w_of_h[h]:.1f} cells at h = {h}" for h in shown)
+            + ", below the height where the zones meet"
+            if shown
+            else f"in the deepest filling (H = {deepest}) no height has a zone that can be "
+            "measured"
+        )
         parts = [
             f"W(H) at the surface: {law.describe() if isinstance(law, PowerLaw) else law}",
-            (
-                f"in the deepest filling (H = {deepest}) W grows with height, "
-                f"{profile} cells from h = {shown[0]} to {shown[-1]}"
-                if grows
-                else f"{steps:.0%} of the heights have a zone narrower than half a cell "
-                "(a step at the split)"
-                if steps > 0.5
-                else f"W does not grow with height in the deepest filling (H = {deepest})"
-            ),
+            below,
             (
                 f"the resolved surface profiles of {resolved} fillings fold onto "
                 f"1/2[1 + erf((z - z_c)/W)] with an rms deviation of {rms:.3f}"
