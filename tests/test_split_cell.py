@@ -85,7 +85,13 @@ def test_the_report_has_a_row_per_filling_and_says_what_the_model_does(sweeps):
     table = [line for line in lines if line.startswith("| split-tiny")]
     assert len(table) == 3
     text = "\n".join(lines)
-    for part in ("W(H) at the surface", "collapse", "dome", "part at rest", "**complete**"):
+    for part in (
+        "W(H) at the surface",
+        "collapse",
+        "dome",
+        "part at rest",
+        "**complete** (`split-tiny`)",
+    ):
         assert part in text
     assert "### The split-bottom cell" in report.report_markdown(tables)
 
@@ -101,16 +107,21 @@ def test_width_law_is_a_reason_not_an_error_when_no_filling_is_resolved(sweeps):
     assert abs(fitted.exponent - 0.5) < 1e-6
 
 
+def test_reading_names_make_file_names():
+    assert split_cell.slug("complete, faces=line") == "complete-faces-line"
+    assert split_cell.slug("epsilon=0.01") == "epsilon-0.01"
+
+
 def test_figures_are_drawn(sweeps, tmp_path):
     paths = split_cell.draw_split(load_tables(sweeps), tmp_path)
     names = sorted(p.name for p in paths)
-    assert names == ["split-bottom-cross-section-complete.png", "split-bottom-zones-complete.png"]
+    assert names == ["split-tiny-cross-section-complete.png", "split-tiny-zones-complete.png"]
     assert all(p.stat().st_size > 1000 for p in paths)
 
 
 def test_cli_figures_and_claims_take_split_sweeps(sweeps, tmp_path, capsys):
     assert main(["figures", str(sweeps[0]), "--out", str(tmp_path / "figs")]) == 0
-    assert (tmp_path / "figs" / "split-bottom-zones-complete.png").exists()
+    assert (tmp_path / "figs" / "split-tiny-zones-complete.png").exists()
     assert main(["claims", *map(str, sweeps)]) == 0
     assert "The split-bottom cell" in capsys.readouterr().out
 

@@ -277,6 +277,15 @@ def split_markdown(tables: Tables) -> list[str]:
     return lines
 
 
+def _sweep_readings(summary) -> list[tuple[str, str]]:
+    """(sweep, reading) pairs in report order: sweeps by name, readings as SPLIT_READINGS."""
+    return [
+        (sweep, reading)
+        for sweep in sorted(set(summary["sweep"]))
+        for reading in _readings(summary[summary["sweep"] == sweep])
+    ]
+
+
 def _readings(summary) -> list[str]:
     present = list(dict.fromkeys(summary["reading"]))
     return [r for r in SPLIT_READINGS if r in present] + [
@@ -294,11 +303,12 @@ def _comparison(tables: Tables, summary) -> list[str]:
         "below the surface into a dome. Reading by reading, from the table:",
         "",
     ]
-    for reading in _readings(summary):
-        rows = summary[summary["reading"] == reading]
-        law = width_law(summary, reading)
-        _, rms, resolved = collapse_of(tables, reading)
-        deepest, w_of_h = width_with_height(tables, reading)
+    for sweep, reading in _sweep_readings(summary):
+        rows = summary[(summary["reading"] == reading) & (summary["sweep"] == sweep)]
+        law = width_law(rows, reading)
+        one = for_sweep(tables, sweep)
+        _, rms, resolved = collapse_of(one, reading)
+        deepest, w_of_h = width_with_height(one, reading)
         shown = [h for h in sorted(w_of_h) if math.isfinite(w_of_h[h])]
         profile = ", ".join(f"{w_of_h[h]:.1f}" for h in shown[:: max(1, len(shown) // 6)])
         grows = len(shown) >= 3 and w_of_h[shown[-1]] > w_of_h[shown[0]]
@@ -351,7 +361,7 @@ def _comparison(tables: Tables, summary) -> list[str]:
                 else "the part at rest stays below half the speed over the strip at every height"
             ),
         ]
-        lines.append(f"- **{reading}**: " + "; ".join(parts) + ".")
+        lines.append(f"- **{reading}** (`{sweep}`): " + "; ".join(parts) + ".")
     return lines
 
 
@@ -444,7 +454,8 @@ def zone_figure(tables: Tables, reading: str, path: Path) -> Path | None:
         ax_f.text(
             0.5,
             0.5,
-            "no filling has a resolved zone\n(W < 0.5 cell: a step)\nnothing to collapse",
+            "no filling has a measured surface zone\n(a step narrower than a cell,\n"
+            "or the two zones have met)\nnothing to collapse",
             ha="center",
             va="center",
             transform=ax_f.transAxes,
@@ -456,17 +467,34 @@ def zone_figure(tables: Tables, reading: str, path: Path) -> Path | None:
     return save(fig, path)
 
 
+def for_sweep(tables: Tables, sweep: str) -> Tables:
+    """The tables with the split-bottom runs of one sweep only."""
+    sub = Tables(tables.runs, tables.profiles, tables.snapshots, tables.reference)
+    split = tables.split
+    sub.split = type(split)(
+        *(frame[frame["sweep"] == sweep] for frame in (split.runs, split.fields, split.zones))
+    )
+    return sub
+
+
+def slug(text: str) -> str:
+    """A file-name form of a reading: 'complete, faces=line' -> 'complete-faces-line'."""
+    return "-".join(text.replace(",", " ").replace("=", " ").split())
+
+
 def draw_split(tables: Tables, out: Path, note=lambda _p: None) -> list[Path]:
-    """Every split-bottom figure the tables allow."""
+    """Every split-bottom figure the tables allow: per sweep and reading, the cross-sections
+    and the zones, as ``<sweep>-cross-section-<reading>.png`` and ``<sweep>-zones-...``."""
     runs = split_runs(tables)
     if runs is None:
         return []
     paths = []
-    for reading in _readings(runs):
-        slug = reading.replace("=", "-")
-        for draw, name in ((cross_section_figure, "cross-section"), (zone_figure, "zones")):
-            path = draw(tables, reading, out / f"split-bottom-{name}-{slug}.png")
-            if path is not None:
-                paths.append(path)
-                note(path)
+    for sweep in sorted(set(runs["sweep"])):
+        sub = for_sweep(tables, sweep)
+        for reading in _readings(runs[runs["sweep"] == sweep]):
+            for draw, name in ((cross_section_figure, "cross-section"), (zone_figure, "zones")):
+                path = draw(sub, reading, out / f"{sweep}-{name}-{slug(reading)}.png")
+                if path is not None:
+                    paths.append(path)
+                    note(path)
     return paths
