@@ -82,9 +82,10 @@ def test_simple_model_damps_everything(model):
 NZ = 3
 
 
-def update_matrix_cubic(model):
+def update_matrix_cubic(model, face_average="line"):
     params = Params(
         lattice="cubic", nx=NX, ny=NY, nz=NZ, model=model, c1=0.0, c2=0.0, sigma=0.0,
+        face_average=face_average,
     )  # fmt: skip
     c = naive.Coefficients.from_params(params)
     c.static_top = c.static_bottom = False
@@ -96,7 +97,8 @@ def update_matrix_cubic(model):
     for k in range(n):
         force = np.zeros((12, NY, NZ, NX))
         force[:, 1:-1] = np.eye(1, n, k).reshape(shape)
-        columns.append(naive.force_update_cubic(force, psi, c, noise)[:, 1:-1].reshape(-1))
+        new = naive.force_update_cubic(force, psi, c, noise, face_plane=face_average == "plane")
+        columns.append(new[:, 1:-1].reshape(-1))
     return np.array(columns).T, shape
 
 
@@ -133,3 +135,26 @@ def test_cubic_complete_preset_leaves_only_the_wall_pairs_neutral():
 def test_cubic_simple_model_damps_everything():
     m, _ = update_matrix_cubic("simple")
     assert np.abs(np.linalg.eigvals(m)).max() < 1 - 1e-6
+
+
+def test_cubic_plane_averages_leave_only_the_row_means_neutral():
+    # face_average = "plane" (docs/model.md, departure 12): a face averages over its plane, so
+    # the neutral pairs of the line rule, XP = XM uniform along one line (i, k) and ZU = ZD
+    # along (i, j), mix across the row: only their row means stay neutral (one x and one z
+    # mode per row), held through c1 and the walls; everything else, the period-2 mode of
+    # departure 2 included, is damped
+    m, shape = update_matrix_cubic("complete", face_average="plane")
+    values, vectors = np.linalg.eig(m)
+    keep = np.abs(values) > 1 - 1e-9
+    assert keep.sum() == 2 * (NY - 2)
+    basis = []
+    for i in range(NY - 2):
+        for pair in ([0, 1], [8, 9]):
+            mode = np.zeros(shape)
+            mode[pair, i] = 1.0
+            basis.append(mode.reshape(-1))
+    basis = np.array(basis).T
+    vecs = vectors[:, keep].real
+    projection = basis @ np.linalg.lstsq(basis, vecs, rcond=None)[0]
+    np.testing.assert_allclose(projection, vecs, atol=1e-9)
+    assert np.sort(np.abs(values))[: -2 * (NY - 2)].max() < 0.999
