@@ -11,6 +11,7 @@ from typing import cast
 
 import numpy as np
 
+from bandsweep._layout import staggered
 from bandsweep.coefficients import bottom_force, wall_velocity
 from bandsweep.kernels import arch, arch3d
 from bandsweep.params import Params
@@ -48,9 +49,9 @@ def initial_state(params: Params) -> State:
     cells = lattice_shape(params)
     components = arch3d.N_COMPONENTS if params.cubic else 4
     directions = 3 if params.cubic else 2
-    force = np.zeros((components, *cells))
-    rate = np.zeros((directions, *cells))
-    psi = np.full(cells, 0.5)
+    force = staggered((components, *cells), 0)
+    rate = staggered((directions, *cells), 3)
+    psi = staggered(cells, 2, fill=0.5)
     bottom = bottom_force(params).reshape(cells[1:])
     force[arch.XP : arch.XM + 1, ny - 1] = bottom
     # each distinct wall force once: the rate of a glued cell depends only on its force
@@ -65,7 +66,7 @@ def initial_state(params: Params) -> State:
         force=force,
         psi=psi,
         rate=rate,
-        stuck=np.ones((arch.N_STUCK, *cells[1:]), dtype=np.uint8),
+        stuck=staggered((arch.N_STUCK, *cells[1:]), 13, np.uint8, 1),
     )
 
 

@@ -6,6 +6,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from bandsweep._layout import staggered
 from bandsweep.kernels import arch, arch3d
 from bandsweep.kernels.rng import NDRAW, NDRAW_CUBIC
 from bandsweep.kernels.step import Scratch
@@ -46,31 +47,38 @@ class Workspace:
         n_work = (arch3d.WORK_PER_CELL if params.cubic else 4) * row
         stats = arch3d.N_ROW_STATS_CUBIC if params.cubic else arch.N_ROW_STATS
         return cls(
-            spare=state.force.copy(),
-            flux=np.zeros(state.rate.shape),
-            limiter=np.ones(cells),
-            moved=np.zeros(cells),
-            bond_x=np.zeros(cells),
-            bond_y=np.zeros(cells),
-            bond_z=np.zeros(cells),
-            psi_next=np.zeros(cells),
-            noise=np.zeros((1, n_draw)),
-            bits=np.zeros((1, n_draw), dtype=np.uint64),
-            work=np.zeros((1, n_work)),
-            row_stats=np.zeros((params.ny, stats)),
+            spare=_copy(state.force, 1),
+            flux=staggered(state.rate.shape, 4),
+            limiter=staggered(cells, 5, fill=1.0),
+            moved=staggered(cells, 6),
+            bond_x=staggered(cells, 7),
+            bond_y=staggered(cells, 8),
+            bond_z=staggered(cells, 9),
+            psi_next=staggered(cells, 10),
+            noise=staggered((1, n_draw), 11),
+            bits=staggered((1, n_draw), 12, np.uint64),
+            work=staggered((1, n_work), 14),
+            row_stats=staggered((params.ny, stats), 15),
         )
 
     def scratch_rows(self, rows: int) -> None:
         """Make sure the noise scratch has ``rows`` rows (1 serial, one per Numba thread)."""
         if self.noise.shape[0] < rows:
-            self.noise = np.zeros((rows, self.noise.shape[1]))
-            self.bits = np.zeros((rows, self.bits.shape[1]), dtype=np.uint64)
-            self.work = np.zeros((rows, self.work.shape[1]))
+            self.noise = staggered((rows, self.noise.shape[1]), 11)
+            self.bits = staggered((rows, self.bits.shape[1]), 12, np.uint64)
+            self.work = staggered((rows, self.work.shape[1]), 14)
 
     def scratch(self, cubic: bool) -> Scratch:
         """The buffers as the kernels take them: on the cubic lattice each row flat."""
         a = [getattr(self, name) for name in Scratch._fields]
         return Scratch(*(flat_rows(x) if cubic and x.ndim >= 3 else x for x in a[:-4]), *a[-4:])
+
+
+def _copy(a: np.ndarray, slot: int) -> np.ndarray:
+    """A copy of ``a`` in its own slot (``_layout``)."""
+    b = staggered(a.shape, slot, a.dtype)
+    b[...] = a
+    return b
 
 
 def flat_rows(a: np.ndarray) -> np.ndarray:
