@@ -19,7 +19,7 @@ FIRST_BYTES = 64
 PAGE = 4096
 
 
-def staggered(shape: tuple[int, ...], slot: int, dtype: type = np.float64,
+def staggered(shape: tuple[int, ...], slot: int, dtype: type | np.dtype = np.float64,
               fill: float = 0.0) -> np.ndarray:  # fmt: skip
     """A C-contiguous array of ``shape`` filled with ``fill`` that starts ``slot`` slots into
     a page (module docstring)."""
