@@ -62,6 +62,16 @@ def test_planar_planes_are_square_lattices_on_their_own_noise():
     assert not np.array_equal(s3.psi[:, 1], s3.psi[:, 2])
 
 
+def assert_matches_reference(state, prof, reference):
+    """The kernel's state and row profiles equal the reference's to rounding."""
+    force, psi, rate, prof_ref = reference
+    close = dict(rtol=KERNEL_RTOL, atol=KERNEL_ATOL)
+    np.testing.assert_allclose(state.force, force, **close)
+    np.testing.assert_allclose(state.psi, psi, **close)
+    np.testing.assert_allclose(state.rate, rate, **close)
+    np.testing.assert_allclose(prof[: arch.N_PROF], prof_ref, **close)
+
+
 @pytest.mark.parametrize("model", MODELS)
 @pytest.mark.parametrize("walls", list(WALLS))
 def test_kernel_matches_reference_cubic(model, walls):
@@ -69,11 +79,7 @@ def test_kernel_matches_reference_cubic(model, walls):
     state, prof, _, diverged = run_with_profile(params, 60)
     force, psi, rate, prof_ref = naive.run_cubic(params, 60)
     assert not diverged
-    close = dict(rtol=KERNEL_RTOL, atol=KERNEL_ATOL)
-    np.testing.assert_allclose(state.force, force, **close)
-    np.testing.assert_allclose(state.psi, psi, **close)
-    np.testing.assert_allclose(state.rate, rate, **close)
-    np.testing.assert_allclose(prof[: arch.N_PROF], prof_ref, **close)
+    assert_matches_reference(state, prof, (force, psi, rate, prof_ref))
 
 
 @pytest.mark.parametrize(("penalty", "transport"), [(p, t) for p in PENALTIES for t in TRANSPORTS])
@@ -81,11 +87,7 @@ def test_kernel_matches_reference_cubic_options(penalty, transport):
     params = cubic(small_params("complete", penalty, transport, "both", nx=5, ny=8), nz=3)
     state, prof, _, _ = run_with_profile(params, 60)
     force, psi, rate, prof_ref = naive.run_cubic(params, 60)
-    close = dict(rtol=KERNEL_RTOL, atol=KERNEL_ATOL)
-    np.testing.assert_allclose(state.force, force, **close)
-    np.testing.assert_allclose(state.psi, psi, **close)
-    np.testing.assert_allclose(state.rate, rate, **close)
-    np.testing.assert_allclose(prof[: arch.N_PROF], prof_ref, **close)
+    assert_matches_reference(state, prof, (force, psi, rate, prof_ref))
 
 
 @pytest.mark.parametrize("model", MODELS)
@@ -97,11 +99,7 @@ def test_kernel_matches_reference_face_average_plane(model):
     state, prof, _, diverged = run_with_profile(params, 60)
     force, psi, rate, prof_ref = naive.run_cubic(params, 60)
     assert not diverged
-    close = dict(rtol=KERNEL_RTOL, atol=KERNEL_ATOL)
-    np.testing.assert_allclose(state.force, force, **close)
-    np.testing.assert_allclose(state.psi, psi, **close)
-    np.testing.assert_allclose(state.rate, rate, **close)
-    np.testing.assert_allclose(prof[: arch.N_PROF], prof_ref, **close)
+    assert_matches_reference(state, prof, (force, psi, rate, prof_ref))
     line = params.replace(face_average="line")
     assert not np.allclose(run_with_profile(line, 60)[0].force, state.force)
 

@@ -246,20 +246,8 @@ def split_markdown(tables: Tables) -> list[str]:
     for _, row in summary.iterrows():
         n = int(row["replicates"])
         resolved = int(row["resolved_runs"])
-        width = (
-            fmt(row["surface_width"], row["surface_width_err"], resolved, 2)
-            if resolved
-            else "n/a"
-            if not math.isfinite(row["surface_amplitude"])
-            else "< 0.5 (step)"
-        )
-        centre = (
-            fmt(row["surface_centre"], row["surface_centre_err"], n, 2)
-            if resolved
-            else "n/a"
-            if not math.isfinite(row["surface_amplitude"])
-            else "at the split"
-        )
+        width = _surface_text(row, "width", resolved, "< 0.5 (step)")
+        centre = _surface_text(row, "centre", n, "at the split")
         lines.append(
             f"| {row['sweep']} | {row['reading']} | {int(row['strip_width'])} / "
             f"{int(row['nz'])} | {int(row['filling'])} | {width} | {centre} | "
@@ -275,6 +263,14 @@ def split_markdown(tables: Tables) -> list[str]:
     lines.append("")
     lines += _comparison(tables, summary)
     return lines
+
+
+def _surface_text(row, name: str, count: int, step: str) -> str:
+    """A surface zone's value with its error; without a resolved zone, ``step`` where the fit
+    found one narrower than half a cell (it has an amplitude), else n/a (no zone)."""
+    if row["resolved_runs"]:
+        return fmt(row[f"surface_{name}"], row[f"surface_{name}_err"], count, 2)
+    return step if math.isfinite(row["surface_amplitude"]) else "n/a"
 
 
 def _sweep_readings(summary) -> list[tuple[str, str]]:

@@ -19,6 +19,7 @@ import numpy as np
 
 from bandsweep.metrics import mass_velocity
 from bandsweep.params import PRESET_DEFAULTS, Params
+from bandsweep.sweep.definition import LATER_FIELDS_OMITTED_AT
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -46,15 +47,9 @@ WALL_CASES = {"F1 = F2": 1.0, "F1 = 2 F2": 0.5, "F2 = 0": 0.0}
 #: Parameters that define a reading or a wall case; every other one is at its default in the
 #: runs "at the paper's values".
 READING_COLUMNS = ("model", "penalty", "transport", "static_friction", "epsilon")
-#: Columns that came after the first tables, with the value those tables were computed with.
-LEGACY_COLUMNS = {
-    "static_friction": "printed",
-    "static_slip": "reversible",
-    "kappa": 1.0,
-    "geometry": "couette",
-    "strip_width": 0,
-    "face_average": "line",
-}
+#: Columns that came after the first tables, with the value those tables were computed with
+#: (the same values leave them out of a run's identity).
+LEGACY_COLUMNS = LATER_FIELDS_OMITTED_AT
 WALL_COLUMNS = ("F1", "F2")
 #: The lattice columns and their square-lattice values (tables older than the cubic lattice).
 LATTICE_DEFAULTS = {"lattice": "square", "nz": 1, "components": "all"}
