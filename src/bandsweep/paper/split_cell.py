@@ -74,10 +74,7 @@ def zones_of_today(tables: Tables):
     if len(zones):
         high = split_bottom.AMPLITUDE_BOUNDS[1] * (1 - split_bottom.ON_BOUND_TOL)
         bad = (zones["amplitude"] >= high).to_numpy().copy()
-        runs = split_runs(tables)
-        merged = {} if runs is None else {
-            (run["sweep"], run["run_id"]): merge_height(tables, run) for _, run in runs.iterrows()
-        }  # fmt: skip
+        merged = merge_heights(tables)
         start = np.array([merged.get(k, math.nan) for k in zip(zones["sweep"], zones["run_id"],
                                                                strict=True)])  # fmt: skip
         bad |= np.isfinite(start) & (zones["height"].to_numpy() >= start)
@@ -86,6 +83,18 @@ def zones_of_today(tables: Tables):
         zones["ok"] = zones["ok"].astype(bool) & ~bad
     object.__setattr__(tables.split, "_today", zones)
     return zones
+
+
+def merge_heights(tables: Tables) -> dict:
+    """{(sweep, run_id): merge height} of every split-bottom run, once per set of tables."""
+    cached = getattr(tables.split, "_merge", None)
+    if cached is None:
+        runs = split_runs(tables)
+        cached = {} if runs is None else {
+            (run["sweep"], run["run_id"]): merge_height(tables, run) for _, run in runs.iterrows()
+        }  # fmt: skip
+        object.__setattr__(tables.split, "_merge", cached)
+    return cached
 
 
 def merge_height(tables: Tables, run) -> float:
@@ -118,7 +127,9 @@ def filling_summary(tables: Tables):
         amplitude, amplitude_err, _ = mean_sem(top["amplitude"])
         dome, _, n_dome = mean_sem(group["dome_height"])
         rest, rest_err, _ = mean_sem([rest_speed(tables, run) for _, run in group.iterrows()])
-        merge, _, n_merge = mean_sem([merge_height(tables, run) for _, run in group.iterrows()])
+        merged = merge_heights(tables)
+        merge, _, n_merge = mean_sem([merged[key] for key in zip(group["sweep"], group["run_id"],
+                                                                 strict=True)])  # fmt: skip
         rows.append(
             dict(
                 zip(keys, values, strict=True),
@@ -363,9 +374,16 @@ def _comparison(tables: Tables, summary) -> list[str]:
 
 # -- figures --------------------------------------------------------------------------------------
 def _field(tables: Tables, run) -> np.ndarray:
-    """v/V of a run as an (ny, nz) array, ascending height."""
-    fields = tables.split.fields
-    rows = fields[(fields["sweep"] == run["sweep"]) & (fields["run_id"] == run["run_id"])]
+    """v/V of a run as an (ny, nz) array, ascending height (the fields table is grouped by run
+    once per set of tables: every measure and figure reads the fields run by run)."""
+    by_run = getattr(tables.split, "_by_run", None)
+    if by_run is None:
+        fields = tables.split.fields
+        by_run = (
+            dict(tuple(fields.groupby(["sweep", "run_id"], sort=False))) if len(fields) else {}
+        )
+        object.__setattr__(tables.split, "_by_run", by_run)
+    rows = by_run[(run["sweep"], run["run_id"])]
     grid = np.full((int(run["ny"]), int(run["nz"])), np.nan)
     grid[rows["height"].to_numpy(), rows["z"].to_numpy()] = rows["velocity"].to_numpy()
     return grid / run["strip_speed"]
