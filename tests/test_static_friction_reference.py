@@ -62,25 +62,10 @@ def conditions(force, params, planar=True):
 
 def rule_counts(params, steps):
     """Cells the rule acts on at each step of the reference run, per direction."""
-    c = naive.Coefficients.from_params(params)
-    planar = not params.cubic or params.components == "planar"
-    if params.cubic:
-        force, psi, rate = naive.initial_state_cubic(params)
-    else:
-        force, psi, rate = naive.initial_state(params)
-    slip = {}
-    counts = []
-    for t in range(steps):
-        if params.cubic:
-            noise = naive.kernel_noise_cubic(params, t)
-            force, psi, _ = naive.step_cubic(force, psi, rate, c, noise, planar, slip)
-        else:
-            force, psi, _ = naive.step(force, psi, rate, c, naive.kernel_noise(params, t), slip)
-        if c.permanent:
-            counts.append({key[1]: int(mask.sum()) for key, mask in slip.items()})
-        else:
-            counts.append({d: int(m.sum()) for d, m in conditions(force, params, planar).items()})
-    return counts
+    return [
+        {direction: int(mask.sum()) for direction, mask in held.items()}
+        for *_, held in held_row_steps(params, steps)
+    ]
 
 
 def assert_rule_is_exercised(params, steps):
