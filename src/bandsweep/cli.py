@@ -107,6 +107,17 @@ GEOMETRY_DEFAULTS = {
 }
 
 
+def _max_memory_option(group, what: str) -> None:
+    """--max-memory GB, the memory check of ``limits`` (simulate and sweep say what it adds)."""
+    group.add_argument(
+        "--max-memory",
+        type=_positive_float,
+        default=limits.DEFAULT_MAX_MEMORY / 1e9,
+        metavar="GB",
+        help=f"{what} (default: %(default)g)",
+    )
+
+
 def _field_option(group, f) -> None:
     from bandsweep.sweep.spec import _kind
 
@@ -175,13 +186,7 @@ def _add_simulate(subparsers) -> None:
         metavar="N",
         help="Numba threads, for lattices of 256 x 256 cells and more (default: 1)",
     )
-    output.add_argument(
-        "--max-memory",
-        type=_positive_float,
-        default=limits.DEFAULT_MAX_MEMORY / 1e9,
-        metavar="GB",
-        help="refuse a run whose estimated memory is above this (default: %(default)g)",
-    )
+    _max_memory_option(output, "refuse a run whose estimated memory is above this")
     parser.add_argument("--quiet", action="store_true", help="no progress bar or progress lines")
     parser.set_defaults(handler=_simulate)
 
@@ -229,13 +234,8 @@ def _add_sweep(subparsers) -> None:
         action="store_true",
         help="recompute runs already done (each old result stays until its new one is saved)",
     )
-    parser.add_argument(
-        "--max-memory",
-        type=_positive_float,
-        default=limits.DEFAULT_MAX_MEMORY / 1e9,
-        metavar="GB",
-        help="refuse runs whose estimated memory, times the runs at once, is above this "
-        "(default: %(default)g)",
+    _max_memory_option(
+        parser, "refuse runs whose estimated memory, times the runs at once, is above this"
     )
     parser.add_argument(
         "--max-runs",
