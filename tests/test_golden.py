@@ -1,12 +1,21 @@
-"""Golden results: digests of a few tiny runs per lattice, recorded before the kernels were
-unified (issue 12), so that a refactor that changes any bit of a result fails here.
+"""Golden results: digests of a few tiny runs per lattice, so that a refactor that changes any
+bit of a result fails here.
 
-The digests are of every profile, block profile, field and series and of the metrics that
-existed when they were recorded (:data:`RECORDED_METRICS`): a metric added later is not in
-them, so adding one leaves every digest as it was, while a change of a recorded one fails. They
-hold on the machines the suite runs on (no fastmath, counter-based noise, the kernels' own exp
-and log); a digest that changes without a change of the model is a refactor that changed a
-result. Regenerate only when a result is meant to change: ``python tests/test_golden.py``.
+Two digests per run:
+
+* :data:`STATE_DIGESTS`, of the final fields and the per-step series: the model's dynamics,
+  recorded before the kernels were unified (issue 12) and unchanged since;
+* :data:`DIGESTS`, of every profile, block profile, field and series and of the metrics in
+  :data:`RECORDED_METRICS`: a metric added later is not in them, so adding one leaves every
+  digest as it was, while a change of a recorded one fails. Recorded again when the window
+  went from 20 time blocks to 200 and the errors and the convergence check were replaced
+  (issue 23): the profiles are then the weighted mean of 200 block means, which rounds
+  differently; checked bit for bit against the earlier code run with 200 blocks.
+
+They hold on the machines the suite runs on (no fastmath, counter-based noise, the kernels'
+own exp and log); a digest that changes without a change of the model is a refactor that
+changed a result. Regenerate only when a result is meant to change: ``python
+tests/test_golden.py``.
 """
 
 import hashlib
@@ -79,13 +88,21 @@ RUNS = {
     ),
 }
 
+STATE_DIGESTS = {
+    "square-complete": "bc69d2d52c771868be2a53ae9d2647f1b7c3e30e01637738665a5411e936c078",
+    "square-simple-printed-k3": "5c4b9c8f944599c333f2c531c2a4c154f16257d30ffc671830f3cf837cfff713",
+    "square-literal-top-k0.5": "f2df1609cf8c7f1484fcb7752dae0484ac8e19d259af0fce20ce69db2d3c2a74",
+    "cubic-bottom-permanent": "38ebc1d68ff31305c5cc130c4faa233ad2c9e889351ef379f6b09fa82a4cee0f",
+    "cubic-simple-printed-k3": "eb1133fccaadcb50169057d78eaf7c5ad90498154682c46727077cec45bc8d1c",
+    "cubic-planar-thin": "c2c5dde735beb7ad9b8a39f559a4e7ceb77a4df88a176cb1ba6f007c5e7ff541",
+}
 DIGESTS = {
-    "square-complete": "43627a02a95dcdd9744120858c676122e6d3dfd9b91839a133f387bc18338be9",
-    "square-simple-printed-k3": "a782a898a7eecec4967122704afd9d7658ea3097383d945b04c4dc850bd47365",
-    "square-literal-top-k0.5": "8e78bae9db561122f1e07a1db9d9c4e2bd7310badb63ac26aa5587436380aab5",
-    "cubic-bottom-permanent": "f77ba8b75684f745ae6c058b300b604a3f013b0c5320eb482d4157daa078c9ff",
-    "cubic-simple-printed-k3": "a66296ca7062b2a9842ddd4e31a66d4bea91634315d05bfee0b8984186873f1c",
-    "cubic-planar-thin": "ffd372726b65ee91207ec545efac1e4b22615b9e38250e2db0126325cc13d221",
+    "square-complete": "20cae0d68462560c6ffe58b782212240e9c2591970520f3253ee3bfa69c4a1b8",
+    "square-simple-printed-k3": "a900d2b05d45be1e5b429927e27276c3d5891798ef8adabd5b5ec4970fb07047",
+    "square-literal-top-k0.5": "8ca11285886714c874bbafb30550821d7e802b28de46e2fc7868d25293318a1a",
+    "cubic-bottom-permanent": "b2b64e14a97d6a9222c4b62137e7c88c855380bb916b97bb8444e1a65e1d560e",
+    "cubic-simple-printed-k3": "1ee1c947cca276682dfe5d20a76159dc88c92ef00ade5e83bd88305624bd4496",
+    "cubic-planar-thin": "d97b2eaf2ea3b0c0de99b6e44dec803613d6c0f1cb740c0348d79b97fbf91e54",
 }
 
 #: The metrics the digests were recorded with (every metric of the runs at the time); a metric
@@ -124,7 +141,6 @@ RECORDED_METRICS = (
     "fit_rmse",
     "half_z",
     "interior_overshoot",
-    "n_boot_converged",
     "stagnant_fraction",
     "stagnant_rows_bottom",
     "stagnant_rows_bottom_rate",
@@ -145,6 +161,14 @@ RECORDED_METRICS = (
 )
 
 
+def state_digest(result) -> str:
+    """Digest of the final fields and per-step series (the dynamics, not the measures)."""
+    h = hashlib.sha256()
+    for a in (*result.fields.values(), *result.series.values()):
+        h.update(np.ascontiguousarray(a).tobytes())
+    return h.hexdigest()
+
+
 def digest(result) -> str:
     h = hashlib.sha256()
     arrays = (
@@ -163,9 +187,17 @@ def digest(result) -> str:
 
 @pytest.mark.parametrize("name", list(RUNS))
 def test_result_is_bit_identical_to_the_recorded_one(name):
-    assert digest(simulate(Params(**RUNS[name]))) == DIGESTS[name]
+    result = simulate(Params(**RUNS[name]))
+    assert state_digest(result) == STATE_DIGESTS[name]
+    assert digest(result) == DIGESTS[name]
 
 
 if __name__ == "__main__":
-    for name, run in RUNS.items():
-        print(f"    {name!r}: {digest(simulate(Params(**run)))!r},")
+    results = {name: simulate(Params(**run)) for name, run in RUNS.items()}
+    print("STATE_DIGESTS = {")
+    for name, result in results.items():
+        print(f"    {name!r}: {state_digest(result)!r},")
+    print("}\nDIGESTS = {")
+    for name, result in results.items():
+        print(f"    {name!r}: {digest(result)!r},")
+    print("}")

@@ -3,19 +3,21 @@
 from __future__ import annotations
 
 import math
-import time
 
 import numpy as np
 import pytest
 from scipy.special import erf, erfinv
 
-from bandsweep.metrics import (
-    ERF_10_90,
-    band_metrics,
-    bootstrap_band,
-    density_metrics,
-    stationarity,
+from bandsweep.blocks import (
+    ERROR_MEASURES,
+    autocorrelation_time,
+    band_block_series,
+    convergence,
+    correlated_error,
+    stationary_start,
+    window_metrics,
 )
+from bandsweep.metrics import ERF_10_90, band_metrics, band_position, density_metrics
 
 # Noise-free fits: the optimiser stops at a relative step of 1e-10, far below this.
 EXACT_TOL = 1e-6
@@ -221,142 +223,161 @@ def test_density_metrics_rejects_empty_or_non_finite(psi):
         density_metrics(psi)
 
 
-# -- bootstrap --------------------------------------------------------------------------------
+# -- errors of a correlated window ----------------------------------------------------------
 def noisy_blocks(y, n_blocks, sigma, seed, center=0.4, width=0.07):
     rng = np.random.default_rng(seed)
     return erf_band(y, center, width) + sigma * rng.standard_normal((n_blocks, y.size))
 
 
-def test_bootstrap_matches_the_standard_error_of_the_mean_profile():
+def ar1(rng, n, rho):
+    """A stationary AR(1) series: autocorrelation rho^k, integrated time (1 + rho)/(1 - rho)."""
+    e = rng.standard_normal(n)
+    x = np.empty(n)
+    x[0] = e[0] / math.sqrt(1 - rho * rho)
+    for i in range(1, n):
+        x[i] = rho * x[i - 1] + e[i]
+    return x
+
+
+def test_linearised_block_values_average_to_the_measure_of_the_mean_profile():
+    y = np.linspace(0, 1, 32)
+    blocks = noisy_blocks(y, 40, 0.02, seed=1)
+    mean = blocks.mean(axis=0)
+    series = band_block_series(y, blocks, mean)
+    m = band_metrics(y, mean) | {"band_position": band_position(y, mean)}
+    for name in ERROR_MEASURES:
+        assert series[name].shape == (40,)
+        # the deviations sum to zero, so the linearised values average to the measure itself
+        assert series[name].mean() == pytest.approx(m[name], rel=1e-9)
+
+
+def test_linearised_block_values_follow_a_refit_to_first_order():
+    # a block a little off the mean: its linearised centre and width match a refit of it
+    y = np.linspace(0, 1, 32)
+    mean = erf_band(y, 0.45, 0.08)
+    shift = 1e-3 * np.random.default_rng(2).standard_normal(y.size)
+    series = band_block_series(y, np.vstack([mean + shift, mean - shift]), mean)
+    refit = band_metrics(y, mean + shift)
+    for name in ("band_center", "band_width"):
+        change = refit[name] - band_metrics(y, mean)[name]
+        # first order: the residual is second order in a 1e-3 shift (~1e-6 of the change)
+        assert series[name][0] - band_metrics(y, mean)[name] == pytest.approx(change, rel=2e-2)
+
+
+def test_errors_of_independent_blocks_match_the_fit_standard_error():
+    # white blocks: the error of the mean profile's fit is the linearised standard error
     y = np.linspace(0, 1, 64)
-    n_blocks, sigma = 32, 0.05
-    boot = bootstrap_band(y, noisy_blocks(y, n_blocks, sigma, seed=1))
+    n_blocks, sigma = 200, 0.05
+    blocks = noisy_blocks(y, n_blocks, sigma, seed=3)
     se = erf_standard_errors(y, 0.4, 0.07, 1.0, sigma / math.sqrt(n_blocks))
-    assert boot["n_boot_converged"] == 200
-    # With 32 blocks and 200 resamples the bootstrap std itself scatters by ~14%: 3 of those.
-    assert 0.6 < boot["band_center_err"] / se[2] < 1.5
-    assert 0.6 < boot["band_width_err"] / se[3] < 1.5
+    out = window_metrics(y, blocks, blocks.mean(axis=0), 1.0, 0, {})
+    # the error of an error from 200 white blocks scatters by 5-10 percent: 3 of those
+    assert 0.7 < out["band_center_err"] / se[2] < 1.3
+    assert 0.7 < out["band_width_err"] / se[3] < 1.3
+    assert out["n_eff"] == pytest.approx(n_blocks, rel=0.3)
 
 
-def test_bootstrap_error_shrinks_with_less_noise_and_more_blocks():
-    y = np.linspace(0, 1, 64)
-    noisy = bootstrap_band(y, noisy_blocks(y, 16, 0.05, seed=2))
-    quiet = bootstrap_band(y, noisy_blocks(y, 16, 0.01, seed=2))
-    many = bootstrap_band(y, noisy_blocks(y, 128, 0.05, seed=2))
-    for key in ("band_center_err", "band_width_err"):
-        # expected ratios 5 and sqrt(8) ~ 2.8; each error estimate from 16 blocks scatters ~18%
-        assert quiet[key] < noisy[key] / 3
-        assert many[key] < noisy[key] / 1.5
+@pytest.mark.parametrize(("rho", "low", "high"), [(0.0, 0.9, 1.1), (0.8, 0.95, 1.3)])
+def test_correlated_error_covers_the_scatter_of_ar1_means(rho, low, high):
+    # 400 series of 200 samples: the scatter of their means against the median stated error.
+    # With 400 series the scatter is known to 3.5 percent; rho = 0.8 has n / tau = 22, where
+    # the first-order bias correction leaves a residual of about 10 percent (docs/model.md).
+    rng = np.random.default_rng(4)
+    xs = [ar1(rng, 200, rho) for _ in range(400)]
+    means = np.array([x.mean() for x in xs])
+    errors = np.array([correlated_error(x)[0] for x in xs])
+    assert low < means.std(ddof=1) / np.median(errors) < high
+    # about 68 percent of the means lie within one stated error of the truth (0)
+    assert 0.55 < np.mean(np.abs(means) <= errors) < 0.8
 
 
-def test_bootstrap_is_reproducible_with_a_fixed_seed():
-    y = np.linspace(0, 1, 32)
-    blocks = noisy_blocks(y, 10, 0.05, seed=3)
-    first = bootstrap_band(y, blocks, n_boot=50, seed=5)
-    assert bootstrap_band(y, blocks, n_boot=50, seed=5) == first
-    assert bootstrap_band(y, blocks, n_boot=50, seed=6) != first
+def test_uncorrected_estimate_would_be_too_small():
+    # the reason for _unbiased_tau: at n / tau ~ 20 the raw window sum is about half of tau
+    rng = np.random.default_rng(5)
+    taus = [autocorrelation_time(ar1(rng, 200, 0.8)) for _ in range(200)]
+    assert 6.5 < np.median(taus) < 11  # the truth is 9; the raw estimate's median is ~5
 
 
-def test_bootstrap_with_one_block_is_nan():
-    y = np.linspace(0, 1, 32)
-    boot = bootstrap_band(y, noisy_blocks(y, 1, 0.05, seed=4))
-    assert math.isnan(boot["band_center_err"]) and math.isnan(boot["band_width_err"])
+def test_errors_of_a_constant_or_short_series():
+    assert correlated_error(np.ones(50)) == (0.0, 1.0)
+    assert all(math.isnan(v) for v in correlated_error(np.arange(5.0)))
+    assert all(math.isnan(v) for v in correlated_error([1.0, np.nan] * 10))
 
 
-def test_bootstrap_is_fast():
-    # 200 fits on 512 rows take ~0.2 s; the bound guards against an order-of-magnitude slip.
-    y = np.linspace(0, 1, 512)
-    blocks = noisy_blocks(y, 20, 0.05, seed=5)
-    start = time.perf_counter()
-    bootstrap_band(y, blocks, n_boot=200)
-    assert time.perf_counter() - start < 1.0
-
-
-def test_bootstrap_of_an_unresolved_step_has_no_width_error():
+def test_no_error_for_a_measure_that_is_not_reported():
+    # a linear profile has no localised band: no erf centre, so no centre error either
     y = np.linspace(0, 1, 32)
     rng = np.random.default_rng(6)
-    blocks = np.where(y < 0.5013, -1.0, 1.0) + 0.01 * rng.standard_normal((12, y.size))
-    boot = bootstrap_band(y, blocks, n_boot=50)
-    assert math.isnan(boot["band_width_err"])
-    assert boot["band_center_err"] < y[1] - y[0]  # y_c only moves within the row gap
+    blocks = (2 * y - 1) + 0.01 * rng.standard_normal((40, y.size))
+    out = window_metrics(y, blocks, blocks.mean(axis=0), 1.0, 0, {})
+    assert math.isnan(out["band_center_err"]) and math.isnan(out["band_width_err"])
+    assert math.isfinite(out["band_position_err"])
 
 
-@pytest.mark.parametrize(
-    ("block_v", "n_boot", "match"),
-    [
-        (np.zeros((4, 31)), 200, "block_v"),
-        (np.zeros(32), 200, "block_v"),
-        (np.full((4, 32), np.nan), 200, "block_v"),
-        (np.zeros((4, 32)), 1, "n_boot"),
-    ],
-)
-def test_bootstrap_rejects_bad_input(block_v, n_boot, match):
-    with pytest.raises(ValueError, match=match):
-        bootstrap_band(np.linspace(0, 1, 32), block_v, n_boot=n_boot)
+def test_an_unresolved_step_has_no_width_error():
+    y = np.linspace(0, 1, 32)
+    rng = np.random.default_rng(7)
+    blocks = np.where(y < 0.5013, -1.0, 1.0) + 0.01 * rng.standard_normal((40, y.size))
+    out = window_metrics(y, blocks, blocks.mean(axis=0), 1.0, 0, {})
+    assert math.isnan(out["band_width_err"])
 
 
-def test_bootstrap_needs_an_explicit_seed():
-    with pytest.raises(ValueError, match="seed"):
-        bootstrap_band(np.linspace(0, 1, 32), np.zeros((4, 32)), seed=None)
+@pytest.mark.parametrize("block_v", [np.zeros((4, 31)), np.zeros(32), np.full((4, 32), np.nan)])
+def test_block_series_rejects_bad_input(block_v):
+    with pytest.raises(ValueError, match="block_v"):
+        band_block_series(np.linspace(0, 1, 32), block_v)
 
 
-# -- stationarity -----------------------------------------------------------------------------
-def test_stationary_blocks_pass():
+# -- convergence --------------------------------------------------------------------------------
+def test_stationary_correlated_series_pass():
+    # the false-alarm rate on stationary AR(1) series with 10 to 40 independent samples: the
+    # half-split test at 3 sigma alarmed on 0.5-1 percent of them (measured, 400 series)
     rng = np.random.default_rng(8)
-    result = stationarity(rng.standard_normal((20, 3)))
-    assert result["stationary"] is True
-    assert result["drift_z"] < 3
+    alarms = sum(not convergence({"x": ar1(rng, 200, 0.8)})["stationary"] for _ in range(200))
+    assert alarms <= 8  # 4 percent: four times the measured rate
 
 
-def test_linear_drift_is_flagged():
+def test_a_drift_is_flagged():
     rng = np.random.default_rng(9)
-    blocks = rng.standard_normal(20) + np.linspace(0, 4, 20)  # 4 sigma over the window
-    result = stationarity(blocks)
+    x = ar1(rng, 200, 0.8) + np.linspace(0, 16, 200)  # 10 sigma of the series over the window
+    result = convergence({"x": x})
     assert result["stationary"] is False
-    assert result["trend_z"] > 3
+    assert result["half_z"] > 3 and result["trend_z"] > 3
 
 
-def test_step_between_halves_is_flagged():
+def test_a_step_between_halves_is_flagged_in_any_series():
     rng = np.random.default_rng(10)
-    quantities = rng.standard_normal((20, 2))
-    quantities[10:, 1] += 3.0  # the second quantity jumps halfway
-    result = stationarity(quantities)
+    quiet, jump = ar1(rng, 200, 0.5), ar1(rng, 200, 0.5)
+    jump[100:] += 3.0
+    result = convergence({"quiet": quiet, "jump": jump})
     assert result["stationary"] is False
-    assert result["half_z"] > 3
+    assert result["drift_z"] == result["half_z"] > 3
 
 
-def test_false_alarm_rate_matches_three_sigma():
-    # Two tests at a two-sided 0.27% each: about 0.5% of 500 stationary series, i.e. ~2.7.
-    rng = np.random.default_rng(12)
-    alarms = sum(not stationarity(rng.standard_normal(8))["stationary"] for _ in range(500))
-    assert alarms <= 10  # Poisson(2.7) exceeds 10 with probability < 1e-3
+def test_a_transient_is_found_where_it_ends():
+    rng = np.random.default_rng(11)
+    x = ar1(rng, 400, 0.5) + 20 * np.exp(-np.arange(400) / 20.0)
+    start = stationary_start(x)
+    assert 40 <= start <= 140  # the transient has fallen below the noise by 60-100 blocks
+    assert stationary_start(ar1(rng, 400, 0.5)) <= 40
 
 
-def test_too_few_blocks_is_not_stationary():
-    result = stationarity([1.0, 1.1, 0.9])
+def test_too_few_blocks_is_not_judged():
+    result = convergence({"x": np.arange(5.0)})
     assert result["stationary"] is False
     assert math.isnan(result["drift_z"])
-    # NaN blocks (e.g. failed per-block fits) are dropped before counting
-    assert stationarity([1.0, np.nan, 1.1, np.nan, 0.9])["stationary"] is False
-    assert stationarity([1.0, np.nan, 1.1, np.nan, 0.9, 1.0])["stationary"] is True
+    # NaN blocks (a measure undefined in some blocks) are dropped before counting; an
+    # all-NaN series (a measure the run does not report) is skipped
+    assert convergence({"x": np.full(20, np.nan), "y": np.ones(20)})["stationary"] is True
+    assert math.isnan(convergence({"x": np.full(20, np.nan)})["drift_z"])
 
 
 def test_constant_and_exact_ramp():
-    assert stationarity(np.ones(6)) == {
-        "stationary": True,
-        "drift_z": 0.0,
-        "half_z": 0.0,
-        "trend_z": 0.0,
-    }
-    ramp = stationarity(np.arange(6.0))
-    assert ramp["stationary"] is False and ramp["trend_z"] == math.inf
-
-
-def test_stationarity_rejects_bad_shapes():
-    with pytest.raises(ValueError, match="block_values"):
-        stationarity(np.zeros((4, 2, 2)))
-    with pytest.raises(ValueError, match="block_values"):
-        stationarity([1.0, np.inf, 1.0, 1.0])
+    assert convergence({"x": np.ones(20)})["stationary"] is True
+    ramp = convergence({"x": np.arange(20.0)})
+    assert ramp["stationary"] is False and ramp["half_z"] > 3
+    step = convergence({"x": np.repeat([0.0, 1.0], 10)})  # a step with no scatter about it
+    assert step["stationary"] is False and step["half_z"] == math.inf
 
 
 # -- validation -------------------------------------------------------------------------------

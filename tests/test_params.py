@@ -75,6 +75,9 @@ BAD = [
     ("strip_width", 4, "strip_width=4 applies only to geometry='split-bottom'"),
     ("face_average", "plane", "face_average='plane' applies only to lattice='cubic'"),
     ("face_average", "surface", "face_average='surface' is not valid"),
+    ("max_steps", 20000, "max_steps=20000 must be 0 (a run of fixed length) or more than"),
+    ("max_steps", -5, "max_steps=-5 must be 0"),
+    ("err_target", 0.01, "err_target=0.01 applies only to a run that may be extended"),
 ]
 
 

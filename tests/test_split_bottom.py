@@ -213,7 +213,8 @@ def test_simulate_gives_fields_of_shape_ny_nz():
         assert field.shape == shape, name
         assert np.isfinite(field).all(), name
     # ascending height: row 0 is the glued bottom (psi 0.5), the last row the empty space
-    np.testing.assert_array_equal(result.density_field[0], 0.5)
+    # (the window's mean is the weighted mean of its blocks' means: rounding at 1e-16)
+    np.testing.assert_allclose(result.density_field[0], 0.5, rtol=1e-14)
     np.testing.assert_array_equal(result.density_field[-1], 0.0)
     np.testing.assert_array_equal(result.velocity_field[-1], 0.0)
     assert result.block_flux_field.shape[1:] == shape

@@ -9,7 +9,10 @@ x- := x+) doubles the resultant instead, so raising F0 speeds the held row up.
 Tolerances. A held cell moves only by its transport noise, sd sigma_psi = 0.01 per cell and
 step, so the row's time mean over nx (steps - warmup) samples has sd 0.01 / sqrt(24 * 3000) =
 4e-5, 1e-4 of the wall speed (0.37): the 5 percent the issue asks for is far above it, and
-"never faster" is checked to 1e-3 of the wall speed (10 sd).
+"never faster" is checked to 1e-3 of the wall speed (10 sd). A row that a permanent slip has
+released moves freely, and its time mean scatters by 0.0031 of the wall speed between seeds
+(8 seeds at F0 = 0, measured): for it "never faster" is checked to 3 of those,
+:data:`FREE_ROW_TOL` (the AMD EPYC runs gave 0.1213 at F0 = 0.05 against 0.1193 at F0 = 0).
 """
 
 import itertools
@@ -22,6 +25,7 @@ from bandsweep import Params, simulate
 BASE = dict(nx=24, ny=24, F1=1.0, F2=0.0, steps=6000, warmup=3000, seed=1)
 F0_LADDER = (0.0, 0.05, 0.1, 0.3, 1.0)
 NOISE_TOL = 1e-3
+FREE_ROW_TOL = 0.01
 
 
 def held_row_velocity(**kw):
@@ -37,7 +41,8 @@ def test_hold_keeps_the_row_next_to_the_resting_wall_at_rest_and_f0_never_speeds
     v = [held_row_velocity(F0=f0, static_slip=slip) for f0 in F0_LADDER]
     assert v[0] > 0.05  # without static friction the row moves (0.12 measured)
     assert abs(v[-1]) < 0.05  # held: at rest
-    assert all(b <= a + NOISE_TOL for a, b in itertools.pairwise(v)), v
+    tol = NOISE_TOL if slip == "reversible" else FREE_ROW_TOL
+    assert all(b <= a + tol for a, b in itertools.pairwise(v)), v
 
 
 def test_reversible_hold_releases_nothing_the_permanent_one_keeps():

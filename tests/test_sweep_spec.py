@@ -25,7 +25,7 @@ GOLDEN_PARAMS = dict(
     model="complete", penalty="gradient", transport="log1p", F1=1.0, F2=1.0, F0=0.1,
     sigma=0.01, sigma_psi=0.01, K=0.1, k_f=20.0, c1=0.03, c2=0.1, alpha=1.0, beta=1.0,
     epsilon=1.0, seed=0, static_friction="printed", static_slip="reversible", kappa=1.0,
-    geometry="couette", strip_width=0, face_average="line",
+    geometry="couette", strip_width=0, face_average="line", max_steps=0, err_target=0.005,
 )  # fmt: skip
 GOLDEN_JSON = (
     '{"params":{"F0":0.1,"F1":1.0,"F2":1.0,"K":0.1,"alpha":1.0,"beta":1.0,"c1":0.03,'

@@ -20,7 +20,7 @@ NY = 8
 METRIC_TYPES = {
     "band_center": pa.float64(),
     "fit_converged": pa.bool_(),
-    "n_boot_converged": pa.int64(),
+    "zero_crossings": pa.int64(),
 }
 T0 = dt.datetime(2026, 1, 1, tzinfo=dt.UTC)
 
@@ -40,7 +40,7 @@ def row(replicate: int, status: str = "ok", minutes: int = 0, center: float = 0.
         "completed_at": T0 + dt.timedelta(minutes=minutes),
         "metrics": {}
         if failed
-        else {"band_center": center, "fit_converged": True, "n_boot_converged": 200},
+        else {"band_center": center, "fit_converged": True, "zero_crossings": 200},
         "profiles": None
         if failed
         else {

@@ -29,6 +29,8 @@ DECIMALS = {
     "band_width": 3,
     "band_center_err": 3,
     "band_width_err": 3,
+    "band_position": 3,
+    "band_position_err": 3,
     "width_10_90": 3,
     "zero_crossing": 3,
     "stagnant_fraction": 3,

@@ -1,20 +1,76 @@
-"""Measures over the time blocks of a run: bootstrap errors of the band, the stationarity check."""
+"""Measures over the time blocks of a run: errors of the band measures that count the blocks'
+correlation in time, and the convergence check of the averaging window.
+
+A run's averaging window is cut into many short time blocks (``run.N_BLOCKS``), each with its
+own mean profile. Two steps turn them into errors:
+
+1. **Per-block values by the delta method.** Each band measure ``theta`` of the window's mean
+   profile ``v`` (the erf fit's centre and width, the 10-90 width, the band position) is
+   linearised about ``v``: block ``b`` gets ``theta_b = theta(v) + grad theta(v) . (v_b - v)``.
+   The gradient of the erf parameters is the least-squares pseudo-inverse of the fit's
+   Jacobian (no refit); that of the model-free measures, a central difference over the rows.
+   The series ``theta_b`` has the window's value as its mean, and its fluctuations are those
+   of ``theta`` to first order, without the bias a fit of each noisy block would carry.
+2. **The error of a correlated mean.** The blocks are short (tens of steps) and strongly
+   correlated, so their scatter is not an error. The integrated autocorrelation time ``tau``
+   of the series (in blocks; Sokal's adaptive window as :mod:`emcee.autocorr` computes it)
+   sets the effective number of independent blocks, ``n / tau``, and the error of the mean is
+   ``s sqrt(tau / n) / sqrt(1 - tau / n)`` (``s`` the blocks' standard deviation; the last
+   factor undoes the shrinking of ``s`` about a mean that is itself estimated).
+
+The window is judged converged (:func:`convergence`) when no band measure, nor the mean
+speed or the density spread, drifts between its halves or along a trend by more than
+``DRIFT_Z_MAX`` of its correlated error, and when the start of the stationary part found by
+Chodera's method (J. Chem. Theory Comput. 12, 1799, 2016: the start ``t0`` that maximises
+the effective number of independent blocks after it) lies in the first half of the window.
+docs/model.md ("Errors and convergence") says what was measured to choose these.
+"""
 
 from __future__ import annotations
 
 import math
 
 import numpy as np
-from scipy.special import erfinv, ndtri_exp
+from emcee.autocorr import auto_window, function_1d
+from scipy.special import ndtri_exp
 from scipy.stats import t as student_t
 
-from bandsweep.bands import check_y, fit_erf, measured_only
+from bandsweep.bands import (
+    _erf_jacobian,
+    _width_10_90,
+    band_position,
+    check_y,
+    fit_erf,
+    measured_only,
+)
 
-DRIFT_Z_MAX = 3.0  # stationarity threshold on the drift z-scores
-MIN_STATIONARITY_BLOCKS = 4  # two blocks per half at least
-BOOTSTRAP_TOL = 1e-6  # optimiser tolerance of the bootstrap refits
-
-ERF_10_90 = 2.0 * float(erfinv(0.8))  # width_10_90 / band_width for an erf profile (~1.8124)
+#: Largest acceptable |z| of a drift (half-split or trend) against its correlated error.
+DRIFT_Z_MAX = 3.0
+#: Fewest blocks a convergence check or an error needs (two per half, and a usable tau).
+MIN_STATIONARITY_BLOCKS = 8
+#: Sokal's window constant: the autocorrelation function is summed up to the first lag M with
+#: M >= C tau(M) (emcee's default; 5 keeps the window's noise low when tau is ~n/10).
+AUTOCORR_WINDOW = 5.0
+#: The fewest effective independent blocks a window is taken to hold: tau is capped at
+#: n / MIN_EFFECTIVE_BLOCKS (below two, no variance could be measured at all).
+MIN_EFFECTIVE_BLOCKS = 2.0
+#: The fewest independent band positions a window must hold for its errors and its
+#: convergence to be judged: with fewer, the band has not wandered through its range often
+#: enough for either (measured: at 64 x 64 and 80000 steps the median window holds 3.2, and
+#: the stated errors there are half the seed scatter), and both are withheld.
+MIN_JUDGED_BLOCKS = 4.0
+#: The widest summation window of the autocorrelation function, as a share of the series:
+#: beyond a quarter the estimate is mostly noise and its bias correction large.
+MAX_WINDOW_SHARE = 0.25
+#: Candidate starts of the stationary part tried by :func:`stationary_start`, per window.
+EQUILIBRATION_CANDIDATES = 40
+#: The band measures that get correlated errors (``*_err``), in the order of their series.
+ERROR_MEASURES = (
+    "band_center", "band_width", "width_10_90", "width_10_90_cells", "band_position"
+)  # fmt: skip
+#: The band measures whose drift the convergence check tests.
+DRIFT_MEASURES = ("band_center", "band_position", "width_10_90")
+_ERF_PARAMS = ("erf_offset", "erf_amplitude", "band_center", "band_width")
 
 
 def _check_blocks(y, block_v) -> tuple[np.ndarray, np.ndarray]:
@@ -29,160 +85,345 @@ def _check_blocks(y, block_v) -> tuple[np.ndarray, np.ndarray]:
     return y, block_v
 
 
-def bootstrap_band(y, block_v, n_boot: int = 200, seed: int = 0) -> dict[str, float | int]:
-    """Bootstrap errors of the band centre and width over time blocks.
+# -- per-block values of the band measures (delta method) ----------------------------------------
+def band_block_series(y, block_v, mean_v=None) -> dict[str, np.ndarray]:
+    """Per-block values of each of :data:`ERROR_MEASURES`, linearised about the mean profile.
 
     Parameters
     ----------
     y : array_like, shape (n,)
         Row positions, strictly increasing.
     block_v : array_like, shape (n_blocks, n)
-        Velocity profile averaged over each of ``n_blocks`` consecutive time blocks. Blocks
-        should be longer than the flow's correlation time, so that they are nearly independent.
-    n_boot : int
-        Number of resamples (>= 2).
-    seed : int
-        Seed of the resampling generator (``np.random.default_rng(seed)``): the same inputs
-        and seed give the same errors.
+        The velocity profile of each time block.
+    mean_v : array_like, shape (n,), optional
+        The window's mean profile (the blocks' weighted mean); default the plain mean.
 
     Returns
     -------
     dict
-        ``band_center_err`` and ``band_width_err``: standard deviation (ddof=1) of the fitted
-        ``y_c`` and ``w`` over resamples of the blocks with replacement, each refitted on the
-        mean profile of its resample; resamples whose fit fails are left out.
-        ``n_boot_converged`` (int) counts the fits kept. Both errors are NaN with a single
-        block, or when fewer than two fits converged; ``band_width_err`` is also NaN when the
-        band of the mean profile is narrower than a row (``band_resolved`` False), since the
-        fitted ``w`` is then where the optimiser stopped, not a measurement.
+        One array of ``n_blocks`` values per measure, ``theta(mean_v) + grad theta . (v_b -
+        mean_v)``; all NaN where the measure is not defined on ``mean_v`` (the erf centre and
+        width of a band at a wall or of no band, the width of a band narrower than a row), so
+        that no error is given for a value that is not reported.
     """
     y, block_v = _check_blocks(y, block_v)
-    if seed is None:
-        raise ValueError("seed must be given: bootstrap errors are meant to be reproducible")
-    if isinstance(n_boot, bool) or not isinstance(n_boot, (int, np.integer)) or n_boot < 2:
-        raise ValueError(f"n_boot={n_boot!r} must be an integer >= 2")
-    nan = {"band_center_err": math.nan, "band_width_err": math.nan, "n_boot_converged": 0}
-    n_blocks = block_v.shape[0]
-    if n_blocks < 2:
-        return nan
-    raw = fit_erf(y, block_v.mean(axis=0))
-    full = measured_only(raw, y)
-    if full["fit_on_bound"]:  # the band at a wall or none: no centre or width to resample
-        return nan
-    # Resamples are close to the full data: starting from its fit cuts the steps by half or more.
-    start = _fit_params(raw) if raw["fit_converged"] else None
-    picks = np.random.default_rng(seed).integers(0, n_blocks, size=(n_boot, n_blocks))
-    # an error bar needs two digits, not ten: a looser tolerance halves the cost of the refits
-    fits = (fit_erf(y, block_v[p].mean(axis=0), start, tol=BOOTSTRAP_TOL) for p in picks)
-    params = np.array([_fit_params(fit) for fit in fits])
-    kept = params[np.all(np.isfinite(params), axis=1)]
-    if len(kept) < 2:
-        return nan | {"n_boot_converged": len(kept)}
-    center_err, width_err = kept[:, 2:].std(axis=0, ddof=1)
-    return {
-        "band_center_err": float(center_err),
-        "band_width_err": float(width_err) if full["band_resolved"] else math.nan,
-        "n_boot_converged": len(kept),
-    }
+    v = block_v.mean(axis=0) if mean_v is None else np.asarray(mean_v, dtype=float)
+    deviations = block_v - v
+    nan = np.full(block_v.shape[0], math.nan)
+    out = dict.fromkeys(ERROR_MEASURES, nan)
+    raw = fit_erf(y, v)
+    fit = measured_only(raw, y)
+    if raw["fit_converged"] and math.isfinite(fit["band_center"]):
+        p = np.array([raw[k] for k in _ERF_PARAMS])
+        # the fit's response to a change dv of the profile: dp = pinv(J) dv (Gauss-Newton)
+        response = np.linalg.pinv(_erf_jacobian(p, y, v))
+        blocks_p = p + deviations @ response.T
+        out["band_center"] = blocks_p[:, 2]
+        if fit["band_resolved"]:
+            out["band_width"] = blocks_p[:, 3]
+    cells = 1.0 / float(np.mean(np.diff(y)))
+    width = _linearised(_width_10_90, y, v, deviations)
+    out["width_10_90"] = width
+    out["width_10_90_cells"] = width * cells
+    out["band_position"] = _linearised(band_position, y, v, deviations)
+    return out
 
 
-def _fit_params(fit: dict) -> np.ndarray:
-    keys = ("erf_offset", "erf_amplitude", "band_center", "band_width")
-    return np.array([fit[k] for k in keys])
+def _linearised(measure, y: np.ndarray, v: np.ndarray, deviations: np.ndarray) -> np.ndarray:
+    """``measure(y, v) + grad . deviations`` with the gradient by central differences. The
+    model-free measures are piecewise linear in ``v`` (interpolated crossings), so a small
+    step gives their exact local slope."""
+    value = measure(y, v)
+    if not math.isfinite(value):
+        return np.full(deviations.shape[0], math.nan)
+    step = 1e-7 * max(float(np.ptp(v)), 1e-300)
+    grad = np.empty(v.size)
+    for i in range(v.size):
+        up, down = v.copy(), v.copy()
+        up[i] += step
+        down[i] -= step
+        grad[i] = (measure(y, up) - measure(y, down)) / (2.0 * step)
+    if not np.all(np.isfinite(grad)):
+        return np.full(deviations.shape[0], math.nan)
+    return value + deviations @ grad
 
 
-def stationarity(block_values, z_max: float = DRIFT_Z_MAX) -> dict[str, float | bool]:
-    """Whether per-block means look stationary over the averaging window.
+# -- the error of a correlated mean --------------------------------------------------------------
+def _window(x: np.ndarray) -> tuple[np.ndarray, int]:
+    """The normalised autocorrelation function of ``x`` and Sokal's window for it."""
+    acf = function_1d(x)
+    return acf, int(auto_window(2.0 * np.cumsum(acf) - 1.0, AUTOCORR_WINDOW))
 
-    Two drift tests are run on each column, each an exact Student t-test for white block
-    noise, so that neither is blinded by the drift the other one looks for:
 
-    * half-split: difference of the means of the second and first halves of the blocks over its
-      standard error, with the scatter pooled within the halves (a step change between the
-      halves does not inflate it);
-    * trend: least-squares slope against block index over its standard error, with the scatter
-      of the residuals about the line (a linear drift does not inflate it).
+def _judgeable(x: np.ndarray) -> bool:
+    return x.size >= MIN_STATIONARITY_BLOCKS and bool(np.all(np.isfinite(x))) and np.ptp(x) > 0
 
-    Each t (``n_blocks - 2`` degrees of freedom) is reported as the standard-normal z with the
-    same tail probability, so ``z_max = 3`` means a false-alarm rate of 0.27% per test for any
-    number of blocks (a plain ``|t| < 3`` would flag 2.4% of stationary 8-block series).
+
+def autocorrelation_time(x, window: int | None = None, means: int = 1) -> float:
+    """Integrated autocorrelation time of a series, in samples (1 for white noise).
+
+    Sokal's estimator, ``1 + 2 sum_{k=1..M} rho_k``, on the normalised autocorrelation
+    function of :func:`emcee.autocorr.function_1d`, over the window ``M`` that
+    :func:`emcee.autocorr.auto_window` picks (window constant :data:`AUTOCORR_WINDOW`) unless
+    ``window`` is given, capped at :data:`MAX_WINDOW_SHARE` of the series; then corrected to
+    first order for its bias on a short series (:func:`_unbiased_tau`). At least 1; NaN for a
+    constant series, a non-finite one or one of fewer than :data:`MIN_STATIONARITY_BLOCKS`.
+    ``means`` > 1 says that ``x`` are residuals about that many means fitted to stretches of
+    the series (the halves of a drift test): the bias is then that of a series ``means``
+    times shorter.
+    """
+    x = np.asarray(x, dtype=float)
+    if not _judgeable(x):
+        return math.nan
+    acf, own = _window(x)
+    m = own if window is None else window
+    m = max(1, min(m, int(MAX_WINDOW_SHARE * x.size)))
+    tau_hat = max(1.0, 2.0 * float(np.sum(acf[: m + 1])) - 1.0)
+    return _unbiased_tau(tau_hat, m, x.size // means)
+
+
+def _unbiased_tau(tau_hat: float, window: int, n: int) -> float:
+    """The autocorrelation time whose windowed estimate is expected to be ``tau_hat``.
+
+    The sample autocorrelation of a series of ``n`` about its own mean is low by about the
+    variance of that mean at every lag, ``tau / n``, and the estimator's ``1/n`` normalisation
+    shrinks lag ``k`` by ``1 - k/n``: summed over the window of ``M`` lags, ``E[tau_hat] - 1
+    = (tau - 1 - (tau^2 - 1) / (2n) - 2 M tau / n) / (1 - tau / n)`` to first order in
+    ``tau / n`` (the ``tau^2`` term is an exponential decay's, ``sum_k k rho_k = (tau^2 - 1)
+    / 4``). At ``n / tau = 20`` and ``M = 5 tau`` the raw estimate is 0.55 of ``tau``, so an
+    error from it would be 1.35x too small. Solved for ``tau`` (the root that tends to
+    ``tau_hat`` for long series); when ``tau_hat`` is above what any ``tau`` is expected to
+    give (the series holds only a few correlation times), the ``tau`` of that largest
+    expected value, a lower bound.
+    """
+    a = 0.5 / n
+    b = -1.0 + (2.0 * window - tau_hat + 1.0) / n
+    c = tau_hat - 0.5 / n
+    disc = b * b - 4.0 * a * c
+    tau = -b / (2.0 * a) if disc < 0 else (-b - math.sqrt(disc)) / (2.0 * a)
+    return min(max(1.0, tau), n / MIN_EFFECTIVE_BLOCKS)
+
+
+def correlated_error(x, window: int | None = None) -> tuple[float, float]:
+    """Standard error of the mean of a correlated series, and its autocorrelation time.
+
+    ``s sqrt(tau / n) / sqrt(1 - tau / n)``: ``n / tau`` independent samples
+    (:func:`autocorrelation_time`, over ``window`` lags when given), and the sample variance
+    ``s^2`` (ddof=1) corrected for the mean being estimated from the same correlated samples
+    (its expectation is ``sigma^2 (1 - tau / n)`` to first order in ``tau / n``).
+
+    Returns
+    -------
+    (float, float)
+        The error (NaN when the series is too short or not finite; 0 for a constant series)
+        and ``tau`` (samples).
+    """
+    x = np.asarray(x, dtype=float)
+    if x.size < MIN_STATIONARITY_BLOCKS or not np.all(np.isfinite(x)):
+        return math.nan, math.nan
+    if np.ptp(x) == 0:
+        return 0.0, 1.0
+    tau = autocorrelation_time(x, window)
+    n_eff = x.size / tau
+    err = float(x.std(ddof=1)) * math.sqrt(1.0 / n_eff / (1.0 - 1.0 / n_eff))
+    return err, tau
+
+
+def common_window(series: dict[str, np.ndarray]) -> int:
+    """The widest of Sokal's windows over the judgeable series: one window for all the band
+    measures of a run, so that a measure whose fast fluctuations hide a slower part that the
+    band's other measures show (the erf width and the 10-90 width, beside the centre) is
+    summed over the lags where that part lives."""
+    windows = [_window(x)[1] for x in series.values() if _judgeable(np.asarray(x, dtype=float))]
+    return max(windows, default=1)
+
+
+# -- convergence of the window -------------------------------------------------------------------
+def stationary_start(x) -> int:
+    """The first block of the stationary part of a series, by Chodera's method.
+
+    Of :data:`EQUILIBRATION_CANDIDATES` evenly spaced starts ``t0`` in the first half, the one
+    that maximises the effective number of independent samples after it, ``(n - t0) /
+    tau(x[t0:])`` (J. Chem. Theory Comput. 12, 1799, 2016; what
+    ``pymbar.timeseries.detect_equilibration`` does). A transient inflates ``tau`` of every
+    start before its end, so the maximum falls after it. 0 when the series cannot be judged.
+    """
+    x = np.asarray(x, dtype=float)
+    n = x.size
+    if n < 2 * MIN_STATIONARITY_BLOCKS or not np.all(np.isfinite(x)):
+        return 0
+    starts = np.unique(np.linspace(0, n // 2, EQUILIBRATION_CANDIDATES).astype(int))
+    best, best_eff = 0, -math.inf
+    for t0 in starts:
+        tau = autocorrelation_time(x[t0:])
+        eff = (n - t0) / tau if math.isfinite(tau) else -math.inf
+        if eff > best_eff:
+            best, best_eff = int(t0), eff
+    return best
+
+
+def convergence(series: dict[str, np.ndarray], z_max: float = DRIFT_Z_MAX) -> dict:
+    """Whether the window's block series look converged, and from which block.
 
     Parameters
     ----------
-    block_values : array_like, shape (n_blocks,) or (n_blocks, k)
-        Means of ``k`` quantities (e.g. mean speed, band centre) over consecutive time blocks.
-        NaN entries (e.g. a failed fit in one block) are left out of their column.
+    series : dict of name -> array, shape (n_blocks,)
+        Per-block values: the band measures (:func:`band_block_series`) and window quantities
+        such as the mean speed. An all-NaN series (a measure the run does not report) is
+        skipped; a series with some NaN blocks is judged on its finite ones.
     z_max : float
-        Largest acceptable ``|z|``.
+        Largest acceptable drift ``|z|``.
 
     Returns
     -------
     dict
-        ``stationary`` (bool): every column has at least 4 finite blocks and all ``|z| < z_max``;
-        ``drift_z``: the largest ``|z|`` over columns and both tests; ``half_z`` and
-        ``trend_z``: the largest ``|z|`` of each test.
-
-    Raises
-    ------
-    ValueError
-        If ``block_values`` has another shape, no rows, or an infinite entry.
+        ``stationary`` (bool): no judged series' second half differs from its first by
+        ``z_max`` or more of its correlated error; ``drift_z``, that largest half-split
+        ``|z|`` (also as ``half_z``); ``trend_z``, the largest ``|z|`` of a line's slope
+        through the blocks (reported, not part of the verdict); ``stationary_block``: the
+        latest first block of a stationary part over the series (:func:`stationary_start`;
+        0 when all of the window looks stationary).
 
     Notes
     -----
-    With fewer than 4 finite blocks in some column stationarity cannot be tested: the result
-    is ``stationary=False`` with NaN z-scores, so that a too-short run asks for more blocks
-    rather than passing silently. Blocks shorter than the correlation time of the flow are
-    positively correlated, which shrinks the scatter and also errs towards ``stationary=False``.
+    Each statistic is read against its error with the blocks' correlation counted (their
+    autocorrelation time, from the residuals about the halves' means or the line, so that the
+    drift tested does not inflate it) as a Student t with ``n / tau - 2`` degrees of freedom,
+    reported as the normal ``z`` of the same tail. Measured on 144 runs of 2000 to 64000 steps
+    against runs four times longer (docs/model.md, "Errors and convergence"), the half-split
+    test at ``z_max = 3`` caught 90 percent of the windows that had not converged and flagged
+    14 percent of those that had (8 percent from 8000 steps on); the trend test and Chodera's
+    start, made part of the verdict, raised the false alarms to 21 and 39 percent for at most
+    4 percent more caught, so they are reported, not judged on. A window with fewer than
+    :data:`MIN_STATIONARITY_BLOCKS` blocks in a series, or in which no series can be judged,
+    is not stationary (NaN z-scores).
     """
-    values = _check_block_values(block_values)
-    z = np.array([_drift_z(column[np.isfinite(column)]) for column in values.T])
-    if np.any(np.isnan(z)):
-        return {"stationary": False, "drift_z": math.nan, "half_z": math.nan, "trend_z": math.nan}
-    half_z, trend_z = np.abs(z).max(axis=0)
-    drift_z = max(half_z, trend_z)
+    half, trend, start = [], [], 0
+    for x in series.values():
+        x = np.asarray(x, dtype=float)
+        x = x[np.isfinite(x)]
+        if x.size == 0:
+            continue
+        if x.size < MIN_STATIONARITY_BLOCKS:
+            return _not_judged()
+        h, t = _drift_z(x)
+        half.append(h)
+        trend.append(t)
+        start = max(start, stationary_start(x))
+    if not half or np.isnan(half).any() or np.isnan(trend).any():
+        return _not_judged()
+    half_z, trend_z = float(np.max(half)), float(np.max(trend))
     return {
-        "stationary": bool(drift_z < z_max),
-        "drift_z": float(drift_z),
-        "half_z": float(half_z),
-        "trend_z": float(trend_z),
+        "stationary": bool(half_z < z_max),
+        "drift_z": half_z,
+        "half_z": half_z,
+        "trend_z": trend_z,
+        "stationary_block": start,
     }
 
 
-def _check_block_values(block_values) -> np.ndarray:
-    values = np.asarray(block_values, dtype=float)
-    if values.ndim == 1:
-        values = values[:, None]
-    if values.ndim != 2 or values.shape[0] == 0:
-        shape = np.shape(block_values)
-        raise ValueError(f"block_values must have shape (n_blocks,) or (n_blocks, k), got {shape}")
-    if np.any(np.isinf(values)):
-        raise ValueError("block_values must not contain inf")
-    return values
+def _not_judged() -> dict:
+    nan = math.nan
+    return {
+        "stationary": False, "drift_z": nan, "half_z": nan, "trend_z": nan,
+        "stationary_block": 0,
+    }  # fmt: skip
 
 
 def _drift_z(x: np.ndarray) -> tuple[float, float]:
-    """Half-split and trend z-scores of one series (NaN when it has too few blocks)."""
+    """|z| of the half-split difference and of the trend of one series, correlation counted.
+
+    Each statistic's variance is that of its residuals (about the halves' means, about the
+    line: the drift tested does not inflate it) times their autocorrelation time, corrected
+    for a bias that two fitted means make twice that of one (``means=2``). Measured on
+    stationary AR(1) series of 200 blocks and 10 to 40 independent ones, the 3-sigma tests
+    then alarm on 0 to 1 percent of them (tests/test_metrics.py).
+    """
     n = x.size
-    if n < MIN_STATIONARITY_BLOCKS:
-        return math.nan, math.nan
     first, second = x[: n // 2], x[n // 2 :]
-    pooled_ss = np.sum((first - first.mean()) ** 2) + np.sum((second - second.mean()) ** 2)
-    half_se = math.sqrt(pooled_ss / (n - 2) * (1 / first.size + 1 / second.size))
+    step = float(second.mean() - first.mean())
     t = np.arange(n) - (n - 1) / 2.0
-    slope = np.sum(t * (x - x.mean())) / np.sum(t * t)
-    residual_ss = np.sum((x - x.mean() - slope * t) ** 2)
-    trend_se = math.sqrt(residual_ss / (n - 2) / np.sum(t * t))
+    slope = float(np.sum(t * (x - x.mean())) / np.sum(t * t))
+    halves = np.concatenate([first - first.mean(), second - second.mean()])
+    line = x - x.mean() - slope * t
     return (
-        _t_as_z(second.mean() - first.mean(), half_se, n - 2),
-        _t_as_z(slope, trend_se, n - 2),
+        _z(step, *_residual_variance(halves, 1 / first.size + 1 / second.size)),
+        _z(slope, *_residual_variance(line, 1 / float(np.sum(t * t)))),
     )
 
 
-def _t_as_z(estimate: float, std_error: float, dof: int) -> float:
-    """|z| of the standard normal with the same upper tail as ``|estimate| / std_error``."""
+def _residual_variance(residuals: np.ndarray, scale: float) -> tuple[float, float]:
+    """The variance of a statistic that is ``scale`` times a sum of white residuals, with
+    their correlation counted, and its degrees of freedom."""
+    if np.ptp(residuals) == 0:
+        return 0.0, 1.0
+    tau = autocorrelation_time(residuals, means=2)
+    n_eff = residuals.size / tau
+    var = float(np.sum(residuals**2)) / (residuals.size - 2) * tau / (1.0 - 2.0 / n_eff)
+    return var * scale, max(n_eff - 2.0, 1.0)
+
+
+def _z(estimate: float, variance: float, dof: float) -> float:
+    """|z| of the standard normal with the tail of the Student t ``|estimate| / sqrt(var)``."""
     if estimate == 0:
         return 0.0
-    if std_error == 0:  # a drift without any scatter (e.g. an exact ramp)
+    if variance == 0:  # a drift without any scatter (an exact ramp or step)
         return math.inf
+    t = abs(estimate) / math.sqrt(variance)
     # log-tail keeps large t finite instead of rounding the tail probability to 0
-    return float(-ndtri_exp(student_t.logsf(abs(estimate) / std_error, dof)))
+    return float(-ndtri_exp(student_t.logsf(t, dof)))
+
+
+# -- a run's window, measured ------------------------------------------------------------------
+def window_metrics(
+    y, block_v, mean_v, block_steps: float, window_start: int, series: dict[str, np.ndarray]
+) -> dict:
+    """The errors and the convergence check of a run's averaging window.
+
+    Parameters
+    ----------
+    y, block_v, mean_v
+        As for :func:`band_block_series` (the interior rows of the profile of record).
+    block_steps : float
+        Steps per block.
+    window_start : int
+        The step at which the window starts (the end of the warm-up).
+    series : dict of name -> array, shape (n_blocks,)
+        Further per-block quantities whose drift is checked (the mean speed, the density
+        spread).
+
+    Returns
+    -------
+    dict
+        ``<measure>_err`` for each of :data:`ERROR_MEASURES` (:func:`correlated_error` of its
+        per-block series over the :func:`common_window` of all of them; NaN where the measure
+        is not reported), ``band_tau`` (the band position's autocorrelation time, in steps:
+        every profile has a band position) and ``n_eff`` (the window's effective number of
+        independent blocks, ``n_blocks / tau`` of the band position); :func:`convergence`'s
+        keys (tested on the band measures of :data:`DRIFT_MEASURES` and on ``series``) with
+        ``stationary_block`` given as ``stationary_from``, the step from which the window
+        looks stationary, and ``window_start``. With fewer than :data:`MIN_JUDGED_BLOCKS`
+        independent band positions in the window the errors are NaN: the window is too short
+        for them to be a claim (the drift test still judges it).
+    """
+    band = band_block_series(y, block_v, mean_v)
+    window = common_window(band)
+    out: dict = {}
+    for name in ERROR_MEASURES:
+        out[f"{name}_err"] = correlated_error(band[name], window)[0]
+    position = band["band_position"]
+    tau = autocorrelation_time(position, window)
+    if np.all(np.isfinite(position)) and np.ptp(position) == 0:
+        tau = 1.0  # a band held in place: every block says the same
+    out["band_tau"] = tau * block_steps
+    out["n_eff"] = len(band["band_position"]) / tau
+    check = convergence({**{k: band[k] for k in DRIFT_MEASURES}, **series})
+    start = check.pop("stationary_block")
+    if not out["n_eff"] >= MIN_JUDGED_BLOCKS:  # NaN too: a band position that never moved
+        # the band has not wandered through its range often enough: no error is a claim
+        for name in ERROR_MEASURES:
+            out[f"{name}_err"] = math.nan
+    out.update(check)
+    out["stationary_from"] = float(window_start + start * block_steps)
+    out["window_start"] = window_start
+    return out

@@ -63,8 +63,12 @@ ATTRS: dict[str, tuple[str, str, str]] = {
     "completed_at": ("completed at", "", "when the sweep received the result, UTC"),
     "band_center": ("band centre y_c", "1", "centre of the erf fit to the velocity profile"),
     "band_width": ("band width w", "1", "width of the erf fit to the velocity profile"),
-    "band_center_err": ("error of y_c", "1", "bootstrap standard deviation over time blocks"),
-    "band_width_err": ("error of w", "1", "bootstrap standard deviation over time blocks"),
+    "band_center_err": ("error of y_c", "1", "standard error, time blocks' correlation counted"),
+    "band_width_err": ("error of w", "1", "standard error, time blocks' correlation counted"),
+    "band_position_err": ("error of the band position", "1", "standard error, as band_center's"),
+    "width_10_90_cells_err": ("error of the 10-90 width", "cells", "as band_center_err"),
+    "n_eff": ("independent blocks", "1", "the window's effective number of independent blocks"),
+    "stationary_from": ("stationary from", "steps", "step from which the window looks stationary"),
     "band_at_wall": ("band at a wall", "", "bottom or top when the band sits at that wall"),
     "width_10_90": ("10-90 width", "1", "distance between the 10 and 90 percent levels"),
     "zero_crossing": ("zero crossing", "1", "where the velocity profile changes sign"),
@@ -75,7 +79,7 @@ ATTRS: dict[str, tuple[str, str, str]] = {
         "1",
         "share of cells above 0.6 in the final state",
     ),
-    "stationary": ("stationary", "", "the averaging window passed the drift test"),
+    "stationary": ("stationary", "", "no band measure nor the speed drifts within the window"),
 }
 #: Units of the Params fields (docs/model.md, "Parameters").
 PARAM_UNITS = {

@@ -40,7 +40,7 @@ def run_memory(params: Params, snapshots: int = 0) -> int:
     cells = params.cells
     arrays = _STATE_ARRAYS[params.lattice] + _FIELD_ARRAYS[params.lattice]
     lattice = 8 * arrays * cells + _EPISODE_BYTES_PER_CELL * cells
-    series = _SERIES_BYTES_PER_STEP * params.steps
+    series = _SERIES_BYTES_PER_STEP * params.longest
     recorded = snapshots * 3 * 8 * params.ny * params.nx
     return _BASELINE + lattice + series + recorded
 
@@ -50,11 +50,15 @@ def check_run_memory(params: Params, limit: float, snapshots: int = 0, option="-
     need = run_memory(params, snapshots)
     if need > limit:
         raise LimitError(
-            f"a run with {_size(params)} and steps={params.steps} needs about "
+            f"a run with {_size(params)} and {_length(params)} needs about "
             f"{_gb(need)} of memory, above the limit of {_gb(limit)}: make it smaller, or "
             f"raise the limit with {option} (in GB)"
         )
     return need
+
+
+def _length(params: Params) -> str:
+    return f"max_steps={params.max_steps}" if params.extends else f"steps={params.steps}"
 
 
 def check_sweep_size(n_runs: int, limit: int) -> None:

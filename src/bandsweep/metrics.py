@@ -20,18 +20,15 @@ from bandsweep.bands import (  # noqa: F401  (re-exported)
     band_position,
     erf_profile,
 )
-from bandsweep.blocks import MIN_STATIONARITY_BLOCKS, bootstrap_band, stationarity
+from bandsweep.blocks import MIN_STATIONARITY_BLOCKS, window_metrics
 
 
 def undefined_metrics() -> dict[str, float | bool | str]:
-    """The keys of ``band_metrics``, ``bootstrap_band`` and ``stationarity`` with NaN (False
-    for the flags): what a run that has no valid profile (a diverged one) reports."""
+    """The keys of ``band_metrics`` and ``window_metrics`` with NaN (False for the flags):
+    what a run that has no valid profile (a diverged one) reports."""
     y = np.linspace(0.0, 1.0, MIN_ROWS)
-    keys = {
-        **band_metrics(y, y - 0.5),
-        **bootstrap_band(y, np.vstack([y - 0.5, y - 0.5]), n_boot=2),
-        **stationarity(np.zeros(MIN_STATIONARITY_BLOCKS)),
-    }
+    blocks = np.tile(y - 0.5, (MIN_STATIONARITY_BLOCKS, 1))
+    keys = {**band_metrics(y, y - 0.5), **window_metrics(y, blocks, y - 0.5, 1.0, 0, {})}
     flags = ("fit_converged", "band_resolved", "stationary", "fit_on_bound")
     walls = ("band_at_wall", "band_near_wall")
     return {k: (False if k in flags else "" if k in walls else math.nan) for k in keys}
@@ -65,9 +62,6 @@ def density_metrics(psi) -> dict[str, float]:
 
 
 # -- a run's metrics, assembled -------------------------------------------------------------------
-#: Bootstrap resamples of the band centre and width: a 7 percent relative error on the errors,
-#: at a tenth of the cost of a default run (32 x 32, 20000 steps).
-BOOTSTRAP_SAMPLES = 100
 #: Band metrics also reported for the requested transport rate (suffix ``_rate``) beside those
 #: of the profile of record, the realised mass-flux velocity.
 RATE_METRICS = (
@@ -138,14 +132,17 @@ def profile_shape_metrics(y, mass_velocity_profile, density_profile) -> dict[str
 
 def run_metrics(
     *, y, mass_velocity_profile, block_mass_velocity, velocity_profile, speed_profile, psi,
-    block_series, wall_speed, valid, seed, noise_speed=0.0, vz_profile=None,
-    density_profile=None,
+    block_series, wall_speed, valid, block_steps, window_start, noise_speed=0.0,
+    vz_profile=None, density_profile=None,
 ) -> dict:  # fmt: skip
     """Band, density and window metrics of one run (NaN band metrics when not ``valid``).
 
     The band metrics are measured on the profile of record, the realised mass-flux velocity
-    (<flux> / <psi> per row: what the grains did, after the limiters), with bootstrap errors
-    over its time blocks; the main ones are measured on the requested transport rate too
+    (<flux> / <psi> per row: what the grains did, after the limiters), with errors from its
+    time blocks (``block_steps`` steps each, from step ``window_start``) that count their
+    correlation in time, and the window's convergence check (:func:`bandsweep.blocks.
+    window_metrics`, on the band measures and on ``block_series``, the mean speed and density
+    spread of each block); the main ones are measured on the requested transport rate too
     (``RATE_METRICS``, suffix ``_rate``). Both judge "at rest" on the mean speed, ``|v|``
     averaged over time and the row, above the speed the transport noise alone gives
     (``noise_speed``). ``interior_overshoot`` is the largest mean |v| of an interior row over
@@ -166,14 +163,15 @@ def run_metrics(
                 noise_speed,
             )
         )  # fmt: skip
+        window = {"mean_speed": block_series[:, 0], "psi_spread": block_series[:, 1]}
         parts.append(
-            bootstrap_band(
-                y[INNER], block_mass_velocity[:, INNER], n_boot=BOOTSTRAP_SAMPLES, seed=seed
+            window_metrics(
+                y[INNER], block_mass_velocity[:, INNER], mass_velocity_profile[INNER],
+                block_steps, window_start, window,
             )
-        )
+        )  # fmt: skip
         overshoot = float(np.max(np.abs(velocity_profile[1:-1])) / wall_speed)
         parts.append({"interior_overshoot": overshoot})
-        parts.append(stationarity(block_series))
     else:
         undefined = undefined_metrics()
         parts.append(undefined)
@@ -188,7 +186,12 @@ def run_metrics(
         parts.append(profile_shape_metrics(y, mass_velocity_profile, density_profile))
     else:
         parts.append(dict.fromkeys(SHAPE_METRICS, math.nan))
-    return merged(*parts)
+    out = merged(*parts)
+    if valid and out["band_position"] != band_position(y[INNER], mass_velocity_profile[INNER]):
+        # band_position is read off the whole profile, its error off the interior rows: they
+        # part only when the sign change is next to a glued row, where no error is measured
+        out["band_position_err"] = math.nan
+    return out
 
 
 #: A row whose time-averaged mass is below this holds no grains: it moves none (velocity 0).

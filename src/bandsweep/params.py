@@ -40,6 +40,10 @@ PRESET_DEFAULTS: dict[str, dict[str, float]] = {
     "complete-literal": {"c1": 0.03, "c2": 0.1, "F0": 0.1},
 }
 
+#: The band position's error an extended run (``max_steps``) must reach, in units of the gap:
+#: half a percent, a sixth of a row at ny = 32.
+DEFAULT_ERR_TARGET = 0.005
+
 MIN_NX = 3  # j-1 and j+1 must be distinct cells on the periodic axis
 MIN_NY = 8  # two glued wall rows plus enough interior rows to fit a band profile
 MIN_NZ = 3  # k-1 and k+1 distinct, as for nx (planar cubic lattices may be 1 cell thick)
@@ -96,6 +100,8 @@ class Params:
     strip_width: int | None = None
     steps: int = 20000
     warmup: int = 10000
+    max_steps: int = 0
+    err_target: float = DEFAULT_ERR_TARGET
     model: str = "complete"
     penalty: str = "gradient"
     transport: str = "log1p"
@@ -242,6 +248,7 @@ class Params:
                 f"warmup={self.warmup} must be smaller than steps={self.steps}: "
                 "no step would be left to average",
             )
+        self._check_extension()
         for name, bounds in RANGES.items():
             _in_range(name, getattr(self, name), *bounds)
         if self.F1 == 0 and self.F2 == 0:
@@ -254,6 +261,22 @@ class Params:
         if not 0 <= self.seed <= MAX_SEED:
             raise ParamsError("seed", f"seed={self.seed} must be an integer in [0, 2**64 - 1]")
 
+    def _check_extension(self) -> None:
+        if self.max_steps and self.max_steps <= self.steps:
+            raise ParamsError(
+                "max_steps",
+                f"max_steps={self.max_steps} must be 0 (a run of fixed length) or more than "
+                f"steps={self.steps} (the length a run may be extended to until it converges)",
+            )
+        if self.max_steps < 0:
+            raise ParamsError("max_steps", f"max_steps={self.max_steps} must be 0 or positive")
+        if not self.max_steps and self.err_target != DEFAULT_ERR_TARGET:
+            raise ParamsError(
+                "err_target",
+                f"err_target={self.err_target!r} applies only to a run that may be extended "
+                "(max_steps > steps)",
+            )
+
     # -- conversions ------------------------------------------------------------------------
     def to_dict(self) -> dict[str, Any]:
         """The resolved parameters as a plain dict, in field order."""
@@ -265,7 +288,18 @@ class Params:
 
     @property
     def averaging_steps(self) -> int:
+        """Steps averaged in a run of fixed length (the first part of an extended one)."""
         return self.steps - self.warmup
+
+    @property
+    def extends(self) -> bool:
+        """Whether the run goes on past ``steps`` until it has converged (``max_steps``)."""
+        return self.max_steps > 0
+
+    @property
+    def longest(self) -> int:
+        """The most steps the run can take: ``max_steps`` when it extends, else ``steps``."""
+        return max(self.steps, self.max_steps)
 
     @property
     def cubic(self) -> bool:
@@ -344,6 +378,7 @@ RANGES: dict[str, tuple[float, float, str]] = {
     "alpha": (1e-3, 1e3, "only alpha/(alpha+beta) enters"),
     "beta": (1e-3, 1e3, "only beta/(alpha+beta) enters"),
     "epsilon": (1e-6, 1e3, "a regulariser of psi differences, which are at most 1"),
+    "err_target": (1e-6, 1.0, "in units of the gap"),
     "kappa": (
         0.0,
         MAX_KAPPA,

@@ -22,6 +22,11 @@ FIELD_HELP = {
     "strip_width": "split-bottom: lines of the moving strip across z, in the middle (1 .. nz-1)",
     "steps": "total time steps",
     "warmup": "steps discarded before the profiles are averaged",
+    "max_steps": "0: the run lasts steps; more than steps: the run goes on, doubling its "
+    "window, until the band has converged and its position's error is below err_target, or "
+    "max_steps is reached",
+    "err_target": "the band position's error an extended run must reach (units of the gap; "
+    "max_steps > 0 only)",
     "model": "complete: eqs 7-11 stabilised; complete-literal: as printed; simple: eqs 2-6",
     "penalty": "c2 density term: gradient (away from the denser cell) or printed (as printed)",
     "transport": "log1p: K ln(1 + k_f abs(F_R)) (eq 6/11); threshold: K ln(k_f abs(F_R)) "

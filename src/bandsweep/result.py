@@ -94,16 +94,16 @@ class Result:
         return pd.DataFrame(self.series)
 
 
-def build_result(
-    params, state, block_prof, sizes, series_chunks, diverged, t0, block_field=None
-) -> Result:
-    """The Result of a run from its block profiles ``block_prof`` (blocks of ``sizes`` steps,
-    lattice row order), its per-step series in chunks and its final ``state``; the
-    split-bottom cell's ``block_field`` (blocks, 2, ny, nz), flux and mass, lattice order."""
+def build_result(params, state, window, series_chunks, diverged, t0) -> Result:
+    """The Result of a run from the time blocks of its averaging ``window``
+    (:class:`bandsweep.run.Window`: profile sums, lattice row order, and the split-bottom
+    cell's field sums, flux and mass), its per-step series in chunks and its ``state``."""
     ny = params.ny
+    block_prof, block_field = window.block_means()
+    sizes = window.sizes
     # lattice row i sits at y = 1 - i/(ny-1): flip rows so that profiles ascend in y
     blocks = block_prof[:, :, ::-1]
-    weights = np.asarray(sizes, dtype=float) / params.averaging_steps
+    weights = np.asarray(sizes, dtype=float) / window.steps
 
     def window_mean(blocks: np.ndarray) -> np.ndarray:
         if diverged:
@@ -133,10 +133,11 @@ def build_result(
         density_profile=mean[arch.PROF_PSI],
         noise_speed=params.sigma_psi * math.sqrt(2.0 / math.pi),
         psi=state.psi,
-        block_series=_block_series(series, params, sizes),
+        block_series=_block_series(series, window.start, sizes),
         wall_speed=wall_speed,
         valid=not diverged,
-        seed=params.seed % 2**32,
+        block_steps=window.block_steps,
+        window_start=window.start,
         vz_profile=mean[arch3d.PROF_VZ] if params.cubic else None,
     )
     return Result(
@@ -181,9 +182,10 @@ def _fields(state: State) -> dict[str, np.ndarray]:
     return fields
 
 
-def _block_series(series: np.ndarray, params: Params, sizes: list[int]) -> np.ndarray:
-    """Means of (mean speed, psi spread) over each time block of the averaging window."""
-    window = series[:, params.warmup :]
+def _block_series(series: np.ndarray, start: int, sizes: list[int]) -> np.ndarray:
+    """Means of (mean speed, psi spread) over each time block of the averaging window, which
+    starts after step ``start``."""
+    window = series[:, start:]
     out = np.full((len(sizes), 2), np.nan)
     start = 0
     for b, n in enumerate(sizes):

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import numbers
 import time
 from collections.abc import Callable, Iterable
@@ -17,8 +18,10 @@ from bandsweep.state import initial_state, n_profiles
 from bandsweep.stepper import advance
 from bandsweep.workspace import Workspace
 
-#: Time blocks of the averaging window (bootstrap errors, stationarity check).
-MAX_BLOCKS = 20
+#: Time blocks of the averaging window (errors, convergence check): short enough that the
+#: autocorrelation of the band measures is resolved (50 steps at the default 10000-step window,
+#: against correlation times of several hundred steps), few enough to cost nothing.
+MAX_BLOCKS = 200
 #: Steps per kernel call during warm-up: a compromise between progress updates and overhead.
 WARMUP_CHUNK = 2000
 
@@ -84,29 +87,44 @@ def simulate(
             series_chunks.append(chunk)
             fire(observers, state)
         if progress is not None:
-            progress(state.step, params.steps)
+            progress(state.step, max(params.steps, state.step))
         return div
 
     for n in _block_sizes(params.warmup, max(1, -(-params.warmup // WARMUP_CHUNK))):
         if n and not diverged:
             diverged = run(n)
-    n_blocks = min(MAX_BLOCKS, params.averaging_steps)
-    sizes = _block_sizes(params.averaging_steps, n_blocks)
-    block_prof = np.full((n_blocks, n_profiles(params), params.ny), np.nan)
-    # the split-bottom cell's velocity field vx(y, z): x flux and mass of each line, per block
-    nz = params.row_cells // params.nx
-    block_field = np.full((n_blocks, 2, params.ny, nz), np.nan)
-    for b, n in enumerate(sizes):
+    window = Window(params)
+    for n in _block_sizes(params.averaging_steps, min(MAX_BLOCKS, params.averaging_steps)):
         if diverged:
-            break
+            window.add(n, None, None)  # blocks never run stay NaN
+            continue
         prof = np.zeros((n_profiles(params), params.ny))
-        field = np.zeros((2, params.ny, nz)) if params.split_bottom else None
+        field = np.zeros((2, params.ny, window.nz)) if params.split_bottom else None
         diverged = run(n, prof, field)
-        block_prof[b] = prof / (n * params.row_cells)
-        if field is not None:
-            block_field[b] = field / (n * params.nx)
-    result = build_result(params, state, block_prof, sizes, series_chunks, diverged, t0,
-                          block_field if params.split_bottom else None)  # fmt: skip
+        window.add(n, prof, field)
+
+    def measured() -> Result:
+        return build_result(params, state, window, series_chunks, diverged, t0)
+
+    result = measured()
+    while params.extends and not diverged and not converged(result, params):
+        if state.step >= params.max_steps:
+            break
+        start = result.metrics["stationary_from"]
+        if math.isfinite(start):
+            window.drop_before(int(start))
+        # double the window: the check is made O(log) times, each extension costs at most
+        # as much as the run so far, so the total is at most twice what convergence needs
+        more = min(window.steps, params.max_steps - state.step)
+        for n in _block_sizes(more, max(1, round(more / window.block_steps))):
+            prof = np.zeros((n_profiles(params), params.ny))
+            field = np.zeros((2, params.ny, window.nz)) if params.split_bottom else None
+            diverged = run(n, prof, field)
+            window.add(n, prof, field)
+            if diverged:
+                break
+        window.coarsen(MAX_BLOCKS)
+        result = measured()
     lifetimes = agglomeration.undefined_metrics() if diverged else sampler.episodes.metrics()
     from bandsweep import split_bottom  # pandas: only when a run ends, not at import
 
@@ -117,6 +135,93 @@ def simulate(
     if snapshot_steps:
         result.extra["snapshots"] = snapshots.snapshots
     return result
+
+
+def converged(result: Result, params: Params) -> bool:
+    """Whether an extended run may stop: its window passed the convergence check and the
+    band's error is at most ``err_target`` (the erf centre's, else the band position's, which
+    every profile has)."""
+    m = result.metrics
+    err = m["band_center_err"]
+    if not math.isfinite(err):
+        err = m["band_position_err"]
+    return bool(m["stationary"]) and math.isfinite(err) and err <= params.err_target
+
+
+class Window:
+    """The averaging window of a run: its time blocks' profile sums (and the split-bottom
+    cell's field sums), their lengths in steps, and the step the window starts at.
+
+    A block's mean is its sum over ``steps x cells``; merging two neighbouring blocks adds
+    their sums, so coarsening changes no block mean but the merged ones, and the window's
+    mean not at all beyond rounding.
+    """
+
+    def __init__(self, params: Params) -> None:
+        self.params = params
+        self.start = params.warmup
+        self.nz = params.row_cells // params.nx
+        self.sizes: list[int] = []
+        self._prof: list[np.ndarray] = []
+        self._field: list[np.ndarray | None] = []
+
+    def add(self, n: int, prof: np.ndarray | None, field: np.ndarray | None) -> None:
+        p = self.params
+        if prof is None:
+            prof = np.full((n_profiles(p), p.ny), np.nan)
+            field = np.full((2, p.ny, self.nz), np.nan) if p.split_bottom else None
+        self.sizes.append(n)
+        self._prof.append(prof)
+        self._field.append(field)
+
+    @property
+    def steps(self) -> int:
+        return sum(self.sizes)
+
+    @property
+    def block_steps(self) -> float:
+        return self.steps / len(self.sizes)
+
+    def drop_before(self, step: int) -> None:
+        """Leave out the blocks that end at or before ``step``: a transient the convergence
+        check found (it looks for one in the first half of the window only)."""
+        while len(self.sizes) > 1 and self.start + self.sizes[0] <= step:
+            self.start += self.sizes.pop(0)
+            self._prof.pop(0)
+            self._field.pop(0)
+
+    def coarsen(self, max_blocks: int) -> None:
+        """Merge neighbouring pairs of blocks until there are at most ``max_blocks``."""
+        while len(self.sizes) > max_blocks:
+            pairs = range(0, len(self.sizes) - 1, 2)
+            odd = len(self.sizes) % 2
+            self.sizes = [self.sizes[b] + self.sizes[b + 1] for b in pairs] + (
+                self.sizes[-1:] if odd else []
+            )
+            self._prof = [self._prof[b] + self._prof[b + 1] for b in pairs] + (
+                self._prof[-1:] if odd else []
+            )
+            self._field = [_add(self._field[b], self._field[b + 1]) for b in pairs] + (
+                self._field[-1:] if odd else []
+            )
+
+    def block_means(self) -> tuple[np.ndarray, np.ndarray | None]:
+        """The blocks' mean profiles (blocks, profiles, ny) and, in the split-bottom cell,
+        mean fields (blocks, 2, ny, nz), lattice row order."""
+        p = self.params
+        prof = np.stack(
+            [s / (n * p.row_cells) for s, n in zip(self._prof, self.sizes, strict=True)]
+        )
+        if not p.split_bottom:
+            return prof, None
+        field = np.stack(
+            [s / (n * p.nx) for s, n in zip(self._field, self.sizes, strict=True) if s is not None]
+        )
+        return prof, field
+
+
+def _add(a: np.ndarray | None, b: np.ndarray | None) -> np.ndarray | None:
+    return None if a is None or b is None else a + b
 
 
 def checked_snapshot_steps(steps: Iterable[int], total: int) -> list[int]:

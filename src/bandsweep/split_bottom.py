@@ -94,7 +94,9 @@ class SplitField(NamedTuple):
             raise ValueError("split-bottom measures need a Result of geometry='split-bottom'")
         velocity, strip = source.velocity_field, source.params.strip
         rate = float(source.wall_speed)
-        blocks = mass_velocity(source.block_flux_field, source.block_density_field)
+        blocks = mass_velocity(
+            _coarse(source.block_flux_field), _coarse(source.block_density_field)
+        )
         speed = float(np.mean(velocity[0, strip.start : strip.stop]))
         if unit == "rate" or not (math.isfinite(speed) and speed > 0):
             speed = rate
@@ -298,6 +300,19 @@ def zone_fits(source, n_boot: int = BOOTSTRAP_SAMPLES, seed: int = 0) -> pd.Data
     else:
         frame.loc[~frame["resolved"], "width"] = math.nan
     return frame
+
+
+#: Blocks the zone fits' bootstrap resamples: the run's fine time blocks (``run.MAX_BLOCKS``)
+#: merged into this many, each longer than the flow's correlation time, as the bootstrap
+#: takes them to be independent (the Couette measures count the correlation instead:
+#: ``bandsweep.blocks``).
+ZONE_BLOCKS = 20
+
+
+def _coarse(blocks: np.ndarray) -> np.ndarray:
+    """Neighbouring time blocks merged into at most :data:`ZONE_BLOCKS` (their means)."""
+    groups = np.array_split(np.arange(len(blocks)), min(ZONE_BLOCKS, len(blocks)))
+    return np.stack([blocks[g].mean(axis=0) for g in groups])
 
 
 def _bootstrap(field: SplitField, heights, params, n_boot: int, seed: int):

@@ -80,14 +80,27 @@ def with_profile_measures(tables: Tables):
     return tables.runs.merge(profile_measures(tables), on=["sweep", "run_id"], how="left")
 
 
-def mean_sem(values) -> tuple[float, float, int]:
+def mean_sem(values, errors=None) -> tuple[float, float, int]:
+    """Mean of the finite ``values``, its standard error and their count.
+
+    The standard error is the replicates' scatter over ``sqrt(n)``; with the runs' own stated
+    ``errors`` (their ``*_err`` column) it is at least ``sqrt(sum err^2) / n``, the error of a
+    mean of ``n`` independent runs: two or three replicates can agree by chance far better than
+    their errors allow, and a claim judged "within two standard errors" should not then be
+    judged on that chance.
+    """
     values = np.asarray(values, dtype=float)
-    values = values[np.isfinite(values)]
-    n = values.size
+    keep = np.isfinite(values)
+    n = int(keep.sum())
     if n == 0:
         return math.nan, math.nan, 0
-    sem = float(values.std(ddof=1) / math.sqrt(n)) if n > 1 else math.nan
-    return float(values.mean()), sem, n
+    sem = float(values[keep].std(ddof=1) / math.sqrt(n)) if n > 1 else math.nan
+    if errors is not None:
+        err = np.asarray(errors, dtype=float)[keep]
+        if np.all(np.isfinite(err)):
+            stated = float(np.sqrt(np.sum(err**2)) / n)
+            sem = stated if not math.isfinite(sem) else max(sem, stated)
+    return float(values[keep].mean()), sem, n
 
 
 def fmt(mean: float, sem: float, n: int, digits: int = 3) -> str:

@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from bandsweep.params import Params
+from bandsweep.params import DEFAULT_ERR_TARGET, Params
 
 TOP_LEVEL_KEYS = (
     "name", "description", "seed", "replicates", "snapshots", "base", "grid", "zip"
@@ -37,6 +37,8 @@ LATER_FIELDS_OMITTED_AT = {
     "geometry": "couette",
     "strip_width": 0,
     "face_average": "line",
+    "max_steps": 0,
+    "err_target": DEFAULT_ERR_TARGET,
 }
 
 

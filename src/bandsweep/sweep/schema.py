@@ -48,10 +48,12 @@ CATEGORIES = {
 
 #: The metric columns of the runs table, in order, with their kind. These are the keys of a
 #: run's ``Result.metrics``: the band metrics of the profile of record (``bands``), the same
-#: on the requested rate (suffix ``_rate``, ``metrics.RATE_METRICS``), the bootstrap errors
-#: and the stationarity of the window (``blocks``), the density field and the agglomeration
-#: lifetimes. Every metric column is nullable: a failed run has none, and a diverged run has
-#: no integer or boolean metric (its NaN is stored as null).
+#: on the requested rate (suffix ``_rate``, ``metrics.RATE_METRICS``), the errors that
+#: count the time blocks' correlation and the window's convergence check (``blocks``; tables
+#: written before them have ``n_boot_converged``, a bootstrap's count, which reads no more),
+#: the density field and the agglomeration lifetimes. Every metric column is nullable: a
+#: failed run has none, and a diverged run has no integer or boolean metric (its NaN is
+#: stored as null).
 METRIC_COLUMNS: dict[str, str] = {
     "band_center": "float",
     "band_width": "float",
@@ -85,12 +87,18 @@ METRIC_COLUMNS: dict[str, str] = {
     "stagnant_rows_top_rate": "int",
     "band_center_err": "float",
     "band_width_err": "float",
-    "n_boot_converged": "int",
-    "interior_overshoot": "float",
+    "width_10_90_err": "float",
+    "width_10_90_cells_err": "float",
+    "band_position_err": "float",
+    "band_tau": "float",
+    "n_eff": "float",
     "stationary": "bool",
     "drift_z": "float",
     "half_z": "float",
     "trend_z": "float",
+    "stationary_from": "float",
+    "window_start": "int",
+    "interior_overshoot": "float",
     "density_mean": "float",
     "density_spread": "float",
     "density_min": "float",

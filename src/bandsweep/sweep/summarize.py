@@ -22,6 +22,10 @@ SUMMARY_METRICS = (
     "density_spread",
     "agglomerated_fraction",
 )
+#: Metrics whose replicates' scatter is shown beside their mean stated error (``<m>_err``).
+SCATTER_METRICS = ("band_center", "band_width", "width_10_90")
+#: The scatter and the stated error disagree when one is more than this times the other.
+DISAGREE = 2.0
 #: (metric, axis label) of the panels of each plot.
 PLOT_PANELS = (("band_center", "band centre $y_c$"), ("band_width", "band width $w$"))
 #: Beyond this many lines a plot would be unreadable: the extra groups are left out.
@@ -83,7 +87,10 @@ def summary_table(runs, by: Sequence[str] | None = None):
         A band at a wall (the ``band_at_wall`` flag, or in older tables a centre pinned to
         the fit's bound), a fit on the width's upper bound (no band), a width below a row
         and a failed fit are not measurements: they are left out of the means and named in
-        the note.
+        the note. For each of :data:`SCATTER_METRICS` with a ``<metric>_err`` column,
+        ``<metric>_scatter`` is the replicates' standard deviation (ddof 1; NaN with one)
+        and ``<metric>_stated`` the root mean square of their stated errors: what one run
+        says its error is, against what the replicates show it to be.
     """
     import pandas as pd
 
@@ -116,6 +123,15 @@ def summary_table(runs, by: Sequence[str] | None = None):
         table[f"{metric}_sem"] = measured["_value"].agg(_sem)
         table[f"{metric}_n"] = measured["_value"].count()
         table[f"{metric}_note"] = measured["_label"].agg(_display.note)
+        if metric in SCATTER_METRICS and f"{metric}_err" in ok_runs:
+            table[f"{metric}_scatter"] = measured["_value"].std(ddof=1)
+            err = pd.to_numeric(ok_runs[f"{metric}_err"], errors="coerce")
+            stated = ok_runs.assign(
+                _err2=err.where(err.notna() & measured.obj["_value"].notna()) ** 2
+            )
+            table[f"{metric}_stated"] = (
+                stated.groupby(keys, observed=True, sort=True)["_err2"].mean() ** 0.5
+            )
     for metric in (m for m in SUMMARY_METRICS if f"{m}_n" in table):
         table[f"{metric}_n"] = table[f"{metric}_n"].fillna(0).astype(int)
         table[f"{metric}_note"] = table[f"{metric}_note"].fillna("")
@@ -145,6 +161,43 @@ def format_table(table, by: Sequence[str]) -> str:
         text += (
             "\n[k/n]: mean over the k of the n ok runs that measured it; in the others the band "
             "is at a wall, there is no band, the width is below a row, or the value undefined"
+        )
+    return text + _scatter_section(table, by)
+
+
+def _scatter_section(table, by: Sequence[str]) -> str:
+    """The replicates' scatter beside the runs' mean stated error, per grid point, and the
+    points where they disagree by more than :data:`DISAGREE` times (an error bar is a claim:
+    the replicates check it)."""
+    import pandas as pd
+
+    metrics = [m for m in SCATTER_METRICS if f"{m}_scatter" in table]
+    if not metrics or not table[[f"{m}_scatter" for m in metrics]].notna().any(axis=None):
+        return ""
+    shown = pd.DataFrame({name: _display.parameter_texts(list(table[name])) for name in by})
+    flagged = []
+    for metric in metrics:
+        places = _display.decimals(metric) + 1
+        cells = []
+        for k, (sd, err) in enumerate(
+            zip(table[f"{metric}_scatter"], table[f"{metric}_stated"], strict=True)
+        ):
+            if not (math.isfinite(sd) and math.isfinite(err)):
+                cells.append(_display.MISSING)
+                continue
+            ratio = sd / err if err > 0 else math.inf
+            mark = " !" if ratio > DISAGREE or ratio < 1 / DISAGREE else ""
+            if mark:
+                flagged.append((k, metric, ratio))
+            cells.append(f"{sd:.{places}f} | {err:.{places}f}{mark}")
+        shown[metric] = cells
+    text = "\n\nreplicates' scatter (sd) | runs' stated error (rms), per grid point:\n"
+    text += shown.to_string(index=False)
+    if flagged:
+        text += (
+            f"\n!: the scatter and the stated error differ by more than {DISAGREE:g}x at "
+            f"{len(flagged)} of {len(table) * len(metrics)} places: the stated errors there miss "
+            "a slower variation (or the runs have not converged); quote the scatter"
         )
     return text
 
