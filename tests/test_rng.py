@@ -3,12 +3,16 @@
 Tolerances: with n = 4e6 draws the standard errors are 5e-4 (mean), 7e-4 (variance),
 1.2e-3 (skewness) and 2.4e-3 (excess kurtosis); the bounds below are 5 standard errors, so a
 correct generator fails with probability below 1e-5 per check (the seed is fixed anyway).
+
+The second part checks the kernels' draws bit for bit against the noise's definition written
+one draw at a time (tests/naive_rng.py), over many counters and at the edges of the layers.
 """
 
 import numpy as np
 import pytest
 from scipy import stats
 
+import naive_rng
 from bandsweep.kernels import rng
 
 N = 4_000_000
@@ -76,3 +80,67 @@ def test_seed_key_is_unsigned_64_bit():
     key = rng.seed_key(0)
     assert isinstance(key, np.uint64)
     assert rng.seed_key(2**64 - 1) != rng.seed_key(0)
+
+
+# -- the vectorised fill against the noise's definition (tests/naive_rng.py) ----------------------
+def kernel_row(rkey: int, n: int) -> np.ndarray:
+    bits, out = np.empty(n, dtype=np.uint64), np.empty(n)
+    rng.fill_row_noise(np.uint64(rkey), bits, out)
+    return out
+
+
+def assert_same_bits(actual, expected):
+    np.testing.assert_array_equal(actual.view(np.uint64), np.asarray(expected).view(np.uint64))
+
+
+def test_the_reference_tables_are_the_kernels():
+    assert rng._KI.tolist() == naive_rng.KI and naive_rng.R == rng._ZIG_R
+    assert_same_bits(rng._WI, naive_rng.WI)
+    assert_same_bits(rng._FI, naive_rng.FI)
+
+
+def test_row_fill_is_the_definition_bit_for_bit():
+    # 1000 rows of lengths that leave every remainder of the 4-word groups, 220000 draws: about
+    # 3300 go through a wedge and 50 through the tail
+    paths = []
+    for r, n in enumerate([1, 2, 3, 5, 8, 42, 383, 384, 385, 960] * 100):
+        rkey = naive_rng.row_key(naive_rng.seed_key(20261217), r, n)
+        expected, p = naive_rng.row_draws(rkey, n)
+        assert_same_bits(kernel_row(rkey, n), expected)
+        paths += p
+    assert paths.count("wedge") > 2000 and paths.count("tail") > 20
+
+
+@pytest.mark.parametrize("layer", [0, 1, 2, 128, 254, 255])
+def test_row_fill_at_the_edges_of_the_layers(layer):
+    # chosen bits, placed at every position of a 42-draw row (the counter inverted through
+    # mix64): both signs, the abscissa's extremes and each side of the rectangle's edge (layer
+    # 1 has no rectangle: k = 0)
+    ki = naive_rng.KI[layer]
+    edges = sorted(r for r in {0, 1, ki - 1, ki, ki + 1, 2**52 - 1} if 0 <= r < 2**52)
+    cases = [(sign, rabs) for sign in (0, 1) for rabs in edges]
+    for case, (sign, rabs) in enumerate(cases):
+        bits = (rabs << 9) | (sign << 8) | layer
+        for position in (case % 42, 40, 41):
+            rkey = (naive_rng.unmix64(bits) - (position + 1) * naive_rng.GOLDEN) % 2**64
+            expected, paths = naive_rng.row_draws(rkey, 42)
+            assert paths[position] == ("rectangle" if rabs < ki else
+                                       "tail" if layer == 0 else "wedge")  # fmt: skip
+            assert_same_bits(kernel_row(rkey, 42), expected)
+
+
+def test_step_noise_is_the_definition_on_both_lattices():
+    square = np.empty((rng.NDRAW, 5, 7))
+    cubic = np.empty((rng.NDRAW_CUBIC, 3, 2, 5))
+    for step in (0, 9):
+        rng.fill_step_noise(rng.seed_key(4), step, square)
+        assert_same_bits(square, naive_rng.step_noise(4, step, square.shape))
+        rng.fill_step_noise_cubic(rng.seed_key(4), step, cubic)
+        assert_same_bits(cubic, naive_rng.step_noise(4, step, cubic.shape))
+
+
+def test_the_scalar_normal_is_the_definition():
+    out = np.empty(20000)
+    rng.fill_normals(rng.seed_key(3), out)
+    expected, _ = naive_rng.row_draws(naive_rng.row_key(naive_rng.seed_key(3), 0, 0), out.size)
+    assert_same_bits(out, expected)
