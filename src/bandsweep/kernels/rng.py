@@ -75,6 +75,14 @@ def _ziggurat_tables(n: int = 256, r: float = 3.6541528853610088, v: float = 4.9
 
 _KI, _WI, _FI, _ZIG_R = _ziggurat_tables()
 _ZIG_INV_R = 1.0 / _ZIG_R
+# fill_row_noise's fast path: the layer's width signed, indexed by the low 9 bits (layer, sign)
+_WI_SIGNED = np.concatenate((_WI, -_WI))
+_LAYER_SIGN = np.uint64(0x1FF)
+# the bits of the double 2**52: OR-ed with an integer below 2**52 they are 2**52 + that integer
+_EXP52 = np.uint64(0x4330000000000000)
+_TWO52 = 4503599627370496.0  # 2**52
+_ZERO = np.uint64(0)
+_GROUP = 4  # fill_row_noise looks for its slow-path draws this many words at a time
 
 
 @njit(inline="always", **JIT_OPTIONS)
@@ -114,17 +122,21 @@ def _unit(bits):
 
 @njit(**JIT_OPTIONS)
 def _normal_slow(bits):
-    # Wedge or tail of the ziggurat: retry with bits derived from the previous ones.
+    # Wedge or tail of the ziggurat: retry with bits derived from the previous ones. As
+    # Marsaglia and Tsang write it (and tests/naive_rng.py): x = +-rabs w[idx], accepted in the
+    # rectangle; layer 0 is the tail; else bits = mix64(bits + G), x accepted under the curve,
+    # else bits = mix64(bits + G) and start again. Almost half the wedge tests fail, and then
+    # the retry almost always lands in a rectangle: so the retry's rectangle test is made
+    # before the wedge test's outcome is known, and the two common outcomes are one
+    # predictable branch (half as long a call: 13 against 28 ns per slow draw on znver3).
     while True:
         idx = bits & _BYTE
-        sign = (bits >> _S8) & _ONE
         rabs = (bits >> _S9) & _MASK52
-        x = np.float64(rabs) * _WI[idx]
-        if sign:
-            x = -x
+        x = np.float64(rabs) * _WI_SIGNED[bits & _LAYER_SIGN]
         if rabs < _KI[idx]:
             return x
         if idx == 0:
+            sign = (bits >> _S8) & _ONE
             extra = bits
             while True:
                 extra = mix64(extra + _GAMMA_RETRY)
@@ -133,10 +145,13 @@ def _normal_slow(bits):
                 yy = -np.log1p(-_unit(extra))
                 if yy + yy > xx * xx:
                     return -(_ZIG_R + xx) if sign else _ZIG_R + xx
-        bits = mix64(bits + _GAMMA_RETRY)
-        if (_FI[idx - 1] - _FI[idx]) * _unit(bits) + _FI[idx] < np.exp(-0.5 * x * x):
-            return x
-        bits = mix64(bits + _GAMMA_RETRY)
+        wedge = mix64(bits + _GAMMA_RETRY)
+        inside = (_FI[idx - 1] - _FI[idx]) * _unit(wedge) + _FI[idx] < np.exp(-0.5 * x * x)
+        bits = mix64(wedge + _GAMMA_RETRY)
+        retry_rabs = (bits >> _S9) & _MASK52
+        retry = np.float64(retry_rabs) * _WI_SIGNED[bits & _LAYER_SIGN]
+        if inside | (retry_rabs < _KI[bits & _BYTE]):
+            return x if inside else retry
 
 
 @njit(inline="always", **JIT_OPTIONS)
@@ -154,26 +169,49 @@ def normal(bits):
 def fill_row_noise(rkey, bits, out):
     """Fill ``out[term * nx + j]`` with the draws of one row, ``out.size = NDRAW * nx``.
 
-    Draw k of the row is ``normal(mix64(rkey + (k + 1) * GOLDEN))``. Done in two loops so that
-    both the hashing and the ziggurat's fast path vectorise; the rare slow-path draws are
-    redone one by one afterwards. ``bits`` is scratch space of the same length.
+    Draw k of the row is ``normal(mix64(rkey + (k + 1) * GOLDEN))``, bit for bit. ``bits`` is
+    scratch space of the same length. Written so that both loops vectorise on AVX2 as on
+    AVX-512 (docs/performance.md, "How", 1):
+
+    - the counter is stepped by adding GOLDEN, not multiplied (a 64-bit vector multiply is
+      three 32-bit ones on AVX2);
+    - ``float64(rabs)`` is made without an integer -> double conversion (x86 has a vector one
+      only with AVX-512DQ; without it the ziggurat loop compiled to scalar code): the hashing
+      loop ORs the 52-bit abscissa into the mantissa of 2**52 and stores those bits in ``out``,
+      which read as a double is 2**52 + rabs exactly; the fast path subtracts 2**52;
+    - the sign is the table's: ``x * -w == -(x * w)`` exactly;
+    - the fast path leaves in ``bits`` only the draws it could not finish (1.5 percent; the
+      others become 0, which no slow draw is), so the pass that redoes them skips four words
+      at a time.
     """
     n = out.size
+    mantissa = out.view(np.uint64)
+    counter = np.uint64(rkey)
     for k in range(n):
-        bits[k] = mix64(rkey + np.uint64(k + 1) * GOLDEN)
+        counter += GOLDEN  # rkey + (k + 1) * GOLDEN
+        b = mix64(counter)
+        bits[k] = b
+        mantissa[k] = ((b >> _S9) & _MASK52) | _EXP52
     slow = 0
     for k in range(n):
         b = bits[k]
-        idx = b & _BYTE
-        rabs = (b >> _S9) & _MASK52
-        x = np.float64(rabs) * _WI[idx]
-        out[k] = -x if (b >> _S8) & _ONE else x
-        slow += rabs >= _KI[idx]
+        out[k] = (out[k] - _TWO52) * _WI_SIGNED[b & _LAYER_SIGN]
+        outside = (b >> _S9) & _MASK52 >= _KI[b & _BYTE]
+        bits[k] = b if outside else _ZERO
+        slow += outside
     if slow:
-        for k in range(n):
-            b = bits[k]
-            if (b >> _S9) & _MASK52 >= _KI[b & _BYTE]:
-                out[k] = _normal_slow(b)
+        full = n - n % _GROUP
+        for start in range(0, full, _GROUP):
+            found = _ZERO
+            for k in range(start, start + _GROUP):
+                found |= bits[k]
+            if found:
+                for k in range(start, start + _GROUP):
+                    if bits[k]:
+                        out[k] = _normal_slow(bits[k])
+        for k in range(full, n):
+            if bits[k]:
+                out[k] = _normal_slow(bits[k])
 
 
 @njit(**JIT_OPTIONS)
@@ -189,7 +227,8 @@ def fill_step_noise(key, step, out):
     for i in range(ny):
         fill_row_noise(row_key(np.uint64(key), step, i), bits, row)
         for term in range(NDRAW):
-            out[term, i, :] = row[term * nx : (term + 1) * nx]
+            for j in range(nx):  # a slice assignment per term: 0.5 ns per draw, this 0.2
+                out[term, i, j] = row[term * nx + j]
 
 
 @njit(**JIT_OPTIONS)
@@ -208,7 +247,8 @@ def fill_step_noise_cubic(key, step, out):
         fill_row_noise(row_key(np.uint64(key), step, i), bits, row)
         for term in range(n_terms):
             for k in range(nz):
-                out[term, i, k, :] = row[term * n + k * nx : term * n + (k + 1) * nx]
+                for j in range(nx):
+                    out[term, i, k, j] = row[term * n + k * nx + j]
 
 
 @njit(**JIT_OPTIONS)
