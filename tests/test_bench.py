@@ -34,6 +34,7 @@ def test_bench_quick_with_a_sweep_file(tiny_sweep, capsys):
     assert "bandsweep bench: kernel" in err  # progress on stderr
     assert "Numba target" in out and "vector features" in out
     assert "M cell updates/s" in out and "square" in out and "cubic" in out
+    assert "noise generator (64 x 64)" in out and "ns per draw" in out  # no 64 x 64 rate here
     assert "AVX-512 against AVX2: skipped (--quick)" in out
     assert f"sweep {tiny_sweep}: 4 runs" in out and "4 runs of 8 x 8, 20 steps" in out
     assert "estimated wall time" in out and "on 2 workers" in out
@@ -97,10 +98,12 @@ def test_format_report_with_every_part():
          "kernel_rate": 27e6},
     )  # fmt: skip
     report = bench_report.Report(
-        target, rates, speedup=bench.Speedup(8, 4.0, 2.1, 3.0), comparison=comparison,
-        per_run_overhead=0.17, seconds=40.0,
+        target, rates, noise_ns=2.0, speedup=bench.Speedup(8, 4.0, 2.1, 3.0),
+        comparison=comparison, per_run_overhead=0.17, seconds=40.0,
     )  # fmt: skip
     text = bench_report.format_report(report)
+    # 64 x 64 at 4096 * 300 / 0.04 cell updates/s: 32.6 ns a cell, of which 6 draws are 12 ns
+    assert "noise generator (64 x 64) 2.00 ns per draw: 6 draws a cell, 37% of a square" in text
     assert "speed-up 1.90x" in text and "0.17 s per run" in text
     assert "3.90 against   3.30 ns per draw: AVX-512 / AVX2 time 1.18 (AVX2 is faster)" in text
     assert "time 1.29 (AVX2 is faster)" in text and "NUMBA_CPU_NAME=haswell" in text

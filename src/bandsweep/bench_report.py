@@ -26,6 +26,7 @@ from bandsweep.bench import (
     TargetComparison,
     compare_targets,
     kernel_rate,
+    noise_ns_per_draw,
     numba_target,
     sweep_speedup,
 )
@@ -107,6 +108,7 @@ QUICK_SIZES = (("square", 16, 200), ("square", 32, 100), ("cubic", 8, 100))
 class Report:
     target: dict[str, Any]
     rates: list[Rate]
+    noise_ns: float | None = None  # the noise generator, ns per draw (64 x 64, this process)
     speedup: Speedup | None = None
     comparison: TargetComparison | None = None
     comparison_note: str = ""
@@ -132,6 +134,8 @@ def run_bench(
         progress(f"kernel, {lattice} lattice, n = {n}")
         spinup = 20 if quick else (SPINUP if lattice == "square" else 50)
         report.rates.append(kernel_rate(lattice, n, steps, 2 if quick else 3, spinup))
+    progress("noise generator")
+    report.noise_ns = noise_ns_per_draw(*((20, 2) if quick else (200, 3)))
     if not quick:
         progress("a sweep of 8 runs with 1 and 2 workers")
         report.speedup = sweep_speedup()
@@ -182,6 +186,7 @@ def format_report(report: Report) -> str:
     for r in report.rates:
         lines.append(f"  {r.lattice:8s}{r.size:>10s}{r.per_second / 1e6:20.1f}"
                      f"{1e9 / r.per_second:14.1f}")  # fmt: skip
+    lines += _noise_lines(report)
     s = report.speedup
     if s is not None:
         lines += [
@@ -198,6 +203,20 @@ def format_report(report: Report) -> str:
         lines += ["", *_estimate_lines(report.estimate, report.speedup)]
     lines += ["", f"bench took {report.seconds:.1f} s"]
     return "\n".join(lines)
+
+
+def _noise_lines(report: Report) -> list[str]:
+    from bandsweep.kernels.rng import NDRAW
+
+    if report.noise_ns is None:
+        return []
+    line = f"noise generator (64 x 64) {report.noise_ns:.2f} ns per draw"
+    square_64 = [r for r in report.rates if r.lattice == "square" and r.n == 64]
+    if square_64:
+        cell_ns = 1e9 / square_64[0].per_second
+        share = NDRAW * report.noise_ns / cell_ns
+        line += f": {NDRAW} draws a cell, {share:.0%} of a square cell update at 64 x 64"
+    return ["", line]
 
 
 def _features_text(features: Sequence[str]) -> str:
