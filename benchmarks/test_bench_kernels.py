@@ -5,11 +5,15 @@ docs/performance.md. Each round starts from a lattice that has been advanced pas
 transient, so that the timed steps see a developed, noisy state.
 """
 
+import platform
+
 import numpy as np
 import pytest
+from numba import njit
 
 from bandsweep import stepper as sim
-from bandsweep.bench import noise_draws
+from bandsweep.bench import compare_targets, noise_draws, numba_target
+from bandsweep.kernels import rng
 from bandsweep.params import Params
 from bandsweep.state import initial_state
 from bandsweep.workspace import Workspace
@@ -170,5 +174,43 @@ def test_noise_generator(benchmark):
     draw, per_step = noise_draws()
     steps = 200
     benchmark.pedantic(draw, args=(steps,), rounds=5, warmup_rounds=1)
-    benchmark.extra_info["draws"] = per_step * steps
-    benchmark.extra_info["ns_per_draw"] = benchmark.stats.stats.min / (per_step * steps) * 1e9
+    record_noise(benchmark, per_step * steps)
+
+
+@njit(cache=True)
+def _fill_rows(key, steps, ny, bits, row):
+    for step in range(steps):
+        for i in range(ny):
+            rng.fill_row_noise(rng.row_key(key, step, i), bits, row)
+
+
+def test_noise_rows(benchmark):
+    """The same draws as the kernel makes them: ``fill_row_noise`` row by row, no copy."""
+    benchmark.group = "noise"
+    nx = ny = 64
+    bits, row = np.empty(rng.NDRAW * nx, dtype=np.uint64), np.empty(rng.NDRAW * nx)
+    key, steps = rng.seed_key(1), 200
+    _fill_rows(key, 1, ny, bits, row)  # compile (or load) outside the timing
+    benchmark.pedantic(_fill_rows, args=(key, steps, ny, bits, row), rounds=5, warmup_rounds=1)
+    record_noise(benchmark, row.size * ny * steps)
+
+
+@pytest.mark.skipif(platform.machine() not in ("x86_64", "AMD64"), reason="x86 targets only")
+def test_noise_generator_targets(benchmark):
+    """``test_noise_generator``'s figure in fresh processes compiled for the host's target and
+    for haswell (AVX2, AVX-512 off), alternating twice (``bandsweep.bench.compare_targets``;
+    the first run compiles the haswell build into its own cache, about 15 s)."""
+    benchmark.group = "noise-targets"
+    found = benchmark.pedantic(
+        compare_targets, kwargs={"noise_steps": 200, "kernel_steps": 0}, rounds=1
+    )
+    for name, side in (("host", found.default), ("haswell", found.avx2)):
+        benchmark.extra_info[f"{name}_cpu_name"] = side["target"]["cpu_name"]
+        benchmark.extra_info[f"{name}_ns_per_draw"] = side["noise_ns"]
+    benchmark.extra_info["host_over_haswell"] = found.noise_ratio
+
+
+def record_noise(benchmark, draws):
+    benchmark.extra_info["draws"] = draws
+    benchmark.extra_info["ns_per_draw"] = benchmark.stats.stats.min / draws * 1e9
+    benchmark.extra_info["cpu_name"] = numba_target()["cpu_name"]
