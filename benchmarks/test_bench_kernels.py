@@ -12,6 +12,7 @@ import pytest
 from numba import njit
 
 from bandsweep import stepper as sim
+from bandsweep._config import JIT_OPTIONS
 from bandsweep.bench import compare_targets, noise_draws, numba_target
 from bandsweep.kernels import rng
 from bandsweep.params import Params
@@ -177,7 +178,7 @@ def test_noise_generator(benchmark):
     record_noise(benchmark, per_step * steps)
 
 
-@njit(cache=True)
+@njit(**JIT_OPTIONS)
 def _fill_rows(key, steps, ny, bits, row):
     for step in range(steps):
         for i in range(ny):
