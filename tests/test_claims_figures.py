@@ -364,3 +364,22 @@ def test_a_failed_fit_is_a_reported_failure_not_an_abort(tables, monkeypatch):
     text = report.report_markdown(law_tables)  # the whole `bandsweep claims` output
     assert "### Claims" in text and "no fit (SVD did not converge)" in text
     assert f"no tanh fit for {shape['n_runs']} runs" in report.report_markdown(tables)
+
+
+def test_figures_never_write_outside_the_output_directory(tiny, tmp_path, capsys):
+    # a manifest edited by hand (or written before names were checked) names the sweep with a
+    # path: the figures still go into --out, under a safe file name
+    import json
+    import shutil
+
+    copy = tmp_path / "deep" / "er" / "sweep"
+    shutil.copytree(tiny, copy)
+    manifest = json.loads((copy / "manifest.json").read_text())
+    manifest["sessions"][-1]["sweep_name"] = "../../escape/PWNED"
+    (copy / "manifest.json").write_text(json.dumps(manifest))
+    figs = tmp_path / "deep" / "er" / "figs"
+    assert main(["figures", str(copy), "--out", str(figs)]) == 0
+    written = {p for p in tmp_path.rglob("*.png") if p.is_file()}
+    assert written and all(p.parent == figs for p in written)
+    assert not (tmp_path / "deep" / "escape").exists()
+    assert any(p.name.startswith("_.._escape_PWNED") for p in written), sorted(written)

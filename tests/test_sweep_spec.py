@@ -192,6 +192,14 @@ BAD_FILES = {
     ),
     "ratio out of range": ("seed = 1\n[grid]\nF2_over_F1 = [-1]\n", ["F2_over_F1 = -1", "F2"]),
     "warmup not below steps": ("seed = 1\n[base]\nsteps = 100\n", ["warmup", "steps"]),
+    "name is a path": (
+        'seed = 1\nname = "../../../../../tmp/x/PWNED"\n',
+        ["name = '../../../../../tmp/x/PWNED'", "path separator"],
+    ),
+    "name is absolute": ('seed = 1\nname = "/tmp/x/PWNED"\n', ["name = '/tmp/x/PWNED'"]),
+    "name is dot-dot": ('seed = 1\nname = ".."\n', ["name = '..'", "starts with '.'"]),
+    "name is empty": ('seed = 1\nname = ""\n', ["name = ''", "empty"]),
+    "name has a newline": ('seed = 1\nname = "a\\nb"\n', ["name = 'a\\nb'", "control"]),
 }
 
 

@@ -19,7 +19,7 @@ import numpy as np
 
 from bandsweep.metrics import mass_velocity
 from bandsweep.params import PRESET_DEFAULTS, Params
-from bandsweep.sweep.definition import LATER_FIELDS_OMITTED_AT
+from bandsweep.sweep.definition import LATER_FIELDS_OMITTED_AT, safe_name
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -198,14 +198,22 @@ def refresh_band_metrics(runs, profiles):
 
 
 def _sweep_identity(directory: Path) -> tuple[str, str]:
-    """(sweep name, sweep file) from the manifest's last session, else the directory name."""
+    """(sweep name, sweep file) from the manifest's last session, else the directory name.
+
+    The name names figure files, so it is made a safe file name: a manifest is a file anyone
+    can edit, and one written before names were checked may hold a path.
+    """
     manifest = directory / "manifest.json"
+    fallback = directory.resolve().name
     if manifest.exists():
         sessions = json.loads(manifest.read_text(encoding="utf-8")).get("sessions", [])
         if sessions:
             last = sessions[-1]
-            return last.get("sweep_name", directory.name), last.get("sweep_file", "")
-    return directory.name, ""
+            name = last.get("sweep_name", fallback)
+            return safe_name(name if isinstance(name, str) else fallback), last.get(
+                "sweep_file", ""
+            )
+    return safe_name(fallback), ""
 
 
 def reading_of(run) -> str:

@@ -44,6 +44,38 @@ class SweepError(ValueError):
     """A mistake in a sweep file; the message names the file, the key and the value."""
 
 
+#: Longest sweep name: figure files add a suffix (``-lattices.png``) within a file system's 255.
+MAX_NAME_CHARS = 200
+
+
+def unsafe_name_reason(name: str) -> str | None:
+    """Why ``name`` cannot be a sweep's name, or None if it is a safe file name.
+
+    The name becomes part of file names (``bandsweep figures`` writes ``<name>-profiles.png``),
+    so it must stay one file name inside the output directory: no path separator, not ``.`` or
+    ``..``, not hidden, no control character, not empty and not too long.
+    """
+    if not name.strip():
+        return "is empty"
+    if "/" in name or "\\" in name:
+        return "holds a path separator"
+    if name.startswith("."):
+        return "starts with '.'"
+    if any(ord(c) < 32 or ord(c) == 127 for c in name):
+        return "holds a control character"
+    if len(name) > MAX_NAME_CHARS:
+        return f"is longer than {MAX_NAME_CHARS} characters"
+    return None
+
+
+def safe_name(name: str) -> str:
+    """``name`` made a safe file name (see :func:`unsafe_name_reason`): each unsafe character
+    becomes ``_``. For names from elsewhere than a checked sweep file (an edited manifest)."""
+    cleaned = "".join("_" if c in "/\\" or ord(c) < 32 or ord(c) == 127 else c for c in name)
+    cleaned = cleaned.lstrip(".")[:MAX_NAME_CHARS].strip() or "sweep"
+    return cleaned
+
+
 @dataclass(frozen=True)
 class Axis:
     """One axis of the cross product: a ``[grid]`` list, or a ``[[zip]]`` group of tied lists."""

@@ -37,6 +37,7 @@ from bandsweep.sweep.definition import (
     Axis,
     Sweep,
     SweepError,
+    unsafe_name_reason,
 )
 
 
@@ -85,7 +86,7 @@ def parse_sweep(text: str, path: str | Path = "<sweep>") -> Sweep:
     return Sweep(
         path=path,
         text=text,
-        name=_read_string(where, data, "name", default=path.stem),
+        name=_read_name(where, data, default=path.stem),
         description=_read_string(where, data, "description", default=""),
         root_seed=_read_root_seed(where, data),
         replicates=_read_replicates(where, data),
@@ -117,6 +118,19 @@ def _read_string(where: _Where, data: dict, key: str, default: str) -> str:
     if not isinstance(value, str):
         raise where.error(f"{key} = {value!r} must be a string")
     return value
+
+
+def _read_name(where: _Where, data: dict, default: str) -> str:
+    """``name``: one safe file name, as ``bandsweep figures`` names its files after it."""
+    name = _read_string(where, data, "name", default)
+    reason = unsafe_name_reason(name)
+    if reason is not None:
+        key = "name" if "name" in data else "name (the sweep file's name)"
+        raise where.error(
+            f"{key} = {name!r} {reason}: a sweep's name is used as a file name; give one such "
+            "as 'paper-fig1' (letters, digits, '-', '_')"
+        )
+    return name
 
 
 def _read_root_seed(where: _Where, data: dict) -> int:
