@@ -439,6 +439,47 @@ def test_foreign_parquet_with_run_id_and_status_is_not_a_run(reference, tmp_path
         store.load(out / "runs" / "zz-theirs.parquet")
 
 
+def snapshot_of(directory: Path) -> dict[str, bytes]:
+    return {str(p.relative_to(directory)): p.read_bytes() for p in directory.rglob("*")
+            if p.is_file()}  # fmt: skip
+
+
+@pytest.mark.parametrize("sub", ["profiles", "runs", "quarantine", "failures"])
+def test_a_symlinked_table_directory_is_refused_and_never_followed(
+    tiny_file, reference, tmp_path, sub
+):
+    # issue 22, item 7: a resume deleted and moved files in the directory a link pointed to
+    out = copy_of(reference, tmp_path)
+    victim = tmp_path / "victim"
+    if (out / sub).exists():
+        shutil.move(out / sub, victim)
+    else:
+        victim.mkdir()
+    (victim / ".tmp-notes").write_text("mine")
+    (victim / "mydata.parquet").write_bytes(b"not parquet at all")
+    shutil.copy(first_part(reference, "profiles"), victim / "part-0-0.parquet")
+    (out / sub).symlink_to(victim, target_is_directory=True)
+    before = snapshot_of(victim)
+    code = cli.main(sweep_command(tiny_file, out)[3:])
+    assert code == 2
+    assert snapshot_of(victim) == before
+    assert not (out / "quarantine").exists() or sub == "quarantine"
+
+
+def test_only_bandsweep_temporaries_are_deleted(tiny_file, reference, tmp_path):
+    # issue 22, item 7: any .tmp-* file in the sweep directory itself was deleted (--out ~)
+    out = copy_of(reference, tmp_path)
+    theirs = [out / ".tmp-notes", out / ".tmp-manifest.json-draft", out / "runs" / ".tmp-x"]
+    for path in theirs:
+        path.write_text("mine")
+    ours = [out / ".tmp-manifest.json-0123abcd", out / "profiles" / ".tmp-p.parquet-89abcdef"]
+    for path in ours:
+        path.write_text("left by a kill")
+    resume(tiny_file, out)
+    assert all(path.read_text() == "mine" for path in theirs)
+    assert not any(path.exists() for path in ours)
+
+
 # -- one row per run for every reader (issue 13) -------------------------------------------------
 FAULTY = """\
 seed = 3

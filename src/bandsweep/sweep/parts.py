@@ -6,6 +6,7 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import re
 import uuid
 import warnings
 from collections.abc import Iterable, Iterator, Sequence
@@ -102,15 +103,46 @@ def remove_parts(out: Path, names: Iterable[str]) -> None:
                 (out / sub / name).unlink()
 
 
+#: The temporaries bandsweep writes: in a table's directory, a staged part
+#: (``.tmp-<part>-<8 hex>``); in the sweep directory itself, the manifest's and a probe's.
+_OWN_TEMPORARY = re.compile(re.escape(TMP_PREFIX) + r".+\.parquet-[0-9a-f]{8}")
+_OWN_TOP_TEMPORARY = re.compile(re.escape(TMP_PREFIX) + r"(manifest\.json|probe)-[0-9a-f]{8}")
+
+
+def check_layout(out: Path) -> None:
+    """Refuse a sweep directory whose table directories are symbolic links or not directories.
+
+    A session deletes, rewrites and moves files in them: through a link it would do so in
+    another directory, among files it never wrote.
+    """
+    subs = [*PAIRED, FAILURES, QUARANTINE, *(f"{QUARANTINE}/{sub}" for sub in (*PAIRED, FAILURES))]
+    for sub in subs:
+        path = out / sub
+        if path.is_symlink():
+            raise StoreError(
+                f"{path} is a symbolic link: bandsweep never follows a link out of a results "
+                "directory; replace it with a directory (move the files it points to into it)"
+            )
+        if path.exists() and not path.is_dir():
+            raise StoreError(
+                f"{path} is not a directory: bandsweep keeps a table there; move it away"
+            )
+
+
 def remove_temporaries(out: Path) -> None:
-    """Delete ``.tmp-*`` files a killed session left behind (only ever hidden partial files)."""
-    for sub in (*PAIRED, FAILURES, "."):
+    """Delete the temporaries a killed session left behind: only hidden partial files of the
+    names bandsweep gives them, regular files in the sweep directory's own table directories
+    (:func:`check_layout` refuses links first)."""
+    for sub, pattern in [(sub, _OWN_TEMPORARY) for sub in (*PAIRED, FAILURES)] + [
+        (".", _OWN_TOP_TEMPORARY)
+    ]:
         directory = out / sub
-        if directory.is_dir():
-            for entry in directory.iterdir():
-                if entry.name.startswith(TMP_PREFIX):
-                    with contextlib.suppress(FileNotFoundError):
-                        entry.unlink()
+        if not directory.is_dir() or (sub != "." and directory.is_symlink()):
+            continue
+        for entry in directory.iterdir():
+            if pattern.fullmatch(entry.name) and entry.is_file() and not entry.is_symlink():
+                with contextlib.suppress(FileNotFoundError):
+                    entry.unlink()
 
 
 @contextlib.contextmanager
@@ -157,7 +189,7 @@ def check_writable(directory: Path, what: str = "output directory") -> None:
     try:
         with open(existing / f"{TMP_PREFIX}probe-{uuid.uuid4().hex[:8]}", "xb") as fh:
             probe = Path(fh.name)
-        probe.unlink()
+        probe.unlink(missing_ok=True)  # a session starting there may have removed it
     except OSError as exc:
         raise StoreError(
             f"{what} {directory}: cannot write in {existing} ({exc.strerror or exc})"

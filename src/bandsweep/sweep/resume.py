@@ -18,6 +18,7 @@ from bandsweep.sweep.parts import (
     QUARANTINE,
     _checked_tables,
     _first_line,
+    check_layout,
     held_runs,
     is_part,
     part_files,
@@ -50,6 +51,7 @@ def reconcile(out: Path, stream=None) -> Index:
     runs of their runs part (orphans are deleted).
     """
     stream = sys.stderr if stream is None else stream
+    check_layout(out)
     remove_temporaries(out)
     _quarantine_damaged(out, stream)
     index = Index()
