@@ -81,6 +81,24 @@ def test_the_extras():
     assert not {"dask", "distributed", "xarray"} & core
 
 
+#: Versions with a known vulnerability in what bandsweep does with the package, each excluded
+#: by the lower bound: pyarrow 14.0.0 unpickles code from a crafted Parquet file's extension
+#: type (CVE-2023-47248, fixed in 14.0.1).
+VULNERABLE = {"pyarrow": ["0.14.0", "13.0.0", "14.0.0"]}
+
+
+def test_the_lower_bounds_exclude_vulnerable_versions():
+    from packaging.requirements import Requirement  # a dependency of pytest
+
+    requirements = {
+        _normal(r.name): r for r in map(Requirement, PYPROJECT["project"]["dependencies"])
+    }
+    for name, versions in VULNERABLE.items():
+        specifier = requirements[name].specifier
+        assert not [v for v in versions if specifier.contains(v)], f"{name}{specifier}"
+        assert specifier.contains(importlib.metadata.version(name))
+
+
 def test_ci_runs_the_lint_step_from_the_test_venv():
     ci = (ROOT / ".ci" / "run").read_text()
     for command in ("ruff check .", "ruff format --check .", "mypy src/bandsweep"):
