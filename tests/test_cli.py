@@ -219,6 +219,24 @@ def test_simulate_out_is_checked_before_the_run(capsys, tmp_path, read_only):
     assert stdout == ""  # refused before the run, not after it
 
 
+@pytest.mark.parametrize(
+    "outputs",
+    [
+        ["--out", "X.png", "--plot", "X.png"],
+        ["--out", "RUN.parquet", "--plot", "RUN.profiles.parquet"],
+        ["--out", "RUN.slices.png", "--plot", "RUN.png", "--lattice", "cubic", "--nz", "3"],
+        ["--out", "sub/../r.parquet", "--plot", "r.parquet"],
+    ],
+)
+def test_simulate_refuses_two_outputs_in_one_file(capsys, tmp_path, monkeypatch, outputs):
+    # issue 22, item 5: one output silently overwrote another
+    (tmp_path / "sub").mkdir()
+    monkeypatch.chdir(tmp_path)
+    code, stdout, err = run(capsys, "simulate", *SMALL, *outputs)
+    one_line_error(code, err, "both write", "its own file name")
+    assert stdout == "" and sorted(p.name for p in tmp_path.iterdir()) == ["sub"]
+
+
 def test_simulate_never_writes_into_a_non_regular_file(capsys, tmp_path):
     fifo = tmp_path / "fifo"
     os.mkfifo(fifo)

@@ -59,6 +59,7 @@ def _check_simulate_outputs(out: Path | None, plot: Path | None, cubic: bool) ->
         targets += [("--out", out), ("--out", store.single_profiles_path(out))]
     if plot is not None:
         targets += [("--plot", plot)] + ([("--plot", slices_path(plot))] if cubic else [])
+    _check_distinct(out, plot, cubic)
     for option, path in targets:
         if not path.parent.is_dir():
             raise UsageError(f"{option} {path}: directory {path.parent} does not exist")
@@ -69,6 +70,28 @@ def _check_simulate_outputs(out: Path | None, plot: Path | None, cubic: bool) ->
             store.check_writable(path.parent, option)
         except store.StoreError as exc:
             raise UsageError(str(exc)) from None
+
+
+def _check_distinct(out: Path | None, plot: Path | None, cubic: bool) -> None:
+    """Two outputs of one run must be two files: one would silently overwrite the other."""
+    from bandsweep.sweep import store
+
+    outputs = []  # (what writes it, the file)
+    if out is not None:
+        outputs += [(f"--out {out}", out)]
+        outputs += [(f"--out {out} (its profiles)", store.single_profiles_path(out))]
+    if plot is not None:
+        outputs += [(f"--plot {plot}", plot)]
+        if cubic:
+            outputs += [(f"--plot {plot} (a cubic run's slices)", slices_path(plot))]
+    seen: dict[str, str] = {}
+    for what, path in outputs:
+        key = os.path.realpath(path)  # the same file through ./, .. or a link
+        if key in seen:
+            raise UsageError(
+                f"{what} and {seen[key]} both write {path}: give each output its own file name"
+            )
+        seen[key] = what
 
 
 def _write_simulate_outputs(result, out: Path | None, plot: Path | None) -> None:
