@@ -237,6 +237,33 @@ def test_simulate_refuses_two_outputs_in_one_file(capsys, tmp_path, monkeypatch,
     assert stdout == "" and sorted(p.name for p in tmp_path.iterdir()) == ["sub"]
 
 
+@pytest.mark.parametrize("threads", ["0", "-1", "100000"])
+def test_simulate_refuses_threads_out_of_range(capsys, tmp_path, threads):
+    # issue 22, item 15: they were accepted and clamped
+    out = tmp_path / "r.parquet"
+    code, stdout, err = run(capsys, "simulate", *SMALL, "--threads", threads, "--out", str(out))
+    assert code == 2 and "--threads" in err and threads in err and "Traceback" not in err
+    assert len(err.strip().splitlines()) == 1 and stdout == "" and list(tmp_path.iterdir()) == []
+    with pytest.raises(ValueError, match="threads=100000"):
+        bandsweep.simulate(bandsweep.Params(nx=8, ny=8, steps=20, warmup=10), threads=100000)
+
+
+def test_a_full_disk_at_the_start_of_a_sweep_leaves_no_directory(capsys, tmp_path, monkeypatch):
+    # issue 22, item 15: the session failed writing its manifest and left an empty directory
+    import errno
+
+    from bandsweep.sweep import store
+
+    def full(*args, **kwargs):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(store, "write_manifest", full)
+    path, out = write_sweep(tmp_path), tmp_path / "new" / "out"
+    code, _, err = run(capsys, "sweep", str(path), "--out", str(out), "--jobs", "1", "--quiet")
+    one_line_error(code, err, "No space left on device", "nothing was run")
+    assert not (tmp_path / "new").exists()
+
+
 def test_simulate_never_writes_into_a_non_regular_file(capsys, tmp_path):
     fifo = tmp_path / "fifo"
     os.mkfifo(fifo)
@@ -282,7 +309,10 @@ def test_a_damaged_manifest_is_refused_and_kept(capsys, tmp_path, content, expec
     assert not (out / "runs").exists()
 
 
-@pytest.mark.parametrize("address", ["foo", "http://host:8786", "inproc://x", "tcp://[::1"])
+@pytest.mark.parametrize(
+    "address",
+    ["foo", "http://host:8786", "inproc://x", "tcp://[::1", "tcp://h:99999", "tcp://h:0"],
+)
 def test_bad_scheduler_addresses_are_one_line(capsys, tmp_path, address):
     path, out = write_sweep(tmp_path), tmp_path / "out"
     code, _, err = run(capsys, "sweep", str(path), "--out", str(out), "--scheduler", address)

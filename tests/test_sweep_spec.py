@@ -114,6 +114,16 @@ def test_run_id_is_content_addressed():
     assert len(run_id(base, 0)) == 16 and int(run_id(base, 0), 16) >= 0
 
 
+def test_a_negative_zero_is_zero_one_run_id():
+    # issue 22, item 15: F2 = -0.0 and 0.0 are one physics and got two run ids
+    base = Params(nx=8, ny=8, steps=80, warmup=40)
+    assert run_id(base.replace(F2=-0.0), 0) == run_id(base.replace(F2=0.0), 0)
+    assert str(base.replace(F2=-0.0, F0=-0.0).F2) == "0.0"
+    text = "seed = 1\n[base]\nsteps = 20\nwarmup = 10\n[grid]\nF2 = [0.0, -0.0]\n"
+    with pytest.raises(SweepError, match="same run"):
+        expand(sweep(text))
+
+
 def test_seed_is_a_64_bit_function_of_root_seed_and_run_id():
     rid = run_id(Params(), 0)
     seeds = {run_seed(root, rid) for root in range(20)}

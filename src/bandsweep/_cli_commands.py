@@ -31,6 +31,7 @@ def _simulate(args: argparse.Namespace) -> int:
     try:
         params = Params(**values)
         limits.check_run_memory(params, args.max_memory * 1e9)
+        limits.check_threads(args.threads, "--threads")
     except ValueError as exc:
         raise UsageError(str(exc)) from None
     _check_simulate_outputs(args.out, args.plot, params.cubic)
@@ -267,7 +268,9 @@ def _check_scheduler_address(address: str) -> None:
             raise ValueError("an inproc:// scheduler exists only inside the Python process "
                              "that made it")  # fmt: skip
         if scheme in ("tcp", "tls"):
-            parse_host_port(location)
+            _, port = parse_host_port(location)
+            if not 1 <= int(port) <= 65535:  # Dask would try to connect until its timeout
+                raise ValueError(f"port {port} is not a TCP port (1 to 65535)")
     except ValueError as exc:
         raise UsageError(
             f"--scheduler {address}: {exc}; give an address such as tcp://host:8786"

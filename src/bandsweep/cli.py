@@ -181,7 +181,7 @@ def _add_simulate(subparsers) -> None:
     )
     output.add_argument(
         "--threads",
-        type=int,
+        type=_positive_int,
         default=1,
         metavar="N",
         help="Numba threads, for lattices of 256 x 256 cells and more (default: 1)",

@@ -9,6 +9,7 @@ running for ever or filling the memory. ``--max-memory`` and ``--max-runs`` rais
 from __future__ import annotations
 
 import math
+import numbers
 import os
 
 from bandsweep.params import Params
@@ -64,6 +65,23 @@ def check_sweep_size(n_runs: int, limit: int) -> None:
             f"the sweep has {n_runs} runs, above the limit of {limit}: check replicates and "
             "the grid lists, or raise the limit with --max-runs"
         )
+
+
+def check_threads(threads: object, option: str = "threads") -> int:
+    """``threads`` for one run: an integer from 1 to the size of Numba's thread pool
+    (``NUMBA_NUM_THREADS``, by default the machine's CPUs); anything else is refused, not
+    clamped."""
+    import numba
+
+    pool = int(numba.config.NUMBA_NUM_THREADS)  # type: ignore[attr-defined]
+    integral = isinstance(threads, numbers.Integral) and not isinstance(threads, bool)
+    if not integral or not 1 <= int(threads) <= pool:  # type: ignore[call-overload]
+        given = f"{option} {threads!r}" if option.startswith("-") else f"{option}={threads!r}"
+        raise LimitError(
+            f"{given} must be an integer from 1 to {pool} (the threads of Numba's pool, "
+            "NUMBA_NUM_THREADS)"
+        )
+    return int(threads)  # type: ignore[call-overload]
 
 
 def cores() -> int:

@@ -253,6 +253,9 @@ class Params:
             )
         if not 0 <= self.seed <= MAX_SEED:
             raise ParamsError("seed", f"seed={self.seed} must be an integer in [0, 2**64 - 1]")
+        for name, kind in FIELD_KINDS.items():  # after the checks: their messages say -0.0
+            if kind == "float":  # -0.0 is 0.0: one physics, one run_id (no other value changes)
+                object.__setattr__(self, name, getattr(self, name) + 0.0)
 
     # -- conversions ------------------------------------------------------------------------
     def to_dict(self) -> dict[str, Any]:

@@ -9,7 +9,7 @@ from typing import Any
 
 import numpy as np
 
-from bandsweep import agglomeration, metrics
+from bandsweep import agglomeration, limits, metrics
 from bandsweep.observers import AgglomerationSampler, Snapshots, fire, next_stop
 from bandsweep.params import Params
 from bandsweep.result import Result, build_result
@@ -64,6 +64,7 @@ def simulate(
     params = Params() if params is None else params
     if overrides:
         params = params.replace(**overrides)
+    limits.check_threads(threads)
     snapshot_steps = checked_snapshot_steps(snapshot_steps, params.steps)
     t0 = time.perf_counter()
     state = initial_state(params)

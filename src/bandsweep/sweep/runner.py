@@ -10,6 +10,7 @@ the order).
 
 from __future__ import annotations
 
+import contextlib
 import datetime as dt
 import os
 import sys
@@ -225,12 +226,36 @@ def run_sweep(sweep: Sweep, out: str | Path, **options: Any) -> SweepOutcome:
     runs = _expand_within_limits(sweep, opts)  # every run validated before the directory exists
     store.check_writable(out)
     client = connect(opts.scheduler) if opts.scheduler else None
+    made = _missing_directories(out)  # this session makes them: a failure must not leave them
     try:
         with store.locked(out):
             return _session(sweep, out, runs, opts, client, t0)
+    except BaseException:
+        _remove_if_empty(out, made)
+        raise
     finally:
         if client is not None:
             client.close()
+
+
+def _missing_directories(out: Path) -> list[Path]:
+    """``out`` and its ancestors that do not exist yet, innermost first."""
+    missing = []
+    for directory in (out, *out.parents):
+        if directory.exists() or directory.is_symlink():
+            break
+        missing.append(directory)
+    return missing
+
+
+def _remove_if_empty(out: Path, made: list[Path]) -> None:
+    """Remove the directories a failed session made, if they are still empty (``rmdir``
+    never removes a file: a session that saved a run keeps its directory)."""
+    if not made:
+        return
+    for directory in [*(out / sub for sub in (*store.PAIRED, store.FAILURES)), *made]:
+        with contextlib.suppress(OSError):
+            directory.rmdir()
 
 
 def _expand_within_limits(sweep: Sweep, opts: SweepOptions) -> list[Run]:
