@@ -292,6 +292,43 @@ def test_an_interrupted_force_resumed_without_its_manifest_recomputes_the_rest(
     assert_like_reference(out, reference)
 
 
+FUTURE = "2999-01-01T00:00:00.000000+00:00"
+
+
+def _force_in_the_future_of_a_part(out: Path) -> None:
+    import json
+
+    part = first_part(out)
+    table = pq.read_table(part)
+    provenance = json.loads(table.schema.metadata[store.METADATA_KEY])
+    provenance["force_since"] = FUTURE
+    metadata = {**table.schema.metadata, store.METADATA_KEY: json.dumps(provenance).encode()}
+    store.write_table_atomic(table.replace_schema_metadata(metadata), part)
+
+
+def _force_in_the_future_of_the_manifest(out: Path) -> None:
+    manifest = store.read_manifest(out)
+    manifest["force_since"] = FUTURE
+    store.write_manifest(out, manifest)
+
+
+@pytest.mark.parametrize(
+    "damage", [_force_in_the_future_of_a_part, _force_in_the_future_of_the_manifest]
+)
+def test_a_force_since_in_the_future_finishes(tiny_file, reference, tmp_path, damage):
+    # issue 22, item 13: every session recomputed everything and the force never finished
+    out = copy_of(reference, tmp_path)
+    damage(out)
+    stream = _Stream()
+    outcome = resume(tiny_file, out, stream=stream)
+    assert any("in the future" in line and FUTURE[:10] in line for line in stream.lines)
+    assert outcome.counts == {"ok": N_RUNS}  # the force taken as starting now: done once
+    assert store.read_manifest(out)["force_since"] is None
+    again = resume(tiny_file, out)
+    assert again.skipped == N_RUNS and sum(again.counts.values()) == 0
+    assert_like_reference(out, reference)
+
+
 # -- flushing on a timer --------------------------------------------------------------------------
 def test_a_done_result_is_written_on_the_timer_without_waiting_for_the_next(
     tiny_file, reference, tmp_path

@@ -290,7 +290,7 @@ def _session(sweep: Sweep, out: Path, runs: list[Run], opts: SweepOptions, clien
     try:
         index = store.reconcile(out, stream)
         (out / store.RUNS).mkdir(exist_ok=True)
-        force_since = _force_since(manifest, index, opts.force)
+        force_since = _force_since(manifest, index, opts.force, stream)
         todo = pending_runs(runs, out, index.done(force_since))
         outcome = SweepOutcome(out=out, total=len(runs), skipped=len(runs) - len(todo))
         _warn_if_other_version(manifest, out, opts.stream)
@@ -364,24 +364,54 @@ def _prepare_parent(todo: Sequence[Run]) -> None:
         _worker_ready.add(lattice)
 
 
-def _force_since(manifest: dict, index: store.Index, force: bool) -> dt.datetime | None:
+def _force_since(
+    manifest: dict, index: store.Index, force: bool, stream=None
+) -> dt.datetime | None:
     """Rows recorded before this moment are to be recomputed (a --force under way), or None.
 
     A new ``--force`` starts now. Otherwise an unfinished one is carried on: from the
     manifest, or from the parts' provenance when the manifest is lost, or from an older
-    version's ``superseded_parts`` list (its rows are the ones to redo).
+    version's ``superseded_parts`` list (its rows are the ones to redo). A moment in the
+    future (an edited or damaged manifest or part, a clock that was ahead) is set aside: no row
+    written now would count as done, and the force would never finish. The latest other
+    moment is carried on, or, with none, a force starts now (recorded in the manifest and the
+    new parts, so an interrupted session is carried on from there).
     """
+    now = store.utc_now()
     if force:
-        return store.utc_now()
-    candidates = [index.force_since]
+        return now
+    found = _force_moments(manifest, index)
+    future = [moment for moment in found if moment > now]
+    past = [moment for moment in found if moment <= now]
+    if future:
+        print(
+            f"bandsweep: warning: a --force under way says it started at "
+            f"{_iso_us(max(future))}, in the future (an edited or damaged manifest or part, "
+            "or a clock that was ahead): "
+            + (
+                f"carried on from {_iso_us(max(past))} instead"
+                if past
+                else "taken as now, so this session recomputes every run recorded before now"
+            ),
+            file=sys.stderr if stream is None else stream,
+            flush=True,
+        )
+    if past:
+        return max(past)
+    return now if future else None
+
+
+def _force_moments(manifest: dict, index: store.Index) -> list[dt.datetime]:
+    """Where a --force under way may have left its start: the parts, the manifest, an older
+    version's superseded parts."""
+    candidates: list[dt.datetime | None] = [*index.force_moments]
     if manifest.get("force_since"):
         candidates.append(dt.datetime.fromisoformat(manifest["force_since"]))
     superseded = set(manifest.get("superseded_parts") or ())
     stale = [e.completed_at for e in index.values() if e.part in superseded and e.completed_at]
     if stale:
         candidates.append(max(stale) + dt.timedelta(microseconds=1))
-    found = [c for c in candidates if c is not None]
-    return max(found) if found else None
+    return [c for c in candidates if c is not None]
 
 
 def _iso_us(moment: dt.datetime | None) -> str | None:

@@ -214,12 +214,15 @@ class Index(dict):
         #: The latest ``force_since`` found in the parts' provenance: an interrupted
         #: ``--force`` is recoverable from the parts alone, without the manifest.
         self.force_since: dt.datetime | None = None
+        #: Every ``force_since`` found in the parts (a damaged one may be in the future).
+        self.force_moments: set[dt.datetime] = set()
 
     def note_force(self, table: pa.Table) -> None:
         raw = json.loads((table.schema.metadata or {}).get(METADATA_KEY, b"{}"))
         since = raw.get("force_since") if isinstance(raw, dict) else None
         if since:
             since = dt.datetime.fromisoformat(since)
+            self.force_moments.add(since)
             self.force_since = since if self.force_since is None else max(self.force_since, since)
 
     def done(self, since: dt.datetime | None) -> dict[str, int]:
