@@ -517,6 +517,124 @@ def test_only_bandsweep_temporaries_are_deleted(tiny_file, reference, tmp_path):
     assert not any(path.exists() for path in ours)
 
 
+# -- partner parts paired by run_id (issue 22, item 1) -------------------------------------------
+PAIRED_SWEEP = """\
+seed = 9
+replicates = 2
+snapshots = [0, 40]
+[base]
+nx = 4
+ny = 8
+steps = 40
+warmup = 20
+F1 = 1.0
+[grid]
+F2_over_F1 = [0.0, 1.0]
+"""
+N_PAIRED = 4
+
+
+@pytest.fixture(scope="module")
+def paired_file(tmp_path_factory) -> Path:
+    path = tmp_path_factory.mktemp("paired") / "paired.toml"
+    path.write_text(PAIRED_SWEEP)
+    return path
+
+
+@pytest.fixture(scope="module")
+def paired_reference(paired_file, tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("paired-reference") / "out"
+    outcome = runner.run_sweep(load_sweep(paired_file), out, jobs=1, quiet=True, flush_every=1)
+    assert outcome.counts == {"ok": N_PAIRED} and len(store.part_files(out / "runs")) == N_PAIRED
+    return out
+
+
+def _parts(out: Path, table: str) -> list[Path]:
+    return store.part_files(out / table)
+
+
+def _rename(path: Path, name: str) -> None:
+    path.rename(path.with_name(name))
+
+
+def _swap(a: Path, b: Path) -> None:
+    tmp = a.with_name("swap")
+    a.rename(tmp)
+    b.rename(a)
+    tmp.rename(b)
+
+
+LOW = "part-0000000000000000-000000000000.parquet"
+HIGH = "part-ffffffffffffffff-ffffffffffff.parquet"
+SHUFFLES = {
+    "runs part renamed": lambda out: _rename(_parts(out, "runs")[-1], LOW),
+    "runs parts swapped": lambda out: _swap(*_parts(out, "runs")[:2]),
+    "profiles part renamed": lambda out: _rename(_parts(out, "profiles")[0], HIGH),
+    "profiles parts swapped": lambda out: _swap(*_parts(out, "profiles")[1:3]),
+    "snapshots part renamed": lambda out: _rename(_parts(out, "snapshots")[2], LOW),
+    "snapshots parts swapped": lambda out: _swap(*_parts(out, "snapshots")[:2]),
+    "runs part copied after": lambda out: shutil.copy(_parts(out, "runs")[0], out / "runs" / HIGH),
+}
+LOSSES = {  # what cannot be paired again: the runs are recomputed
+    "profiles part deleted": lambda out: _parts(out, "profiles")[1].unlink(),
+    "snapshots part deleted": lambda out: _parts(out, "snapshots")[0].unlink(),
+    "snapshots directory deleted": lambda out: shutil.rmtree(out / "snapshots"),
+}
+
+
+def assert_like_paired_reference(out: Path, reference: Path) -> None:
+    timing = list(store.TIMING_COLUMNS)
+    pd.testing.assert_frame_equal(
+        store.load(out).drop(columns=timing), store.load(reference).drop(columns=timing)
+    )
+    pd.testing.assert_frame_equal(store.load_profiles(out), store.load_profiles(reference))
+    pd.testing.assert_frame_equal(store.load_snapshots(out), store.load_snapshots(reference))
+    for table, keys in (("profiles", ["run_id", "row"]), ("snapshots", ["run_id", "step", "i"])):
+        frame = pd.read_parquet(out / table)  # as pandas reads the directory
+        assert len(frame) == len(pd.read_parquet(reference / table))
+        assert not frame.duplicated([*keys, "j"] if table == "snapshots" else keys).any()
+
+
+@pytest.mark.parametrize("shuffle", sorted(SHUFFLES))
+def test_a_renamed_copied_or_swapped_part_loses_nothing(
+    paired_file, paired_reference, tmp_path, shuffle
+):
+    # the session's repair deleted rows that no longer paired up by file name, and the runs
+    # stayed done: their profiles and snapshots were lost for good
+    out = copy_of(paired_reference, tmp_path)
+    SHUFFLES[shuffle](out)
+    outcome = resume(paired_file, out)
+    assert outcome.skipped == N_PAIRED and sum(outcome.counts.values()) == 0
+    assert_like_paired_reference(out, paired_reference)
+    for table in ("profiles", "snapshots"):  # paired again by name, for every reader
+        assert {p.name for p in _parts(out, table)} == {p.name for p in _parts(out, "runs")}
+
+
+@pytest.mark.parametrize("loss", sorted(LOSSES))
+def test_a_run_whose_profiles_or_snapshots_are_missing_is_recomputed(
+    paired_file, paired_reference, tmp_path, loss
+):
+    out = copy_of(paired_reference, tmp_path)
+    LOSSES[loss](out)
+    stream = _Stream()
+    outcome = resume(paired_file, out, stream=stream)
+    assert any("recomputed by this session" in line for line in stream.lines), stream.lines
+    assert 1 <= outcome.counts["ok"] < N_PAIRED or loss == "snapshots directory deleted"
+    assert outcome.counts["ok"] + outcome.skipped == N_PAIRED
+    assert_like_paired_reference(out, paired_reference)
+    assert resume(paired_file, out).skipped == N_PAIRED
+
+
+def test_a_file_in_place_of_profiles_is_refused_and_kept(paired_file, paired_reference, tmp_path):
+    out = copy_of(paired_reference, tmp_path)
+    shutil.rmtree(out / "profiles")
+    (out / "profiles").write_text("mine")
+    with pytest.raises(store.StoreError, match="profiles is not a directory"):
+        resume(paired_file, out)
+    assert (out / "profiles").read_text() == "mine"
+    assert len(_parts(out, "runs")) == N_PAIRED
+
+
 # -- one row per run for every reader (issue 13) -------------------------------------------------
 FAULTY = """\
 seed = 3

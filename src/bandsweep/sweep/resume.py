@@ -4,8 +4,10 @@ damaged parts set aside) and says which runs are done."""
 from __future__ import annotations
 
 import datetime as dt
+import json
 import shutil
 import sys
+import tomllib
 from collections.abc import Iterable
 from pathlib import Path
 
@@ -15,6 +17,7 @@ import pyarrow.compute as pc
 from bandsweep.sweep.parts import (
     _PART,
     DAMAGE_ERRORS,
+    METADATA_KEY,
     QUARANTINE,
     _checked_tables,
     _first_line,
@@ -33,8 +36,11 @@ from bandsweep.sweep.schema import (
     FAILURES,
     PAIRED,
     PARTNERS,
+    PROFILES,
     RUNS,
+    SNAPSHOTS,
     STATUS_FAILED,
+    STATUS_OK,
 )
 from bandsweep.sweep.write import Entry, Index, drop_rows
 
@@ -47,8 +53,10 @@ def reconcile(out: Path, stream=None) -> Index:
     checksums, truncated) moved to ``quarantine/`` with their partners, named in a one-line
     warning with the runs they held (they are then not done, and are recomputed); where a run
     has several rows (an interrupted ``--force``, a second writer), the latest is kept; failed
-    rows of older versions move to ``failures/``; profiles and snapshots parts keep only the
-    runs of their runs part (orphans are deleted).
+    rows of older versions move to ``failures/``; partner rows are paired with their runs by
+    run_id (:func:`_pair_partners`: a renamed, copied or swapped part loses nothing, orphans
+    are deleted); a done run whose profiles or snapshots are missing is not done
+    (``index.incomplete``) and is recomputed.
     """
     stream = sys.stderr if stream is None else stream
     check_layout(out)
@@ -76,8 +84,10 @@ def reconcile(out: Path, stream=None) -> Index:
             index[rid] = Entry(best[2], best[1], best[3])
     for part, run_ids in sorted(drops.items()):
         _move_failed_rows(out, tables[part], run_ids)
-        drop_rows(out, part, run_ids)
-    _trim_partners(out, index)
+        # the runs rows only: their profiles may be the ones of the row kept (a copied part)
+        drop_rows(out, part, run_ids, tables=(RUNS,))
+    _pair_partners(out, index)
+    _note_incomplete(out, index, tables, stream)
     return index
 
 
@@ -97,25 +107,105 @@ def _move_failed_rows(out: Path, table: pa.Table, run_ids: set[str]) -> None:
         write_table_atomic(failed, out / FAILURES / part_name(names))
 
 
-def _trim_partners(out: Path, index: Index) -> None:
-    """Partner parts (profiles, snapshots, fields, zones) keep only the runs their runs part
-    holds."""
-    kept: dict[str, set[str]] = {}
-    for rid, entry in index.items():
-        kept.setdefault(entry.part, set()).add(rid)
+def _pair_partners(out: Path, index: Index) -> None:
+    """Partner parts (profiles, snapshots, fields, zones) are paired with the runs parts by
+    run_id, never by file name alone: each done run's partner rows end in the partner part
+    named as its runs part (moved there when a part was renamed, copied or swapped), the rows
+    of runs the runs table does not hold (orphans of a kill between renames) are deleted.
+
+    Rows are copied to where they belong before any is removed from where it was, so a crash
+    in between leaves duplicates (removed by the next session), never a lost row.
+    """
     for sub in PARTNERS:
-        for path, table in _checked_tables(out / sub, ["run_id"]):
-            extra = set(table["run_id"].to_pylist()) - kept.get(path.name, set())
-            if not extra:
+        held = {path.name: set(t["run_id"].to_pylist()) for path, t in
+                _checked_tables(out / sub, ["run_id"])}  # fmt: skip
+        keep: dict[str, set[str]] = {}
+        moves: dict[str, dict[str, str]] = {}  # {target part: {run_id: source part}}
+        for name, run_ids in sorted(held.items()):
+            for rid in sorted(run_ids):
+                entry = index.get(rid)
+                if entry is None:
+                    continue  # an orphan: no runs row points to it
+                if entry.part == name:
+                    keep.setdefault(name, set()).add(rid)
+                elif rid not in held.get(entry.part, ()):
+                    moves.setdefault(entry.part, {}).setdefault(rid, name)
+        for target, sources in sorted(moves.items()):
+            _copy_rows(out / sub, target, sources)
+            keep.setdefault(target, set()).update(sources)
+            held.setdefault(target, set()).update(sources)
+        for name, run_ids in sorted(held.items()):
+            kept = keep.get(name, set())
+            if run_ids <= kept:
                 continue
-            if not kept.get(path.name):
-                path.unlink()  # an orphan: its runs part never arrived
+            path = out / sub / name
+            if not kept:
+                path.unlink()
                 continue
             whole = read_part(path)
-            mask = pc.is_in(
-                whole["run_id"], value_set=pa.array(sorted(kept[path.name]), pa.string())
-            )
+            mask = pc.is_in(whole["run_id"], value_set=pa.array(sorted(kept), pa.string()))
             write_table_atomic(whole.filter(mask), path)
+
+
+def _copy_rows(directory: Path, target: str, sources: dict[str, str]) -> None:
+    """Add to the part ``target`` (made if missing) the rows of each run_id from its source
+    part, keeping every row it has."""
+    path = directory / target
+    pieces = [read_part(path)] if path.exists() else []
+    by_source: dict[str, list[str]] = {}
+    for rid, source in sources.items():
+        by_source.setdefault(source, []).append(rid)
+    for source, run_ids in sorted(by_source.items()):
+        whole = read_part(directory / source)
+        mask = pc.is_in(whole["run_id"], value_set=pa.array(sorted(run_ids), pa.string()))
+        pieces.append(whole.filter(mask))
+    write_table_atomic(pa.concat_tables(pieces, promote_options="permissive"), path)
+
+
+def _note_incomplete(out: Path, index: Index, tables: dict[str, pa.Table], stream) -> None:
+    """Done runs whose profiles, or snapshots their session recorded, are missing (a deleted
+    part, ``profiles/`` gone) are not done: the session recomputes them, and says so."""
+    profiles = _run_ids(out / PROFILES)
+    snapshots = _run_ids(out / SNAPSHOTS)
+    missing: dict[str, list[str]] = {}
+    for name, table in tables.items():
+        recorded = _recorded_snapshots(table)
+        columns = (table["run_id"].to_pylist(), table["status"].to_pylist())
+        for rid, status in zip(*columns, strict=True):
+            entry = index.get(rid)
+            if entry is None or entry.part != name:
+                continue
+            if rid not in profiles:
+                missing.setdefault(rid, []).append(PROFILES)
+            if recorded and status == STATUS_OK and rid not in snapshots:
+                missing.setdefault(rid, []).append(SNAPSHOTS)
+    if not missing:
+        return
+    index.incomplete |= set(missing)
+    what = sorted({table for tables_ in missing.values() for table in tables_})
+    shown = ", ".join(sorted(missing)[:5]) + (", ..." if len(missing) > 5 else "")
+    print(
+        f"bandsweep: warning: {len(missing)} done runs have no {' or '.join(what)} in {out} "
+        f"({shown}): recomputed by this session",
+        file=stream,
+        flush=True,
+    )
+
+
+def _run_ids(directory: Path) -> set[str]:
+    return {rid for _, t in _checked_tables(directory, ["run_id"]) for rid in
+            t["run_id"].to_pylist()}  # fmt: skip
+
+
+def _recorded_snapshots(table: pa.Table) -> bool:
+    """Whether the session that wrote a runs part recorded snapshots (its sweep file's text,
+    in the part's provenance, has ``snapshots``)."""
+    try:
+        provenance = json.loads((table.schema.metadata or {}).get(METADATA_KEY, b"{}"))
+        text = provenance.get("sweep_text") or ""
+        return bool(tomllib.loads(text).get("snapshots"))
+    except (ValueError, AttributeError, TypeError):  # not ours to judge: nothing required
+        return False
 
 
 def _quarantine_damaged(out: Path, stream) -> None:

@@ -216,6 +216,8 @@ class Index(dict):
         self.force_since: dt.datetime | None = None
         #: Every ``force_since`` found in the parts (a damaged one may be in the future).
         self.force_moments: set[dt.datetime] = set()
+        #: Done runs whose profiles or snapshots are missing: not done, recomputed.
+        self.incomplete: set[str] = set()
 
     def note_force(self, table: pa.Table) -> None:
         raw = json.loads((table.schema.metadata or {}).get(METADATA_KEY, b"{}"))
@@ -230,6 +232,7 @@ class Index(dict):
         return {
             rid: e.seed
             for rid, e in self.items()
+            if rid not in self.incomplete
             if since is None or (e.completed_at is not None and e.completed_at >= since)
         }
 
@@ -238,6 +241,7 @@ class Index(dict):
         columns = [table[c].to_pylist() for c in ("run_id", "completed_at", "seed")]
         for rid, at, seed in zip(*columns, strict=True):
             self[rid] = Entry(name, at, seed)
+            self.incomplete.discard(rid)
 
 
 #: The named points of a chunk write where :func:`checkpoint` is called (tests crash there).
@@ -374,11 +378,13 @@ def _learn_new_parts(out: Path, index: Index, exclude: str) -> None:
                 index.add_part(path.name, read_part(path, ["run_id", "completed_at", "seed"]))
 
 
-def drop_rows(out: Path, name: str, run_ids: Iterable[str]) -> None:
-    """Rewrite the parts ``name`` without the rows of ``run_ids``: the runs part first (so a
-    run is never left pointing at missing profiles), an emptied part is deleted."""
+def drop_rows(
+    out: Path, name: str, run_ids: Iterable[str], tables: Sequence[str] = PAIRED
+) -> None:
+    """Rewrite the parts ``name`` of ``tables`` without the rows of ``run_ids``: the runs part
+    first (so a run is never left pointing at missing profiles), an emptied part is deleted."""
     drop = pa.array(sorted(set(run_ids)), pa.string())
-    for sub in PAIRED:
+    for sub in tables:
         path = out / sub / name
         if not path.exists():
             continue
