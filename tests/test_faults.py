@@ -603,6 +603,8 @@ def test_a_renamed_copied_or_swapped_part_loses_nothing(
     # stayed done: their profiles and snapshots were lost for good
     out = copy_of(paired_reference, tmp_path)
     SHUFFLES[shuffle](out)
+    for reader in (store.load_profiles, store.load_snapshots):  # before any repair, too
+        pd.testing.assert_frame_equal(reader(out), reader(paired_reference))
     outcome = resume(paired_file, out)
     assert outcome.skipped == N_PAIRED and sum(outcome.counts.values()) == 0
     assert_like_paired_reference(out, paired_reference)

@@ -215,18 +215,29 @@ def _partner_rows(out: Path, table: str, keys: list[str]):
         return empty
     chosen = _latest_rows(runs)
     frames = []
-    tables = dict(_paired_tables(out / table, set(chosen[_PART])))
+    tables = {name: t.to_pandas() for name, t in _paired_tables(out / table, None)}
+    unpaired: set[str] = set()
     for part, group in chosen.groupby(_PART, sort=True):
+        wanted = set(group["run_id"])
         if part in tables:
-            frame = tables[part].to_pandas()
-            frames.append(frame[frame["run_id"].isin(set(group["run_id"]))])
+            frame = tables[part]
+            frame = frame[frame["run_id"].isin(wanted)]
+            frames.append(frame)
+            wanted -= set(frame["run_id"])
+        unpaired |= wanted
+    for name in sorted(tables):  # a part renamed by hand: paired by run_id (a session moves it)
+        if not unpaired:
+            break
+        frame = tables[name][tables[name]["run_id"].isin(unpaired)]
+        frames.append(frame)
+        unpaired -= set(frame["run_id"])
     if not frames:
         return empty
     frame = pd.concat(frames, ignore_index=True)
     return frame.sort_values(keys, kind="stable").reset_index(drop=True)
 
 
-def _paired_tables(directory: Path, names: set[str]):
-    """(name, table) of the parts of ``directory`` named in ``names``, checked."""
+def _paired_tables(directory: Path, names: set[str] | None):
+    """(name, table) of the parts of ``directory`` named in ``names`` (all if None), checked."""
     for path, table in _checked_tables(directory, names=names):
         yield path.name, table
