@@ -292,6 +292,43 @@ def test_an_interrupted_force_resumed_without_its_manifest_recomputes_the_rest(
     assert_like_reference(out, reference)
 
 
+FUTURE = "2999-01-01T00:00:00.000000+00:00"
+
+
+def _force_in_the_future_of_a_part(out: Path) -> None:
+    import json
+
+    part = first_part(out)
+    table = pq.read_table(part)
+    provenance = json.loads(table.schema.metadata[store.METADATA_KEY])
+    provenance["force_since"] = FUTURE
+    metadata = {**table.schema.metadata, store.METADATA_KEY: json.dumps(provenance).encode()}
+    store.write_table_atomic(table.replace_schema_metadata(metadata), part)
+
+
+def _force_in_the_future_of_the_manifest(out: Path) -> None:
+    manifest = store.read_manifest(out)
+    manifest["force_since"] = FUTURE
+    store.write_manifest(out, manifest)
+
+
+@pytest.mark.parametrize(
+    "damage", [_force_in_the_future_of_a_part, _force_in_the_future_of_the_manifest]
+)
+def test_a_force_since_in_the_future_finishes(tiny_file, reference, tmp_path, damage):
+    # issue 22, item 13: every session recomputed everything and the force never finished
+    out = copy_of(reference, tmp_path)
+    damage(out)
+    stream = _Stream()
+    outcome = resume(tiny_file, out, stream=stream)
+    assert any("in the future" in line and FUTURE[:10] in line for line in stream.lines)
+    assert outcome.counts == {"ok": N_RUNS}  # the force taken as starting now: done once
+    assert store.read_manifest(out)["force_since"] is None
+    again = resume(tiny_file, out)
+    assert again.skipped == N_RUNS and sum(again.counts.values()) == 0
+    assert_like_reference(out, reference)
+
+
 # -- flushing on a timer --------------------------------------------------------------------------
 def test_a_done_result_is_written_on_the_timer_without_waiting_for_the_next(
     tiny_file, reference, tmp_path
@@ -437,6 +474,167 @@ def test_foreign_parquet_with_run_id_and_status_is_not_a_run(reference, tmp_path
     assert len(runs) == N_RUNS and "x" not in set(runs["run_id"])
     with pytest.raises(store.StoreError, match="not a bandsweep table"):
         store.load(out / "runs" / "zz-theirs.parquet")
+
+
+def snapshot_of(directory: Path) -> dict[str, bytes]:
+    return {str(p.relative_to(directory)): p.read_bytes() for p in directory.rglob("*")
+            if p.is_file()}  # fmt: skip
+
+
+@pytest.mark.parametrize("sub", ["profiles", "runs", "quarantine", "failures"])
+def test_a_symlinked_table_directory_is_refused_and_never_followed(
+    tiny_file, reference, tmp_path, sub
+):
+    # issue 22, item 7: a resume deleted and moved files in the directory a link pointed to
+    out = copy_of(reference, tmp_path)
+    victim = tmp_path / "victim"
+    if (out / sub).exists():
+        shutil.move(out / sub, victim)
+    else:
+        victim.mkdir()
+    (victim / ".tmp-notes").write_text("mine")
+    (victim / "mydata.parquet").write_bytes(b"not parquet at all")
+    shutil.copy(first_part(reference, "profiles"), victim / "part-0-0.parquet")
+    (out / sub).symlink_to(victim, target_is_directory=True)
+    before = snapshot_of(victim)
+    code = cli.main(sweep_command(tiny_file, out)[3:])
+    assert code == 2
+    assert snapshot_of(victim) == before
+    assert not (out / "quarantine").exists() or sub == "quarantine"
+
+
+def test_only_bandsweep_temporaries_are_deleted(tiny_file, reference, tmp_path):
+    # issue 22, item 7: any .tmp-* file in the sweep directory itself was deleted (--out ~)
+    out = copy_of(reference, tmp_path)
+    theirs = [out / ".tmp-notes", out / ".tmp-manifest.json-draft", out / "runs" / ".tmp-x"]
+    for path in theirs:
+        path.write_text("mine")
+    ours = [out / ".tmp-manifest.json-0123abcd", out / "profiles" / ".tmp-p.parquet-89abcdef"]
+    for path in ours:
+        path.write_text("left by a kill")
+    resume(tiny_file, out)
+    assert all(path.read_text() == "mine" for path in theirs)
+    assert not any(path.exists() for path in ours)
+
+
+# -- partner parts paired by run_id (issue 22, item 1) -------------------------------------------
+PAIRED_SWEEP = """\
+seed = 9
+replicates = 2
+snapshots = [0, 40]
+[base]
+nx = 4
+ny = 8
+steps = 40
+warmup = 20
+F1 = 1.0
+[grid]
+F2_over_F1 = [0.0, 1.0]
+"""
+N_PAIRED = 4
+
+
+@pytest.fixture(scope="module")
+def paired_file(tmp_path_factory) -> Path:
+    path = tmp_path_factory.mktemp("paired") / "paired.toml"
+    path.write_text(PAIRED_SWEEP)
+    return path
+
+
+@pytest.fixture(scope="module")
+def paired_reference(paired_file, tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("paired-reference") / "out"
+    outcome = runner.run_sweep(load_sweep(paired_file), out, jobs=1, quiet=True, flush_every=1)
+    assert outcome.counts == {"ok": N_PAIRED} and len(store.part_files(out / "runs")) == N_PAIRED
+    return out
+
+
+def _parts(out: Path, table: str) -> list[Path]:
+    return store.part_files(out / table)
+
+
+def _rename(path: Path, name: str) -> None:
+    path.rename(path.with_name(name))
+
+
+def _swap(a: Path, b: Path) -> None:
+    tmp = a.with_name("swap")
+    a.rename(tmp)
+    b.rename(a)
+    tmp.rename(b)
+
+
+LOW = "part-0000000000000000-000000000000.parquet"
+HIGH = "part-ffffffffffffffff-ffffffffffff.parquet"
+SHUFFLES = {
+    "runs part renamed": lambda out: _rename(_parts(out, "runs")[-1], LOW),
+    "runs parts swapped": lambda out: _swap(*_parts(out, "runs")[:2]),
+    "profiles part renamed": lambda out: _rename(_parts(out, "profiles")[0], HIGH),
+    "profiles parts swapped": lambda out: _swap(*_parts(out, "profiles")[1:3]),
+    "snapshots part renamed": lambda out: _rename(_parts(out, "snapshots")[2], LOW),
+    "snapshots parts swapped": lambda out: _swap(*_parts(out, "snapshots")[:2]),
+    "runs part copied after": lambda out: shutil.copy(_parts(out, "runs")[0], out / "runs" / HIGH),
+}
+LOSSES = {  # what cannot be paired again: the runs are recomputed
+    "profiles part deleted": lambda out: _parts(out, "profiles")[1].unlink(),
+    "snapshots part deleted": lambda out: _parts(out, "snapshots")[0].unlink(),
+    "snapshots directory deleted": lambda out: shutil.rmtree(out / "snapshots"),
+}
+
+
+def assert_like_paired_reference(out: Path, reference: Path) -> None:
+    timing = list(store.TIMING_COLUMNS)
+    pd.testing.assert_frame_equal(
+        store.load(out).drop(columns=timing), store.load(reference).drop(columns=timing)
+    )
+    pd.testing.assert_frame_equal(store.load_profiles(out), store.load_profiles(reference))
+    pd.testing.assert_frame_equal(store.load_snapshots(out), store.load_snapshots(reference))
+    for table, keys in (("profiles", ["run_id", "row"]), ("snapshots", ["run_id", "step", "i"])):
+        frame = pd.read_parquet(out / table)  # as pandas reads the directory
+        assert len(frame) == len(pd.read_parquet(reference / table))
+        assert not frame.duplicated([*keys, "j"] if table == "snapshots" else keys).any()
+
+
+@pytest.mark.parametrize("shuffle", sorted(SHUFFLES))
+def test_a_renamed_copied_or_swapped_part_loses_nothing(
+    paired_file, paired_reference, tmp_path, shuffle
+):
+    # the session's repair deleted rows that no longer paired up by file name, and the runs
+    # stayed done: their profiles and snapshots were lost for good
+    out = copy_of(paired_reference, tmp_path)
+    SHUFFLES[shuffle](out)
+    for reader in (store.load_profiles, store.load_snapshots):  # before any repair, too
+        pd.testing.assert_frame_equal(reader(out), reader(paired_reference))
+    outcome = resume(paired_file, out)
+    assert outcome.skipped == N_PAIRED and sum(outcome.counts.values()) == 0
+    assert_like_paired_reference(out, paired_reference)
+    for table in ("profiles", "snapshots"):  # paired again by name, for every reader
+        assert {p.name for p in _parts(out, table)} == {p.name for p in _parts(out, "runs")}
+
+
+@pytest.mark.parametrize("loss", sorted(LOSSES))
+def test_a_run_whose_profiles_or_snapshots_are_missing_is_recomputed(
+    paired_file, paired_reference, tmp_path, loss
+):
+    out = copy_of(paired_reference, tmp_path)
+    LOSSES[loss](out)
+    stream = _Stream()
+    outcome = resume(paired_file, out, stream=stream)
+    assert any("recomputed by this session" in line for line in stream.lines), stream.lines
+    assert 1 <= outcome.counts["ok"] < N_PAIRED or loss == "snapshots directory deleted"
+    assert outcome.counts["ok"] + outcome.skipped == N_PAIRED
+    assert_like_paired_reference(out, paired_reference)
+    assert resume(paired_file, out).skipped == N_PAIRED
+
+
+def test_a_file_in_place_of_profiles_is_refused_and_kept(paired_file, paired_reference, tmp_path):
+    out = copy_of(paired_reference, tmp_path)
+    shutil.rmtree(out / "profiles")
+    (out / "profiles").write_text("mine")
+    with pytest.raises(store.StoreError, match="profiles is not a directory"):
+        resume(paired_file, out)
+    assert (out / "profiles").read_text() == "mine"
+    assert len(_parts(out, "runs")) == N_PAIRED
 
 
 # -- one row per run for every reader (issue 13) -------------------------------------------------
