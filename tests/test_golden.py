@@ -97,7 +97,7 @@ STATE_DIGESTS = {
     "cubic-planar-thin": "c2c5dde735beb7ad9b8a39f559a4e7ceb77a4df88a176cb1ba6f007c5e7ff541",
 }
 DIGESTS = {
-    "square-complete": "20cae0d68462560c6ffe58b782212240e9c2591970520f3253ee3bfa69c4a1b8",
+    "square-complete": "31b8b9fddd6283fa56c1f480d0831f49e8587c9ec21951d01accf0e00c21efa6",
     "square-simple-printed-k3": "a900d2b05d45be1e5b429927e27276c3d5891798ef8adabd5b5ec4970fb07047",
     "square-literal-top-k0.5": "8ca11285886714c874bbafb30550821d7e802b28de46e2fc7868d25293318a1a",
     "cubic-bottom-permanent": "b2b64e14a97d6a9222c4b62137e7c88c855380bb916b97bb8444e1a65e1d560e",
