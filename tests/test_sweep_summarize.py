@@ -69,3 +69,28 @@ def test_single_point_sweep_has_a_row_and_no_plots(tmp_path, monkeypatch):
     monkeypatch.setattr(summarize, "load", lambda path, **options: runs)
     text, table, plots = summarize.summarize(tmp_path)
     assert len(table) == 1 and plots == [] and "band_center" in text
+
+
+def test_scatter_is_shown_beside_the_stated_errors_and_disagreements_are_flagged():
+    # replicates scatter by sd 0.01 in band_center (-0.01, 0, 0.01); point 0 states 0.01
+    # (agrees), point 1 states 0.002 (the scatter is 5x the stated error: flagged)
+    runs = runs_table(sigma=[0.01, 0.02])
+    runs["band_center_err"] = [0.01] * 3 + [0.002] * 3
+    table = summarize.summary_table(runs)
+    assert table["band_center_scatter"].tolist() == pytest.approx([0.01, 0.01])
+    assert table["band_center_stated"].tolist() == pytest.approx([0.01, 0.002])
+    text = summarize.format_table(table, ["sigma"])
+    section = text.split("replicates' scatter")[1]
+    lines = section.splitlines()
+    (agree,) = [line for line in lines if line.strip().startswith("0.01 ")]
+    (differ,) = [line for line in lines if line.strip().startswith("0.02 ")]
+    assert "0.0100 | 0.0100" in agree and "!" not in agree
+    assert "0.0100 | 0.0020 !" in differ
+    assert "at 1 of 2 places" in section  # band_center at two points; band_width has no _err
+
+
+def test_no_scatter_section_without_stated_errors():
+    runs = runs_table(sigma=[0.01, 0.02])  # a table written before the errors existed
+    table = summarize.summary_table(runs)
+    assert "band_center_scatter" not in table
+    assert "replicates' scatter" not in summarize.format_table(table, ["sigma"])

@@ -1,0 +1,156 @@
+"""Do the stated errors cover the seed scatter, and does the convergence check see the band?
+
+The two checks of issue 23, as a script (minutes to an hour of simulation: not a test):
+
+* **coverage**: many seeds of one parameter point; for each band measure, the ratio of the
+  seeds' standard deviation to the median stated error (1 when the errors are right) and the
+  share of seeds within one stated error of the seeds' mean (68 percent for Gaussian errors);
+* **convergence**: runs of 2000 to 64000 steps (half of them warm-up) against runs four
+  times longer: a run has converged when each of its band centre, band position and 10-90
+  width lies within 3 combined seed scatters (its own length's and the longer runs') of the
+  longer runs' mean; the table counts how often ``stationary`` agrees.
+
+Usage (2 worker processes; the results are kept in ``--store`` and reused)::
+
+    python benchmarks/error_coverage.py coverage --seeds 32
+    python benchmarks/error_coverage.py coverage --seeds 32 --nx 64 --ny 64 --ratios 1 \\
+        --steps 80000
+    python benchmarks/error_coverage.py convergence --seeds 8
+    python benchmarks/error_coverage.py wide --seeds 4
+
+The figures of docs/model.md ("Errors and convergence") came from these runs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+from joblib import Parallel, delayed
+
+MEASURES = ("band_center", "band_width", "width_10_90_cells", "band_position")
+COLUMNS = (
+    *MEASURES, *(f"{m}_err" for m in MEASURES), "stationary", "drift_z", "n_eff",
+    "stationary_from", "steps_done",
+)  # fmt: skip
+
+
+def _run(point: dict) -> dict:
+    from bandsweep import Params, simulate
+
+    result = simulate(Params(**point))
+    return point | {k: result.metrics.get(k, result.steps_done) for k in COLUMNS}
+
+
+def runs(points: list[dict], store: Path, jobs: int) -> pd.DataFrame:
+    """Every point simulated once: the rows already in ``store`` are reused."""
+    done = pd.read_parquet(store) if store.exists() else pd.DataFrame()
+    keys = list(points[0])
+    have = set(map(tuple, done[keys].itertuples(index=False))) if len(done) else set()
+    todo = [p for p in points if tuple(p.values()) not in have]
+    if todo:
+        print(f"{len(todo)} runs to do ({len(points) - len(todo)} stored) ...", flush=True)
+        new = Parallel(n_jobs=jobs, verbose=5)(delayed(_run)(p) for p in todo)
+        done = pd.concat([done, pd.DataFrame(new)], ignore_index=True)
+        done.to_parquet(store)
+    rows = pd.DataFrame(points).merge(done, on=keys, how="left")
+    return rows
+
+
+def coverage_table(rows: pd.DataFrame, by: list[str]) -> str:
+    lines = [f"{'point':30s} {'measure':18s} {'n':>3s} {'mean':>9s} {'sd':>9s} "
+             f"{'med err':>9s} {'sd/err':>7s} {'within':>7s} {'no err':>6s}"]  # fmt: skip
+    for key, part in rows.groupby(by):
+        label = ", ".join(f"{b}={v:g}" for b, v in zip(by, np.atleast_1d(key), strict=True))
+        for m in ("band_center", "band_width", "width_10_90_cells", "band_position"):
+            values, errors = part[m].to_numpy(float), part[f"{m}_err"].to_numpy(float)
+            finite = np.isfinite(values)
+            judged = finite & np.isfinite(errors)
+            if judged.sum() < 3:
+                continue
+            v, e = values[finite], errors[judged]
+            sd = v.std(ddof=1)
+            within = np.mean(np.abs(values[judged] - v.mean()) <= e)
+            lines.append(
+                f"{label:30s} {m:18s} {finite.sum():3d} {v.mean():9.4f} {sd:9.5f} "
+                f"{np.median(e):9.5f} {sd / np.median(e):7.2f} {within:7.0%} "
+                f"{finite.sum() - judged.sum():6d}"
+            )
+    return "\n".join(lines)
+
+
+def converged(run, same: pd.DataFrame, longer: pd.DataFrame, k: float = 3.0) -> bool:
+    for m in ("band_center", "band_position", "width_10_90_cells"):
+        ref, own = longer[m].dropna(), same[m].dropna()
+        if len(ref) < 3 or len(own) < 3 or not math.isfinite(run[m]):
+            continue
+        if abs(run[m] - ref.mean()) > k * math.hypot(ref.std(ddof=1), own.std(ddof=1)):
+            return False
+    return True
+
+
+def confusion_table(rows: pd.DataFrame) -> str:
+    lines = []
+    totals = np.zeros(4, dtype=int)  # converged ok, converged flagged, not ok, not flagged
+    for (ratio, steps), part in rows.groupby(["F2", "steps"]):
+        longer = rows[(rows["F2"] == ratio) & (rows["steps"] == 4 * steps)]
+        if longer.empty:
+            continue
+        counts = np.zeros(4, dtype=int)
+        for _, run in part.iterrows():
+            conv = converged(run, part, longer)
+            flag = not bool(run["stationary"])
+            counts[(0 if conv else 2) + (1 if flag else 0)] += 1
+        totals += counts
+        lines.append(
+            f"F2/F1={ratio:g} steps={steps:6d}: converged {counts[0] + counts[1]} "
+            f"(flagged {counts[1]}), not converged {counts[2] + counts[3]} (caught {counts[3]})"
+        )
+    conv, unconv = totals[0] + totals[1], totals[2] + totals[3]
+    lines.append(
+        f"all: converged runs flagged {totals[1]}/{conv} ({totals[1] / max(conv, 1):.0%}); "
+        f"not-converged runs caught {totals[3]}/{unconv} ({totals[3] / max(unconv, 1):.0%})"
+    )
+    return "\n".join(lines)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("study", choices=("coverage", "convergence", "wide"))
+    parser.add_argument("--seeds", type=int, default=32)
+    parser.add_argument("--nx", type=int, default=32)
+    parser.add_argument("--ny", type=int, default=32)
+    parser.add_argument("--ratios", type=float, nargs="+", default=[0.25, 0.5, 1.0])
+    parser.add_argument("--steps", type=int, default=20000)
+    parser.add_argument("--jobs", type=int, default=2)
+    parser.add_argument("--store", type=Path, default=Path("error-coverage.parquet"))
+    a = parser.parse_args()
+    base = dict(nx=a.nx, ny=a.ny, F1=1.0)
+    if a.study == "coverage":
+        points = [
+            base | dict(F2=r, steps=a.steps, warmup=a.steps // 2, seed=1000 + s)
+            for r in a.ratios for s in range(a.seeds)
+        ]  # fmt: skip
+        print(coverage_table(runs(points, a.store, a.jobs), ["nx", "ny", "F2", "steps"]))
+    elif a.study == "convergence":
+        lengths = (2000, 4000, 8000, 16000, 32000, 64000, 128000, 256000)
+        points = [
+            base | dict(F2=r, steps=n, warmup=n // 2, seed=2000 + s)
+            for n in lengths for r in a.ratios for s in range(a.seeds)
+        ]  # fmt: skip
+        print(confusion_table(runs(points, a.store, a.jobs)))
+    else:  # the wide gap of issue 18, F1 = F2: the band should sit at 0.5
+        points = [
+            dict(nx=32, ny=128, F1=1.0, F2=1.0, steps=320000, warmup=160000, seed=4000 + s)
+            for s in range(a.seeds)
+        ]
+        rows = runs(points, a.store, a.jobs)
+        print(rows[["seed", "band_center", "band_center_err", "stationary", "drift_z",
+                    "n_eff"]].to_string(index=False))  # fmt: skip
+
+
+if __name__ == "__main__":
+    main()
