@@ -25,6 +25,8 @@ def test_a_run_that_has_not_converged_goes_on_until_it_has():
     assert SHORT["steps"] < run.steps_done < 64000
     assert m["stationary"] is True
     assert m["band_center_err"] <= 0.003
+    # the window is long against the band's correlation time (run.MIN_WINDOW_TAUS)
+    assert run.steps_done - m["window_start"] >= 10 * m["band_tau"]
     # the window is what is left after the transient the check dropped, up to the end
     assert SHORT["warmup"] <= m["window_start"] < run.steps_done
     assert len(run.block_velocity) <= MAX_BLOCKS
@@ -49,15 +51,17 @@ def test_an_extended_run_is_deterministic():
         assert value == other or (value != value and other != other), key  # NaN == NaN
 
 
-def test_a_run_converged_at_steps_is_the_fixed_run():
-    params = dict(nx=8, ny=12, steps=6000, warmup=3000, F2=0.5, seed=3)  # converged (measured)
+def test_one_passing_check_is_not_enough():
+    # converged at its 6000 steps (measured), the run still goes on once: a single pass can be
+    # a fluke of a window too short to see the band's slow motion; the extension is the same
+    # run continued, step for step
+    params = dict(nx=8, ny=12, steps=6000, warmup=3000, F2=0.5, seed=3)
     fixed = simulate(Params(**params))
     assert fixed.metrics["stationary"] is True and fixed.metrics["band_center_err"] < 0.05
     extended = simulate(Params(**params, max_steps=60000, err_target=0.05))
-    assert extended.steps_done == 6000
-    np.testing.assert_array_equal(extended.velocity_profile, fixed.velocity_profile)
-    np.testing.assert_array_equal(extended.block_velocity, fixed.block_velocity)
-    assert extended.metrics["band_center"] == fixed.metrics["band_center"]
+    assert extended.steps_done >= 9000
+    for name in ("mean_speed", "psi_spread", "total_mass"):
+        np.testing.assert_array_equal(extended.series[name][:6000], fixed.series[name])
 
 
 @pytest.mark.parametrize(
@@ -76,3 +80,28 @@ def test_bad_extension_fields_name_themselves(changes, field):
         Params(**{**SHORT, **changes})
     assert info.value.field == field
     assert str(info.value).startswith(f"{field}=")
+
+
+def test_the_cli_and_sweep_files_take_max_steps(capsys, tmp_path):
+    from bandsweep import cli
+    from bandsweep.sweep.spec import expand, parse_sweep
+
+    small = ["--nx", "8", "--ny", "12", "--steps", "1000", "--warmup", "500", "--F2", "0.5"]
+    out = tmp_path / "run.parquet"
+    code = cli.main(["simulate", *small, "--seed", "3", "--max_steps", "64000",
+                     "--err_target", "0.003", "--out", str(out), "--quiet"])  # fmt: skip
+    assert code == 0
+    import bandsweep
+
+    row = bandsweep.load(out).iloc[0]
+    assert 1000 < row["steps_done"] < 64000 and row["window_start"] >= 500
+    assert bool(row["stationary"]) is True
+    code = cli.main(["simulate", *small, "--max_steps", "900"])  # not more than steps
+    assert code == 2 and "max_steps=900" in capsys.readouterr().err
+    sweep = parse_sweep(
+        "seed = 1\n[base]\nnx = 8\nny = 12\nsteps = 1000\nwarmup = 500\n"
+        "max_steps = 8000\n[grid]\nerr_target = [0.01, 0.003]\n",
+        "extend.toml",
+    )
+    assert [run.params.err_target for run in expand(sweep)] == [0.01, 0.003]
+    assert {run.params.max_steps for run in expand(sweep)} == {8000}

@@ -19,11 +19,12 @@ own mean profile. Two steps turn them into errors:
    factor undoes the shrinking of ``s`` about a mean that is itself estimated).
 
 The window is judged converged (:func:`convergence`) when no band measure, nor the mean
-speed or the density spread, drifts between its halves or along a trend by more than
-``DRIFT_Z_MAX`` of its correlated error, and when the start of the stationary part found by
-Chodera's method (J. Chem. Theory Comput. 12, 1799, 2016: the start ``t0`` that maximises
-the effective number of independent blocks after it) lies in the first half of the window.
-docs/model.md ("Errors and convergence") says what was measured to choose these.
+speed or the density spread, differs between its halves by ``DRIFT_Z_MAX`` or more of its
+correlated error. A trend test and the start of the stationary part found by Chodera's method
+(J. Chem. Theory Comput. 12, 1799, 2016: the start ``t0`` that maximises the effective number
+of independent blocks after it) are reported beside the verdict, not part of it.
+docs/model.md ("Errors and convergence") says what was measured to choose these, and the
+known limits.
 """
 
 from __future__ import annotations

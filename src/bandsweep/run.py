@@ -108,14 +108,18 @@ def simulate(
         return build_result(params, state, window, series_chunks, diverged, t0)
 
     result = measured()
-    while params.extends and not diverged and not converged(result, params):
-        if state.step >= params.max_steps:
+    checks: list[dict] = []  # the band at each check of an extended run
+    while params.extends and not diverged and state.step < params.max_steps:
+        checks.append(_band_check(result))
+        if converged(checks, params):
             break
         start = result.metrics["stationary_from"]
-        if math.isfinite(start):
+        if not result.metrics["stationary"] and math.isfinite(start):
+            # a drift: leave out the transient the check found (a stationary window keeps
+            # all its blocks, however Chodera's start falls on its noise)
             window.drop_before(int(start))
         # double the window: the check is made O(log) times, each extension costs at most
-        # as much as the run so far, so the total is at most twice what convergence needs
+        # as much as the run so far
         more = min(window.steps, params.max_steps - state.step)
         for n in _block_sizes(more, max(1, round(more / window.block_steps))):
             prof = np.zeros((n_profiles(params), params.ny))
@@ -138,15 +142,45 @@ def simulate(
     return result
 
 
-def converged(result: Result, params: Params) -> bool:
-    """Whether an extended run may stop: its window passed the convergence check and the
-    band's error is at most ``err_target`` (the erf centre's, else the band position's, which
-    every profile has)."""
+#: An extended run's window must be at least this many of the longest band autocorrelation
+#: time any of its checks measured: a short window can miss a slow motion of the band that an
+#: earlier, longer look saw (the review's seed 37 of a 12 x 12 lattice: tau 25 steps at 4000
+#: steps, 2967 at 64000).
+MIN_WINDOW_TAUS = 10.0
+
+
+def _band_check(result: Result) -> dict:
+    """What one convergence check of an extended run saw: the band (the erf centre, else the
+    band position, which every profile has), its error, its autocorrelation time, the window."""
     m = result.metrics
-    err = m["band_center_err"]
-    if not math.isfinite(err):
-        err = m["band_position_err"]
-    return bool(m["stationary"]) and math.isfinite(err) and err <= params.err_target
+    name = "band_center" if math.isfinite(m["band_center_err"]) else "band_position"
+    return {
+        "value": m[name], "err": m[f"{name}_err"], "tau": m["band_tau"],
+        "stationary": bool(m["stationary"]), "window": result.steps_done - m["window_start"],
+    }  # fmt: skip
+
+
+def converged(checks: list[dict], params: Params) -> bool:
+    """Whether an extended run may stop after its latest check.
+
+    The latest window passed the convergence check with the band's error at most
+    ``err_target``; so did the check before it (one pass can be a fluke: the run goes on at
+    least once past its first passing window), and the two windows' bands agree within two
+    combined errors; and the window is at least :data:`MIN_WINDOW_TAUS` times the longest
+    band autocorrelation time any check measured.
+    """
+    if len(checks) < 2:
+        return False
+    now, before = checks[-1], checks[-2]
+    for check in (now, before):
+        if not (check["stationary"] and math.isfinite(check["err"])):
+            return False
+        if check["err"] > params.err_target:
+            return False
+    agree = abs(now["value"] - before["value"]) <= 2.0 * math.hypot(now["err"], before["err"])
+    taus = [c["tau"] for c in checks if math.isfinite(c["tau"])]
+    long_enough = now["window"] >= MIN_WINDOW_TAUS * max(taus, default=math.inf)
+    return agree and long_enough
 
 
 class Window:
