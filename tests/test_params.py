@@ -23,6 +23,28 @@ def test_presets_fill_c1_c2_unless_given():
     assert Params(model="simple", F0=0.2).F0 == 0.2
 
 
+def test_replace_resolves_the_preset_again():
+    # Params.replace used to keep the complete preset's c1, c2, F0 in a simple run (issue 20)
+    simple = Params().replace(model="simple")
+    assert (simple.c1, simple.c2, simple.F0) == (0.0, 0.0, 0.0)
+    assert simple == Params(model="simple")
+    assert Params(c1=0.05).replace(model="simple").c1 == 0.05  # a value given is kept
+    assert Params(model="simple").replace(model="complete") == Params()
+    cubic = Params(nx=8).replace(lattice="cubic")
+    assert cubic.nz == 8 and cubic == Params(nx=8, lattice="cubic")
+    # replacing another field changes no resolved value: run ids stay what they were
+    p = Params(model="simple", F2=0.5)
+    assert p.replace(seed=7).to_dict() == {**p.to_dict(), "seed": 7}
+    assert Params(**p.to_dict()) == p
+
+
+def test_simulate_with_a_model_override_gets_its_defaults():
+    from bandsweep import simulate
+
+    result = simulate(Params(nx=8, ny=8, steps=20, warmup=10), model="simple")
+    assert (result.params.c1, result.params.c2, result.params.F0) == (0.0, 0.0, 0.0)
+
+
 def test_frozen_and_replace_revalidates():
     p = Params()
     with pytest.raises(dataclasses.FrozenInstanceError):
@@ -122,7 +144,9 @@ def test_split_bottom_defaults_are_the_experiment():
     assert (p.strip_width, p.F2, p.strip) == (8, 0.0, range(4, 12))
     assert Params(**SPLIT, strip_width=3).strip == range(6, 9)
     assert Params().F2 == 1.0 and Params().strip_width == 0  # couette: unchanged
-    assert Params(**SPLIT).replace(geometry="couette", strip_width=None).F2 == 0.0  # resolved
+    # F2 was left to the geometry: back in the Couette cell it is the Couette default again
+    assert Params(**SPLIT).replace(geometry="couette", strip_width=None).F2 == 1.0
+    assert Params(**SPLIT, F2=0.0).replace(geometry="couette", strip_width=None).F2 == 0.0
 
 
 def test_both_walls_at_rest_is_rejected():

@@ -123,6 +123,12 @@ class Params:
     seed: int = 0
 
     def __post_init__(self) -> None:
+        # What the caller left for the preset, the lattice or the geometry to fill in: kept
+        # apart from the resolved values, so that replace() fills them in again for the new
+        # model (scikit-learn's rule: the constructor keeps its inputs). Not a field: it is
+        # neither compared nor hashed nor part of to_dict, run ids or tables.
+        unset = frozenset(f.name for f in fields() if getattr(self, f.name) is None)
+        object.__setattr__(self, "_unset", unset)
         self._check_choices()
         self._resolve_lattice()
         for name, value in PRESET_DEFAULTS[self.model].items():
@@ -286,8 +292,18 @@ class Params:
         return {f.name: getattr(self, f.name) for f in fields()}
 
     def replace(self, **changes: Any) -> Params:
-        """A copy with some fields changed (validated again)."""
-        return dataclasses.replace(self, **changes)
+        """A copy with some fields changed, validated and resolved again.
+
+        A field that this record's preset, lattice or geometry filled in (``c1``, ``c2``,
+        ``F0``, ``F2``, ``nz``, ``face_average``, ``strip_width`` left unset) is filled in
+        again for the new values: ``Params().replace(model="simple")`` has the simple model's
+        ``c1 = c2 = F0 = 0``, not the complete model's. A value the caller gave is kept.
+        """
+        values = self.to_dict()
+        for name in getattr(self, "_unset", ()):
+            if name not in changes:
+                values[name] = None
+        return Params(**{**values, **changes})
 
     @property
     def averaging_steps(self) -> int:
