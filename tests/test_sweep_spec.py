@@ -223,3 +223,14 @@ def test_mistakes_name_file_key_and_value(case):
     for part in expected:
         assert part in message, f"{part!r} not in {message!r}"
     assert "\n" not in message.strip() or case == "malformed"
+
+
+def test_every_shipped_sweep_file_parses_and_expands():
+    from pathlib import Path
+
+    from bandsweep.sweep.spec import load_sweep
+
+    files = sorted((Path(__file__).parents[1] / "sweeps").glob("*.toml"))
+    assert len(files) > 20
+    for path in files:
+        assert expand(load_sweep(path)), path
