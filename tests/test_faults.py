@@ -718,3 +718,90 @@ def test_the_documented_reads_are_the_ones_tested():
         'pl.read_parquet("results/quickstart/runs/*.parquet")',
     ):
         assert line in doc, line
+
+
+# -- damaged manifests and provenance (issue 22, item 14) -----------------------------------------
+MANIFEST_DAMAGES = {  # valid JSON of the wrong shape, and JSON nested too deeply to parse
+    "sessions": ('"sessions": [1]', "'sessions'[0] = 1"),
+    "versions": ('"sessions": [{"versions": "x"}]', "'sessions'[0].versions"),
+    "force_since": ('"sessions": [], "force_since": "garbage"', "'force_since' = \"garbage\""),
+    "superseded": ('"sessions": [], "superseded_parts": [1]', "'superseded_parts'"),
+    "deep": (None, "nested too deeply"),
+}
+
+
+def _damage_manifest(out: Path, damage: str) -> str:
+    body, _ = MANIFEST_DAMAGES[damage]
+    text = "[" * 100_000 + "]" * 100_000 if body is None else "{" + body + "}"
+    (out / "manifest.json").write_text(text)
+    return text
+
+
+@pytest.mark.parametrize("damage", sorted(MANIFEST_DAMAGES))
+def test_a_manifest_of_the_wrong_shape_is_one_line_and_changes_nothing(
+    tiny_file, reference, tmp_path, capsys, damage
+):
+    out = copy_of(reference, tmp_path)
+    text = _damage_manifest(out, damage)
+    before = snapshot_of(out)
+    assert cli.main(["sweep", str(tiny_file), "--out", str(out), "--quiet"]) == 2
+    (line,) = capsys.readouterr().err.strip().splitlines()
+    assert "manifest.json is damaged" in line and MANIFEST_DAMAGES[damage][1] in line
+    assert snapshot_of(out) == before and (out / "manifest.json").read_text() == text
+
+
+@pytest.mark.parametrize("damage", sorted(MANIFEST_DAMAGES))
+def test_claims_read_the_parts_whatever_the_manifest(reference, tmp_path, capsys, damage):
+    out = copy_of(reference, tmp_path)
+    _damage_manifest(out, damage)
+    assert cli.main(["claims", str(out)]) == 0
+    captured = capsys.readouterr()
+    assert "### Claims" in captured.out
+    assert "manifest.json is damaged" in captured.err and "Traceback" not in captured.err
+
+
+def _provenance(raw: bytes):
+    def damage(part: Path) -> None:
+        table = pq.read_table(part)
+        table = table.replace_schema_metadata({**table.schema.metadata, store.METADATA_KEY: raw})
+        pq.write_table(table, part)
+
+    return damage
+
+
+def _renamed(column: str):
+    def damage(part: Path) -> None:
+        table = pq.read_table(part)
+        names = [f"{c}_renamed" if c == column else c for c in table.column_names]
+        pq.write_table(table.rename_columns(names).replace_schema_metadata(table.schema.metadata),
+                       part)  # fmt: skip
+
+    return damage
+
+
+PART_DAMAGES = {  # (table, damage, what the warning says)
+    "flipped bit": ("runs", _provenance(b'{"command"z'), "not valid JSON"),
+    "not an object": ("runs", _provenance(b"[1]"), "not a JSON object"),
+    "force_since": ("runs", _provenance(b'{"force_since": "garbage"}'), "force_since"),
+    "seed renamed": ("runs", _renamed("seed"), "no 'seed' column"),
+    "run_id renamed": ("runs", _renamed("run_id"), "no 'run_id' column"),
+    "profiles run_id renamed": ("profiles", _renamed("run_id"), "no 'run_id' column"),
+}
+
+
+@pytest.mark.parametrize("damage", sorted(PART_DAMAGES))
+def test_a_part_with_damaged_provenance_or_key_columns_is_set_aside(reference, tmp_path, damage):
+    table, spoil, reason = PART_DAMAGES[damage]
+    out = copy_of(reference, tmp_path)
+    part = first_part(out, table)
+    (held,) = set(pq.read_table(part, columns=["run_id"])["run_id"].to_pylist())
+    spoil(part)
+    with pytest.warns(store.StoreWarning, match=f"damaged.*{reason}"):
+        runs = store.load(out) if table == "runs" else store.load_profiles(out)
+    assert held not in set(runs["run_id"])  # skipped and named, no traceback
+    stream = _Stream()
+    index = store.reconcile(out, stream)
+    (line,) = [line for line in stream.lines if "damaged" in line]
+    assert reason in line and "quarantine/" in line and held in line
+    assert held not in index.done(None)  # recomputed by the session, kept aside meanwhile
+    assert (out / "quarantine" / table / part.name).exists()

@@ -8,8 +8,8 @@ reading is given by ``model``, ``penalty`` and ``transport``, the wall case by `
 
 from __future__ import annotations
 
-import json
 import math
+import warnings
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -20,6 +20,8 @@ import numpy as np
 from bandsweep.metrics import mass_velocity
 from bandsweep.params import PRESET_DEFAULTS, Params
 from bandsweep.sweep.definition import LATER_FIELDS_OMITTED_AT, safe_name
+from bandsweep.sweep.manifest import read_manifest
+from bandsweep.sweep.parts import StoreError, StoreWarning
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -203,16 +205,19 @@ def _sweep_identity(directory: Path) -> tuple[str, str]:
     The name names figure files, so it is made a safe file name: a manifest is a file anyone
     can edit, and one written before names were checked may hold a path.
     """
-    manifest = directory / "manifest.json"
     fallback = directory.resolve().name
-    if manifest.exists():
-        sessions = json.loads(manifest.read_text(encoding="utf-8")).get("sessions", [])
-        if sessions:
-            last = sessions[-1]
-            name = last.get("sweep_name", fallback)
-            return safe_name(name if isinstance(name, str) else fallback), last.get(
-                "sweep_file", ""
-            )
+    try:
+        sessions = read_manifest(directory)["sessions"]
+    except StoreError as exc:  # the parts are the record: the figures are drawn all the same
+        warnings.warn(f"{exc}; named after the directory meanwhile", StoreWarning, stacklevel=2)
+        sessions = []
+    if sessions:
+        last = sessions[-1]
+        name = last.get("sweep_name", fallback)
+        file = last.get("sweep_file", "")
+        return safe_name(name if isinstance(name, str) else fallback), (
+            file if isinstance(file, str) else ""
+        )
     return safe_name(fallback), ""
 
 

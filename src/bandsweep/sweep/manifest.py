@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 import pyarrow as pa
 
-from bandsweep.sweep.parts import StoreError, write_json_atomic
+from bandsweep.sweep.parts import StoreError, parse_moment, write_json_atomic
 
 MANIFEST = "manifest.json"
 MANIFEST_FORMAT = "bandsweep-sweep/1"
@@ -75,19 +75,41 @@ def read_manifest(out: Path) -> dict[str, Any]:
         return {"format": MANIFEST_FORMAT, "sessions": [], "superseded_parts": []}
     try:
         manifest = json.loads(path.read_text(encoding="utf-8"))
-        if not isinstance(manifest, dict):
-            raise ValueError(f"a JSON {type(manifest).__name__}, not an object")
-        if not isinstance(manifest.setdefault("sessions", []), list):
-            raise ValueError("'sessions' is not a list")
-        if not isinstance(manifest.setdefault("superseded_parts", []), list):
-            raise ValueError("'superseded_parts' is not a list")
-    except (OSError, UnicodeDecodeError, ValueError) as exc:
+        _check_shape(manifest)
+    except (OSError, UnicodeDecodeError, ValueError, RecursionError) as exc:
         reason = exc.strerror if isinstance(exc, OSError) and exc.strerror else exc
+        if isinstance(exc, RecursionError):
+            reason = "nested too deeply"
         raise StoreError(
             f"{path} is damaged ({reason}): move it aside and run again (the results are "
             "in the parts; a new manifest is started)"
         ) from None
     return manifest
+
+
+def _check_shape(manifest: Any) -> None:
+    """Raise ValueError, naming the key, for a manifest whose keys a session reads are not of
+    the shape a session writes (valid JSON edited or damaged by hand)."""
+    if not isinstance(manifest, dict):
+        raise ValueError(f"a JSON {type(manifest).__name__}, not an object")
+    sessions = manifest.setdefault("sessions", [])
+    if not isinstance(sessions, list):
+        raise ValueError(f"'sessions' = {_short(sessions)} is not a list")
+    for n, session in enumerate(sessions):
+        if not isinstance(session, dict):
+            raise ValueError(f"'sessions'[{n}] = {_short(session)} is not an object")
+        if not isinstance(session.get("versions", {}), dict):
+            raise ValueError(f"'sessions'[{n}].versions = {_short(session['versions'])} "
+                             "is not an object")  # fmt: skip
+    superseded = manifest.setdefault("superseded_parts", [])
+    if not isinstance(superseded, list) or not all(isinstance(s, str) for s in superseded):
+        raise ValueError(f"'superseded_parts' = {_short(superseded)} is not a list of names")
+    parse_moment(manifest.get("force_since"), "'force_since'")
+
+
+def _short(value: Any) -> str:
+    text = json.dumps(value)
+    return text if len(text) <= 40 else text[:37] + "..."
 
 
 def write_manifest(out: Path, manifest: Mapping[str, Any]) -> None:

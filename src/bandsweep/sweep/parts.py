@@ -4,6 +4,7 @@ the directory lock, and the clean-up of what a killed session left behind."""
 from __future__ import annotations
 
 import contextlib
+import datetime as dt
 import json
 import os
 import re
@@ -47,6 +48,20 @@ def check_target(path: Path) -> None:
     """Refuse to replace anything but a regular file (a device, a directory, a FIFO)."""
     if path.exists() and not path.is_file():
         raise StoreError(f"{path} exists and is not a regular file: refusing to replace it")
+
+
+def parse_moment(value: Any, what: str) -> dt.datetime | None:
+    """A timezone-aware ISO 8601 moment of a manifest or a part's provenance (None stays None);
+    ValueError naming ``what`` for anything else."""
+    if value is None:
+        return None
+    try:
+        moment = dt.datetime.fromisoformat(value) if isinstance(value, str) else None
+    except ValueError:
+        moment = None
+    if moment is None or moment.tzinfo is None:
+        raise ValueError(f"{what} = {json.dumps(value)[:40]} is not an ISO 8601 time with a zone")
+    return moment
 
 
 def write_table_atomic(table: pa.Table, path: Path) -> Path:
@@ -210,8 +225,42 @@ def part_files(directory: Path) -> list[Path]:
 
 def read_part(path: Path, columns: Sequence[str] | None = None) -> pa.Table:
     """One part as it was written, its page checksums verified (raises one of
-    :data:`DAMAGE_ERRORS`)."""
+    :data:`DAMAGE_ERRORS`, also for a part :func:`check_part` finds damaged)."""
+    check_part(pq.read_schema(path), SCHEMAS.get(path.parent.name))
     return pq.read_table(path, columns=columns, **READ_OPTIONS)
+
+
+#: The columns a session tells runs apart and resumes by: a part of a table that declares one
+#: but lacks it (a renamed column) is damaged, as a failed checksum is.
+KEY_COLUMNS = ("run_id", "status", "seed")
+
+
+class DamagedPart(ValueError):
+    """A part that reads but cannot be one of bandsweep's as written (one of
+    :data:`DAMAGE_ERRORS`)."""
+
+
+def check_part(found: pa.Schema, declared: pa.Schema | None) -> None:
+    """Raise :class:`DamagedPart` for a bandsweep part whose provenance is not a JSON object
+    (a flipped bit) or whose ``force_since`` is not a time, or which lacks a key column of
+    its ``declared`` schema; a file without bandsweep's metadata is left to the caller."""
+    raw = (found.metadata or {}).get(METADATA_KEY)
+    if raw is None:
+        return
+    try:
+        provenance = json.loads(raw)
+    except (ValueError, RecursionError):
+        raise DamagedPart("its provenance (schema metadata) is not valid JSON") from None
+    if not isinstance(provenance, dict):
+        raise DamagedPart("its provenance (schema metadata) is not a JSON object")
+    try:
+        parse_moment(provenance.get("force_since"), "its provenance's force_since")
+    except ValueError as exc:
+        raise DamagedPart(str(exc)) from None
+    if declared is not None:
+        missing = [c for c in KEY_COLUMNS if c in declared.names and c not in found.names]
+        if missing:
+            raise DamagedPart(f"no {', '.join(map(repr, missing))} column")
 
 
 _SCAN_FORMAT = ds.ParquetFileFormat(
@@ -225,6 +274,7 @@ def read_declared(path: Path, schema: pa.Schema, columns: Sequence[str] | None =
     and the part's undeclared columns (ratio keys, a column of an older version) kept; its
     schema metadata (the provenance) is kept too."""
     found = pq.read_schema(path)
+    check_part(found, schema)
     dataset = ds.dataset(str(path), schema=reading_schema(schema, found), format=_SCAN_FORMAT)
     table = dataset.to_table(columns=None if columns is None else list(columns))
     return table.replace_schema_metadata(found.metadata)
