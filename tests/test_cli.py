@@ -219,6 +219,18 @@ def test_simulate_out_is_checked_before_the_run(capsys, tmp_path, read_only):
     assert stdout == ""  # refused before the run, not after it
 
 
+@pytest.mark.parametrize("given", [".", "/", "./"])
+@pytest.mark.parametrize("option", ["--out", "--plot"])
+def test_simulate_refuses_a_directory_without_a_file_name(capsys, tmp_path, monkeypatch, option,
+                                                          given):  # fmt: skip
+    # issue 22, item 14: '--out .' and '--out /' gave a traceback (a path with no name)
+    monkeypatch.chdir(tmp_path)
+    code, stdout, err = run(capsys, "simulate", *SMALL, "--lattice", "cubic", "--nz", "3",
+                            option, given)  # fmt: skip
+    one_line_error(code, err, f"{option} {given.rstrip('/') or '/'} is a directory")
+    assert stdout == "" and list(tmp_path.iterdir()) == []
+
+
 @pytest.mark.parametrize(
     "outputs",
     [

@@ -55,6 +55,9 @@ def _check_simulate_outputs(out: Path | None, plot: Path | None, cubic: bool) ->
     """Before the run: every output can be written (a failure after it would lose it)."""
     from bandsweep.sweep import store
 
+    for option, given in (("--out", out), ("--plot", plot)):
+        if given is not None and (not given.name or given.is_dir()):  # '.', '/': no file name
+            raise UsageError(f"{option} {given} is a directory: give a file name")
     targets = []
     if out is not None:
         targets += [("--out", out), ("--out", store.single_profiles_path(out))]
