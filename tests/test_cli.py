@@ -53,6 +53,9 @@ def test_help_lists_every_params_field_with_defaults_and_examples(capsys):
         (["--K", "1e308"], "K=1e+308 must be <= 10"),
         (["--alpha", "1e308"], "alpha=1e+308 must be <= 1000"),
         (["--F1", "1e308"], "F1=1e+308 must be <= 1000"),
+        # issue 22, item 14: the wall's rate rounded to 0 and the run failed after it had run
+        (["--F1", "1e-20", "--F2", "0"], "F1=1e-20 must be 0 or at least 1e-12"),
+        (["--F2", "1e-13"], "F2=1e-13 must be 0 or at least 1e-12"),
         # sizes: refused before anything is allocated
         (["--nx", "8192", "--ny", "8192"], "needs about 14.5 GB of memory"),
         (["--lattice", "cubic", "--nx", "406", "--ny", "406", "--nz", "406"], "--max-memory"),

@@ -52,6 +52,11 @@ MAX_SEED = (1 << 64) - 1
 #: Largest kappa: the penalty of a full density step, c2 e^kappa, is already 15 paper wall
 #: forces at kappa = 5 (c2 = 0.1), and runs at kappa = 8 and 10 diverge (16 x 16).
 MAX_KAPPA = 5.0
+#: Smallest wall force F1 or F2 other than 0. A glued wall row moves at K ln(1 + 2 k_f F),
+#: computed from 1 + 2 k_f F, which is exactly 1 (the wall at rest, ``wall_speed`` 0 and a
+#: run that fails after it has run) once 2 k_f F < 2**-53 = 1.1e-16. At the smallest k_f
+#: (1e-3) a force of 1e-12 keeps 2 k_f F at 2e-15, 18 times that; smaller forces are 0.
+MIN_WALL_FORCE = 1e-12
 
 
 class ParamsError(ValueError):
@@ -257,6 +262,14 @@ class Params:
         self._check_extension()
         for name, bounds in RANGES.items():
             _in_range(name, getattr(self, name), *bounds)
+        for name in ("F1", "F2"):
+            force = cast(float, getattr(self, name))
+            if 0 < force < MIN_WALL_FORCE:
+                raise ParamsError(
+                    name,
+                    f"{name}={force!r} must be 0 or at least {MIN_WALL_FORCE:g}: below, the "
+                    f"wall's rate K ln(1 + 2 k_f {name}) rounds to 0",
+                )
         if self.F1 == 0 and self.F2 == 0:
             raise ParamsError(
                 "F1",
