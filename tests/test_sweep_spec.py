@@ -186,6 +186,9 @@ BAD_FILES = {
     "empty list": ("seed = 1\n[grid]\nk_f = []\n", ["[grid] k_f", "empty"]),
     "lattice too small": ("seed = 1\n[grid]\nny = [16, 6]\n", ["[grid] ny", "6", "at least 8"]),
     "malformed": ("seed = 1\n[grid\nsigma = [1]\n", ["malformed TOML"]),
+    # issue 22, item 14: tomllib recursed into them (RecursionError)
+    "deep array": ("seed = 1\n[base]\nF1 = " + "[" * 5000 + "]" * 5000, ["nested too deeply"]),
+    "deep inline table": ("seed = 1\nx = " + "{a = " * 3000 + "1" + "}" * 3000, ["too deeply"]),
     "seed in base": ("seed = 1\n[base]\nseed = 3\n", ["[base] seed", "root seed"]),
     "missing root seed": ("[base]\nnx = 8\n", ["seed"]),
     "bad root seed": ("seed = -3\n", ["seed = -3"]),

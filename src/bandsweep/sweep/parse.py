@@ -75,6 +75,11 @@ def parse_sweep(text: str, path: str | Path = "<sweep>") -> Sweep:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise SweepError(f"{path}: malformed TOML: {exc}") from None
+    except RecursionError:  # tomllib parses nested arrays and inline tables recursively
+        raise SweepError(
+            f"{path}: malformed TOML: arrays or inline tables nested too deeply (a sweep "
+            "file's values are numbers, strings and lists of them)"
+        ) from None
     where = _Where(path)
     for key in data:
         if key not in TOP_LEVEL_KEYS:
