@@ -5,6 +5,8 @@ The verdicts are computed from the tables: changing the tables changes the verdi
 
 from __future__ import annotations
 
+import pathlib
+
 import numpy as np
 import pandas as pd
 import pytest
@@ -383,3 +385,35 @@ def test_figures_never_write_outside_the_output_directory(tiny, tmp_path, capsys
     assert written and all(p.parent == figs for p in written)
     assert not (tmp_path / "deep" / "escape").exists()
     assert any(p.name.startswith("_.._escape_PWNED") for p in written), sorted(written)
+
+
+def _full_disk_after_a_few_bytes(monkeypatch, owner, method: str) -> None:
+    """``owner.method`` writes a few bytes of its file, then fails as a full disk does."""
+    import errno
+
+    def full(self, target, *args, **kwargs):
+        pathlib.Path(target).write_bytes(b"\x89PNG")
+        raise OSError(errno.ENOSPC, "No space left on device", str(target))
+
+    monkeypatch.setattr(owner, method, full)
+
+
+@pytest.mark.parametrize("command", ["summarize", "figures"])
+def test_a_full_disk_is_one_line_and_leaves_no_truncated_png(
+    tiny, tmp_path, capsys, monkeypatch, command
+):
+    # issue 22, item 14: a traceback, and a truncated band_vs_*.png left in place
+    from matplotlib.figure import Figure
+
+    if command == "summarize":
+        _full_disk_after_a_few_bytes(monkeypatch, Figure, "savefig")
+    else:
+        _full_disk_after_a_few_bytes(monkeypatch, Image.Image, "save")
+    plots = tmp_path / "plots"
+    assert main([command, str(tiny), "--out", str(plots)]) == 2
+    captured = capsys.readouterr()
+    (line,) = captured.err.strip().splitlines()
+    assert line.startswith("bandsweep: error: cannot write the") and "No space left" in line
+    assert list(plots.iterdir()) == []  # no PNG, whole or truncated, and no temporary
+    if command == "summarize":
+        assert "band_center" in captured.out  # the table is printed before the plots

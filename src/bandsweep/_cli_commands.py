@@ -291,7 +291,7 @@ def _checked(function, *args):
 
 def _summarize(args: argparse.Namespace) -> int:
     from bandsweep.sweep import store
-    from bandsweep.sweep.summarize import summarize
+    from bandsweep.sweep.summarize import summary, write_plots
 
     if not (args.directory / "runs").is_dir():
         raise UsageError(f"{args.directory} is not a sweep directory (no runs/ inside)")
@@ -306,11 +306,22 @@ def _summarize(args: argparse.Namespace) -> int:
         store.check_writable(plot_dir, "plot directory")
     except store.StoreError as exc:
         raise UsageError(f"{exc} (choose another with --out)") from None
-    text, _, plots = summarize(args.directory, args.out)
-    print(text)
+    text, table, by = summary(args.directory)
+    print(text, flush=True)  # first: plots that cannot be written must not lose the table
+    try:
+        plots = write_plots(table, by, plot_dir)
+    except OSError as exc:
+        raise UsageError(_cannot_write("the plots", plot_dir, exc)) from None
     for path in plots:
         print(f"wrote {path}")
     return EXIT_OK
+
+
+def _cannot_write(what: str, where: Path, exc: OSError) -> str:
+    """One line for a full disk (or another write error) while writing plots or figures;
+    each file is written beside its name and renamed, so none is left half-made."""
+    name = f" ({exc.filename})" if exc.filename else ""
+    return f"cannot write {what} in {where}: {exc.strerror or exc}{name}"
 
 
 def _is_part(path: Path) -> bool:
@@ -340,7 +351,12 @@ def _figures(args: argparse.Namespace) -> int:
     tables = _load_tables(args.directories)
     if args.out.exists() and not args.out.is_dir():
         raise UsageError(f"--out {args.out} is not a directory")
-    paths = draw_all(tables, args.out, progress=lambda path: print(f"wrote {path}", flush=True))
+    try:
+        paths = draw_all(
+            tables, args.out, progress=lambda path: print(f"wrote {path}", flush=True)
+        )
+    except OSError as exc:  # the figures already written stay (each is whole)
+        raise UsageError(_cannot_write("the figures", args.out, exc)) from None
     if not paths:
         raise UsageError("these sweeps have nothing to draw (no wall cases, snapshots or grids)")
     return EXIT_OK

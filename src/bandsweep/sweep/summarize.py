@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import math
+import os
+import uuid
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -10,7 +12,7 @@ from typing import Any
 from bandsweep import _display
 from bandsweep.params import field_names
 from bandsweep.sweep.spec import RATIO_SEPARATOR
-from bandsweep.sweep.store import STATUS_DIVERGED, STATUS_FAILED, STATUS_OK, load
+from bandsweep.sweep.store import STATUS_DIVERGED, STATUS_FAILED, STATUS_OK, TMP_PREFIX, load
 
 #: Metrics shown by ``bandsweep summarize``, in this order, when the runs table has them.
 SUMMARY_METRICS = (
@@ -257,7 +259,12 @@ def plot_against(table, x: str, by: Sequence[str], path: Path) -> Path:
         if ax.get_legend_handles_labels()[0] and k == 0:
             ax.legend(fontsize="small")
     fig.suptitle(f"shear band against {_axis_label(x)}  (mean ± standard error over replicates)")
-    fig.savefig(path, dpi=120)
+    tmp = path.with_name(f"{TMP_PREFIX}{uuid.uuid4().hex[:8]}-{path.name}")
+    try:  # a full disk leaves no truncated PNG: written beside, then renamed into place
+        fig.savefig(tmp, dpi=120, format="png")
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
     return path
 
 
@@ -300,16 +307,28 @@ def summarize(path: str | Path, out: str | Path | None = None):
         The PNG files written, ``band_vs_<parameter>.png`` for each swept parameter (one of
         a set of parameters that vary in lock-step).
     """
+    text, table, by = summary(path)
+    out = Path(path) / "plots" if out is None else Path(out)
+    return text, table, write_plots(table, by, out)
+
+
+def summary(path: str | Path):
+    """(the formatted table, :func:`summary_table`, the swept parameters) of a sweep
+    directory, without its plots."""
     runs = load(path, failed=True)  # the runs still without a result count as failed
     by = swept_parameters(runs)
     table = summary_table(runs, by)
-    plots = []
-    if by and len(runs):
-        out = Path(path) / "plots" if out is None else Path(out)
-        out.mkdir(parents=True, exist_ok=True)
-        axes = independent_parameters(table, by)
-        plots = [plot_against(table, x, by, out / f"band_vs_{x}.png") for x in axes]
-    return format_table(table, by), table, plots
+    return format_table(table, by), table, by
+
+
+def write_plots(table, by: Sequence[str], out: Path) -> list[Path]:
+    """One PNG per independent swept parameter in ``out`` (made if needed); none when
+    nothing is swept or there are no runs."""
+    if not by or not len(table):
+        return []
+    out.mkdir(parents=True, exist_ok=True)
+    axes = independent_parameters(table, by)
+    return [plot_against(table, x, by, out / f"band_vs_{x}.png") for x in axes]
 
 
 def _axis_label(x: str) -> str:
