@@ -263,6 +263,15 @@ def test_simulate_refuses_threads_out_of_range(capsys, tmp_path, threads):
         bandsweep.simulate(bandsweep.Params(nx=8, ny=8, steps=20, warmup=10), threads=100000)
 
 
+@pytest.mark.parametrize("params", [{"nx": 8}, "x", 8])
+def test_simulate_refuses_what_is_not_params(params):
+    # issue 22, item 14: an AttributeError from deep inside the run
+    with pytest.raises(
+        TypeError, match=f"params must be a Params or None, not {type(params).__name__}"
+    ):
+        bandsweep.simulate(params)
+
+
 def test_a_full_disk_at_the_start_of_a_sweep_leaves_no_directory(capsys, tmp_path, monkeypatch):
     # issue 22, item 15: the session failed writing its manifest and left an empty directory
     import errno

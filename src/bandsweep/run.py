@@ -63,8 +63,22 @@ def simulate(
         Profiles averaged along the walls and over the steps after ``warmup``, in
         ``MAX_BLOCKS`` time blocks; final fields; per-step series; metrics; ``status`` is
         ``"ok"`` or ``"diverged"`` (forces blew up; profiles and metrics are then NaN).
+
+    Raises
+    ------
+    TypeError
+        ``params`` is not a Params (a dict: pass ``Params(**d)`` or ``simulate(**d)``).
+    ValueError
+        A bad field value (:class:`~bandsweep.params.ParamsError`), threads or snapshot steps.
     """
     params = Params() if params is None else params
+    if not isinstance(params, Params):  # a dict or a string failed later, an AttributeError
+        hint = (
+            "; for a dict d, pass Params(**d) or simulate(**d)" if isinstance(params, dict) else ""
+        )
+        raise TypeError(
+            f"params must be a Params or None, not {type(params).__name__} {params!r:.40}{hint}"
+        )
     if overrides:
         params = params.replace(**overrides)
     limits.check_threads(threads)
