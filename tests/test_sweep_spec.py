@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -12,6 +13,7 @@ from bandsweep.sweep.spec import (
     SweepError,
     canonical_json,
     expand,
+    load_sweep,
     parse_sweep,
     run_id,
     run_seed,
@@ -226,3 +228,20 @@ def test_mistakes_name_file_key_and_value(case):
     for part in expected:
         assert part in message, f"{part!r} not in {message!r}"
     assert "\n" not in message.strip() or case == "malformed"
+
+
+def test_a_sweep_file_above_1_mib_is_refused_without_reading_it_all(tmp_path):
+    # issue 22, item 9: `bandsweep sweep /dev/zero` grew to 24 GB; a 50 MB file took 1.1 GB
+    from bandsweep.sweep.parse import MAX_FILE_BYTES
+
+    text = "seed = 1\n[base]\nF1 = 1.0\n"
+    path = tmp_path / "padded.toml"
+    path.write_text(text + "#" * (MAX_FILE_BYTES - len(text) - 1) + "\n")
+    assert load_sweep(path).base == {"F1": 1.0}  # 1 MiB exactly: read
+    path.write_text(text + "#" * (MAX_FILE_BYTES - len(text)) + "\n")
+    sources = [path] + [Path("/dev/zero")] * Path("/dev/zero").exists()
+    for source in sources:
+        with pytest.raises(SweepError, match=f"^{source}: the sweep file is larger than 1048576"):
+            load_sweep(source)
+    with pytest.raises(SweepError, match="larger than"):
+        parse_sweep(path.read_text(), path)

@@ -62,15 +62,32 @@ def load_sweep(path: str | Path) -> Sweep:
     """
     path = Path(path)
     try:
-        text = path.read_text(encoding="utf-8")
+        with path.open("rb") as file:  # never more than the cap: /dev/zero has no end
+            data = file.read(MAX_FILE_BYTES + 1)
+        _check_size(path, len(data))
+        text = data.decode("utf-8")
     except (OSError, UnicodeDecodeError) as exc:
         raise SweepError(f"{path}: cannot read the sweep file ({exc})") from None
     return parse_sweep(text, path)
 
 
+#: Largest sweep file: its text is kept in the manifest, and tomllib holds all of it and more
+#: in memory (a 50 MB file took 1.1 GB). A grid of thousands of values takes tens of kB.
+MAX_FILE_BYTES = 1 << 20
+
+
+def _check_size(path: Path, size: int) -> None:
+    if size > MAX_FILE_BYTES:
+        raise SweepError(
+            f"{path}: the sweep file is larger than {MAX_FILE_BYTES} bytes (1 MiB), the limit: a "
+            "sweep file lists values, and even a grid of thousands of them takes tens of kB"
+        )
+
+
 def parse_sweep(text: str, path: str | Path = "<sweep>") -> Sweep:
     """Check the text of a sweep file (see :func:`load_sweep`)."""
     path = Path(path)
+    _check_size(path, len(text) if len(text) > MAX_FILE_BYTES else len(text.encode()))
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
