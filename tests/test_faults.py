@@ -805,3 +805,16 @@ def test_a_part_with_damaged_provenance_or_key_columns_is_set_aside(reference, t
     assert reason in line and "quarantine/" in line and held in line
     assert held not in index.done(None)  # recomputed by the session, kept aside meanwhile
     assert (out / "quarantine" / table / part.name).exists()
+
+
+# -- the sweep file's text, once (issue 22, item 9) -----------------------------------------------
+def test_the_sweep_files_text_is_stored_once(tiny_file, reference, tmp_path):
+    # it was copied into every part and every session: a 2 MB file made 271 MB for 40 runs
+    out = copy_of(reference, tmp_path)
+    resume(tiny_file, out)  # a second session, of the same file
+    line = b"F2_over_F1 = [0.0, 1.0]"
+    found = {p.relative_to(out): p.read_bytes().count(line) for p in out.rglob("*") if p.is_file()}
+    assert sum(found.values()) == 1 and found[Path("manifest.json")] == 1, found
+    manifest = store.read_manifest(out)
+    assert list(manifest["sweep_files"].values()) == [TINY]
+    assert all(s["sweep_sha256"] in manifest["sweep_files"] for s in manifest["sessions"])

@@ -242,14 +242,16 @@ def test_another_root_seed_is_refused_before_anything_runs(tiny_file, reference,
 
 
 def test_manifest_and_part_metadata_hold_the_provenance(tiny_file, reference):
-    (session,) = store.read_manifest(reference)["sessions"]
-    assert session["sweep_text"] == TINY and session["status"] == "completed"
+    manifest = store.read_manifest(reference)
+    (session,) = manifest["sessions"]
+    assert manifest["sweep_files"] == {session["sweep_sha256"]: TINY}  # the text, once
+    assert "sweep_text" not in session and session["status"] == "completed"
     assert session["root_seed"] == 11 and session["counts"]["ok"] == N_RUNS
     assert set(session["versions"]) >= {"bandsweep", "numpy", "numba", "git_commit"}
     assert session["started_at"] <= session["ended_at"]
     part = store.part_files(reference / "runs")[0]
     meta = store.provenance_of(part)
-    assert meta["sweep_sha256"] == session["sweep_sha256"] and meta["sweep_text"] == TINY
+    assert meta["sweep_sha256"] == session["sweep_sha256"] and "sweep_text" not in meta
     json.dumps(meta)
 
 

@@ -72,7 +72,12 @@ def read_manifest(out: Path) -> dict[str, Any]:
     """
     path = Path(out) / MANIFEST
     if not path.exists():
-        return {"format": MANIFEST_FORMAT, "sessions": [], "superseded_parts": []}
+        return {
+            "format": MANIFEST_FORMAT,
+            "sessions": [],
+            "superseded_parts": [],
+            "sweep_files": {},
+        }
     try:
         manifest = json.loads(path.read_text(encoding="utf-8"))
         _check_shape(manifest)
@@ -105,6 +110,9 @@ def _check_shape(manifest: Any) -> None:
     if not isinstance(superseded, list) or not all(isinstance(s, str) for s in superseded):
         raise ValueError(f"'superseded_parts' = {_short(superseded)} is not a list of names")
     parse_moment(manifest.get("force_since"), "'force_since'")
+    texts = manifest.setdefault("sweep_files", {})
+    if not isinstance(texts, dict) or not all(isinstance(t, str) for t in texts.values()):
+        raise ValueError(f"'sweep_files' = {_short(texts)} is not an object of texts")
 
 
 def _short(value: Any) -> str:

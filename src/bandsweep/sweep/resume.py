@@ -198,10 +198,12 @@ def _run_ids(directory: Path) -> set[str]:
 
 
 def _recorded_snapshots(table: pa.Table) -> bool:
-    """Whether the session that wrote a runs part recorded snapshots (its sweep file's text,
-    in the part's provenance, has ``snapshots``)."""
+    """Whether the session that wrote a runs part recorded snapshots (the part's provenance
+    has ``snapshot_steps``; an older version's has its sweep file's text, with ``snapshots``)."""
     try:
         provenance = json.loads((table.schema.metadata or {}).get(METADATA_KEY, b"{}"))
+        if "snapshot_steps" in provenance:
+            return bool(provenance["snapshot_steps"])
         text = provenance.get("sweep_text") or ""
         return bool(tomllib.loads(text).get("snapshots"))
     except (ValueError, AttributeError, TypeError):  # not ours to judge: nothing required

@@ -462,8 +462,8 @@ def _start_session(manifest: dict, sweep: Sweep, opts: SweepOptions, outcome) ->
         "cwd": os.getcwd(),
         "sweep_file": str(sweep.path),
         "sweep_name": sweep.name,
-        "sweep_sha256": sweep.sha256,
-        "sweep_text": sweep.text,
+        "sweep_sha256": sweep.sha256,  # its text is in the manifest's sweep_files, once
+        "snapshot_steps": list(sweep.snapshot_steps),
         "root_seed": sweep.root_seed,
         "jobs": opts.jobs,
         "scheduler": opts.scheduler,
@@ -473,13 +473,19 @@ def _start_session(manifest: dict, sweep: Sweep, opts: SweepOptions, outcome) ->
         "versions": store.versions(),
     }
     manifest.setdefault("format", store.MANIFEST_FORMAT)
+    texts = manifest.setdefault("sweep_files", {})
+    texts[sweep.sha256] = sweep.text
+    for earlier in manifest["sessions"]:  # an older version's copy in each session: kept once
+        sha = earlier.get("sweep_sha256")
+        if isinstance(sha, str) and isinstance(earlier.get("sweep_text"), str):
+            texts.setdefault(sha, earlier.pop("sweep_text"))
     manifest["sessions"].append(session)
     return session
 
 
 def _provenance(session: dict) -> dict:
-    keys = ("started_at", "command", "sweep_file", "sweep_name", "sweep_sha256", "sweep_text",
-            "root_seed", "versions")  # fmt: skip
+    keys = ("started_at", "command", "sweep_file", "sweep_name", "sweep_sha256",
+            "snapshot_steps", "root_seed", "versions")  # fmt: skip
     return {key: session[key] for key in keys}
 
 
