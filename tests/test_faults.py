@@ -818,3 +818,20 @@ def test_the_sweep_files_text_is_stored_once(tiny_file, reference, tmp_path):
     manifest = store.read_manifest(out)
     assert list(manifest["sweep_files"].values()) == [TINY]
     assert all(s["sweep_sha256"] in manifest["sweep_files"] for s in manifest["sessions"])
+
+
+def test_an_older_parts_sweep_text_still_says_it_recorded_snapshots(paired_reference, tmp_path):
+    # parts written before the text was kept once carry it instead of snapshot_steps
+    import json
+
+    out = copy_of(paired_reference, tmp_path)
+    for part in _parts(out, "runs"):
+        table = pq.read_table(part)
+        provenance = json.loads(table.schema.metadata[store.METADATA_KEY])
+        del provenance["snapshot_steps"]
+        provenance["sweep_text"] = PAIRED_SWEEP
+        metadata = {**table.schema.metadata, store.METADATA_KEY: json.dumps(provenance).encode()}
+        store.write_table_atomic(table.replace_schema_metadata(metadata), part)
+    shutil.rmtree(out / "snapshots")
+    index = store.reconcile(out, _Stream())
+    assert len(index.incomplete) == N_PAIRED  # no snapshots: every run is recomputed
