@@ -53,6 +53,9 @@ def test_help_lists_every_params_field_with_defaults_and_examples(capsys):
         (["--K", "1e308"], "K=1e+308 must be <= 10"),
         (["--alpha", "1e308"], "alpha=1e+308 must be <= 1000"),
         (["--F1", "1e308"], "F1=1e+308 must be <= 1000"),
+        # issue 22, item 14: the wall's rate rounded to 0 and the run failed after it had run
+        (["--F1", "1e-20", "--F2", "0"], "F1=1e-20 must be 0 or at least 1e-12"),
+        (["--F2", "1e-13"], "F2=1e-13 must be 0 or at least 1e-12"),
         # sizes: refused before anything is allocated
         (["--nx", "8192", "--ny", "8192"], "needs about 14.5 GB of memory"),
         (["--lattice", "cubic", "--nx", "406", "--ny", "406", "--nz", "406"], "--max-memory"),
@@ -219,6 +222,18 @@ def test_simulate_out_is_checked_before_the_run(capsys, tmp_path, read_only):
     assert stdout == ""  # refused before the run, not after it
 
 
+@pytest.mark.parametrize("given", [".", "/", "./"])
+@pytest.mark.parametrize("option", ["--out", "--plot"])
+def test_simulate_refuses_a_directory_without_a_file_name(capsys, tmp_path, monkeypatch, option,
+                                                          given):  # fmt: skip
+    # issue 22, item 14: '--out .' and '--out /' gave a traceback (a path with no name)
+    monkeypatch.chdir(tmp_path)
+    code, stdout, err = run(capsys, "simulate", *SMALL, "--lattice", "cubic", "--nz", "3",
+                            option, given)  # fmt: skip
+    one_line_error(code, err, f"{option} {given.rstrip('/') or '/'} is a directory")
+    assert stdout == "" and list(tmp_path.iterdir()) == []
+
+
 @pytest.mark.parametrize(
     "outputs",
     [
@@ -246,6 +261,15 @@ def test_simulate_refuses_threads_out_of_range(capsys, tmp_path, threads):
     assert len(err.strip().splitlines()) == 1 and stdout == "" and list(tmp_path.iterdir()) == []
     with pytest.raises(ValueError, match="threads=100000"):
         bandsweep.simulate(bandsweep.Params(nx=8, ny=8, steps=20, warmup=10), threads=100000)
+
+
+@pytest.mark.parametrize("params", [{"nx": 8}, "x", 8])
+def test_simulate_refuses_what_is_not_params(params):
+    # issue 22, item 14: an AttributeError from deep inside the run
+    with pytest.raises(
+        TypeError, match=f"params must be a Params or None, not {type(params).__name__}"
+    ):
+        bandsweep.simulate(params)
 
 
 def test_a_full_disk_at_the_start_of_a_sweep_leaves_no_directory(capsys, tmp_path, monkeypatch):

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -12,6 +13,7 @@ from bandsweep.sweep.spec import (
     SweepError,
     canonical_json,
     expand,
+    load_sweep,
     parse_sweep,
     run_id,
     run_seed,
@@ -186,6 +188,9 @@ BAD_FILES = {
     "empty list": ("seed = 1\n[grid]\nk_f = []\n", ["[grid] k_f", "empty"]),
     "lattice too small": ("seed = 1\n[grid]\nny = [16, 6]\n", ["[grid] ny", "6", "at least 8"]),
     "malformed": ("seed = 1\n[grid\nsigma = [1]\n", ["malformed TOML"]),
+    # issue 22, item 14: tomllib recursed into them (RecursionError)
+    "deep array": ("seed = 1\n[base]\nF1 = " + "[" * 5000 + "]" * 5000, ["nested too deeply"]),
+    "deep inline table": ("seed = 1\nx = " + "{a = " * 3000 + "1" + "}" * 3000, ["too deeply"]),
     "seed in base": ("seed = 1\n[base]\nseed = 3\n", ["[base] seed", "root seed"]),
     "missing root seed": ("[base]\nnx = 8\n", ["seed"]),
     "bad root seed": ("seed = -3\n", ["seed = -3"]),
@@ -234,3 +239,20 @@ def test_every_shipped_sweep_file_parses_and_expands():
     assert len(files) > 20
     for path in files:
         assert expand(load_sweep(path)), path
+
+
+def test_a_sweep_file_above_1_mib_is_refused_without_reading_it_all(tmp_path):
+    # issue 22, item 9: `bandsweep sweep /dev/zero` grew to 24 GB; a 50 MB file took 1.1 GB
+    from bandsweep.sweep.parse import MAX_FILE_BYTES
+
+    text = "seed = 1\n[base]\nF1 = 1.0\n"
+    path = tmp_path / "padded.toml"
+    path.write_text(text + "#" * (MAX_FILE_BYTES - len(text) - 1) + "\n")
+    assert load_sweep(path).base == {"F1": 1.0}  # 1 MiB exactly: read
+    path.write_text(text + "#" * (MAX_FILE_BYTES - len(text)) + "\n")
+    sources = [path] + [Path("/dev/zero")] * Path("/dev/zero").exists()
+    for source in sources:
+        with pytest.raises(SweepError, match=f"^{source}: the sweep file is larger than 1048576"):
+            load_sweep(source)
+    with pytest.raises(SweepError, match="larger than"):
+        parse_sweep(path.read_text(), path)
