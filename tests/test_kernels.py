@@ -48,7 +48,9 @@ def test_reference_sees_the_noise_the_kernel_draws():
     # with sigma != 0 a wrong noise layout would break the comparison above; check the layout
     # directly too: one step of noise moves the forces by sigma * eta exactly (simple model,
     # zero initial interior forces, far from the walls)
-    params = small_params("simple", "gradient", "log1p", "both", ny=12, F1=1e-300, F2=1e-300)
+    # the weakest wall forces Params admits (MIN_WALL_FORCE): after one step they reach only
+    # the rows next to the walls, which the comparison leaves out
+    params = small_params("simple", "gradient", "log1p", "both", ny=12, F1=1e-12, F2=1e-12)
     state = initial_state(params)
     advance(state, params, 1)
     eta = naive.kernel_noise(params, 0)
