@@ -99,7 +99,7 @@ STATE_DIGESTS = {
 DIGESTS = {
     "square-complete": "31b8b9fddd6283fa56c1f480d0831f49e8587c9ec21951d01accf0e00c21efa6",
     "square-simple-printed-k3": "a900d2b05d45be1e5b429927e27276c3d5891798ef8adabd5b5ec4970fb07047",
-    "square-literal-top-k0.5": "8ca11285886714c874bbafb30550821d7e802b28de46e2fc7868d25293318a1a",
+    "square-literal-top-k0.5": "c2e7ab1b9b0b0f30db85816873caa5601f787390ffc1b1dada1532e33553f037",
     "cubic-bottom-permanent": "b2b64e14a97d6a9222c4b62137e7c88c855380bb916b97bb8444e1a65e1d560e",
     "cubic-simple-printed-k3": "1ee1c947cca276682dfe5d20a76159dc88c92ef00ade5e83bd88305624bd4496",
     "cubic-planar-thin": "d97b2eaf2ea3b0c0de99b6e44dec803613d6c0f1cb740c0348d79b97fbf91e54",

@@ -500,3 +500,23 @@ def test_a_run_reports_its_shape_metrics():
     assert all(math.isfinite(result.metrics[k]) for k in SHAPE_METRICS)
     v = result.metrics
     assert v["density_range"] == pytest.approx(np.ptp(result.density_profile[1:-1]))
+
+
+def test_a_fit_that_does_not_respond_linearly_has_no_error():
+    # the claims search found runs whose erf fit was near degenerate (R^2 0.4-0.5, amplitude
+    # near 0) with centre errors up to 3e11: where the fit does not respond linearly no error
+    # is stated, and no error is ever larger than the gap; a well-defined band keeps them
+    y = np.linspace(0, 1, 30)
+    for seed in range(12, 18):
+        rng = np.random.default_rng(seed)
+        flat = 0.002 * erf_band(y, 0.45, 0.1) + 0.05 * rng.standard_normal((200, y.size))
+        out = window_metrics(y, flat, flat.mean(axis=0), 1.0, 0, {})
+        for name in ERROR_MEASURES:
+            err = out[f"{name}_err"]
+            assert math.isnan(err) or err <= (29.0 if name.endswith("cells") else 1.0)
+        if seed == 12:  # measured: R^2 0.19, neither centre nor width responds linearly
+            assert math.isnan(out["band_center_err"]) and math.isnan(out["band_width_err"])
+    rng = np.random.default_rng(12)
+    band = erf_band(y, 0.45, 0.08) + 0.05 * rng.standard_normal((200, y.size))
+    out = window_metrics(y, band, band.mean(axis=0), 1.0, 0, {})
+    assert 0 < out["band_center_err"] < 0.01 and 0 < out["band_width_err"] < 0.01

@@ -119,8 +119,10 @@ def band_block_series(y, block_v, mean_v=None) -> dict[str, np.ndarray]:
         # the fit's response to a change dv of the profile: dp = pinv(J) dv (Gauss-Newton)
         response = np.linalg.pinv(_erf_jacobian(p, y, v))
         blocks_p = p + deviations @ response.T
-        out["band_center"] = blocks_p[:, 2]
-        if fit["band_resolved"]:
+        linear = _responds_linearly(y, block_v, deviations, p, blocks_p)
+        if 2 in linear:
+            out["band_center"] = blocks_p[:, 2]
+        if 3 in linear and fit["band_resolved"]:
             out["band_width"] = blocks_p[:, 3]
     cells = 1.0 / float(np.mean(np.diff(y)))
     width = _linearised(_width_10_90, y, v, deviations)
@@ -128,6 +130,31 @@ def band_block_series(y, block_v, mean_v=None) -> dict[str, np.ndarray]:
     out["width_10_90_cells"] = width * cells
     out["band_position"] = _linearised(band_position, y, v, deviations)
     return out
+
+
+def _responds_linearly(y, block_v, deviations, p: np.ndarray, blocks_p: np.ndarray) -> list:
+    """Which of the erf centre and width (indices 2 and 3 of ``p``) respond linearly at the
+    scale of the window mean's own fluctuation: the mean profile moved along the farthest
+    block's deviation, scaled to one standard deviation of a mean of ``n`` blocks (``1 /
+    sqrt(n)`` of it), and refitted (one fit, started from the mean's), must land where the
+    linearisation puts it, to within half of the larger of the two moves (and 1e-6 of the
+    gap). A fit near degeneracy (an amplitude near 0, a width near its bound) responds far
+    from linearly, and its linearised values, of any size, are no errors (measured: centre
+    errors up to 3e11 in the claims search before this check). Not a single block's refit: at
+    50 steps a block's own noise moves the width nonlinearly in a well-defined band too."""
+    n = deviations.shape[0]
+    far = int(np.argmax(np.sum(deviations**2, axis=1)))
+    scale = min(1.0, 1.0 / math.sqrt(n))
+    mean_v = block_v[far] - deviations[far]
+    refit = fit_erf(y, mean_v + scale * deviations[far], p)
+    if not refit["fit_converged"]:
+        return []
+    linear = []
+    for k, name in ((2, "band_center"), (3, "band_width")):
+        predicted, landed = scale * (blocks_p[far, k] - p[k]), refit[name] - p[k]
+        if abs(predicted - landed) <= 0.5 * max(abs(predicted), abs(landed)) + 1e-6:
+            linear.append(k)
+    return linear
 
 
 def _linearised(measure, y: np.ndarray, v: np.ndarray, deviations: np.ndarray) -> np.ndarray:
@@ -410,8 +437,13 @@ def window_metrics(
     band = band_block_series(y, block_v, mean_v)
     window = common_window(band)
     out: dict = {}
+    gap = float(np.ptp(y))
     for name in ERROR_MEASURES:
-        out[f"{name}_err"] = correlated_error(band[name], window)[0]
+        err = correlated_error(band[name], window)[0]
+        # an error beyond the measure's whole range (the gap, or its rows) is no measurement:
+        # a linearisation that does not hold (a profile with no shape to speak of)
+        span = gap / float(np.mean(np.diff(y))) if name.endswith("_cells") else gap
+        out[f"{name}_err"] = err if err <= span else math.nan
     position = band["band_position"]
     tau = autocorrelation_time(position, window)
     if np.all(np.isfinite(position)) and np.ptp(position) == 0:

@@ -133,11 +133,6 @@ def _combine(parts: Sequence[tuple[str, bool]]) -> str:
     return f"holds only for {', '.join(held)}"
 
 
-def _errors(rows, column: str):
-    """The runs' stated errors of a measure, or None for tables written before it had them."""
-    return rows[column] if column in rows and rows[column].notna().any() else None
-
-
 # -- the claims -----------------------------------------------------------------------------------
 def claim_1(tables: Tables) -> Claim:
     """F1 = F2: the band forms at the centre."""
@@ -147,7 +142,7 @@ def claim_1(tables: Tables) -> Claim:
         if rows.empty:
             return NO_DATA, "no F1 = F2 runs", rows
         band = has_band(rows)
-        mean, sem, n = mean_sem(rows["band_center"], _errors(rows, "band_center_err"))
+        mean, sem, n = mean_sem(rows["band_center"])
         # centred: within two standard errors, or half a row (the lattice's resolution)
         tol = max(2 * sem if math.isfinite(sem) else 0.0, half_row(rows))
         centred = band.all() and abs(mean - 0.5) <= tol
@@ -172,10 +167,7 @@ def claim_2(tables: Tables) -> Claim:
         ratios = sorted(set(np.round(rows["wall_ratio"], 6)))
         if len(ratios) < 3:
             return NO_DATA, "fewer than three wall ratios", rows
-        stats = [
-            mean_sem(part["band_position"], _errors(part, "band_position_err"))
-            for part in (at_wall_ratio(rows, r) for r in ratios)
-        ]
+        stats = [mean_sem(at_wall_ratio(rows, r)["band_position"]) for r in ratios]
         means = np.array([m for m, _, _ in stats])
         sems = np.nan_to_num(np.array([s for _, s, _ in stats]))
         # each step up in F2/F1 moves the band up, to within two combined standard errors
