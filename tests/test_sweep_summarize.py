@@ -94,3 +94,15 @@ def test_no_scatter_section_without_stated_errors():
     table = summarize.summary_table(runs)
     assert "band_center_scatter" not in table
     assert "replicates' scatter" not in summarize.format_table(table, ["sigma"])
+
+
+def test_a_disagreement_that_three_replicates_allow_by_chance_is_not_flagged():
+    # sd of 3 replicates over their true sigma lies in [0.16, 1.92] 95 percent of the time: a
+    # scatter a fifth of the stated error is chance (not flagged), five times it is not
+    runs = runs_table(sigma=[0.01, 0.02])
+    runs["band_center_err"] = [0.05] * 3 + [0.002] * 3
+    text = summarize.format_table(summarize.summary_table(runs), ["sigma"])
+    section = text.split("replicates' scatter")[1]
+    (small,) = [line for line in section.splitlines() if line.strip().startswith("0.01 ")]
+    assert "0.0100 | 0.0500" in small and "!" not in small
+    assert "at 1 of 2 places" in section

@@ -167,10 +167,23 @@ def format_table(table, by: Sequence[str]) -> str:
     return text + _scatter_section(table, by)
 
 
+def _chance_range(n: int) -> tuple[float, float]:
+    """The 95 percent range of sd / sigma for ``n`` replicates with errors sigma (the sample
+    standard deviation of ``n`` normal values: sqrt(chi2(n - 1) / (n - 1))): with three
+    replicates a scatter a fifth of the stated error is chance, one twice it is not."""
+    from scipy.stats import chi2
+
+    if n < 2:
+        return 0.0, math.inf
+    dof = n - 1
+    return math.sqrt(chi2.ppf(0.025, dof) / dof), math.sqrt(chi2.ppf(0.975, dof) / dof)
+
+
 def _scatter_section(table, by: Sequence[str]) -> str:
     """The replicates' scatter beside the runs' mean stated error, per grid point, and the
-    points where they disagree by more than :data:`DISAGREE` times (an error bar is a claim:
-    the replicates check it)."""
+    points where they disagree by more than :data:`DISAGREE` times and by more than chance
+    allows for the number of replicates (:func:`_chance_range`; an error bar is a claim: the
+    replicates check it)."""
     import pandas as pd
 
     metrics = [m for m in SCATTER_METRICS if f"{m}_scatter" in table]
@@ -188,7 +201,9 @@ def _scatter_section(table, by: Sequence[str]) -> str:
                 cells.append(_display.MISSING)
                 continue
             ratio = sd / err if err > 0 else math.inf
-            mark = " !" if ratio > DISAGREE or ratio < 1 / DISAGREE else ""
+            low, high = _chance_range(int(table[f"{metric}_n"].iloc[k]))
+            far = ratio > DISAGREE or ratio < 1 / DISAGREE
+            mark = " !" if far and not low <= ratio <= high else ""
             if mark:
                 flagged.append((k, metric, ratio))
             cells.append(f"{sd:.{places}f} | {err:.{places}f}{mark}")
@@ -197,9 +212,10 @@ def _scatter_section(table, by: Sequence[str]) -> str:
     text += shown.to_string(index=False)
     if flagged:
         text += (
-            f"\n!: the scatter and the stated error differ by more than {DISAGREE:g}x at "
-            f"{len(flagged)} of {len(table) * len(metrics)} places: the stated errors there miss "
-            "a slower variation (or the runs have not converged); quote the scatter"
+            f"\n!: the scatter and the stated error differ by more than {DISAGREE:g}x, and by "
+            f"more than the replicates' number allows by chance (95%), at {len(flagged)} of "
+            f"{len(table) * len(metrics)} places: there the stated errors miss a slower "
+            "variation, or the runs have not converged; quote the scatter"
         )
     return text
 
