@@ -438,16 +438,15 @@ def window_metrics(
     window = common_window(band)
     out: dict = {}
     gap = float(np.ptp(y))
+    taus = {}
     for name in ERROR_MEASURES:
-        err = correlated_error(band[name], window)[0]
+        err, taus[name] = correlated_error(band[name], window)
         # an error beyond the measure's whole range (the gap, or its rows) is no measurement:
         # a linearisation that does not hold (a profile with no shape to speak of)
         span = gap / float(np.mean(np.diff(y))) if name.endswith("_cells") else gap
         out[f"{name}_err"] = err if err <= span else math.nan
-    position = band["band_position"]
-    tau = autocorrelation_time(position, window)
-    if np.all(np.isfinite(position)) and np.ptp(position) == 0:
-        tau = 1.0  # a band held in place: every block says the same
+    # the band position's tau, from its error's own estimate (1 for a band held in place)
+    tau = taus["band_position"]
     out["band_tau"] = tau * block_steps
     out["n_eff"] = len(band["band_position"]) / tau
     check = convergence({**{k: band[k] for k in DRIFT_MEASURES}, **series})
