@@ -39,23 +39,32 @@ F1 = 1.0
 [grid]
 F2_over_F1 = [0.0, 1.0]
 """
-N_RUNS = 2  # a run costs ~0.4 s, mostly the bootstrap of its erf fit
+N_RUNS = 2  # a run costs a fraction of a second
 NY = 8
+
+
+def sweep_file(tmp_path_factory, name: str, text: str) -> Path:
+    path = tmp_path_factory.mktemp(name) / f"{name}.toml"
+    path.write_text(text)
+    return path
+
+
+def reference_run(path: Path, tmp_path_factory, name: str, n_runs: int, **options) -> Path:
+    """An uninterrupted sweep of ``path``: the tables every faulty one must end up equal to."""
+    out = tmp_path_factory.mktemp(name) / "out"
+    outcome = runner.run_sweep(load_sweep(path), out, jobs=1, quiet=True, **options)
+    assert outcome.counts == {"ok": n_runs}
+    return out
 
 
 @pytest.fixture(scope="module")
 def tiny_file(tmp_path_factory) -> Path:
-    path = tmp_path_factory.mktemp("sweeps") / "tiny.toml"
-    path.write_text(TINY)
-    return path
+    return sweep_file(tmp_path_factory, "tiny", TINY)
 
 
 @pytest.fixture(scope="module")
 def reference(tiny_file, tmp_path_factory) -> Path:
-    out = tmp_path_factory.mktemp("reference") / "out"
-    outcome = runner.run_sweep(load_sweep(tiny_file), out, jobs=1, quiet=True)
-    assert outcome.counts == {"ok": N_RUNS}
-    return out
+    return reference_run(tiny_file, tmp_path_factory, "reference", N_RUNS)
 
 
 def copy_of(reference: Path, tmp_path: Path) -> Path:
@@ -536,16 +545,14 @@ N_PAIRED = 4
 
 @pytest.fixture(scope="module")
 def paired_file(tmp_path_factory) -> Path:
-    path = tmp_path_factory.mktemp("paired") / "paired.toml"
-    path.write_text(PAIRED_SWEEP)
-    return path
+    return sweep_file(tmp_path_factory, "paired", PAIRED_SWEEP)
 
 
 @pytest.fixture(scope="module")
 def paired_reference(paired_file, tmp_path_factory) -> Path:
-    out = tmp_path_factory.mktemp("paired-reference") / "out"
-    outcome = runner.run_sweep(load_sweep(paired_file), out, jobs=1, quiet=True, flush_every=1)
-    assert outcome.counts == {"ok": N_PAIRED} and len(store.part_files(out / "runs")) == N_PAIRED
+    # one part per run, so that parts can be renamed, swapped and deleted one run at a time
+    out = reference_run(paired_file, tmp_path_factory, "paired-reference", N_PAIRED, flush_every=1)
+    assert len(store.part_files(out / "runs")) == N_PAIRED
     return out
 
 
