@@ -527,19 +527,8 @@ def test_only_bandsweep_temporaries_are_deleted(tiny_file, reference, tmp_path):
 
 
 # -- partner parts paired by run_id (issue 22, item 1) -------------------------------------------
-PAIRED_SWEEP = """\
-seed = 9
-replicates = 2
-snapshots = [0, 40]
-[base]
-nx = 4
-ny = 8
-steps = 40
-warmup = 20
-F1 = 1.0
-[grid]
-F2_over_F1 = [0.0, 1.0]
-"""
+# TINY's grid, with replicates and snapshots (a partner table more to pair)
+PAIRED_SWEEP = "seed = 9\nreplicates = 2\nsnapshots = [0, 40]\n" + TINY.partition("\n")[2]
 N_PAIRED = 4
 
 
