@@ -112,6 +112,36 @@ def test_a_reading_whose_runs_diverged_fails_from_the_status(tables):
     assert claims.claim_2(flipped).verdict_of("simple") == "fails: diverges"
 
 
+def test_claim_1_tolerance_is_never_below_the_runs_stated_errors(tables):
+    runs = tables.runs.copy()
+    simple = (runs["model"] == "simple") & (runs["wall_ratio"] == 1.0)
+    # replicates that agree exactly, 1.5 rows off centre: off centre on their scatter alone ...
+    off = 1.5 / (float(runs.loc[simple, "ny"].iloc[0]) - 1.0)
+    runs.loc[simple, ["band_center", "width_10_90", "fit_r2"]] = [0.5 - off, 0.2, 0.99]
+    runs.loc[simple, ["fit_converged", "fit_on_bound"]] = [True, False]
+    runs.loc[simple, "band_center_err"] = 0.001
+    tight = Tables(runs, tables.profiles, tables.snapshots, tables.reference)
+    assert claims.claim_1(tight).verdict_of("simple") == claims.FAILS
+    # ... but each run states an error that covers the distance: within two standard errors
+    n = int(simple.sum())
+    runs.loc[simple, "band_center_err"] = 0.6 * off * n**0.5
+    loose = Tables(runs, tables.profiles, tables.snapshots, tables.reference)
+    assert claims.claim_1(loose).verdict_of("simple") == claims.HOLDS
+    # a withheld error (NaN) in any run leaves the replicates' scatter alone
+    runs.loc[runs.index[simple][0], "band_center_err"] = np.nan
+    withheld = Tables(runs, tables.profiles, tables.snapshots, tables.reference)
+    assert claims.claim_1(withheld).verdict_of("simple") == claims.FAILS
+
+
+def test_measure_sem_floors_the_scatter_with_the_stated_errors():
+    rows = pd.DataFrame({"x": [1.0, 1.0, 1.0, 1.0], "x_err": [0.2, 0.2, 0.2, 0.2]})
+    mean, sem, n = measures.measure_sem(rows, "x")
+    assert (mean, n) == (1.0, 4) and sem == pytest.approx(0.1)  # sqrt(4 * 0.04) / 4
+    rows["x"] = [0.0, 2.0, 0.0, 2.0]  # a scatter larger than the errors wins
+    assert measures.measure_sem(rows, "x")[1] == pytest.approx(np.std([0, 2, 0, 2], ddof=1) / 2)
+    assert np.isnan(measures.measure_sem(rows[["x"]].iloc[:1], "x")[1])  # one run, no error
+
+
 def test_claim_5_flips_with_long_lived_agglomerations(tables):
     runs = tables.runs.copy()
     runs["agglomeration_lifetime_p95"] = 10.0

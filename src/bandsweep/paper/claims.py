@@ -22,6 +22,7 @@ from bandsweep.paper.measures import (
     half_row,
     has_band,
     mean_sem,
+    measure_sem,
     organisation,
     phase_grid,
     phase_sweeps,
@@ -142,7 +143,7 @@ def claim_1(tables: Tables) -> Claim:
         if rows.empty:
             return NO_DATA, "no F1 = F2 runs", rows
         band = has_band(rows)
-        mean, sem, n = mean_sem(rows["band_center"])
+        mean, sem, n = measure_sem(rows, "band_center")
         # centred: within two standard errors, or half a row (the lattice's resolution)
         tol = max(2 * sem if math.isfinite(sem) else 0.0, half_row(rows))
         centred = band.all() and abs(mean - 0.5) <= tol
@@ -167,7 +168,7 @@ def claim_2(tables: Tables) -> Claim:
         ratios = sorted(set(np.round(rows["wall_ratio"], 6)))
         if len(ratios) < 3:
             return NO_DATA, "fewer than three wall ratios", rows
-        stats = [mean_sem(at_wall_ratio(rows, r)["band_position"]) for r in ratios]
+        stats = [measure_sem(at_wall_ratio(rows, r), "band_position") for r in ratios]
         means = np.array([m for m, _, _ in stats])
         sems = np.nan_to_num(np.array([s for _, s, _ in stats]))
         # each step up in F2/F1 moves the band up, to within two combined standard errors
@@ -301,7 +302,7 @@ def claim_6(tables: Tables) -> Claim:
     runs = tables.runs
     base = at_paper_values(runs, tables.reference) & np.isclose(runs["wall_ratio"], 1.0)
     simple = runs[base & reading_mask(runs, "simple") & (runs["status"] == "ok")]
-    ref_w = mean_sem(simple["width_10_90"])
+    ref_w = measure_sem(simple, "width_10_90")
     ref_a = mean_sem(simple["agglomeration_time_fraction"])
 
     def judge(ok):
@@ -311,7 +312,7 @@ def claim_6(tables: Tables) -> Claim:
         if rows["model"].iloc[0] == "simple":
             evidence = f"width_10_90 {fmt(*ref_w)}, agglomerated fraction {fmt(*ref_a)}"
             return "reference", evidence, rows
-        w = mean_sem(rows["width_10_90"])
+        w = measure_sem(rows, "width_10_90")
         a = mean_sem(rows["agglomeration_time_fraction"])
         # more pronounced: narrower by more than two combined errors and by at least one row
         # spacing (a smaller difference is invisible on the lattice)

@@ -103,6 +103,15 @@ def mean_sem(values, errors=None) -> tuple[float, float, int]:
     return float(values[keep].mean()), sem, n
 
 
+def measure_sem(rows, name: str) -> tuple[float, float, int]:
+    """:func:`mean_sem` of column ``name`` of ``rows``, with the runs' stated errors (its
+    ``<name>_err`` column, where the table has one) as the floor of the standard error: a
+    claim is never judged on a tolerance narrower than its runs' own errors allow. Where any
+    run withholds its error (NaN), the replicates' scatter alone is used."""
+    errors = rows.get(f"{name}_err")
+    return mean_sem(rows[name], errors)
+
+
 def fmt(mean: float, sem: float, n: int, digits: int = 3) -> str:
     if not math.isfinite(mean):
         return "n/a"
@@ -192,7 +201,7 @@ def width_in_cells(runs) -> dict[int, tuple[float, float, int]]:
     """10-90 width in cells (mean, s.e., n over ok runs) per gap height ny, F1 = F2."""
     rows = at_wall_ratio(runs, 1.0)
     return {
-        int(ny): mean_sem(group["width_10_90_cells"])
+        int(ny): measure_sem(group, "width_10_90_cells")
         for ny, group in rows.groupby("ny", sort=True)
     }
 
@@ -360,7 +369,7 @@ def lattice_comparison(tables: Tables) -> list[dict]:
             for lattice, part in at_ratio.groupby("lattice"):
                 lattice = cast(str, lattice)  # the lattice column holds names
                 entry[lattice] = {
-                    name: mean_sem(part[name])
+                    name: measure_sem(part, name)
                     for name in ("band_center", "band_width", "width_10_90", "vz_mean")
                 }
                 entry[lattice]["shape"] = (
