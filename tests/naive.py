@@ -459,6 +459,7 @@ def force_update_cubic(
     slip=None,
     resting=None,
     face_plane: bool = False,
+    face_iso: bool = False,
 ):
     """F(t) -> F(t + tau) on the cubic lattice ("The cubic lattice", *The update*, table).
 
@@ -477,6 +478,10 @@ def force_update_cubic(
     in-plane neighbours of its face standing for the pair, (L1 + L2 + L3 + L4) / 2: half the
     pair along its own direction and half the pair along the face's other in-plane direction
     (XP, XM: k; YP, YM: k; YF, YB: j; ZU, ZD: j; the others already span their plane).
+
+    ``face_iso`` (face_average = "isotropic", departure 13): every face's line is its own pair
+    along the component's direction, XF, XB, ZR, ZL included, and every face's opposite term
+    is the mean of the cell's other three faces of its component, (O + (Q1 + Q2)) / 3.
     """
     I = INTERIOR
     n = noise[:, I]
@@ -488,6 +493,13 @@ def force_update_cubic(
         rub[0] = False  # row 1's top faces touch the empty row
     new = force.copy()
     xp, xm, yp, ym = force[XP], force[XM], force[YP], force[YM]
+
+    def opposite(o, q1, q2):
+        """The opposite term of a face: the face ``o`` across the cell, or with ``face_iso``
+        the mean of the component's three other faces, (O + (Q1 + Q2)) / 3 (departure 13)."""
+        if not face_iso:
+            return force[o][I]
+        return (force[o][I] + (force[q1][I] + force[q2][I])) / 3.0
 
     # the square lattice's faces (eqs 2-5 / 7-10), in every plane k
     def line(a, own, across):
@@ -502,14 +514,17 @@ def force_update_cubic(
     along_i = (above, below)
     along_k = (lambda b: front(b[I]), lambda b: back(b[I]))
     new[XP, I] = new_force(
-        c, *line(xp, along_j, along_k), xm[I], above(xm), xp[I], px, n[TERM_XP], rub
+        c, *line(xp, along_j, along_k), opposite(XM, XF, XB), above(xm), xp[I], px, n[TERM_XP],
+        rub,
+    )  # fmt: skip
+    new[XM, I] = new_force(
+        c, *line(xm, along_j, along_k), opposite(XP, XF, XB), below(xp), xm[I], px, n[TERM_XM]
     )
-    new[XM, I] = new_force(c, *line(xm, along_j, along_k), xp[I], below(xp), xm[I], px, n[TERM_XM])
     new[YP, I] = new_force(
-        c, *line(yp, along_i, along_k), ym[I], right(ym[I]), yp[I], py, n[TERM_YP]
+        c, *line(yp, along_i, along_k), opposite(YM, YF, YB), right(ym[I]), yp[I], py, n[TERM_YP]
     )
     new[YM, I] = new_force(
-        c, *line(ym, along_i, along_k), yp[I], left(yp[I]), ym[I], py, n[TERM_YM]
+        c, *line(ym, along_i, along_k), opposite(YP, YF, YB), left(yp[I]), ym[I], py, n[TERM_YM]
     )
     if not planar:
         xf, xb, yf, yb = force[XF], force[XB], force[YF], force[YB]
@@ -517,35 +532,44 @@ def force_update_cubic(
         pz = penalty_z(psi, c)
         # x on the front / back faces: line over the face's plane (j and i); opposite XB / XF;
         # touching XB of (i, k+1, j) / XF of (i, k-1, j)
+        # (face_iso: the line along j alone, and the opposite the mean of three)
+        xf_line = (right(xf[I]), left(xf[I])) if face_iso else plane_pair(xf, left, right)
+        xb_line = (right(xb[I]), left(xb[I])) if face_iso else plane_pair(xb, left, right)
         new[XF, I] = new_force(
-            c, *plane_pair(xf, left, right), xb[I], front(xb[I]), xf[I], px, n[TERM_XF]
+            c, *xf_line, opposite(XB, XP, XM), front(xb[I]), xf[I], px, n[TERM_XF]
         )
         new[XB, I] = new_force(
-            c, *plane_pair(xb, left, right), xf[I], back(xf[I]), xb[I], px, n[TERM_XB]
+            c, *xb_line, opposite(XF, XP, XM), back(xf[I]), xb[I], px, n[TERM_XB]
         )
         # y on the front / back faces: line along i; touching YB of (i, k+1, j) / YF of
         # (i, k-1, j)
         new[YF, I] = new_force(
-            c, *line(yf, along_i, along_j), yb[I], front(yb[I]), yf[I], py, n[TERM_YF]
-        )
+            c, *line(yf, along_i, along_j), opposite(YB, YP, YM), front(yb[I]), yf[I], py,
+            n[TERM_YF],
+        )  # fmt: skip
         new[YB, I] = new_force(
-            c, *line(yb, along_i, along_j), yf[I], back(yf[I]), yb[I], py, n[TERM_YB]
-        )
+            c, *line(yb, along_i, along_j), opposite(YF, YP, YM), back(yf[I]), yb[I], py,
+            n[TERM_YB],
+        )  # fmt: skip
         # z on the top / bottom faces: line along k; touching ZD of (i-1, k, j) / ZU of
         # (i+1, k, j)
         new[ZU, I] = new_force(
-            c, *line(zu, along_k, along_j), zd[I], above(zd), zu[I], pz, n[TERM_ZU], rub
-        )
+            c, *line(zu, along_k, along_j), opposite(ZD, ZR, ZL), above(zd), zu[I], pz,
+            n[TERM_ZU], rub,
+        )  # fmt: skip
         new[ZD, I] = new_force(
-            c, *line(zd, along_k, along_j), zu[I], below(zu), zd[I], pz, n[TERM_ZD]
-        )
+            c, *line(zd, along_k, along_j), opposite(ZU, ZR, ZL), below(zu), zd[I], pz,
+            n[TERM_ZD],
+        )  # fmt: skip
         # z on the right / left faces: line over the face's plane (k and i); touching ZL of
         # (i, k, j+1) / ZR of (i, k, j-1)
+        zr_line = (back(zr[I]), front(zr[I])) if face_iso else plane_pair(zr, back, front)
+        zl_line = (back(zl[I]), front(zl[I])) if face_iso else plane_pair(zl, back, front)
         new[ZR, I] = new_force(
-            c, *plane_pair(zr, back, front), zl[I], right(zl[I]), zr[I], pz, n[TERM_ZR]
+            c, *zr_line, opposite(ZL, ZU, ZD), right(zl[I]), zr[I], pz, n[TERM_ZR]
         )
         new[ZL, I] = new_force(
-            c, *plane_pair(zl, back, front), zr[I], left(zr[I]), zl[I], pz, n[TERM_ZL]
+            c, *zl_line, opposite(ZR, ZU, ZD), left(zr[I]), zl[I], pz, n[TERM_ZL]
         )
     if surface:
         static_friction_split(new, c, resting, slip)
@@ -651,10 +675,13 @@ def step_cubic(
     planar: bool = False,
     slip=None,
     face_plane: bool = False,
+    face_iso: bool = False,
 ):
     """One time step of the cubic lattice: forces, then mass. ``noise[term, i, k, j]`` has the
     layout of ``fill_step_noise_cubic`` (15 terms; 6 suffice when ``planar``)."""
-    force = force_update_cubic(force, psi, c, noise, planar, slip, face_plane=face_plane)
+    force = force_update_cubic(
+        force, psi, c, noise, planar, slip, face_plane=face_plane, face_iso=face_iso
+    )
     psi, realised = psi_update_cubic(force, psi, rate, c, noise, planar)
     return force, psi, realised
 
@@ -690,11 +717,12 @@ def run_cubic(params, n_steps: int, noise=kernel_noise_cubic, slip=None):
     c = Coefficients.from_params(params)
     planar = params.components == "planar"
     face_plane = params.face_average == "plane"
+    face_iso = params.face_average == "isotropic"
     slip = {} if slip is None else slip
     prof = np.zeros((5, params.ny))
     for t in range(n_steps):
         force, psi, realised = step_cubic(
-            force, psi, rate, c, noise(params, t), planar, slip, face_plane
+            force, psi, rate, c, noise(params, t), planar, slip, face_plane, face_iso
         )
         prof += profile_sums(force, psi, rate, realised)
     return force, psi, rate, prof
@@ -787,13 +815,17 @@ def static_friction_split(new, c: Coefficients, resting, slip=None):
     new[ZD, i] = np.where(stuck, -dz, new[ZD, i])
 
 
-def step_split(force, psi, rate, c: Coefficients, noise, resting, slip=None, face_plane=False):
+def step_split(
+    force, psi, rate, c: Coefficients, noise, resting, slip=None, face_plane=False,
+    face_iso=False,
+):  # fmt: skip
     """One time step of the split-bottom cell: forces and static friction, then mass with the
     six-face transport of the cubic lattice (row 1's top face and row ny-2's bottom face are
     closed; the empty row receives nothing and keeps psi 0)."""
     force = force_update_cubic(
-        force, psi, c, noise, slip=slip, resting=resting, face_plane=face_plane
-    )
+        force, psi, c, noise, slip=slip, resting=resting, face_plane=face_plane,
+        face_iso=face_iso,
+    )  # fmt: skip
     psi, realised = psi_update_cubic(force, psi, rate, c, noise)
     return force, psi, realised
 
@@ -809,9 +841,10 @@ def run_split(params, n_steps: int, noise=kernel_noise_cubic, slip=None):
     prof = np.zeros((5, params.ny))
     field = np.zeros((2, params.ny, params.nz))
     face_plane = params.face_average == "plane"
+    face_iso = params.face_average == "isotropic"
     for t in range(n_steps):
         force, psi, realised = step_split(
-            force, psi, rate, c, noise(params, t), resting, slip, face_plane
+            force, psi, rate, c, noise(params, t), resting, slip, face_plane, face_iso
         )
         prof += profile_sums(force, psi, rate, realised)
         field += [realised.sum(-1), psi.sum(-1)]

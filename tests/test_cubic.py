@@ -104,6 +104,23 @@ def test_kernel_matches_reference_face_average_plane(model):
     assert not np.allclose(run_with_profile(line, 60)[0].force, state.force)
 
 
+@pytest.mark.parametrize("model", MODELS)
+def test_kernel_matches_reference_face_average_isotropic(model):
+    # face_average = "isotropic" (docs/model.md, departure 13): every face's line along its
+    # component's own direction, every opposite term the mean of the other three faces of the
+    # component; the reference writes it from that text
+    params = cubic(small_params(model, "gradient", "log1p", "both", nx=5, ny=8), nz=4)
+    params = params.replace(face_average="isotropic")
+    state, prof, _, diverged = run_with_profile(params, 60)
+    force, psi, rate, prof_ref = naive.run_cubic(params, 60)
+    assert not diverged
+    assert_matches_reference(state, prof, (force, psi, rate, prof_ref))
+    for other in ("line", "plane"):
+        assert not np.allclose(
+            run_with_profile(params.replace(face_average=other), 60)[0].force, state.force
+        )
+
+
 def test_the_z_velocity_profile_sums_each_steps_vz():
     params = cubic(small_params("complete", "gradient", "log1p", "both"), nz=3)
     _, prof, *_ = run_with_profile(params, 30)

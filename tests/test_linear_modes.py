@@ -97,7 +97,10 @@ def update_matrix_cubic(model, face_average="line"):
     for k in range(n):
         force = np.zeros((12, NY, NZ, NX))
         force[:, 1:-1] = np.eye(1, n, k).reshape(shape)
-        new = naive.force_update_cubic(force, psi, c, noise, face_plane=face_average == "plane")
+        new = naive.force_update_cubic(
+            force, psi, c, noise, face_plane=face_average == "plane",
+            face_iso=face_average == "isotropic",
+        )  # fmt: skip
         columns.append(new[:, 1:-1].reshape(-1))
     return np.array(columns).T, shape
 
@@ -158,3 +161,37 @@ def test_cubic_plane_averages_leave_only_the_row_means_neutral():
     projection = basis @ np.linalg.lstsq(basis, vecs, rcond=None)[0]
     np.testing.assert_allclose(projection, vecs, atol=1e-9)
     assert np.sort(np.abs(values))[: -2 * (NY - 2)].max() < 0.999
+
+
+def test_cubic_isotropic_averages_leave_only_the_four_face_line_modes_neutral():
+    # face_average = "isotropic" (docs/model.md, departure 13): a component's four faces pair
+    # with the mean of the other three, so the neutral modes of the line rule widen to all four
+    # faces: x equal on XP, XM, XF, XB along one line (i, k), z equal on ZU, ZD, ZR, ZL along
+    # one line (i, j); both held through c1 and the walls, as on the square lattice. Everything
+    # else, the front and back faces' x included, is damped
+    m, shape = update_matrix_cubic("complete", face_average="isotropic")
+    values, vectors = np.linalg.eig(m)
+    keep = np.abs(values) > 1 - 1e-9
+    n_neutral = (NY - 2) * NZ + (NY - 2) * NX
+    assert keep.sum() == n_neutral
+    np.testing.assert_allclose(values[keep], 1.0, atol=1e-9)
+    basis = []
+    for i in range(NY - 2):
+        for k in range(NZ):
+            mode = np.zeros(shape)
+            mode[[0, 1, 4, 5], i, k, :] = 1.0  # XP = XM = XF = XB along the line (i, k)
+            basis.append(mode.reshape(-1))
+        for j in range(NX):
+            mode = np.zeros(shape)
+            mode[[8, 9, 10, 11], i, :, j] = 1.0  # ZU = ZD = ZR = ZL along the line (i, j)
+            basis.append(mode.reshape(-1))
+    basis = np.array(basis).T
+    vecs = vectors[:, keep].real
+    projection = basis @ np.linalg.lstsq(basis, vecs, rcond=None)[0]
+    np.testing.assert_allclose(projection, vecs, atol=1e-9)
+    assert np.sort(np.abs(values))[:-n_neutral].max() < 0.999
+
+
+def test_cubic_isotropic_simple_model_damps_everything():
+    m, _ = update_matrix_cubic("simple", face_average="isotropic")
+    assert np.abs(np.linalg.eigvals(m)).max() < 1 - 1e-6

@@ -46,6 +46,8 @@ CASES = {
     "strip-at-rest": dict(F1=0.0, F2=1.0),  # the rest of the bottom drives, -x
     "face-plane": dict(face_average="plane"),
     "simple-face-plane": dict(model="simple", F0=F0_SIMPLE, face_average="plane"),
+    "face-isotropic": dict(face_average="isotropic"),
+    "simple-face-isotropic": dict(model="simple", F0=F0_SIMPLE, face_average="isotropic"),
 }
 
 

@@ -54,6 +54,7 @@ def kernel_inputs(params: Params) -> tuple[np.ndarray, np.ndarray]:
     flags[arch.STATIC_HOLD] = params.static_friction == "hold"
     flags[arch.STATIC_PERMANENT] = params.static_slip == "permanent"
     flags[arch.FACE_PLANE] = params.face_average == "plane"
+    flags[arch.FACE_ISOTROPIC] = params.face_average == "isotropic"
     return coef, flags
 
 

@@ -21,7 +21,7 @@ COMPONENTS = ("all", "planar")
 STATIC_FRICTIONS = ("hold", "printed")
 STATIC_SLIPS = ("reversible", "permanent")
 GEOMETRIES = ("couette", "split-bottom")
-FACE_AVERAGES = ("line", "plane")
+FACE_AVERAGES = ("line", "plane", "isotropic")
 #: Fields whose default depends on the geometry: the split-bottom cell's lines couple across z
 #: only with face averages over the face's plane (docs/model.md, departure 12), the Couette
 #: cell keeps the results of the paper's 2D rule.
@@ -182,11 +182,11 @@ class Params:
                     f"face_average={self.face_average!r} applies only to lattice='cubic'",
                 )
             object.__setattr__(self, "nz", 1)
-        elif self.face_average == "plane" and self.components != "all":
+        elif self.face_average in ("plane", "isotropic") and self.components != "all":
             raise ParamsError(
                 "face_average",
-                f"face_average={self.face_average!r} needs components='all' (the plane of a "
-                "face couples the k neighbours of the square four)",
+                f"face_average={self.face_average!r} needs components='all' (it couples the "
+                "square lattice's four faces to the front, back and z faces)",
             )
         elif self.nz is None:
             object.__setattr__(self, "nz", self.nx)

@@ -23,9 +23,9 @@ A_LINE, A_OPP, A_TOUCH, A_SELF, C1, C2, EPS, K, KF, SIGMA, SIGMA_PSI, F0, KAPPA 
 N_COEF = 13
 (
     PENALTY_GRADIENT, TRANSPORT_THRESHOLD, STATIC_TOP, STATIC_BOTTOM, STATIC_HOLD,
-    STATIC_PERMANENT, FACE_PLANE,
-) = range(7)  # fmt: skip
-N_FLAGS = 7
+    STATIC_PERMANENT, FACE_PLANE, FACE_ISOTROPIC,
+) = range(8)  # fmt: skip
+N_FLAGS = 8
 
 # Rows of ``stuck`` (uint8, one entry per cell of a row): 1 while a cell next to a wall with zero
 # force is still held by static friction, for the x force (and the z force, cubic) at the top

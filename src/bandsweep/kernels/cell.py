@@ -118,6 +118,26 @@ def in_plane(line_sum, cross_sum, plane):
 
 
 @njit(**INLINE)
+def along_x_in_row(line_sum, across_sum, iso):
+    """The along-line sum of x on the front and back faces (and of z on the right and left
+    ones): the mean of the face's four in-plane neighbours standing for the pair, (L1 + L2 +
+    L3 + L4) / 2, with L3, L4 across the gap (i -+ 1), as the line and plane readings have it;
+    with ``iso`` the pair along the component's own direction alone, as for every other face.
+    """
+    return line_sum if iso else 0.5 * (line_sum + across_sum)
+
+
+@njit(**INLINE)
+def opposite(pair, others, iso):
+    """The opposite term of a face's component: the face across the cell (the paper's x+ / x-
+    pairing), or with ``iso`` (face_average = "isotropic") the mean of the cell's three other
+    faces that carry the component, ``(O + (Q1 + Q2)) / 3``, where ``others`` is ``Q1 + Q2``,
+    the pair whose normal is the other direction across the component (docs/model.md,
+    departure 13). ``iso`` is a constant of each loop: LLVM drops the other."""
+    return (pair + others) / 3.0 if iso else pair
+
+
+@njit(**INLINE)
 def blown(a, b, c, d, limit):
     """1 if one of four new forces exceeds ``limit`` or is not finite (x != x is NaN); bitwise
     | so that the check compiles without branches."""
@@ -146,7 +166,7 @@ def store_faces(nf, i, m, faces, values, limit):
 @njit(**INLINE)
 def square_faces(
     i, m, mjm, mjp, mkm, mkp, n, f, nf, bond_x, bond_y, noise, weights, w_up, w_down, c2, side,
-    limit, plane,
+    limit, plane, iso,
 ):  # fmt: skip
     """New XP, XM, YP, YM of cell m of row i; returns 1 if one of them blew up, else 0.
 
@@ -156,27 +176,37 @@ def square_faces(
     ``w_up`` and ``w_down`` are the weights of the faces that touch the rows above and below:
     ``weights`` without friction where that face is a free surface. ``plane`` (cubic,
     face_average = "plane"): each line average spans the face's plane, the k -+ 1 neighbours
-    (mkm, mkp) too, halved (:func:`in_plane`).
+    (mkm, mkp) too, halved (:func:`in_plane`). ``iso`` (cubic, face_average = "isotropic"):
+    each face's opposite term is the mean of the cell's other three faces of its component
+    (:func:`opposite`; x: XF, XB; y: YF, YB).
     """
     xp = f[XP, i, m]
     xm = f[XM, i, m]
     yp = f[YP, i, m]
     ym = f[YM, i, m]
+    # the front and back faces, read only with iso (a square lattice has none: LLVM drops it)
+    xfb = f[XF, i, m] + f[XB, i, m] if iso else 0.0
+    yfb = f[YF, i, m] + f[YB, i, m] if iso else 0.0
     pen_x = penalty(c2, bond_x[i, mjm], bond_x[i, m], side)
     pen_y = penalty(c2, bond_y[i + 1, m], bond_y[i, m], side)
     line_xp = in_plane(f[XP, i, mjm] + f[XP, i, mjp], f[XP, i, mkm] + f[XP, i, mkp], plane)
     line_xm = in_plane(f[XM, i, mjm] + f[XM, i, mjp], f[XM, i, mkm] + f[XM, i, mkp], plane)
     line_yp = in_plane(f[YP, i - 1, m] + f[YP, i + 1, m], f[YP, i, mkm] + f[YP, i, mkp], plane)
     line_ym = in_plane(f[YM, i - 1, m] + f[YM, i + 1, m], f[YM, i, mkm] + f[YM, i, mkp], plane)
-    new_xp = edge(line_xp, xm, f[XM, i - 1, m], xp, pen_x, noise[np.uint64(TERM_XP * n) + m], w_up)
+    opp_xp = opposite(xm, xfb, iso)
+    opp_xm = opposite(xp, xfb, iso)
+    opp_yp = opposite(ym, yfb, iso)
+    opp_ym = opposite(yp, yfb, iso)
+    new_xp = edge(line_xp, opp_xp, f[XM, i - 1, m], xp, pen_x, noise[np.uint64(TERM_XP * n) + m],
+                  w_up)  # fmt: skip
     new_xm = edge(
-        line_xm, xp, f[XP, i + 1, m], xm, pen_x, noise[np.uint64(TERM_XM * n) + m], w_down
+        line_xm, opp_xm, f[XP, i + 1, m], xm, pen_x, noise[np.uint64(TERM_XM * n) + m], w_down
     )
     new_yp = edge(
-        line_yp, ym, f[YM, i, mjp], yp, pen_y, noise[np.uint64(TERM_YP * n) + m], weights
+        line_yp, opp_yp, f[YM, i, mjp], yp, pen_y, noise[np.uint64(TERM_YP * n) + m], weights
     )
     new_ym = edge(
-        line_ym, yp, f[YP, i, mjm], ym, pen_y, noise[np.uint64(TERM_YM * n) + m], weights
+        line_ym, opp_ym, f[YP, i, mjm], ym, pen_y, noise[np.uint64(TERM_YM * n) + m], weights
     )
     faces = (XP, XM, YP, YM)
     return store_faces(nf, i, m, faces, (new_xp, new_xm, new_yp, new_ym), limit)
@@ -184,7 +214,8 @@ def square_faces(
 
 @njit(**INLINE)
 def front_back_faces(
-    i, m, mjm, mjp, mkm, mkp, n, f, nf, bond_x, bond_y, noise, weights, c2, side, limit, plane
+    i, m, mjm, mjp, mkm, mkp, n, f, nf, bond_x, bond_y, noise, weights, c2, side, limit, plane,
+    iso,
 ):  # fmt: skip
     """x and y on the front and back faces of cell m of row i (cubic, docs/model.md table).
 
@@ -192,7 +223,10 @@ def front_back_faces(
     (k-1). y runs along i. x would run along j only, but then neither its line nor its
     touching face would leave the row: its row mean would be neutral and random-walk
     (docs/model.md). Its line average is taken over both directions of the face's plane, x and
-    y, so that the walls (x force 0 on these faces) hold it.
+    y, so that the walls (x force 0 on these faces) hold it. With ``iso`` (face_average =
+    "isotropic") x runs along j only, like XP and XM, and what holds it is its opposite term,
+    the mean of XB (XF) and the top and bottom faces' XP, XM (:func:`opposite`); y likewise
+    pairs with the mean of YB (YF), YP and YM.
     """
     pen_x = penalty(c2, bond_x[i, mjm], bond_x[i, m], side)
     pen_y = penalty(c2, bond_y[i + 1, m], bond_y[i, m], side)
@@ -200,14 +234,20 @@ def front_back_faces(
     xb = f[XB, i, m]
     yf = f[YF, i, m]
     yb = f[YB, i, m]
-    line = 0.5 * ((f[XF, i, mjm] + f[XF, i, mjp]) + (f[XF, i - 1, m] + f[XF, i + 1, m]))
-    new_xf = edge(line, xb, f[XB, i, mkp], xf, pen_x, noise[np.uint64(TERM_XF * n) + m], weights)
-    line = 0.5 * ((f[XB, i, mjm] + f[XB, i, mjp]) + (f[XB, i - 1, m] + f[XB, i + 1, m]))
-    new_xb = edge(line, xf, f[XF, i, mkm], xb, pen_x, noise[np.uint64(TERM_XB * n) + m], weights)
+    xpm = f[XP, i, m] + f[XM, i, m] if iso else 0.0
+    ypm = f[YP, i, m] + f[YM, i, m] if iso else 0.0
+    line = along_x_in_row(f[XF, i, mjm] + f[XF, i, mjp], f[XF, i - 1, m] + f[XF, i + 1, m], iso)
+    new_xf = edge(line, opposite(xb, xpm, iso), f[XB, i, mkp], xf, pen_x,
+                  noise[np.uint64(TERM_XF * n) + m], weights)  # fmt: skip
+    line = along_x_in_row(f[XB, i, mjm] + f[XB, i, mjp], f[XB, i - 1, m] + f[XB, i + 1, m], iso)
+    new_xb = edge(line, opposite(xf, xpm, iso), f[XF, i, mkm], xb, pen_x,
+                  noise[np.uint64(TERM_XB * n) + m], weights)  # fmt: skip
     line = in_plane(f[YF, i - 1, m] + f[YF, i + 1, m], f[YF, i, mjm] + f[YF, i, mjp], plane)
-    new_yf = edge(line, yb, f[YB, i, mkp], yf, pen_y, noise[np.uint64(TERM_YF * n) + m], weights)
+    new_yf = edge(line, opposite(yb, ypm, iso), f[YB, i, mkp], yf, pen_y,
+                  noise[np.uint64(TERM_YF * n) + m], weights)  # fmt: skip
     line = in_plane(f[YB, i - 1, m] + f[YB, i + 1, m], f[YB, i, mjm] + f[YB, i, mjp], plane)
-    new_yb = edge(line, yf, f[YF, i, mkm], yb, pen_y, noise[np.uint64(TERM_YB * n) + m], weights)
+    new_yb = edge(line, opposite(yf, ypm, iso), f[YF, i, mkm], yb, pen_y,
+                  noise[np.uint64(TERM_YB * n) + m], weights)  # fmt: skip
     faces = (XF, XB, YF, YB)
     return store_faces(nf, i, m, faces, (new_xf, new_xb, new_yf, new_yb), limit)
 
@@ -215,28 +255,35 @@ def front_back_faces(
 @njit(**INLINE)
 def z_faces(
     i, m, mjm, mjp, mkm, mkp, n, f, nf, bond_z, noise, weights, w_up, w_down, c2, side, limit,
-    plane,
+    plane, iso,
 ):  # fmt: skip
     """z on the top, bottom, right and left faces of cell m of row i (cubic, docs/model.md).
 
     On the top and bottom faces its line runs along z (k) and it touches the rows above and
     below (with the weights ``w_up``, ``w_down``, as in :func:`square_faces`). On the right and
     left faces it touches along x: like x on the front faces, its line average spans the
-    face's plane, z and y, so that the walls hold its row mean.
+    face's plane, z and y, so that the walls hold its row mean; with ``iso`` it runs along z
+    only and each face pairs with the mean of the other three z faces (:func:`opposite`).
     """
     pen_z = penalty(c2, bond_z[i, mkm], bond_z[i, m], side)
     zu = f[ZU, i, m]
     zd = f[ZD, i, m]
     zr = f[ZR, i, m]
     zl = f[ZL, i, m]
+    zrl = zr + zl if iso else 0.0
+    zud = zu + zd if iso else 0.0
     line = in_plane(f[ZU, i, mkm] + f[ZU, i, mkp], f[ZU, i, mjm] + f[ZU, i, mjp], plane)
-    new_zu = edge(line, zd, f[ZD, i - 1, m], zu, pen_z, noise[np.uint64(TERM_ZU * n) + m], w_up)
+    new_zu = edge(line, opposite(zd, zrl, iso), f[ZD, i - 1, m], zu, pen_z,
+                  noise[np.uint64(TERM_ZU * n) + m], w_up)  # fmt: skip
     line = in_plane(f[ZD, i, mkm] + f[ZD, i, mkp], f[ZD, i, mjm] + f[ZD, i, mjp], plane)
-    new_zd = edge(line, zu, f[ZU, i + 1, m], zd, pen_z, noise[np.uint64(TERM_ZD * n) + m], w_down)
-    line = 0.5 * ((f[ZR, i, mkm] + f[ZR, i, mkp]) + (f[ZR, i - 1, m] + f[ZR, i + 1, m]))
-    new_zr = edge(line, zl, f[ZL, i, mjp], zr, pen_z, noise[np.uint64(TERM_ZR * n) + m], weights)
-    line = 0.5 * ((f[ZL, i, mkm] + f[ZL, i, mkp]) + (f[ZL, i - 1, m] + f[ZL, i + 1, m]))
-    new_zl = edge(line, zr, f[ZR, i, mjm], zl, pen_z, noise[np.uint64(TERM_ZL * n) + m], weights)
+    new_zd = edge(line, opposite(zu, zrl, iso), f[ZU, i + 1, m], zd, pen_z,
+                  noise[np.uint64(TERM_ZD * n) + m], w_down)  # fmt: skip
+    line = along_x_in_row(f[ZR, i, mkm] + f[ZR, i, mkp], f[ZR, i - 1, m] + f[ZR, i + 1, m], iso)
+    new_zr = edge(line, opposite(zl, zud, iso), f[ZL, i, mjp], zr, pen_z,
+                  noise[np.uint64(TERM_ZR * n) + m], weights)  # fmt: skip
+    line = along_x_in_row(f[ZL, i, mkm] + f[ZL, i, mkp], f[ZL, i - 1, m] + f[ZL, i + 1, m], iso)
+    new_zl = edge(line, opposite(zr, zud, iso), f[ZR, i, mjm], zl, pen_z,
+                  noise[np.uint64(TERM_ZL * n) + m], weights)  # fmt: skip
     faces = (ZU, ZD, ZR, ZL)
     return store_faces(nf, i, m, faces, (new_zu, new_zd, new_zr, new_zl), limit)
 

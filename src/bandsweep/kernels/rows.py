@@ -40,6 +40,7 @@ from bandsweep.kernels.arch import (
     C2,
     CLOSED_ABOVE,
     CLOSED_BELOW,
+    FACE_ISOTROPIC,
     FACE_PLANE,
     HELD_ABOVE,
     HELD_BELOW,
@@ -190,34 +191,42 @@ def _force_segment(i, segs, s, f, nf, bx, by, bz, noise, coef, flags, limit, pla
     c2 = coef[C2]
     side = -1.0 if flags[PENALTY_GRADIENT] != 0 else 1.0
     m0, m1, off = _unpack(segs, s)
+    # each reading its own loops, with its switches as constants (LLVM drops the others)
+    if planar:
+        return _face_loops(i, m0, m1, off, n, f, nf, bx, by, bz, noise, w, w_up, w_down, c2,
+                           side, limit, False, False, False)  # fmt: skip
+    if flags[FACE_PLANE] != 0:  # face_average = "plane"
+        return _face_loops(i, m0, m1, off, n, f, nf, bx, by, bz, noise, w, w_up, w_down, c2,
+                           side, limit, True, True, False)  # fmt: skip
+    if flags[FACE_ISOTROPIC] != 0:  # face_average = "isotropic"
+        return _face_loops(i, m0, m1, off, n, f, nf, bx, by, bz, noise, w, w_up, w_down, c2,
+                           side, limit, True, False, True)  # fmt: skip
+    # the default, "line": each face's line along its component's own direction
+    return _face_loops(i, m0, m1, off, n, f, nf, bx, by, bz, noise, w, w_up, w_down, c2, side,
+                       limit, True, False, False)  # fmt: skip
+
+
+@njit(**INLINE)
+def _face_loops(
+    i, m0, m1, off, n, f, nf, bx, by, bz, noise, w, w_up, w_down, c2, side, limit, cubic, plane,
+    iso,
+):  # fmt: skip
+    """The force loops of one segment: the square lattice's four faces, then (``cubic``, all
+    components) the front and back faces and the z faces, each group in its own loop."""
     bad = 0
-    if planar or flags[FACE_PLANE] == 0:  # the default: each line along its own direction
-        for mm in range(m0, m1):
-            m, mjm, mjp, mkm, mkp = _cell(mm, off)
-            bad += square_faces(i, m, mjm, mjp, mkm, mkp, n, f, nf, bx, by, noise, w, w_up,
-                                w_down, c2, side, limit, False)  # fmt: skip
-        if not planar:
-            for mm in range(m0, m1):
-                m, mjm, mjp, mkm, mkp = _cell(mm, off)
-                bad += front_back_faces(i, m, mjm, mjp, mkm, mkp, n, f, nf, bx, by, noise, w,
-                                        c2, side, limit, False)  # fmt: skip
-            for mm in range(m0, m1):
-                m, mjm, mjp, mkm, mkp = _cell(mm, off)
-                bad += z_faces(i, m, mjm, mjp, mkm, mkp, n, f, nf, bz, noise, w, w_up, w_down,
-                               c2, side, limit, False)  # fmt: skip
-        return bad
-    for mm in range(m0, m1):  # face_average = "plane" (cubic, all components)
+    for mm in range(m0, m1):
         m, mjm, mjp, mkm, mkp = _cell(mm, off)
         bad += square_faces(i, m, mjm, mjp, mkm, mkp, n, f, nf, bx, by, noise, w, w_up, w_down,
-                            c2, side, limit, True)  # fmt: skip
-    for mm in range(m0, m1):
-        m, mjm, mjp, mkm, mkp = _cell(mm, off)
-        bad += front_back_faces(i, m, mjm, mjp, mkm, mkp, n, f, nf, bx, by, noise, w, c2, side,
-                                limit, True)  # fmt: skip
-    for mm in range(m0, m1):
-        m, mjm, mjp, mkm, mkp = _cell(mm, off)
-        bad += z_faces(i, m, mjm, mjp, mkm, mkp, n, f, nf, bz, noise, w, w_up, w_down, c2, side,
-                       limit, True)  # fmt: skip
+                            c2, side, limit, plane, iso)  # fmt: skip
+    if cubic:
+        for mm in range(m0, m1):
+            m, mjm, mjp, mkm, mkp = _cell(mm, off)
+            bad += front_back_faces(i, m, mjm, mjp, mkm, mkp, n, f, nf, bx, by, noise, w, c2,
+                                    side, limit, plane, iso)  # fmt: skip
+        for mm in range(m0, m1):
+            m, mjm, mjp, mkm, mkp = _cell(mm, off)
+            bad += z_faces(i, m, mjm, mjp, mkm, mkp, n, f, nf, bz, noise, w, w_up, w_down, c2,
+                           side, limit, plane, iso)  # fmt: skip
     return bad
 
 
