@@ -411,6 +411,54 @@ def test_local_workers_end_with_their_parent_on_kill_9(tmp_path):
     assert not survivors, f"workers {survivors} outlived their parent"
 
 
+def session_of(pid: int) -> int | None:
+    try:
+        return int(Path(f"/proc/{pid}/stat").read_text().rpartition(")")[2].split()[3])
+    except (OSError, ValueError, IndexError):
+        return None
+
+
+def in_session(sid: int) -> list[int]:
+    """Live processes of session ``sid`` (a sweep started in a new session, and what it
+    started: workers and loky's resource tracker, whoever their parent is now)."""
+    pids = [int(e.name) for e in Path("/proc").iterdir() if e.name.isdigit()]
+    return [pid for pid in pids if pid != sid and session_of(pid) == sid and alive(pid)]
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs /proc")
+def test_workers_orphaned_while_they_start_exit_with_their_resource_tracker(tmp_path):
+    # issue 22, item 11: a worker whose parent was killed before its initializer ran returned
+    # without watching and lived on (with loky's resource tracker) for the idle timeout
+    out, longer = tmp_path / "out", tmp_path / "longer.toml"
+    longer.write_text(TINY.replace("seed = 5", "seed = 5\nreplicates = 8"))
+    proc = subprocess.Popen(
+        sweep_command(longer, out, "--jobs", "2"),
+        stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, start_new_session=True,
+    )  # fmt: skip
+    deadline = time.monotonic() + 120
+    while not any("loky" in _cmdline(p) and "resource_tracker" not in _cmdline(p)
+                  for p in children_of(proc.pid)):  # fmt: skip
+        assert proc.poll() is None, f"ended before the kill: {proc.stderr.read().decode()}"
+        assert time.monotonic() < deadline, "no worker within 120 s"
+        time.sleep(0.01)
+    os.kill(proc.pid, signal.SIGKILL)  # a worker is starting: its initializer has not run yet
+    proc.wait(60)
+    proc.stderr.close()
+    # a worker exits when its start-up reaches the initializer (its imports: seconds, more on
+    # a loaded machine); orphans used to live for loky's idle timeout, 300 s
+    deadline = time.monotonic() + 60
+    while in_session(proc.pid) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    survivors = {pid: _cmdline(pid) for pid in in_session(proc.pid)}
+    for pid in survivors:  # do not leave them behind if the test fails
+        os.kill(pid, signal.SIGKILL)
+    assert not survivors, f"processes outlived their parent: {survivors}"
+    shm = Path("/dev/shm")  # the trackers, gone last, removed the semaphores of the session
+    ours = (f"loky-{proc.pid}-", f"folder_{proc.pid}_")  # semaphores, joblib's memmap folders
+    leaked = [e.name for e in shm.iterdir() if any(o in e.name for o in ours)] if shm.is_dir() else []
+    assert not leaked
+
+
 @needs_fork
 def test_sigterm_saves_the_completed_runs_and_ends_the_session(tiny_file, reference, tmp_path):
     out, log = tmp_path / "out", tmp_path / "stderr.txt"

@@ -41,9 +41,16 @@ def _prepare_worker(lattice: str = "square") -> None:
 def _follow_parent(parent_pid: int) -> None:
     """In a local worker process (a child of the sweep's process), exit as soon as the parent
     is gone (kill -9, SIGTERM): an orphaned worker would hold ~250 MB and the parent's pipes
-    for minutes. Dask workers are not the sweep's children and are left alone."""
-    if os.getpid() == parent_pid or os.getppid() != parent_pid or _worker_ready_parent:
+    for minutes, and keep loky's resource tracker (which cleans up ``/dev/shm``) waiting.
+
+    Only loky's workers run this (as their initializer), and loky starts them as children of
+    the sweep's process: a worker whose parent is another process already (re-parented to
+    init or a subreaper) was orphaned while it started, and exits at once instead of
+    watching nobody."""
+    if os.getpid() == parent_pid or _worker_ready_parent:
         return
+    if os.getppid() != parent_pid:  # the parent died before this worker was initialised
+        os._exit(0)
     _worker_ready_parent.append(parent_pid)
 
     def watch() -> None:
