@@ -20,13 +20,15 @@ from bandsweep.sweep.task import _describe, failed_record, run_task
 
 RAISE = "raise"
 EXIT = "exit"
+STOP = "stop"
 
 
 @dataclass(frozen=True)
 class FaultyTask:
-    """:func:`run_task`, except for the runs in ``faults`` (``{run_id: "raise" | "exit"}``):
-    "raise" fails the run with an exception, recorded as run_task records one; "exit" ends the
-    worker process that runs it (never the sweep's own process: there it fails the run)."""
+    """:func:`run_task`, except for the runs in ``faults`` (``{run_id: "raise" | "exit" |
+    "stop"}``): "raise" fails the run with an exception, recorded as run_task records one;
+    "exit" ends the worker process that runs it, "stop" SIGSTOPs it (a hung worker; never the
+    sweep's own process: there either fails the run)."""
 
     faults: Mapping[str, str]
     parent_pid: int = field(default_factory=os.getpid)
@@ -37,8 +39,10 @@ class FaultyTask:
         fault = self.faults.get(run_id)
         if fault == EXIT and os.getpid() != self.parent_pid:
             os._exit(70)
+        if fault == STOP and os.getpid() != self.parent_pid:
+            os.kill(os.getpid(), signal.SIGSTOP)
         if fault is not None:
-            what = "injected worker death, in-process" if fault == EXIT else "injected test fault"
+            what = "injected test fault" if fault == RAISE else f"injected {fault}, in-process"
             try:
                 raise RuntimeError(what)
             except RuntimeError as exc:

@@ -414,3 +414,14 @@ def test_simulate_prints_its_result_when_the_disk_is_full(capsys, tmp_path, monk
     one_line_error(code, err, "No space left on device")
     assert "status          ok" in stdout  # the run is not lost with its file
     assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize(
+    ("option", "value"),
+    [("--run-timeout", "0"), ("--run-timeout-factor", "-2"), ("--run-timeout", "nan")],
+)
+def test_a_bad_run_timeout_option_is_one_line(capsys, tmp_path, option, value):
+    path = write_sweep(tmp_path, SWEEP_OK)
+    code, _, err = run(capsys, "sweep", str(path), "--out", str(tmp_path / "o"), option, value)
+    one_line_error(code, err, option, value)
+    assert not (tmp_path / "o").exists()

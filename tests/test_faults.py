@@ -23,10 +23,10 @@ import pyarrow.parquet as pq
 import pytest
 
 from bandsweep import cli
-from bandsweep.sweep import runner, store, write
+from bandsweep.sweep import local, runner, store, write
 from bandsweep.sweep.spec import expand, load_sweep
 
-from faulty import FaultyTask, NewerTask, chunk_writes, kill_at
+from faulty import STOP, FaultyTask, NewerTask, chunk_writes, kill_at
 
 TINY = """\
 seed = 5
@@ -455,7 +455,9 @@ def test_workers_orphaned_while_they_start_exit_with_their_resource_tracker(tmp_
     assert not survivors, f"processes outlived their parent: {survivors}"
     shm = Path("/dev/shm")  # the trackers, gone last, removed the semaphores of the session
     ours = (f"loky-{proc.pid}-", f"folder_{proc.pid}_")  # semaphores, joblib's memmap folders
-    leaked = [e.name for e in shm.iterdir() if any(o in e.name for o in ours)] if shm.is_dir() else []
+    leaked = (
+        [e.name for e in shm.iterdir() if any(o in e.name for o in ours)] if shm.is_dir() else []
+    )
     assert not leaked
 
 
@@ -490,6 +492,67 @@ def _cmdline(pid: int) -> str:
         return Path(f"/proc/{pid}/cmdline").read_bytes().decode(errors="replace")
     except OSError:
         return ""
+
+
+@pytest.mark.slow  # ~15 s: two loky workers start and load the kernels
+def test_a_stopped_worker_times_its_run_out_and_the_sweep_goes_on(
+    tiny_file, reference, tmp_path, monkeypatch
+):
+    # issue 22, item 12: a SIGSTOPped worker made the sweep wait for ever, in silence
+    monkeypatch.setattr(local, "WAIT_NOTE_SECONDS", 0.5)
+    victim = expand(load_sweep(tiny_file))[0].run_id
+    out, stream = tmp_path / "out", _Stream()
+    t0 = time.monotonic()
+    outcome = runner.run_sweep(
+        load_sweep(tiny_file), out, jobs=2, stream=stream, run_timeout=3.0,
+        run_timeout_factor=1.0, task=FaultyTask({victim: STOP}),
+    )  # fmt: skip
+    assert time.monotonic() - t0 < 120
+    assert outcome.counts == {"ok": N_RUNS - 1, "failed": 1}
+    assert outcome.errors[victim].startswith("timed out: no result after 3 s")
+    assert any("waiting: 1 runs running" in line and victim in line for line in stream.lines)
+    failures = store.load_failures(out)
+    assert list(failures["run_id"]) == [victim] and "timed out" in failures["error"].iloc[0]
+    again = resume(tiny_file, out)  # the next session recomputes it
+    assert again.counts == {"ok": 1}
+    assert_like_reference(out, reference)
+
+
+def test_a_run_is_timed_out_from_when_its_worker_starts_it(monkeypatch):
+    clock = [100.0]
+    monkeypatch.setattr(local.time, "monotonic", lambda: clock[0])
+    flight = local.InFlight(n_jobs=2, limits={"a": 10.0, "b": 10.0, "c": 10.0})
+    for run_id in "abc":
+        flight.dispatched(run_id)
+    clock[0] += 20  # the workers start: no run has started
+    assert flight.overdue() is None
+    flight.announced("a")
+    flight.announced("b")
+    clock[0] += 5
+    flight.finished("b")
+    flight.announced("c")  # behind "a" and "b": its clock starts now
+    clock[0] += 6
+    assert flight.overdue() == ("a", 11.0) and flight.running() == [("a", 11.0), ("c", 6.0)]
+    flight.finished("a")
+    assert flight.overdue() is None
+    clock[0] += local.WORKER_START_SECONDS + 10  # "c" never said it started: timed out too
+    flight.started.clear()
+    assert flight.overdue() is not None
+
+
+@pytest.mark.parametrize(
+    ("options", "message"),
+    [
+        ({"run_timeout": 0}, "run_timeout=0 must be"),
+        ({"run_timeout": float("nan")}, "run_timeout=nan must be"),
+        ({"run_timeout_factor": -1.0}, "run_timeout_factor=-1.0 must be"),
+        ({"run_timeout": "10"}, "run_timeout='10' must be"),
+    ],
+)
+def test_a_bad_run_timeout_is_refused(tiny_file, tmp_path, options, message):
+    with pytest.raises(ValueError, match=message):
+        runner.run_sweep(load_sweep(tiny_file), tmp_path / "out", **options)
+    assert not (tmp_path / "out").exists()
 
 
 def test_a_deleted_lock_file_does_not_let_a_second_sweep_in(tmp_path):

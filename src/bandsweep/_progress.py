@@ -44,6 +44,17 @@ class Progress:
         elif self._log_due():
             self._log()
 
+    def waiting(self, note: str) -> None:
+        """Nothing completed for a while (``note`` says what is in flight): the progress
+        line, on a terminal the bar's elapsed time."""
+        if self.quiet:
+            return
+        if self.bar is not None:
+            self.bar.refresh()
+        else:
+            self.last_log = time.monotonic()
+            self._log(f"; waiting: {note}")
+
     def advance_to(self, done: int) -> None:
         """Set the units done so far (for callbacks that report a position)."""
         if done > self.done:
@@ -57,14 +68,14 @@ class Progress:
             return True
         return self.done == self.total
 
-    def _log(self) -> None:
+    def _log(self, note: str = "") -> None:
         elapsed = time.monotonic() - self.t0
         rate = self.done / elapsed if elapsed > 0 else math.inf
         eta = (self.total - self.done) / rate if rate > 0 else math.inf
         counts = ", ".join(f"{n} {status}" for status, n in sorted(self.counts.items()))
         print(
             f"bandsweep: {self.done}/{self.total} {self.unit}s{f' ({counts})' if counts else ''}, "
-            f"{rate:.2f} {self.unit}s/s, elapsed {elapsed:.0f} s, eta {eta:.0f} s",
+            f"{rate:.2f} {self.unit}s/s, elapsed {elapsed:.0f} s, eta {eta:.0f} s{note}",
             file=self.stream,
             flush=True,
         )

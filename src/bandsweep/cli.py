@@ -230,6 +230,23 @@ def _add_sweep(subparsers) -> None:
         help="Dask: give up after this long without any worker (default: wait, saying so)",
     )
     parser.add_argument(
+        "--run-timeout",
+        type=_positive_float,
+        default=limits.DEFAULT_RUN_TIMEOUT,
+        metavar="SECONDS",
+        help="local workers: a run without a result after this long, and after "
+        "--run-timeout-factor times its expected time, is recorded as failed and the "
+        "sweep goes on (default: %(default)g)",
+    )
+    parser.add_argument(
+        "--run-timeout-factor",
+        type=_positive_float,
+        default=limits.DEFAULT_RUN_TIMEOUT_FACTOR,
+        metavar="X",
+        help="the run timeout as a multiple of a run's expected time, from its cells and "
+        "steps (default: %(default)g)",
+    )
+    parser.add_argument(
         "--force",
         action="store_true",
         help="recompute runs already done (each old result stays until its new one is saved)",

@@ -32,6 +32,25 @@ _SERIES_BYTES_PER_STEP = 64
 _BASELINE = 50 * 10**6  # profiles, blocks, metrics and the interpreter's own working set
 
 
+#: A run on a local worker that has not returned after this many seconds, or
+#: ``DEFAULT_RUN_TIMEOUT_FACTOR`` times its expected time if longer, is stopped and recorded as
+#: failed (``--run-timeout``, ``--run-timeout-factor``): a hung or SIGSTOPped worker.
+DEFAULT_RUN_TIMEOUT = 600.0
+DEFAULT_RUN_TIMEOUT_FACTOR = 20.0
+#: One thread's time per step and per cell-update (seconds), measured on a shared 2-core
+#: machine (an 8 x 8 lattice: 58 us a step; 64 x 64 to 512 x 512: 0.18-0.23 us a cell-update;
+#: cubic 16^3 and 32^3: 0.9-1.3 us), rounded up: the expected time of a run, for its timeout.
+_STEP_SECONDS = 6e-5
+_CELL_STEP_SECONDS = {"square": 2.5e-7, "cubic": 1.5e-6}
+
+
+def run_seconds(params: Params) -> float:
+    """Expected wall time of one run on one thread (seconds), from its cells and steps
+    (``max_steps`` for a run extended until converged)."""
+    per_step = _STEP_SECONDS + _CELL_STEP_SECONDS[params.lattice] * params.cells
+    return params.longest * per_step
+
+
 class LimitError(ValueError):
     """A run or a sweep above a size limit (the message says how to raise it)."""
 

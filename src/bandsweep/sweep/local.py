@@ -3,14 +3,28 @@ survive a worker's death by bisecting the unfinished tasks."""
 
 from __future__ import annotations
 
+import math
 import os
-from collections.abc import Callable, Iterator, Sequence
+import queue
+import threading
+import time
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from dataclasses import dataclass
 from typing import Any
 
-from bandsweep.sweep.task import TaskFunction, _follow_parent, failed_record
+from bandsweep import limits
+from bandsweep.params import Params
+from bandsweep.sweep.task import Announced, TaskFunction, _start_worker, failed_record
 
 #: One run's arguments to the task: ``(run_id, params, snapshot_steps)``.
 Task = tuple[str, dict[str, Any], tuple[int, ...]]
+#: While runs are in flight and none completes, a note this often (seconds).
+WAIT_NOTE_SECONDS = 30.0
+#: How often the parent looks at the runs in flight for one over its time limit (seconds).
+TIMEOUT_POLL_SECONDS = 1.0
+#: A run that a worker never said it started is timed out this much later than one that it
+#: did (a worker that hung while it started, or while it said so).
+WORKER_START_SECONDS = 300.0
 
 
 def serial(tasks: Sequence[Task], task: TaskFunction) -> Iterator[dict]:
@@ -25,23 +39,197 @@ def serial(tasks: Sequence[Task], task: TaskFunction) -> Iterator[dict]:
         numba.set_num_threads(threads)  # the caller's Numba threads, as they were
 
 
-def on_loky(tasks: Sequence[Task], n_jobs: int, task: TaskFunction) -> Iterator[dict]:
+@dataclass(frozen=True)
+class RunTimeout:
+    """The time limit of a run on a local worker: ``factor`` times its expected time
+    (:func:`bandsweep.limits.run_seconds`, from its cells and steps), at least ``floor``
+    seconds (which also covers a worker's start-up)."""
+
+    factor: float = limits.DEFAULT_RUN_TIMEOUT_FACTOR
+    floor: float = limits.DEFAULT_RUN_TIMEOUT
+
+    def seconds(self, params: Params) -> float:
+        return max(self.floor, self.factor * limits.run_seconds(params))
+
+    def reason(self, params: Params, waited: float) -> str:
+        """The error recorded for a run that timed out (one line)."""
+        return (
+            f"timed out: no result after {waited:.0f} s, above its limit of "
+            f"{self.seconds(params):.0f} s ({self.factor:g} x its expected "
+            f"{limits.run_seconds(params):.3g} s, at least {self.floor:g} s; --run-timeout, "
+            "--run-timeout-factor): its worker hung or was stopped, and was ended"
+        )
+
+
+class RunTimedOut(Exception):
+    """A run on a local worker went past its time limit; the workers have been stopped."""
+
+    def __init__(self, run_id: str, error: str, waited: float) -> None:
+        super().__init__(error)
+        self.run_id, self.error, self.waited = run_id, error, waited
+
+
+class InFlight:
+    """The runs handed to loky and not back yet, oldest first, and when each started.
+
+    A run's clock starts when its worker says it starts it (:class:`~.task.Announced`, after
+    the worker's start-up). loky's workers take the runs from one queue in order, so a run not
+    said to have started is timed out only :data:`WORKER_START_SECONDS` after it became one of
+    the ``n_jobs`` oldest not back.
+    """
+
+    def __init__(self, n_jobs: int, limits: Mapping[str, float]) -> None:
+        self.n_jobs, self.limits = n_jobs, limits
+        self.queued: dict[str, float | None] = {}  # run_id -> when among the oldest, or None
+        self.started: dict[str, float] = {}  # run_id -> when its worker said it started
+        self.lock = threading.Lock()
+
+    def dispatched(self, run_id: str) -> None:
+        with self.lock:
+            self.queued[run_id] = None
+            self._mark_oldest()
+
+    def announced(self, run_id: str) -> None:
+        with self.lock:
+            if run_id in self.queued:  # not back already
+                self.started[run_id] = time.monotonic()
+
+    def finished(self, run_id: str) -> None:
+        with self.lock:
+            self.queued.pop(run_id, None)
+            self.started.pop(run_id, None)
+            self._mark_oldest()
+
+    def _mark_oldest(self) -> None:
+        now = time.monotonic()
+        for run_id in list(self.queued)[: self.n_jobs]:
+            if self.queued[run_id] is None:
+                self.queued[run_id] = now
+
+    def running(self) -> list[tuple[str, float]]:
+        """``(run_id, seconds since it started)`` of the runs running, oldest first."""
+        now = time.monotonic()
+        with self.lock:
+            return sorted(((r, now - t0) for r, t0 in self.started.items()), key=lambda x: -x[1])
+
+    def overdue(self) -> tuple[str, float] | None:
+        """A run past its limit, with its time so far, or None."""
+        now = time.monotonic()
+        with self.lock:
+            for run_id, t0 in self.started.items():
+                if now - t0 > self.limits.get(run_id, math.inf):
+                    return run_id, now - t0
+            for run_id, t1 in self.queued.items():
+                if t1 is None or run_id in self.started:
+                    continue
+                if now - t1 > self.limits.get(run_id, math.inf) + WORKER_START_SECONDS:
+                    return run_id, now - t1
+        return None
+
+
+def on_loky(
+    tasks: Sequence[Task],
+    n_jobs: int,
+    task: TaskFunction,
+    timeout: RunTimeout | None = None,
+    on_wait: Callable[[str], None] | None = None,
+    params: Mapping[str, Params] | None = None,
+) -> Iterator[dict]:
     """Tasks on ``n_jobs`` local worker processes (joblib's loky), in completion order.
 
     Each worker starts by watching its parent (:func:`_follow_parent`), so that no worker
-    outlives a sweep killed with kill -9.
+    outlives a sweep killed with kill -9. joblib's loop runs in a thread of its own, so that
+    this one can watch the runs in flight: while none completes, ``on_wait`` gets a note every
+    :data:`WAIT_NOTE_SECONDS`; a run past its ``timeout`` stops the workers (the hung one
+    cannot be told from the others) and raises :class:`RunTimedOut`. ``params``: each run's
+    Params by run_id, when the caller has them already.
     """
     from joblib import Parallel, delayed, parallel_config
+    from joblib.externals.loky.backend import get_context
 
+    started = get_context("loky").SimpleQueue()  # the workers say on it which run starts
     # explicit backend: a caller's parallel_config must not reroute the sweep
-    with parallel_config(backend="loky", initializer=_follow_parent, initargs=(os.getpid(),)):
+    initargs = (os.getpid(), started)
+    with parallel_config(backend="loky", initializer=_start_worker, initargs=initargs):
         parallel = Parallel(
             n_jobs=n_jobs,
             return_as="generator_unordered",
             batch_size=1,  # a result is saved as soon as its run completes
             pre_dispatch="2*n_jobs",
         )
-    yield from parallel(delayed(task)(*args) for args in tasks)
+    limit: dict[str, float] = {}
+    if timeout is not None:
+        if params is None:
+            params = {run_id: Params(**fields) for run_id, fields, _ in tasks}
+        limit = {args[0]: timeout.seconds(params[args[0]]) for args in tasks}
+    flight = InFlight(n_jobs, limit)
+
+    def dispatched() -> Iterator[Any]:  # joblib takes the runs from here as it queues them
+        for args in tasks:
+            flight.dispatched(args[0])
+            yield delayed(Announced(task))(*args)
+
+    results: queue.Queue[tuple[dict | None, BaseException | None]] = queue.Queue()
+
+    def collect() -> None:
+        try:
+            for record in parallel(dispatched()):
+                results.put((record, None))
+        except BaseException as exc:  # handed to the sweep's thread, which raises it
+            results.put((None, exc))
+        else:
+            results.put((None, None))
+
+    thread = threading.Thread(target=collect, name="bandsweep-loky", daemon=True)
+    thread.start()
+    last = time.monotonic()
+    try:
+        while True:
+            while not started.empty():
+                flight.announced(started.get())
+            try:
+                record, error = results.get(timeout=TIMEOUT_POLL_SECONDS)
+            except queue.Empty:
+                late = flight.overdue()
+                if late is not None:
+                    run_id, waited = late
+                    _stop_workers(parallel, thread)
+                    assert timeout is not None and params is not None  # a limit: a timeout
+                    reason = timeout.reason(params[run_id], waited)
+                    raise RunTimedOut(run_id, reason, waited) from None
+                if on_wait is not None and time.monotonic() - last >= WAIT_NOTE_SECONDS:
+                    on_wait(_waiting_note(flight, limit))
+                    last = time.monotonic()
+                continue
+            if error is not None:
+                raise error
+            if record is None:
+                return
+            flight.finished(record["run_id"])
+            last = time.monotonic()
+            yield record
+    finally:
+        if thread.is_alive():  # closed early (a failed write, Ctrl-C): stop the workers
+            _stop_workers(parallel, thread)
+        started.close()
+
+
+def _waiting_note(flight: InFlight, limit: Mapping[str, float]) -> str:
+    running = flight.running()
+    if not running:
+        return "waiting for the workers to start"
+    run_id, waited = running[0]
+    until = f", timed out at {limit[run_id]:.0f} s" if run_id in limit else ""
+    return f"{len(running)} runs running, the oldest ({run_id}) for {waited:.0f} s{until}"
+
+
+def _stop_workers(parallel: Any, thread: threading.Thread) -> None:
+    """End the loky workers of ``parallel`` (SIGKILL: a stopped process too) and let its
+    loop end."""
+    backend = getattr(parallel, "_backend", None)
+    if backend is not None:
+        backend.abort_everything(ensure_ready=False)
+    thread.join(30)
 
 
 def _worker_death_errors() -> tuple[type[BaseException], ...]:
@@ -71,6 +259,11 @@ def surviving_worker_deaths(
             for record in submit(batch):
                 finished.add(record["run_id"])
                 yield record
+        except RunTimedOut as exc:  # recorded as failed, not retried: the rest go on
+            yield failed_record(exc.run_id, exc.error, exc.waited)
+            left = [args for args in batch if args[0] not in finished | {exc.run_id}]
+            if left:
+                pending.append(left)
         except deaths as exc:
             left = [args for args in batch if args[0] not in finished]
             if len(left) == 1:

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import contextlib
 import datetime as dt
+import math
 import os
 import sys
 import time
@@ -40,7 +41,13 @@ from bandsweep.sweep.cluster import (
     connect,
     on_dask,
 )
-from bandsweep.sweep.local import Task, on_loky, serial, surviving_worker_deaths
+from bandsweep.sweep.local import (
+    RunTimeout,
+    Task,
+    on_loky,
+    serial,
+    surviving_worker_deaths,
+)
 from bandsweep.sweep.spec import Run, Sweep, SweepError, expand, n_runs
 from bandsweep.sweep.task import (
     TaskFunction,
@@ -60,6 +67,7 @@ __all__ = [
     "WAIT_FOR_WORKERS",
     "ChunkWriter",
     "Progress",
+    "RunTimeout",
     "SchedulerError",
     "SweepOptions",
     "SweepOutcome",
@@ -86,6 +94,8 @@ def execute(
     worker_timeout: float | None = None,
     stream: Any = None,
     task: TaskFunction = run_task,
+    run_timeout: RunTimeout | None = None,
+    on_wait: Any = None,
 ) -> Generator[dict, None, None]:
     """Records of ``runs`` in completion order, on the chosen backend.
 
@@ -94,6 +104,8 @@ def execute(
     ``jobs`` local processes (loky), and ``jobs=1`` runs in this process without joblib. Every
     run records its fields at ``snapshot_steps``. Each run is ``task(run_id, params,
     snapshot_steps)``, :func:`run_task` unless a test injects another (picklable for workers).
+    On loky, a run past its ``run_timeout`` is recorded as failed and the others go on, and
+    ``on_wait(note)`` hears every 30 s that no run completed.
     """
     steps = tuple(snapshot_steps)
     tasks: list[Task] = [(run.run_id, run.params.to_dict(), steps) for run in runs]
@@ -102,7 +114,12 @@ def execute(
     elif jobs == 1:
         yield from serial(tasks, task)
     else:
-        yield from surviving_worker_deaths(tasks, lambda batch: on_loky(batch, jobs, task))
+        params = {run.run_id: run.params for run in runs}
+
+        def submit(batch: Sequence[Task]):
+            return on_loky(batch, jobs, task, run_timeout, on_wait, params)
+
+        yield from surviving_worker_deaths(tasks, submit)
 
 
 # -- a session ------------------------------------------------------------------------------------
@@ -160,6 +177,8 @@ class SweepOptions:
     worker_timeout: float | None = None
     max_memory: float = limits.DEFAULT_MAX_MEMORY
     max_runs: int = limits.DEFAULT_MAX_RUNS
+    run_timeout: float | None = limits.DEFAULT_RUN_TIMEOUT
+    run_timeout_factor: float = limits.DEFAULT_RUN_TIMEOUT_FACTOR
     task: TaskFunction = run_task
 
     def __post_init__(self) -> None:
@@ -167,6 +186,28 @@ class SweepOptions:
             raise ValueError(f"jobs={self.jobs!r} must be an integer >= 1")
         if self.worker_timeout is not None and not self.worker_timeout > 0:
             raise ValueError(f"worker_timeout={self.worker_timeout!r} must be > 0 seconds")
+        if self.run_timeout is not None and not _positive_number(self.run_timeout):
+            raise ValueError(
+                f"run_timeout={self.run_timeout!r} must be a number of seconds > 0 (or None: "
+                "no time limit)"
+            )
+        if not _positive_number(self.run_timeout_factor):
+            raise ValueError(
+                f"run_timeout_factor={self.run_timeout_factor!r} must be a number > 0"
+            )
+
+    @property
+    def timeout(self) -> RunTimeout | None:
+        """The runs' time limit on local workers (None: none)."""
+        if self.run_timeout is None:
+            return None
+        return RunTimeout(factor=self.run_timeout_factor, floor=self.run_timeout)
+
+
+def _positive_number(value: object) -> bool:
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        return False
+    return math.isfinite(value) and value > 0
 
 
 def run_sweep(sweep: Sweep, out: str | Path, **options: Any) -> SweepOutcome:
@@ -200,6 +241,12 @@ def run_sweep(sweep: Sweep, out: str | Path, **options: Any) -> SweepOutcome:
     max_memory, max_runs : float, int, optional
         Limits checked before anything runs: the estimated memory of one run times the runs
         in flight at once (bytes, default 4 GB), and the runs of the sweep (default 100000).
+    run_timeout, run_timeout_factor : float, optional
+        Local workers (``jobs`` > 1): a run without a result after ``run_timeout_factor``
+        (default 20) times its expected time (from its cells and steps), and at least
+        ``run_timeout`` seconds (default 600), is recorded as failed, with the reason, and
+        recomputed by the next session; the workers are restarted and the sweep goes on.
+        ``run_timeout=None``: no limit.
     task : callable, optional
         What runs each run, ``task(run_id, params, snapshot_steps) -> record``: the real
         :func:`~.task.run_task` by default; the fault tests pass a wrapper (picklable, for
@@ -322,6 +369,7 @@ def _session(sweep: Sweep, out: Path, runs: list[Run], opts: SweepOptions, clien
     records = execute(
         todo, jobs=opts.jobs, client=client, snapshot_steps=sweep.snapshot_steps,
         worker_timeout=opts.worker_timeout, stream=stream, task=opts.task,
+        run_timeout=opts.timeout, on_wait=progress.waiting,
     )  # fmt: skip
     try:
         for record in records:

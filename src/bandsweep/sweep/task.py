@@ -8,6 +8,7 @@ import threading
 import time
 import traceback
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -62,6 +63,31 @@ def _follow_parent(parent_pid: int) -> None:
 
 
 _worker_ready_parent: list[int] = []  # per process: the parent being watched, once
+_started: list[Any] = []  # per worker process: the queue on which it says a run starts
+
+
+def _start_worker(parent_pid: int, started: Any = None) -> None:
+    """A local worker's initializer: watch the parent (:func:`_follow_parent`), and keep the
+    queue on which :class:`Announced` says which run starts."""
+    _follow_parent(parent_pid)
+    _started[:] = [] if started is None else [started]
+
+
+@dataclass(frozen=True)
+class Announced:
+    """``task`` run on a local worker, once the worker is ready (its kernels loaded) and has
+    said so on its queue: the parent's clock of the run's time limit starts there, not while
+    the worker starts or the run waits behind others."""
+
+    task: TaskFunction
+
+    def __call__(
+        self, run_id: str, params: dict[str, Any], snapshot_steps: Sequence[int] = ()
+    ) -> dict[str, Any]:
+        _prepare_worker(params.get("lattice", "square"))
+        if _started:
+            _started[0].put(run_id)
+        return self.task(run_id, params, snapshot_steps)
 
 
 def run_task(
