@@ -436,12 +436,14 @@ def test_workers_orphaned_while_they_start_exit_with_their_resource_tracker(tmp_
         stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, start_new_session=True,
     )  # fmt: skip
     deadline = time.monotonic() + 120
-    while not any("loky" in _cmdline(p) and "resource_tracker" not in _cmdline(p)
-                  for p in children_of(proc.pid)):  # fmt: skip
-        assert proc.poll() is None, f"ended before the kill: {proc.stderr.read().decode()}"
-        assert time.monotonic() < deadline, "no worker within 120 s"
-        time.sleep(0.01)
-    os.kill(proc.pid, signal.SIGKILL)  # a worker is starting: its initializer has not run yet
+    try:
+        while not any("loky" in _cmdline(p) and "resource_tracker" not in _cmdline(p)
+                      for p in children_of(proc.pid)):  # fmt: skip
+            assert proc.poll() is None, f"ended before the kill: {proc.stderr.read().decode()}"
+            assert time.monotonic() < deadline, "no worker within 120 s"
+            time.sleep(0.01)
+    finally:  # a worker is starting: its initializer has not run yet (or the test failed)
+        os.kill(proc.pid, signal.SIGKILL)
     proc.wait(60)
     proc.stderr.close()
     # a worker exits when its start-up reaches the initializer (its imports: seconds, more on
