@@ -145,9 +145,8 @@ def on_loky(
     Params by run_id, when the caller has them already.
     """
     from joblib import Parallel, delayed, parallel_config
-    from joblib.externals.loky.backend import get_context
 
-    started = get_context("loky").SimpleQueue()  # the workers say on it which run starts
+    started = _announcements()  # the workers say on it which run starts
     # explicit backend: a caller's parallel_config must not reroute the sweep
     initargs = (os.getpid(), started)
     with parallel_config(backend="loky", initializer=_start_worker, initargs=initargs):
@@ -183,6 +182,7 @@ def on_loky(
     thread = threading.Thread(target=collect, name="bandsweep-loky", daemon=True)
     thread.start()
     last = time.monotonic()
+    ended = False
     try:
         while True:
             while not started.empty():
@@ -204,6 +204,7 @@ def on_loky(
             if error is not None:
                 raise error
             if record is None:
+                ended = True
                 return
             flight.finished(record["run_id"])
             last = time.monotonic()
@@ -211,7 +212,28 @@ def on_loky(
     finally:
         if thread.is_alive():  # closed early (a failed write, Ctrl-C): stop the workers
             _stop_workers(parallel, thread)
-        started.close()
+        if not ended:  # a worker may have died holding the queue's lock: the next one is new
+            _drop_announcements()
+
+
+_queues: list[Any] = []  # this process's queue of announced runs, while its workers live
+
+
+def _announcements() -> Any:
+    """The queue on which the workers say which run starts: one per process, kept with its
+    workers (they are the initializer's arguments: a new queue starts new workers)."""
+    if not _queues:
+        from joblib.externals.loky.backend import get_context
+
+        _queues.append(get_context("loky").SimpleQueue())
+    while not _queues[0].empty():  # a previous call's runs
+        _queues[0].get()
+    return _queues[0]
+
+
+def _drop_announcements() -> None:
+    if _queues:
+        _queues.pop().close()
 
 
 def _waiting_note(flight: InFlight, limit: Mapping[str, float]) -> str:
