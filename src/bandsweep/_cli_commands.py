@@ -37,8 +37,11 @@ def _simulate(args: argparse.Namespace) -> int:
     _check_simulate_outputs(args.out, args.plot, params.cubic)
     progress = Progress(params.steps, unit="step", quiet=args.quiet)
     try:
-        result = simulate(
-            params, threads=args.threads, progress=lambda done, _total: progress.advance_to(done)
+        result = simulate(  # its memory checked above, against --max-memory
+            params,
+            threads=args.threads,
+            progress=lambda done, _total: progress.advance_to(done),
+            max_memory=None,
         )
     finally:
         progress.close()

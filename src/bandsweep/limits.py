@@ -21,17 +21,6 @@ DEFAULT_MAX_RUNS = 100_000
 #: A sweep with more runs than this shows progress while it is expanded and validated.
 EXPAND_PROGRESS_RUNS = 10_000
 
-#: float64 arrays per cell of the lattice state (force, spare, psi, rate, flux, limiter, moved,
-#: bonds) and of the final fields a Result copies, on each lattice (see simulate.State).
-_STATE_ARRAYS = {"square": 17, "cubic": 36}
-_FIELD_ARRAYS = {"square": 7, "cubic": 16}
-_EPISODE_BYTES_PER_CELL = 24  # the agglomeration counters (int64) of each interior cell
-#: The per-step time series (3 float64) is kept in chunks and concatenated at the end, with
-#: the chunks' own overhead: 64 bytes per step is an upper estimate.
-_SERIES_BYTES_PER_STEP = 64
-_BASELINE = 50 * 10**6  # profiles, blocks, metrics and the interpreter's own working set
-
-
 #: A run on a local worker that has not returned after this many seconds, or
 #: ``DEFAULT_RUN_TIMEOUT_FACTOR`` times its expected time if longer, is stopped and recorded as
 #: failed (``--run-timeout``, ``--run-timeout-factor``): a hung or SIGSTOPped worker.
@@ -51,28 +40,64 @@ def run_seconds(params: Params) -> float:
     return params.longest * per_step
 
 
+#: A run's memory, measured as the peak RSS (``getrusage``) of a process that loaded the
+#: kernels and then ran it as a sweep's worker does (``run_task``, and its snapshots table
+#: written), on shapes from 8 x 8 to 512 x 512 and 16^3 to 48^3 (tests/test_limits.py checks
+#: the estimate against such measurements):
+#:
+#: - the interpreter, NumPy, Numba, pandas and the loaded kernels: 289 MB; a lattice's first
+#:   run adds 6 MB (square) to 18 MB (cubic) of fixed buffers;
+#: - per cell, the state, the workspace and the final fields: 210 B (square), 313 B (cubic);
+#: - per step, the time series (3 float64 kept in chunks, concatenated, a step column, and a
+#:   second concatenation while an extended run is measured again): 134 B, 149 B extended;
+#: - per snapshot, the three fields and, in a sweep, their long-format table (one row per
+#:   cell: run_id, step, i, j, y and the fields): 2.9 kB + 263 B a cell (square), 480 B a
+#:   cell of the recorded plane (cubic); and 43 MB once for the table and its Parquet write
+#:   (8 x 8: 4001 snapshots 114 MB, 20001 snapshots 397 MB).
+#:
+#: The constants below round these up by about a fifth (the old ones, 50 MB + 64 B a step +
+#: 216 B a cell, ran low: 8 x 8 with 10,000,000 steps was estimated at 0.69 GB and peaked at
+#: 1.61 GB). A cold Numba cache compiles the kernels first, which peaks at about 1.4 GB once.
+_BASELINE = 330 * 10**6
+_BYTES_PER_CELL = {"square": 256, "cubic": 384}
+_BYTES_PER_STEP = 192
+_BYTES_PER_SNAPSHOT = 4096
+_SNAPSHOTS_TABLE = 64 * 10**6
+_SNAPSHOT_BYTES_PER_CELL = {"square": 320, "cubic": 576}
+
+
 class LimitError(ValueError):
     """A run or a sweep above a size limit (the message says how to raise it)."""
 
 
 def run_memory(params: Params, snapshots: int = 0) -> int:
-    """Estimated peak memory of one run in bytes (``snapshots``: recorded steps)."""
-    cells = params.cells
-    arrays = _STATE_ARRAYS[params.lattice] + _FIELD_ARRAYS[params.lattice]
-    lattice = 8 * arrays * cells + _EPISODE_BYTES_PER_CELL * cells
-    series = _SERIES_BYTES_PER_STEP * params.longest
-    recorded = snapshots * 3 * 8 * params.ny * params.nx
+    """Estimated peak memory of one run in bytes (``snapshots``: recorded steps), an upper
+    estimate of the measured peak RSS of a process that runs it."""
+    lattice = _BYTES_PER_CELL[params.lattice] * params.cells
+    series = _BYTES_PER_STEP * params.longest
+    plane = params.ny * params.nx  # a snapshot of the cubic lattice is its middle plane
+    per_snapshot = _BYTES_PER_SNAPSHOT + _SNAPSHOT_BYTES_PER_CELL[params.lattice] * plane
+    recorded = _SNAPSHOTS_TABLE + snapshots * per_snapshot if snapshots else 0
     return _BASELINE + lattice + series + recorded
 
 
-def check_run_memory(params: Params, limit: float, snapshots: int = 0, option="--max-memory"):
-    """Refuse a run whose estimate is above ``limit`` bytes."""
+def check_run_memory(
+    params: Params,
+    limit: float,
+    snapshots: int = 0,
+    option: str = "--max-memory",
+    unit: str = "in GB",
+) -> int:
+    """Refuse a run whose estimate is above ``limit`` bytes; returns the estimate."""
     need = run_memory(params, snapshots)
     if need > limit:
+        what = f"{_size(params)} and {_length(params)}"
+        if snapshots:
+            what = f"{_size(params)}, {_length(params)} and {snapshots} snapshots"
         raise LimitError(
-            f"a run with {_size(params)} and {_length(params)} needs about "
+            f"a run with {what} needs about "
             f"{_gb(need)} of memory, above the limit of {_gb(limit)}: make it smaller, or "
-            f"raise the limit with {option} (in GB)"
+            f"raise the limit with {option} ({unit})"
         )
     return need
 

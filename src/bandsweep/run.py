@@ -37,6 +37,7 @@ def simulate(
     progress: Callable[[int, int], None] | None = None,
     threads: int = 1,
     snapshot_steps: Iterable[int] = (),
+    max_memory: float | None = limits.DEFAULT_MAX_MEMORY,
     **overrides: Any,
 ) -> Result:
     """Run the arch model with ``params`` and measure its shear band.
@@ -56,6 +57,10 @@ def simulate(
         ``vy`` and ``psi`` fields, in ``result.extra["snapshots"]`` as ``{step: {"vx": ...,
         "vy": ..., "psi": ...}}`` (lattice order; on the cubic lattice the middle plane
         k = nz // 2). Recording changes no other result.
+    max_memory
+        Refuse the run, before anything is allocated, if its estimated memory
+        (:func:`bandsweep.limits.run_memory`, with its snapshots) is above this many bytes
+        (default 4 GB); ``None``: no limit.
 
     Returns
     -------
@@ -69,7 +74,8 @@ def simulate(
     TypeError
         ``params`` is not a Params (a dict: pass ``Params(**d)`` or ``simulate(**d)``).
     ValueError
-        A bad field value (:class:`~bandsweep.params.ParamsError`), threads or snapshot steps.
+        A bad field value (:class:`~bandsweep.params.ParamsError`), threads or snapshot
+        steps; a run above ``max_memory`` (:class:`~bandsweep.limits.LimitError`).
     """
     params = Params() if params is None else params
     if not isinstance(params, Params):  # a dict or a string failed later, an AttributeError
@@ -83,6 +89,9 @@ def simulate(
         params = params.replace(**overrides)
     limits.check_threads(threads)
     snapshot_steps = checked_snapshot_steps(snapshot_steps, params.steps)
+    if max_memory is not None:
+        limits.check_run_memory(params, _checked_limit(max_memory), len(snapshot_steps),
+                                "max_memory=", "in bytes, or None for no limit")  # fmt: skip
     t0 = time.perf_counter()
     state = initial_state(params)
     workspace = Workspace.for_state(state, params)
@@ -271,6 +280,15 @@ class Window:
 
 def _add(a: np.ndarray | None, b: np.ndarray | None) -> np.ndarray | None:
     return None if a is None or b is None else a + b
+
+
+def _checked_limit(max_memory: object) -> float:
+    number = isinstance(max_memory, numbers.Real) and not isinstance(max_memory, bool)
+    if not number or not float(max_memory) > 0:  # type: ignore[arg-type]
+        raise ValueError(
+            f"max_memory={max_memory!r} must be a number of bytes > 0, or None for no limit"
+        )
+    return float(max_memory)  # type: ignore[arg-type]
 
 
 def checked_snapshot_steps(steps: Iterable[int], total: int) -> list[int]:

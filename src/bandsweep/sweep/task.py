@@ -116,7 +116,8 @@ def run_task(
     _prepare_worker(params.get("lattice", "square"))
     t0 = time.perf_counter()
     try:
-        result = simulate(Params(**params), snapshot_steps=snapshot_steps)
+        # the sweep checked every run's memory against its own --max-memory before it began
+        result = simulate(Params(**params), snapshot_steps=snapshot_steps, max_memory=None)
     except Exception as exc:  # one bad run must not stop the sweep: record it
         return failed_record(run_id, _describe(exc), time.perf_counter() - t0)
     return outcome_record(run_id, result, time.perf_counter() - t0)
