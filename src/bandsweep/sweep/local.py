@@ -43,7 +43,7 @@ def serial(tasks: Sequence[Task], task: TaskFunction) -> Iterator[dict]:
 class RunTimeout:
     """The time limit of a run on a local worker: ``factor`` times its expected time
     (:func:`bandsweep.limits.run_seconds`, from its cells and steps), at least ``floor``
-    seconds (which also covers a worker's start-up)."""
+    seconds, counted from when a worker starts the run (after its start-up)."""
 
     factor: float = limits.DEFAULT_RUN_TIMEOUT_FACTOR
     floor: float = limits.DEFAULT_RUN_TIMEOUT
@@ -239,7 +239,7 @@ def _drop_announcements() -> None:
 def _waiting_note(flight: InFlight, limit: Mapping[str, float]) -> str:
     running = flight.running()
     if not running:
-        return "waiting for the workers to start"
+        return "no run has started yet (the workers are starting)"
     run_id, waited = running[0]
     until = f", timed out at {limit[run_id]:.0f} s" if run_id in limit else ""
     return f"{len(running)} runs running, the oldest ({run_id}) for {waited:.0f} s{until}"
