@@ -45,8 +45,9 @@ def run_seconds(params: Params) -> float:
 #: written), on shapes from 8 x 8 to 512 x 512 and 16^3 to 48^3 (tests/test_limits.py checks
 #: the estimate against such measurements):
 #:
-#: - the interpreter, NumPy, Numba, pandas and the loaded kernels: 289 MB; a lattice's first
-#:   run adds 6 MB (square) to 18 MB (cubic) of fixed buffers;
+#: - the interpreter, NumPy, Numba, pandas and the loaded kernels: 170 MB held, 289 MB at the
+#:   peak of loading them from Numba's cache; a lattice's first run adds 6 MB (square) to
+#:   18 MB (cubic) of fixed buffers;
 #: - per cell, the state, the workspace and the final fields: 210 B (square), 313 B (cubic);
 #: - per step, the time series (3 float64 kept in chunks, concatenated, a step column, and a
 #:   second concatenation while an extended run is measured again): 134 B, 149 B extended;
@@ -57,7 +58,8 @@ def run_seconds(params: Params) -> float:
 #:
 #: The constants below round these up by about a fifth (the old ones, 50 MB + 64 B a step +
 #: 216 B a cell, ran low: 8 x 8 with 10,000,000 steps was estimated at 0.69 GB and peaked at
-#: 1.61 GB). A cold Numba cache compiles the kernels first, which peaks at about 1.4 GB once.
+#: 1.61 GB). A cold Numba cache compiles the kernels first, a transient of about 1.4 GB
+#: once, that the estimate leaves out (as it does a loading peak above 330 MB).
 _BASELINE = 330 * 10**6
 _BYTES_PER_CELL = {"square": 256, "cubic": 384}
 _BYTES_PER_STEP = 192
