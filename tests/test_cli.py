@@ -57,7 +57,7 @@ def test_help_lists_every_params_field_with_defaults_and_examples(capsys):
         (["--F1", "1e-20", "--F2", "0"], "F1=1e-20 must be 0 or at least 1e-12"),
         (["--F2", "1e-13"], "F2=1e-13 must be 0 or at least 1e-12"),
         # sizes: refused before anything is allocated
-        (["--nx", "8192", "--ny", "8192"], "needs about 14.5 GB of memory"),
+        (["--nx", "8192", "--ny", "8192"], "needs about 17.5 GB of memory"),
         (["--lattice", "cubic", "--nx", "406", "--ny", "406", "--nz", "406"], "--max-memory"),
         (["--steps", "1000000000000"], "steps=1000000000000 needs about"),
         (["--steps", "1000000000000", "--warmup", "999999999999"], "above the limit of 4 GB"),
@@ -414,3 +414,14 @@ def test_simulate_prints_its_result_when_the_disk_is_full(capsys, tmp_path, monk
     one_line_error(code, err, "No space left on device")
     assert "status          ok" in stdout  # the run is not lost with its file
     assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize(
+    ("option", "value"),
+    [("--run-timeout", "0"), ("--run-timeout-factor", "-2"), ("--run-timeout", "nan")],
+)
+def test_a_bad_run_timeout_option_is_one_line(capsys, tmp_path, option, value):
+    path = write_sweep(tmp_path, SWEEP_OK)
+    code, _, err = run(capsys, "sweep", str(path), "--out", str(tmp_path / "o"), option, value)
+    one_line_error(code, err, option, value)
+    assert not (tmp_path / "o").exists()

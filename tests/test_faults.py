@@ -23,10 +23,10 @@ import pyarrow.parquet as pq
 import pytest
 
 from bandsweep import cli
-from bandsweep.sweep import runner, store, write
+from bandsweep.sweep import local, runner, store, write
 from bandsweep.sweep.spec import expand, load_sweep
 
-from faulty import FaultyTask, NewerTask, chunk_writes, kill_at
+from faulty import STOP, FaultyTask, NewerTask, chunk_writes, kill_at
 
 TINY = """\
 seed = 5
@@ -411,6 +411,58 @@ def test_local_workers_end_with_their_parent_on_kill_9(tmp_path):
     assert not survivors, f"workers {survivors} outlived their parent"
 
 
+def session_of(pid: int) -> int | None:
+    try:
+        return int(Path(f"/proc/{pid}/stat").read_text().rpartition(")")[2].split()[3])
+    except (OSError, ValueError, IndexError):
+        return None
+
+
+def in_session(sid: int) -> list[int]:
+    """Live processes of session ``sid`` (a sweep started in a new session, and what it
+    started: workers and loky's resource tracker, whoever their parent is now)."""
+    pids = [int(e.name) for e in Path("/proc").iterdir() if e.name.isdigit()]
+    return [pid for pid in pids if pid != sid and session_of(pid) == sid and alive(pid)]
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs /proc")
+def test_workers_orphaned_while_they_start_exit_with_their_resource_tracker(tmp_path):
+    # issue 22, item 11: a worker whose parent was killed before its initializer ran returned
+    # without watching and lived on (with loky's resource tracker) for the idle timeout
+    out, longer = tmp_path / "out", tmp_path / "longer.toml"
+    longer.write_text(TINY.replace("seed = 5", "seed = 5\nreplicates = 8"))
+    proc = subprocess.Popen(
+        sweep_command(longer, out, "--jobs", "2"),
+        stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, start_new_session=True,
+    )  # fmt: skip
+    deadline = time.monotonic() + 120
+    try:
+        while not any("loky" in _cmdline(p) and "resource_tracker" not in _cmdline(p)
+                      for p in children_of(proc.pid)):  # fmt: skip
+            assert proc.poll() is None, f"ended before the kill: {proc.stderr.read().decode()}"
+            assert time.monotonic() < deadline, "no worker within 120 s"
+            time.sleep(0.01)
+    finally:  # a worker is starting: its initializer has not run yet (or the test failed)
+        os.kill(proc.pid, signal.SIGKILL)
+    proc.wait(60)
+    proc.stderr.close()
+    # a worker exits when its start-up reaches the initializer (its imports: seconds, more on
+    # a loaded machine); orphans used to live for loky's idle timeout, 300 s
+    deadline = time.monotonic() + 60
+    while in_session(proc.pid) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    survivors = {pid: _cmdline(pid) for pid in in_session(proc.pid)}
+    for pid in survivors:  # do not leave them behind if the test fails
+        os.kill(pid, signal.SIGKILL)
+    assert not survivors, f"processes outlived their parent: {survivors}"
+    shm = Path("/dev/shm")  # the trackers, gone last, removed the semaphores of the session
+    ours = (f"loky-{proc.pid}-", f"folder_{proc.pid}_")  # semaphores, joblib's memmap folders
+    leaked = (
+        [e.name for e in shm.iterdir() if any(o in e.name for o in ours)] if shm.is_dir() else []
+    )
+    assert not leaked
+
+
 @needs_fork
 def test_sigterm_saves_the_completed_runs_and_ends_the_session(tiny_file, reference, tmp_path):
     out, log = tmp_path / "out", tmp_path / "stderr.txt"
@@ -442,6 +494,67 @@ def _cmdline(pid: int) -> str:
         return Path(f"/proc/{pid}/cmdline").read_bytes().decode(errors="replace")
     except OSError:
         return ""
+
+
+@pytest.mark.slow  # ~15 s: two loky workers start and load the kernels
+def test_a_stopped_worker_times_its_run_out_and_the_sweep_goes_on(
+    tiny_file, reference, tmp_path, monkeypatch
+):
+    # issue 22, item 12: a SIGSTOPped worker made the sweep wait for ever, in silence
+    monkeypatch.setattr(local, "WAIT_NOTE_SECONDS", 0.5)
+    victim = expand(load_sweep(tiny_file))[0].run_id
+    out, stream = tmp_path / "out", _Stream()
+    t0 = time.monotonic()
+    outcome = runner.run_sweep(
+        load_sweep(tiny_file), out, jobs=2, stream=stream, run_timeout=3.0,
+        run_timeout_factor=1.0, task=FaultyTask({victim: STOP}),
+    )  # fmt: skip
+    assert time.monotonic() - t0 < 120
+    assert outcome.counts == {"ok": N_RUNS - 1, "failed": 1}
+    assert outcome.errors[victim].startswith("timed out: no result after 3 s")
+    assert any("waiting: 1 runs running" in line and victim in line for line in stream.lines)
+    failures = store.load_failures(out)
+    assert list(failures["run_id"]) == [victim] and "timed out" in failures["error"].iloc[0]
+    again = resume(tiny_file, out)  # the next session recomputes it
+    assert again.counts == {"ok": 1}
+    assert_like_reference(out, reference)
+
+
+def test_a_run_is_timed_out_from_when_its_worker_starts_it(monkeypatch):
+    clock = [100.0]
+    monkeypatch.setattr(local.time, "monotonic", lambda: clock[0])
+    flight = local.InFlight(n_jobs=2, limits={"a": 10.0, "b": 10.0, "c": 10.0})
+    for run_id in "abc":
+        flight.dispatched(run_id)
+    clock[0] += 20  # the workers start: no run has started
+    assert flight.overdue() is None
+    flight.announced("a")
+    flight.announced("b")
+    clock[0] += 5
+    flight.finished("b")
+    flight.announced("c")  # behind "a" and "b": its clock starts now
+    clock[0] += 6
+    assert flight.overdue() == ("a", 11.0) and flight.running() == [("a", 11.0), ("c", 6.0)]
+    flight.finished("a")
+    assert flight.overdue() is None
+    clock[0] += local.WORKER_START_SECONDS + 10  # "c" never said it started: timed out too
+    flight.started.clear()
+    assert flight.overdue() is not None
+
+
+@pytest.mark.parametrize(
+    ("options", "message"),
+    [
+        ({"run_timeout": 0}, "run_timeout=0 must be"),
+        ({"run_timeout": float("nan")}, "run_timeout=nan must be"),
+        ({"run_timeout_factor": -1.0}, "run_timeout_factor=-1.0 must be"),
+        ({"run_timeout": "10"}, "run_timeout='10' must be"),
+    ],
+)
+def test_a_bad_run_timeout_is_refused(tiny_file, tmp_path, options, message):
+    with pytest.raises(ValueError, match=message):
+        runner.run_sweep(load_sweep(tiny_file), tmp_path / "out", **options)
+    assert not (tmp_path / "out").exists()
 
 
 def test_a_deleted_lock_file_does_not_let_a_second_sweep_in(tmp_path):

@@ -37,8 +37,11 @@ def _simulate(args: argparse.Namespace) -> int:
     _check_simulate_outputs(args.out, args.plot, params.cubic)
     progress = Progress(params.steps, unit="step", quiet=args.quiet)
     try:
-        result = simulate(
-            params, threads=args.threads, progress=lambda done, _total: progress.advance_to(done)
+        result = simulate(  # its memory checked above, against --max-memory
+            params,
+            threads=args.threads,
+            progress=lambda done, _total: progress.advance_to(done),
+            max_memory=None,
         )
     finally:
         progress.close()
@@ -218,7 +221,8 @@ def _sweep(args: argparse.Namespace) -> int:
     options = dict(
         jobs=jobs, scheduler=scheduler, force=args.force, quiet=args.quiet,
         worker_timeout=args.worker_timeout, max_memory=args.max_memory * 1e9,
-        max_runs=args.max_runs,
+        max_runs=args.max_runs, run_timeout=args.run_timeout,
+        run_timeout_factor=args.run_timeout_factor,
     )  # fmt: skip
     previous = signal.signal(signal.SIGTERM, _terminate)  # save the completed runs, as Ctrl-C
     try:

@@ -8,6 +8,7 @@ import threading
 import time
 import traceback
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -41,9 +42,16 @@ def _prepare_worker(lattice: str = "square") -> None:
 def _follow_parent(parent_pid: int) -> None:
     """In a local worker process (a child of the sweep's process), exit as soon as the parent
     is gone (kill -9, SIGTERM): an orphaned worker would hold ~250 MB and the parent's pipes
-    for minutes. Dask workers are not the sweep's children and are left alone."""
-    if os.getpid() == parent_pid or os.getppid() != parent_pid or _worker_ready_parent:
+    for minutes, and keep loky's resource tracker (which cleans up ``/dev/shm``) waiting.
+
+    Only loky's workers run this (as their initializer), and loky starts them as children of
+    the sweep's process: a worker whose parent is another process already (re-parented to
+    init or a subreaper) was orphaned while it started, and exits at once instead of
+    watching nobody."""
+    if os.getpid() == parent_pid or _worker_ready_parent:
         return
+    if os.getppid() != parent_pid:  # the parent died before this worker was initialised
+        os._exit(0)
     _worker_ready_parent.append(parent_pid)
 
     def watch() -> None:
@@ -55,6 +63,31 @@ def _follow_parent(parent_pid: int) -> None:
 
 
 _worker_ready_parent: list[int] = []  # per process: the parent being watched, once
+_started: list[Any] = []  # per worker process: the queue on which it says a run starts
+
+
+def _start_worker(parent_pid: int, started: Any = None) -> None:
+    """A local worker's initializer: watch the parent (:func:`_follow_parent`), and keep the
+    queue on which :class:`Announced` says which run starts."""
+    _follow_parent(parent_pid)
+    _started[:] = [] if started is None else [started]
+
+
+@dataclass(frozen=True)
+class Announced:
+    """``task`` run on a local worker, once the worker is ready (its kernels loaded) and has
+    said so on its queue: the parent's clock of the run's time limit starts there, not while
+    the worker starts or the run waits behind others."""
+
+    task: TaskFunction
+
+    def __call__(
+        self, run_id: str, params: dict[str, Any], snapshot_steps: Sequence[int] = ()
+    ) -> dict[str, Any]:
+        _prepare_worker(params.get("lattice", "square"))
+        if _started:
+            _started[0].put(run_id)
+        return self.task(run_id, params, snapshot_steps)
 
 
 def run_task(
@@ -83,7 +116,8 @@ def run_task(
     _prepare_worker(params.get("lattice", "square"))
     t0 = time.perf_counter()
     try:
-        result = simulate(Params(**params), snapshot_steps=snapshot_steps)
+        # the sweep checked every run's memory against its own --max-memory before it began
+        result = simulate(Params(**params), snapshot_steps=snapshot_steps, max_memory=None)
     except Exception as exc:  # one bad run must not stop the sweep: record it
         return failed_record(run_id, _describe(exc), time.perf_counter() - t0)
     return outcome_record(run_id, result, time.perf_counter() - t0)
