@@ -11,14 +11,17 @@ import hashlib
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from bandsweep.params import DEFAULT_ERR_TARGET, Params
 
+if TYPE_CHECKING:
+    from bandsweep.sweep.adaptive import AdaptiveSpec
+
 TOP_LEVEL_KEYS = (
-    "name", "description", "seed", "replicates", "snapshots", "base", "grid", "zip"
+    "name", "description", "seed", "replicates", "snapshots", "base", "grid", "zip", "adaptive"
 )  # fmt: skip
 #: ``A_over_B = r`` sets field A to ``r * B``.
 RATIO_SEPARATOR = "_over_"
@@ -101,6 +104,8 @@ class Sweep:
     axes: tuple[Axis, ...]
     #: Steps at which every run records its vx, vy and psi fields (``snapshots = [...]``).
     snapshot_steps: tuple[int, ...] = ()
+    #: The ``[adaptive]`` section: dimensions whose points a learner chooses (None: a grid).
+    adaptive: AdaptiveSpec | None = None
 
     @property
     def sha256(self) -> str:
@@ -115,7 +120,7 @@ class Sweep:
     @property
     def ratio_keys(self) -> tuple[str, ...]:
         """The ratio keys (``A_over_B``) used anywhere in the file, in order of appearance."""
-        keys = [*self.base, *self.swept_keys]
+        keys = [*self.base, *self.swept_keys, *(self.adaptive.keys if self.adaptive else ())]
         return tuple(key for key in keys if RATIO_SEPARATOR in key)
 
 

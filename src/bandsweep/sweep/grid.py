@@ -42,6 +42,11 @@ def expand(sweep: Sweep, progress=None) -> list[Run]:
         The first run that :class:`~bandsweep.params.Params` rejects, naming the key and value
         that caused it; or two runs that are the same run (a repeated value).
     """
+    if sweep.adaptive is not None:
+        raise SweepError(
+            f"{sweep.path}: an [adaptive] sweep has no run table before it runs (a learner "
+            "chooses its points): run it with 'bandsweep sweep'"
+        )
     runs: list[Run] = []
     seen: dict[str, dict] = {}
     for point in points(sweep):

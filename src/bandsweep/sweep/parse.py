@@ -105,6 +105,11 @@ def parse_sweep(text: str, path: str | Path = "<sweep>") -> Sweep:
     axes = _read_grid(where, data.get("grid", {})) + _read_zips(where, data.get("zip", []))
     _check_overlaps(where, base, axes)
     _check_ratios(where, base, axes)
+    adaptive = None
+    if "adaptive" in data:
+        from bandsweep.sweep.adaptive import read_adaptive
+
+        adaptive = read_adaptive(path, data["adaptive"], base, axes)
     return Sweep(
         path=path,
         text=text,
@@ -115,6 +120,7 @@ def parse_sweep(text: str, path: str | Path = "<sweep>") -> Sweep:
         snapshot_steps=_read_snapshots(where, data),
         base=base,
         axes=tuple(axes),
+        adaptive=adaptive,
     )
 
 

@@ -161,6 +161,8 @@ class SweepOptions:
     max_memory: float = limits.DEFAULT_MAX_MEMORY
     max_runs: int = limits.DEFAULT_MAX_RUNS
     task: TaskFunction = run_task
+    #: The runs of the session instead of the sweep's expansion (an adaptive round).
+    runs: tuple[Run, ...] | None = None
 
     def __post_init__(self) -> None:
         if isinstance(self.jobs, bool) or not isinstance(self.jobs, int) or self.jobs < 1:
@@ -223,7 +225,13 @@ def run_sweep(sweep: Sweep, out: str | Path, **options: Any) -> SweepOutcome:
     opts = SweepOptions(**options)
     t0 = time.perf_counter()
     out = Path(out)
-    runs = _expand_within_limits(sweep, opts)  # every run validated before the directory exists
+    if sweep.adaptive is not None and opts.runs is None:  # rounds of this function's sessions
+        from bandsweep.sweep.adaptive import run_adaptive
+
+        return run_adaptive(sweep, out, opts)
+    # every run validated before the directory exists
+    runs = _expand_within_limits(sweep, opts) if opts.runs is None else list(opts.runs)
+    _check_memory(sweep, runs, opts)
     store.check_writable(out)
     client = connect(opts.scheduler) if opts.scheduler else None
     made = _missing_directories(out)  # this session makes them: a failure must not leave them
@@ -259,7 +267,7 @@ def _remove_if_empty(out: Path, made: list[Path]) -> None:
 
 
 def _expand_within_limits(sweep: Sweep, opts: SweepOptions) -> list[Run]:
-    """The sweep's runs, refused (``SweepError``) above the size and memory limits; a large
+    """The sweep's runs, refused (``SweepError``) above the size limit; a large
     file shows progress while it is expanded."""
     total = n_runs(sweep)
     try:
@@ -272,6 +280,11 @@ def _expand_within_limits(sweep: Sweep, opts: SweepOptions) -> list[Run]:
         runs = expand(sweep, progress=None if quiet else progress.advance_to)
     finally:
         progress.close()
+    return runs
+
+
+def _check_memory(sweep: Sweep, runs: list[Run], opts: SweepOptions) -> None:
+    """Refuse (``SweepError``) runs whose memory, times the runs at once, is above the limit."""
     at_once = 1 if opts.scheduler else min(opts.jobs, max(1, len(runs)))
     snapshots = len(sweep.snapshot_steps)
     if runs:
@@ -281,7 +294,6 @@ def _expand_within_limits(sweep: Sweep, opts: SweepOptions) -> list[Run]:
         except limits.LimitError as exc:
             per = f" ({at_once} runs at once with --jobs {opts.jobs})" if at_once > 1 else ""
             raise SweepError(f"{sweep.path}: {exc}{per}") from None
-    return runs
 
 
 def _session(sweep: Sweep, out: Path, runs: list[Run], opts: SweepOptions, client, t0: float):
