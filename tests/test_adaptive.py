@@ -248,14 +248,20 @@ def test_resume_after_kill_9_equals_an_uninterrupted_run(one_d_reference, tmp_pa
         pd.testing.assert_frame_equal(ours, reference)
 
 
-def test_one_and_two_workers_choose_the_same_points(tmp_path):
-    path = write(tmp_path, TWO_D)
-    outs = {}
-    for jobs in (1, 2):
-        outs[jobs] = tmp_path / f"jobs{jobs}"
-        outcome = runner.run_sweep(load_sweep(path), outs[jobs], jobs=jobs, quiet=True)
-        assert sum(outcome.counts.values()) == 2 * 12 and outcome.exit_code == 0
-    one, two = (tables(outs[jobs])[0] for jobs in (1, 2))
+@pytest.fixture(scope="module")
+def two_d(tmp_path_factory) -> Path:
+    path = write(tmp_path_factory.mktemp("file"), TWO_D, "two-d")
+    out = tmp_path_factory.mktemp("two-d") / "jobs1"
+    outcome = runner.run_sweep(load_sweep(path), out, jobs=1, quiet=True)
+    assert sum(outcome.counts.values()) == 2 * 12 and outcome.exit_code == 0
+    return out
+
+
+def test_one_and_two_workers_choose_the_same_points(two_d, tmp_path):
+    out = tmp_path / "jobs2"
+    outcome = runner.run_sweep(load_sweep(write(tmp_path, TWO_D)), out, jobs=2, quiet=True)
+    assert sum(outcome.counts.values()) == 2 * 12 and outcome.exit_code == 0
+    one, two = tables(two_d)[0], tables(out)[0]
     pd.testing.assert_frame_equal(one, two)
     assert one.groupby("c1").size().to_dict() == {0.0: 12, 0.1: 12}
     assert one["c2"].between(0.01, 1.0).all() and one["K"].between(0.05, 0.2).all()
@@ -276,3 +282,27 @@ def test_a_loss_goal_ends_the_map(tmp_path):
     text = ONE_D.replace("goal = { runs = 8 }", "goal = { loss = 1e9, runs = 30 }")
     outcome = runner.run_sweep(parse_sweep(text, "l.toml"), tmp_path / "out", jobs=1, quiet=True)
     assert sum(outcome.counts.values()) == 3  # the first round's loss is below the goal
+
+
+# -- seen as it goes ------------------------------------------------------------------------------
+def test_summarize_draws_a_1d_sweep_as_a_curve(capsys, one_d_reference, tmp_path):
+    plots = tmp_path / "plots"
+    assert cli.main(["summarize", str(one_d_reference), "--out", str(plots)]) == 0
+    assert [p.name for p in plots.iterdir()] == ["adaptive_band_center.png"]
+    assert "adaptive_band_center.png" in capsys.readouterr().out
+
+
+def test_summarize_and_figures_draw_a_2d_sweep_as_a_map(capsys, two_d, tmp_path):
+    assert cli.main(["summarize", str(two_d), "--out", str(tmp_path / "plots")]) == 0
+    assert [p.name for p in (tmp_path / "plots").iterdir()] == ["adaptive_has_band.png"]
+    assert cli.main(["figures", str(two_d), "--out", str(tmp_path / "figures")]) == 0
+    assert "two-d-adaptive.png" in {p.name for p in (tmp_path / "figures").iterdir()}
+
+
+def test_the_point_table_is_what_the_learners_were_told(two_d):
+    from bandsweep.sweep.adaptive_plots import point_table
+
+    spec = parse_sweep(TWO_D, "two-d.toml").adaptive
+    table = point_table(store.load(two_d), spec)
+    assert len(table) == 2 * 6 and set(table["n_runs"]) == {2}
+    assert table["value"].isin([0.0, 0.5, 1.0]).all()

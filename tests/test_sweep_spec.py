@@ -238,7 +238,13 @@ def test_every_shipped_sweep_file_parses_and_expands():
     files = sorted((Path(__file__).parents[1] / "sweeps").glob("*.toml"))
     assert len(files) > 20
     for path in files:
-        assert expand(load_sweep(path)), path
+        sweep = load_sweep(path)
+        if sweep.adaptive is not None:  # a learner chooses its runs: its corners are valid
+            from bandsweep.sweep.adaptive import check_corners
+
+            check_corners(sweep)
+        else:
+            assert expand(sweep), path
 
 
 def test_a_sweep_file_above_1_mib_is_refused_without_reading_it_all(tmp_path):

@@ -309,12 +309,25 @@ def _summarize(args: argparse.Namespace) -> int:
     text, table, by = summary(args.directory)
     print(text, flush=True)  # first: plots that cannot be written must not lose the table
     try:
-        plots = write_plots(table, by, plot_dir)
+        plots = _adaptive_maps(args.directory, plot_dir)
+        plots = write_plots(table, by, plot_dir) if plots is None else plots
     except OSError as exc:
         raise UsageError(_cannot_write("the plots", plot_dir, exc)) from None
     for path in plots:
         print(f"wrote {path}")
     return EXIT_OK
+
+
+def _adaptive_maps(directory: Path, plot_dir: Path) -> list[Path] | None:
+    """The map of an adaptive sweep (in place of the grid's plots), None for a grid sweep."""
+    from bandsweep.sweep.adaptive import spec_of
+
+    spec = spec_of(directory)
+    if spec is None:
+        return None
+    from bandsweep.sweep.adaptive_plots import write_maps
+
+    return write_maps(directory, spec, plot_dir)
 
 
 def _cannot_write(what: str, where: Path, exc: OSError) -> str:

@@ -7,7 +7,8 @@
   by their spread;
 * snapshots (Figure 1, drawn by :mod:`bandsweep.paper.snapshots`): the velocity field at the
   start, half way and at the end, a zoom on the band, and how the rows organise over time;
-* phase diagrams (claim 7), the band shape against an erf, and the width laws.
+* phase diagrams (claim 7), the band shape against an erf, and the width laws;
+* the map of each adaptive sweep (:mod:`bandsweep.sweep.adaptive_plots`).
 
 Only the tables are read: nothing is simulated here.
 """
@@ -395,6 +396,13 @@ def draw_all(tables: Tables, out: Path, progress=None) -> list[Path]:
         title = f"{sweep}: {reading}, F1 = F2 ({rows['replicate'].nunique()} replicates)"
         paths.append(phase_figure(rows, x, y, out / f"{sweep}.png", title))
         note(paths[-1])
+    for sweep, spec in sorted(tables.adaptive.items()):
+        from bandsweep.sweep.adaptive_plots import map_figure
+
+        rows = runs[runs["sweep"] == sweep]
+        if len(rows):
+            paths.append(map_figure(rows, spec, out / f"{sweep}-adaptive.png", sweep))
+            note(paths[-1])
     laws = measures.width_laws(tables)
     if laws:
         paths.append(width_figure(laws, out / "width-laws.png"))

@@ -150,7 +150,8 @@ PHASE_AXES = (("c1", "c2"), ("k_f", "sigma"))
 
 def phase_sweeps(tables: Tables) -> list[tuple[str, str, str, pd.DataFrame]]:
     """(sweep name, x, y, runs) of the sweeps that cross a pair of :data:`PHASE_AXES` over at
-    least 3 x 3 values at F1 = F2, every other parameter but sigma_psi fixed."""
+    least 3 x 3 values at F1 = F2, every other parameter but sigma_psi fixed. An adaptive
+    sweep is not a grid: its map is drawn apart (:mod:`bandsweep.sweep.adaptive_plots`)."""
     found = []
     others = (
         "model", "penalty", "transport", "static_friction", "epsilon", "c1", "c2", "k_f",
@@ -158,7 +159,7 @@ def phase_sweeps(tables: Tables) -> list[tuple[str, str, str, pd.DataFrame]]:
     )  # fmt: skip
     for name, rows in tables.runs.groupby("sweep", sort=True):
         name = cast(str, name)  # the sweep column holds names
-        if name.startswith("search-claims"):  # a design over six axes, not a 2-D grid
+        if name.startswith("search-claims") or name in tables.adaptive:  # not 2-D grids
             continue
         rows = rows[np.isclose(rows["wall_ratio"], 1.0)]
         for x, y in PHASE_AXES:

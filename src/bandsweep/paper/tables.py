@@ -93,6 +93,8 @@ class Tables:
     _measures: pd.DataFrame | None = field(default=None, init=False, repr=False, compare=False)
     #: The split-bottom runs, kept apart: every claim is about the planar Couette cell.
     split: SplitTables = field(default_factory=SplitTables)
+    #: The ``[adaptive]`` section of each adaptive sweep, by sweep name (drawn as maps).
+    adaptive: dict = field(default_factory=dict)
 
 
 def load_tables(directories: Iterable[str | Path], reference: Params | None = None) -> Tables:
@@ -100,12 +102,17 @@ def load_tables(directories: Iterable[str | Path], reference: Params | None = No
     import pandas as pd
 
     from bandsweep.sweep import store
+    from bandsweep.sweep.adaptive import spec_of
 
     runs, profiles, snapshots, fields, zones = [], [], [], [], []
+    adaptive = {}
     for directory in directories:
         directory = Path(directory)
         name, sweep_file = _sweep_identity(directory)
         tag = {"sweep": name, "sweep_file": sweep_file}
+        spec = spec_of(directory)
+        if spec is not None:
+            adaptive[name] = spec
         runs.append(store.load(directory).assign(**tag))
         profiles.append(store.load_profiles(directory).assign(**tag))
         snapshots.append(store.load_snapshots(directory).assign(**tag))
@@ -142,6 +149,7 @@ def load_tables(directories: Iterable[str | Path], reference: Params | None = No
         frame, profiles, pd.concat(snapshots, ignore_index=True), reference or Params()
     )
     tables.split = split
+    tables.adaptive = adaptive
     return tables
 
 

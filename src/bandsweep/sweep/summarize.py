@@ -321,10 +321,18 @@ def summarize(path: str | Path, out: str | Path | None = None):
         :func:`summary_table` of the runs.
     plots : list of Path
         The PNG files written, ``band_vs_<parameter>.png`` for each swept parameter (one of
-        a set of parameters that vary in lock-step).
+        a set of parameters that vary in lock-step); for an adaptive sweep its map,
+        ``adaptive_<target>.png`` (:mod:`bandsweep.sweep.adaptive_plots`).
     """
+    from bandsweep.sweep.adaptive import spec_of
+
     text, table, by = summary(path)
     out = Path(path) / "plots" if out is None else Path(out)
+    spec = spec_of(path)
+    if spec is not None:  # an adaptive sweep: its map, not one plot per sampled value
+        from bandsweep.sweep.adaptive_plots import write_maps
+
+        return text, table, write_maps(path, spec, out)
     return text, table, write_plots(table, by, out)
 
 
