@@ -98,7 +98,7 @@ BAD = [
     ("c1 = [-1.0, 0.5]", r"c1 = \[-1.0, 0.5\] is outside c1's range \[0, 1000\]"),
     ("K = [0.0, 0.5]", r"K = \[0.0, 0.5\] is outside K's range"),
     ("sigma_psi = [0.1, 2.0]", r"sigma_psi = \[0.1, 2.0\] is outside sigma_psi's range"),
-    ("nx = [4.0, 8.0]", "nx is a int parameter: an adaptive dimension is a float field"),
+    ("nx = [4.0, 8.0]", "nx is an int parameter: an adaptive dimension is a float field"),
     ('model = ["simple", "complete"]', "model is a str parameter"),
     ("c1 = [0.5, 0.1]", r"c1 = \[0.5, 0.1\] must be two finite numbers \[low, high\]"),
     ("c1 = [0.1]", r"c1 = \[0.1\] must be two finite numbers"),

@@ -413,7 +413,7 @@ def _bench(args: argparse.Namespace) -> int:
     from bandsweep.sweep import spec
 
     if args.sweep is not None:
-        spec.expand(_checked(spec.load_sweep, args.sweep))  # a bad file fails before timing
+        _checked(spec.expand, _checked(spec.load_sweep, args.sweep))  # fails before timing
 
     def progress(message: str) -> None:
         if not args.quiet:

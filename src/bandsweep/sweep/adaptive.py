@@ -181,7 +181,8 @@ def _read_dimension(error, key: str, bounds: Any, log: bool, taken: dict) -> Dim
         raise error(f"unknown parameter {key!r}{_suggest(key, [*OPTION_KEYS, *floats])}")
     elif key not in floats:
         kind = params_module.FIELD_KINDS[key]
-        raise error(f"{key} is a {kind} parameter: an adaptive dimension is a float field")
+        article = "an" if kind == "int" else "a"
+        raise error(f"{key} is {article} {kind} parameter: an adaptive dimension is a float field")
     if (
         not isinstance(bounds, list)
         or len(bounds) != 2
