@@ -212,6 +212,16 @@ def test_a_finished_sweep_rerun_does_nothing(one_d_reference, tmp_path):
     assert (out / "manifest.json").read_text() == manifest
 
 
+def test_a_directory_of_another_root_seed_is_refused(one_d_reference, tmp_path):
+    import shutil
+
+    out = tmp_path / "out"
+    shutil.copytree(one_d_reference, out)
+    other = load_sweep(write(tmp_path, ONE_D.replace("seed = 5", "seed = 6")))
+    with pytest.raises(store.StoreError, match=r"root seed.*: use another --out$"):
+        runner.run_sweep(other, out, jobs=1, quiet=True)
+
+
 # -- resumable and deterministic ------------------------------------------------------------------
 class KillAfter:
     """The real task, but this process SIGKILLs itself when the ``n``-th run starts."""

@@ -397,12 +397,16 @@ def point_value(spec: AdaptiveSpec, values: Iterable[float]) -> float:
     return sum(finite) / len(finite) if finite else spec.missing
 
 
-def _values_on_disk(spec: AdaptiveSpec, out: Path) -> dict[str, float]:
+def _on_disk(spec: AdaptiveSpec, out: Path) -> tuple[dict[str, float], dict[str, int]]:
+    """(``{run_id: target}``, ``{run_id: seed}``) of the done runs in ``out``."""
     from bandsweep.sweep import store
 
     if not (out / store.RUNS).is_dir():
-        return {}
-    return run_values(spec, store.load(out))
+        return {}, {}
+    runs = store.load(out)
+    values = run_values(spec, runs)
+    seeds = {rid: int(seed) for rid, seed in zip(runs["run_id"], runs["seed"], strict=True)}
+    return values, {rid: seeds[rid] for rid in values}
 
 
 # -- the rounds -----------------------------------------------------------------------------------
@@ -474,7 +478,7 @@ def run_adaptive(sweep: Sweep, out: Path, opts: SweepOptions) -> SweepOutcome:
             f"{goal_total} runs, more than the limit of {opts.max_runs} (--max-runs)"
         )
     stream = sys.stderr if opts.stream is None else opts.stream
-    values = _values_on_disk(spec, out)
+    values, seeds = _on_disk(spec, out)
     outcome = runner.SweepOutcome(out=out, total=0, skipped=0)
     inner = replace(opts, quiet=True, stream=stream)
     n_round = 0
@@ -488,7 +492,7 @@ def run_adaptive(sweep: Sweep, out: Path, opts: SweepOptions) -> SweepOutcome:
                   "(--max-runs) before the loss goal", file=stream)  # fmt: skip
             break
         n_round += 1
-        todo = [r for r in runs if r.run_id not in values]
+        todo = _pending(runs, out, seeds)
         outcome.total += len(runs)
         outcome.skipped += len(runs) - len(todo)
         if todo:
@@ -502,12 +506,25 @@ def run_adaptive(sweep: Sweep, out: Path, opts: SweepOptions) -> SweepOutcome:
                     file=stream,
                 )
                 break
-            values = _values_on_disk(spec, out)
+            values, seeds = _on_disk(spec, out)
         _tell_round(spec, round_, values)
         if todo and not opts.quiet:
             print(progress_line(spec, maps, sweep.replicates, n_round), file=stream, flush=True)
     outcome.wall_time = time.perf_counter() - t0
     return outcome
+
+
+def _pending(runs: list[Run], out: Path, seeds: dict[str, int]) -> list[Run]:
+    """The runs not done in ``out``; refuses a directory whose runs have other seeds."""
+    from bandsweep.sweep.store import StoreError
+
+    for run in runs:
+        if seeds.get(run.run_id, run.seed) != run.seed:
+            raise StoreError(
+                f"{out} holds run {run.run_id} with seed {seeds[run.run_id]}, but this sweep "
+                f"gives it seed {run.seed} (another root seed?): use another --out"
+            )
+    return [run for run in runs if run.run_id not in seeds]
 
 
 def _as_options(opts: SweepOptions, runs: list[Run]) -> dict[str, Any]:
