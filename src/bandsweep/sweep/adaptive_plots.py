@@ -93,7 +93,12 @@ def _draw_2d(fig, ax, rows: pd.DataFrame, spec: AdaptiveSpec) -> None:
             ax.tricontour(tri, z, levels=[0.5], colors="k", linewidths=1.2)
     except (ValueError, RuntimeError):  # fewer than 3 points, or all on a line
         ax.scatter(x, y, c=z, cmap="viridis")
-    ax.plot(x, y, "k.", markersize=3, label="sampled points")
+    ax.plot(x, y, "o", markersize=4, markerfacecolor="k", markeredgecolor="w",
+            markeredgewidth=0.5, label="sampled points")  # fmt: skip
+    for k, set_lim in ((0, ax.set_xlim), (1, ax.set_ylim)):  # the corners are sampled
+        low, high = spec.dimensions[k].learner_bounds
+        pad = 0.04 * (high - low)
+        set_lim(low - pad, high + pad)
     ax.set_xlabel(_axis_label(spec, 0))
     ax.set_ylabel(_axis_label(spec, 1))
     ax.legend(fontsize="x-small", loc="upper right")
