@@ -277,6 +277,20 @@ def test_one_and_two_workers_choose_the_same_points(two_d, tmp_path):
     assert one["c2"].between(0.01, 1.0).all() and one["K"].between(0.05, 0.2).all()
 
 
+def test_dask_chooses_the_points_loky_and_the_serial_path_choose(one_d_reference, tmp_path):
+    distributed = pytest.importorskip("distributed")
+    with distributed.LocalCluster(
+        n_workers=2, threads_per_worker=1, processes=False, dashboard_address=":0"
+    ) as cluster:
+        outcome = runner.run_sweep(
+            load_sweep(write(tmp_path, ONE_D)), tmp_path / "out",
+            scheduler=cluster.scheduler_address, quiet=True,
+        )  # fmt: skip
+    assert outcome.counts == {"ok": 8}
+    for ours, reference in zip(tables(tmp_path / "out"), tables(one_d_reference), strict=True):
+        pd.testing.assert_frame_equal(ours, reference)
+
+
 def test_progress_shows_the_runs_against_the_goal_and_the_loss(tmp_path):
     import io
 
@@ -316,3 +330,29 @@ def test_the_point_table_is_what_the_learners_were_told(two_d):
     table = point_table(store.load(two_d), spec)
     assert len(table) == 2 * 6 and set(table["n_runs"]) == {2}
     assert table["value"].isin([0.0, 0.5, 1.0]).all()
+
+
+def _learned_points(text: str, rounds: int, shuffle: bool) -> list[tuple[float, ...]]:
+    """The points the learners ask over ``rounds`` rounds, told a synthetic field of their
+    runs' parameters (no simulation); ``shuffle``: their values arrive in another order."""
+    import random
+
+    sweep = parse_sweep(text, "nd.toml")
+    maps = adaptive.maps_of(sweep)
+    asked = []
+    for _ in range(rounds):
+        round_ = adaptive._ask_round(sweep, maps)
+        runs = round_.runs
+        if shuffle:
+            random.Random(len(asked)).shuffle(runs)
+        values = {r.run_id: float(r.params.c2 > 0.3 * r.params.K / 0.1) for r in runs}
+        adaptive._tell_round(sweep.adaptive, round_, values)
+        asked += [point for _, pts in round_.asked for point, _ in pts]
+    return asked
+
+
+def test_three_dimensions_learn_the_same_points_whatever_order_results_arrive_in():
+    text = TWO_D.replace("K = [0.05, 0.2]", "K = [0.05, 0.2]\nsigma = [0.005, 0.02]")
+    first = _learned_points(text, rounds=4, shuffle=False)
+    assert len(first) == 2 * 6 and len(set(first)) == len(first)  # goal: 6 points per map
+    assert first == _learned_points(text, rounds=4, shuffle=True)
