@@ -347,12 +347,12 @@ def _learned_points(text: str, rounds: int, shuffle: bool) -> list[tuple[float, 
             random.Random(len(asked)).shuffle(runs)
         values = {r.run_id: float(r.params.c2 > 0.3 * r.params.K / 0.1) for r in runs}
         adaptive._tell_round(sweep.adaptive, round_, values)
-        asked += [point for _, pts in round_.asked for point, _ in pts]
+        asked += [(maps.index(m), *p) for m, pts in round_.asked for p, _ in pts]
     return asked
 
 
 def test_three_dimensions_learn_the_same_points_whatever_order_results_arrive_in():
     text = TWO_D.replace("K = [0.05, 0.2]", "K = [0.05, 0.2]\nsigma = [0.005, 0.02]")
     first = _learned_points(text, rounds=4, shuffle=False)
-    assert len(first) == 2 * 6 and len(set(first)) == len(first)  # goal: 6 points per map
+    assert len(first) == 2 * 6 and len(set(first)) == len(first)  # 6 points in each map
     assert first == _learned_points(text, rounds=4, shuffle=True)
