@@ -191,6 +191,17 @@ def test_the_tables_are_those_of_any_sweep(one_d_reference):
     assert len(table) == 8 and "band_center_mean" in table
 
 
+def test_load_dataset_and_duckdb_read_it_like_any_sweep(one_d_reference):
+    pytest.importorskip("xarray")
+    duckdb = pytest.importorskip("duckdb")
+    import bandsweep
+
+    ds = bandsweep.load_dataset(one_d_reference)
+    assert ds.sizes["run"] == 8 and "F2_over_F1" in ds.coords
+    query = f"select count(*) from '{one_d_reference}/runs/*.parquet'"
+    assert duckdb.sql(query).fetchall() == [(8,)]
+
+
 def test_run_ids_and_seeds_are_the_ordinary_ones(one_d_reference, tmp_path):
     sweep = load_sweep(write(tmp_path, ONE_D))
     base = {key: (value, "[base]") for key, value in sweep.base.items()}
