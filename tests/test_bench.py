@@ -34,6 +34,8 @@ def test_bench_quick_with_a_sweep_file(tiny_sweep, capsys):
     assert "bandsweep bench: kernel" in err  # progress on stderr
     assert "Numba target" in out and "vector features" in out
     assert "M cell updates/s" in out and "square" in out and "cubic" in out
+    assert "of peak" in out and "FMA peak" in out and "GFLOP/s on one core" in out
+    assert "a cell update is 226 flops square, 460 cubic" in out
     assert "noise generator (64 x 64)" in out and "ns per draw" in out  # no 64 x 64 rate here
     assert "AVX-512 against AVX2: skipped (--quick)" in out
     assert f"sweep {tiny_sweep}: 4 runs" in out and "4 runs of 8 x 8, 20 steps" in out

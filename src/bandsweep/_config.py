@@ -15,3 +15,6 @@ from __future__ import annotations
 # ZeroDivisionError checks from the inner loops (no kernel divides by a value that can be 0).
 JIT_OPTIONS = {"cache": True, "nogil": True, "fastmath": False, "error_model": "numpy"}
 PARALLEL_JIT_OPTIONS = {**JIT_OPTIONS, "parallel": True}
+# The FMA peak of ``bandsweep bench`` (``kernels.flops.fma_chains``): a * x + b may be contracted
+# into one fused multiply-add there, and only there.
+PEAK_JIT_OPTIONS = {**JIT_OPTIONS, "fastmath": {"contract"}}

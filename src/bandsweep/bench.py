@@ -193,6 +193,30 @@ def sweep_speedup(text: str = SWEEP_8, jobs: int = 2) -> Speedup:
     return Speedup(len(expand(sweep)), serial, parallel, max(0.0, first - parallel))
 
 
+#: Elements of the FMA peak's array: independent chains (1 KiB, in the L1 cache), and the rounds
+#: of one timing (2 FMA_DEPTH x 128 x 500000 = 1 GFLOP, about 30 ms on one core).
+PEAK_CHAINS = 128
+PEAK_ROUNDS = 500_000
+
+
+def fma_peak_gflops(rounds: int = 5, n: int = PEAK_ROUNDS) -> float:
+    """The FMA peak of one core in GFLOP/s: the best of ``rounds`` timings of
+    ``kernels.flops.fma_chains`` (vectorised independent chains of fused multiply-adds)."""
+    from bandsweep.kernels.flops import FMA_DEPTH, fma_chains
+
+    x = np.linspace(0.5, 1.5, PEAK_CHAINS)
+    fma_chains(1, 0.999999, 1e-6, x)  # compile (or load) outside the timing
+    seconds = best_time(lambda: fma_chains(n, 0.999999, 1e-6, x), rounds)
+    return 2 * FMA_DEPTH * PEAK_CHAINS * n / seconds / 1e9
+
+
+def peak_share(rate: Rate, peak_gflops: float, model: str = "complete") -> float:
+    """The kernel's share of the compute bound: its flops per second over the FMA peak."""
+    from bandsweep.kernels.flops import flops_per_cell
+
+    return rate.per_second * flops_per_cell(rate.lattice, model) / (peak_gflops * 1e9)
+
+
 def noise_ns_per_draw(steps: int = 200, rounds: int = 3) -> float:
     """Nanoseconds per draw of the kernel's noise generator (64 x 64 lattice), in this process."""
     draw, per_step = noise_draws()

@@ -19,17 +19,21 @@ from bandsweep.bench import (
     AVX2_CPU,
     CLEAR_DIFFERENCE,
     KEY_FEATURES,
+    PEAK_ROUNDS,
     SPINUP,
     SWEEP_8,
     Rate,
     Speedup,
     TargetComparison,
     compare_targets,
+    fma_peak_gflops,
     kernel_rate,
     noise_ns_per_draw,
     numba_target,
+    peak_share,
     sweep_speedup,
 )
+from bandsweep.kernels.flops import flops_per_cell
 from bandsweep.params import Params
 
 
@@ -109,6 +113,7 @@ class Report:
     target: dict[str, Any]
     rates: list[Rate]
     noise_ns: float | None = None  # the noise generator, ns per draw (64 x 64, this process)
+    peak_gflops: float | None = None  # the FMA peak of one core (``bench.fma_peak_gflops``)
     speedup: Speedup | None = None
     comparison: TargetComparison | None = None
     comparison_note: str = ""
@@ -130,10 +135,15 @@ def run_bench(
     warm_up()
     warm_up(lattice="cubic")
     report = Report(numba_target(), [])
+    progress("FMA peak")
+    peak = fma_peak_gflops(*((2, PEAK_ROUNDS // 10) if quick else ()))
     for lattice, n, steps in QUICK_SIZES if quick else FULL_SIZES:
         progress(f"kernel, {lattice} lattice, n = {n}")
         spinup = 20 if quick else (SPINUP if lattice == "square" else 50)
         report.rates.append(kernel_rate(lattice, n, steps, 2 if quick else 3, spinup))
+    # measured again after the kernels, best of both: a neighbour's load at one moment
+    # would otherwise move every share
+    report.peak_gflops = max(peak, fma_peak_gflops(*((2, PEAK_ROUNDS // 10) if quick else ())))
     progress("noise generator")
     report.noise_ns = noise_ns_per_draw(*((20, 2) if quick else (200, 3)))
     if not quick:
@@ -181,11 +191,16 @@ def format_report(report: Report) -> str:
         f"              vector features: {_features_text(t['vector_features'])}",
         "",
         "kernel, complete preset, one core",
-        f"  {'lattice':8s}{'size':>10s}{'M cell updates/s':>20s}{'ns per cell':>14s}",
+        f"  {'lattice':8s}{'size':>10s}{'M cell updates/s':>20s}{'ns per cell':>14s}"
+        + (f"{'GFLOP/s':>10s}{'of peak':>10s}" if report.peak_gflops else ""),
     ]
     for r in report.rates:
-        lines.append(f"  {r.lattice:8s}{r.size:>10s}{r.per_second / 1e6:20.1f}"
-                     f"{1e9 / r.per_second:14.1f}")  # fmt: skip
+        line = f"  {r.lattice:8s}{r.size:>10s}{r.per_second / 1e6:20.1f}{1e9 / r.per_second:14.1f}"
+        if report.peak_gflops:
+            gflops = r.per_second * flops_per_cell(r.lattice) / 1e9
+            line += f"{gflops:10.1f}{peak_share(r, report.peak_gflops):10.0%}"
+        lines.append(line)
+    lines += _roofline_lines(report)
     lines += _noise_lines(report)
     s = report.speedup
     if s is not None:
@@ -203,6 +218,19 @@ def format_report(report: Report) -> str:
         lines += ["", *_estimate_lines(report.estimate, report.speedup)]
     lines += ["", f"bench took {report.seconds:.1f} s"]
     return "\n".join(lines)
+
+
+def _roofline_lines(report: Report) -> list[str]:
+    if not report.peak_gflops:
+        return []
+    peak = report.peak_gflops
+    counts = {lattice: flops_per_cell(lattice) for lattice in ("square", "cubic")}
+    bounds = ", ".join(f"{lattice} {peak * 1e3 / f:.0f}" for lattice, f in counts.items())
+    return [
+        f"  FMA peak {peak:.1f} GFLOP/s on one core (vectorised fused multiply-adds, this run)",
+        f"  a cell update is {counts['square']} flops square, {counts['cubic']} cubic "
+        f"(kernels/flops.py): compute bound {bounds} M cell updates/s",
+    ]
 
 
 def _noise_lines(report: Report) -> list[str]:
