@@ -18,6 +18,8 @@ import math
 
 import numpy as np
 
+from bandsweep.kernels.episodes import take_sample
+
 #: A cell is agglomerated while psi exceeds this (the paper: "above 60 percent of its capacity").
 LEVEL = 0.6
 #: Steps between two samples of psi: the resolution of the lifetimes. Ten steps is a hundredth
@@ -55,24 +57,24 @@ class EpisodeCounter:
         self.censored: list[np.ndarray] = []
         self.samples = 0
         self.above_total = 0
+        # take_sample's scratch: the episodes that end at a sample, complete and censored
+        self._ended = (np.empty(n_cells, dtype=np.int64), np.empty(n_cells, dtype=np.int64))
 
     def add(self, above) -> None:
         """Take one sample: ``above[c]`` is True while cell ``c`` is agglomerated."""
-        above = np.asarray(above, dtype=bool).ravel()
-        ended = (self.run > 0) & ~above
-        self._close(ended)
-        self.from_start &= above  # an episode alive since sample 0 is still left-censored
-        self.run = np.where(above, self.run + 1, 0)
+        above = np.asarray(above, dtype=bool).reshape(-1)
+        if above.size != self.run.size:
+            raise ValueError(f"a sample has {above.size} cells, not {self.run.size}")
+        # an episode alive since sample 0 stays left-censored (``from_start``)
+        complete, censored = self._ended
+        n_complete, n_censored, n_above = take_sample(
+            above, self.run, self.from_start, complete, censored
+        )
+        if n_complete or n_censored:
+            self.complete.append(complete[:n_complete].copy())
+            self.censored.append(censored[:n_censored].copy())
         self.samples += 1
-        self.above_total += int(above.sum())
-
-    def _close(self, ended: np.ndarray) -> None:
-        if ended.any():
-            left = self.from_start[ended]
-            lengths = self.run[ended]
-            self.complete.append(lengths[~left])
-            self.censored.append(lengths[left])
-            self.from_start[ended] = False
+        self.above_total += int(n_above)
 
     def metrics(self) -> dict[str, float | int]:
         """Lifetime statistics in steps; NaN where there is nothing to measure.

@@ -193,6 +193,85 @@ def sweep_speedup(text: str = SWEEP_8, jobs: int = 2) -> Speedup:
     return Speedup(len(expand(sweep)), serial, parallel, max(0.0, first - parallel))
 
 
+#: The run whose time outside the kernel :func:`run_tax` measures: the paper's lattice, the
+#: default 20000 steps (10000 of warm-up).
+TAX_RUN: dict[str, Any] = {"nx": 32, "ny": 32, "steps": 20000, "seed": 3}
+
+
+@dataclass(frozen=True)
+class RunTax:
+    """Where the time of one ``simulate`` goes (seconds of its best round)."""
+
+    total: float
+    kernel: float  # inside the kernel calls, less their dispatch
+    calls: int  # kernel calls
+    dispatch: float  # the calls' dispatch: calls x the time of a call of 0 steps
+    observers: float  # agglomeration sampling and snapshots (``observers.fire``)
+    result: float  # the Result: profiles, errors, convergence, metrics (``build_result``)
+
+    @property
+    def outside(self) -> float:
+        return self.total - self.kernel
+
+    @property
+    def share(self) -> float:
+        """The share of the run spent outside the kernel."""
+        return self.outside / self.total
+
+
+def run_tax(
+    params: Params | None = None, rounds: int = 3, clock: Callable[[], float] = time.perf_counter
+) -> RunTax:
+    """Time ``simulate(params)`` (default :data:`TAX_RUN`) and, in the same rounds, its kernel
+    calls, observers and result building, by timing wrappers around them; the best round (the
+    least total) is kept. A kernel call's dispatch (the time of a call of 0 steps, measured
+    before) counts as outside the kernel."""
+    from bandsweep import run
+    from bandsweep.kernels import step
+    from bandsweep.state import initial_state
+    from bandsweep.stepper import advance
+
+    params = Params(**TAX_RUN) if params is None else params
+    spent: dict[str, float] = {}
+    originals = dict(step.DRIVERS), run.fire, run.build_result
+
+    def timed(name: str, function: Callable) -> Callable:
+        def call(*args, **kwargs):
+            t0 = clock()
+            try:
+                return function(*args, **kwargs)
+            finally:
+                spent[name] = spent.get(name, 0.0) + clock() - t0
+                spent[f"{name} calls"] = spent.get(f"{name} calls", 0) + 1
+
+        return call
+
+    step.DRIVERS.update({k: timed("kernel", d) for k, d in originals[0].items()})
+    run.fire, run.build_result = timed("observers", run.fire), timed("result", run.build_result)
+    try:
+        state = initial_state(params)
+        advance(state, params, 0)
+        spent.clear()
+        for _ in range(1000):
+            advance(state, params, 0)
+        empty_call = spent["kernel"] / spent["kernel calls"]
+        best: RunTax | None = None
+        for _ in range(rounds):
+            spent.clear()
+            t0 = clock()
+            run.simulate(params)
+            total = clock() - t0
+            calls = int(spent["kernel calls"])
+            found = RunTax(total, spent["kernel"] - calls * empty_call, calls, calls * empty_call,
+                           spent["observers"], spent["result"])  # fmt: skip
+            best = found if best is None or found.total < best.total else best
+    finally:
+        step.DRIVERS.update(originals[0])
+        run.fire, run.build_result = originals[1], originals[2]
+    assert best is not None
+    return best
+
+
 #: Elements of the FMA peak's array: independent chains (1 KiB, in the L1 cache), and the rounds
 #: of one timing (2 FMA_DEPTH x 128 x 500000 = 1 GFLOP, about 30 ms on one core).
 PEAK_CHAINS = 128

@@ -299,6 +299,8 @@ def warm_up(*, parallel: bool = False, lattice: str = "square") -> Result:
     if lattice == "cubic":
         shape = {**shape, "lattice": "cubic", "nz": 3}
     result = simulate(Params(**shape, steps=3, warmup=1, seed=0))
+    # the agglomeration sampler's kernel (the tiny run's window is too short to sample)
+    agglomeration.EpisodeCounter(1).add(np.zeros(1, dtype=bool))
     if parallel:
         params = Params(**shape, steps=2, warmup=1)
         advance(initial_state(params), params, 1, threads=2, force_parallel=True)

@@ -44,7 +44,7 @@ def advance(
     accumulate = prof is not None
     if prof is None:
         prof = np.zeros((n_profiles(params), params.ny))
-    series = np.zeros((arch.N_SERIES, n_steps))
+    series = np.empty((arch.N_SERIES, n_steps))  # the kernel writes every step it does
     use_parallel = threads > 1 and (force_parallel or params.cells >= PARALLEL_MIN_CELLS)
     if use_parallel:
         import numba
@@ -60,8 +60,11 @@ def advance(
         lattice, scratch, bounds, model, step.Record(prof, series, accumulate, field), state.step,
         n_steps,
     )  # fmt: skip
-    with _numba_threads(threads if use_parallel else None):
-        done, diverged = step.DRIVERS[cubic, use_parallel](*run)
+    if use_parallel:
+        with _numba_threads(threads):
+            done, diverged = step.DRIVERS[cubic, True](*run)
+    else:  # no context manager: a run makes a call every ten steps
+        done, diverged = step.DRIVERS[cubic, False](*run)
     state.step += done
     return series[:, :done], diverged
 
