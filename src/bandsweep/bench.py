@@ -2,10 +2,12 @@
 
 They serve :mod:`bandsweep.bench_report` (a sweep file's cost, the report) and the
 pytest-benchmark suite (``benchmarks/``, which imports the helpers below): the kernel's
-cell-update rate on both lattices, a sweep's 1 -> 2 worker speed-up, the noise generator's
-time per draw, and the CPU name and features Numba compiles for. On some x86 hosts AVX-512
-code runs slower than AVX2 code, so the noise generator and the square kernel are timed
-again in a subprocess compiled for ``haswell`` (AVX2, with every AVX-512 feature turned off).
+cell-update rate on both lattices and its share of the core's FMA peak (the roofline), a
+sweep's 1 -> 2 worker speed-up, the time a run spends outside the kernel, the noise
+generator's time per draw, and the CPU name and features Numba compiles for. On some x86
+hosts AVX-512 code runs slower than AVX2 code, so the noise generator and the square kernel
+are timed again in a subprocess compiled for ``haswell`` (AVX2, with every AVX-512 feature
+turned off).
 
 Timings are the minimum over rounds (the least disturbed figure on a shared machine), with
 compilation kept out: the kernels are warmed up (or loaded from Numba's cache) first.
