@@ -2,10 +2,12 @@
 
 They serve :mod:`bandsweep.bench_report` (a sweep file's cost, the report) and the
 pytest-benchmark suite (``benchmarks/``, which imports the helpers below): the kernel's
-cell-update rate on both lattices, a sweep's 1 -> 2 worker speed-up, the noise generator's
-time per draw, and the CPU name and features Numba compiles for. On some x86 hosts AVX-512
-code runs slower than AVX2 code, so the noise generator and the square kernel are timed
-again in a subprocess compiled for ``haswell`` (AVX2, with every AVX-512 feature turned off).
+cell-update rate on both lattices and its share of the core's FMA peak (the roofline), a
+sweep's 1 -> 2 worker speed-up, the time a run spends outside the kernel, the noise
+generator's time per draw, and the CPU name and features Numba compiles for. On some x86
+hosts AVX-512 code runs slower than AVX2 code, so the noise generator and the square kernel
+are timed again in a subprocess compiled for ``haswell`` (AVX2, with every AVX-512 feature
+turned off).
 
 Timings are the minimum over rounds (the least disturbed figure on a shared machine), with
 compilation kept out: the kernels are warmed up (or loaded from Numba's cache) first.
@@ -191,6 +193,109 @@ def sweep_speedup(text: str = SWEEP_8, jobs: int = 2) -> Speedup:
         parallel = run("parallel", jobs)
         serial = run("serial", 1)
     return Speedup(len(expand(sweep)), serial, parallel, max(0.0, first - parallel))
+
+
+#: The run whose time outside the kernel :func:`run_tax` measures: the paper's lattice, the
+#: default 20000 steps (10000 of warm-up).
+TAX_RUN: dict[str, Any] = {"nx": 32, "ny": 32, "steps": 20000, "seed": 3}
+
+
+@dataclass(frozen=True)
+class RunTax:
+    """Where the time of one ``simulate`` goes (seconds of its best round)."""
+
+    total: float
+    kernel: float  # inside the kernel calls, less their dispatch
+    calls: int  # kernel calls
+    dispatch: float  # the calls' dispatch: calls x the time of a call of 0 steps
+    observers: float  # agglomeration sampling and snapshots (``observers.fire``)
+    result: float  # the Result: profiles, errors, convergence, metrics (``build_result``)
+
+    @property
+    def outside(self) -> float:
+        return self.total - self.kernel
+
+    @property
+    def share(self) -> float:
+        """The share of the run spent outside the kernel."""
+        return self.outside / self.total
+
+
+def run_tax(
+    params: Params | None = None, rounds: int = 3, clock: Callable[[], float] = time.perf_counter
+) -> RunTax:
+    """Time ``simulate(params)`` (default :data:`TAX_RUN`) and, in the same rounds, its kernel
+    calls, observers and result building, by timing wrappers around them; the best round (the
+    least total) is kept. A kernel call's dispatch (the time of a call of 0 steps, measured
+    before) counts as outside the kernel."""
+    from bandsweep import run
+    from bandsweep.kernels import step
+    from bandsweep.state import initial_state
+    from bandsweep.stepper import advance
+
+    params = Params(**TAX_RUN) if params is None else params
+    spent: dict[str, float] = {}
+    originals = dict(step.DRIVERS), run.fire, run.build_result
+
+    def timed(name: str, function: Callable) -> Callable:
+        def call(*args, **kwargs):
+            t0 = clock()
+            try:
+                return function(*args, **kwargs)
+            finally:
+                spent[name] = spent.get(name, 0.0) + clock() - t0
+                spent[f"{name} calls"] = spent.get(f"{name} calls", 0) + 1
+
+        return call
+
+    step.DRIVERS.update({k: timed("kernel", d) for k, d in originals[0].items()})
+    run.fire, run.build_result = timed("observers", run.fire), timed("result", run.build_result)
+    try:
+        state = initial_state(params)
+        advance(state, params, 0)
+        spent.clear()
+        for _ in range(1000):
+            advance(state, params, 0)
+        empty_call = spent["kernel"] / spent["kernel calls"]
+        best: RunTax | None = None
+        for _ in range(rounds):
+            spent.clear()
+            t0 = clock()
+            run.simulate(params)
+            total = clock() - t0
+            calls = int(spent["kernel calls"])
+            found = RunTax(total, spent["kernel"] - calls * empty_call, calls, calls * empty_call,
+                           spent["observers"], spent["result"])  # fmt: skip
+            best = found if best is None or found.total < best.total else best
+    finally:
+        step.DRIVERS.update(originals[0])
+        run.fire, run.build_result = originals[1], originals[2]
+    assert best is not None
+    return best
+
+
+#: Elements of the FMA peak's array: independent chains (1 KiB, in the L1 cache), and the rounds
+#: of one timing (2 FMA_DEPTH x 128 x 500000 = 1 GFLOP, about 30 ms on one core).
+PEAK_CHAINS = 128
+PEAK_ROUNDS = 500_000
+
+
+def fma_peak_gflops(rounds: int = 5, n: int = PEAK_ROUNDS) -> float:
+    """The FMA peak of one core in GFLOP/s: the best of ``rounds`` timings of
+    ``kernels.flops.fma_chains`` (vectorised independent chains of fused multiply-adds)."""
+    from bandsweep.kernels.flops import FMA_DEPTH, fma_chains
+
+    x = np.linspace(0.5, 1.5, PEAK_CHAINS)
+    fma_chains(1, 0.999999, 1e-6, x)  # compile (or load) outside the timing
+    seconds = best_time(lambda: fma_chains(n, 0.999999, 1e-6, x), rounds)
+    return 2 * FMA_DEPTH * PEAK_CHAINS * n / seconds / 1e9
+
+
+def peak_share(rate: Rate, peak_gflops: float, model: str = "complete") -> float:
+    """The kernel's share of the compute bound: its flops per second over the FMA peak."""
+    from bandsweep.kernels.flops import flops_per_cell
+
+    return rate.per_second * flops_per_cell(rate.lattice, model) / (peak_gflops * 1e9)
 
 
 def noise_ns_per_draw(steps: int = 200, rounds: int = 3) -> float:
