@@ -301,6 +301,33 @@ def test_an_interrupted_force_resumed_without_its_manifest_recomputes_the_rest(
     assert_like_reference(out, reference)
 
 
+@pytest.mark.parametrize("manifest", ["kept", "lost"])
+def test_an_interrupted_force_then_another_sweep_file_deletes_no_done_row(
+    tiny_file, reference, tmp_path, manifest
+):
+    # issue 22, item 2: the other file's session finished the force and dropped the rows of
+    # the runs it does not have, done rows the force had not recomputed yet
+    out = copy_of(reference, tmp_path)
+    with pytest.raises(KeyboardInterrupt):
+        resume(tiny_file, out, force=True, flush_every=1, task=interrupted_after(1))
+    forced_at = pd.Timestamp(store.read_manifest(out)["force_since"])
+    runs = store.load(out)
+    (redone,) = runs.loc[runs["completed_at"] >= forced_at, "F2_over_F1"]
+    subset = tmp_path / "subset.toml"  # the run the force redid, and only that one
+    subset.write_text(TINY.replace("F2_over_F1 = [0.0, 1.0]", f"F2_over_F1 = [{redone}]"))
+    if manifest == "lost":
+        (out / "manifest.json").unlink()
+    stream = _Stream()
+    outcome = resume(subset, out, stream=stream)
+    assert outcome.skipped == 1 and sum(outcome.counts.values()) == 0
+    assert_like_reference(out, reference)  # both runs, the one not yet redone too
+    assert any("--force" in line and "leaves it to that file" in line for line in stream.lines)
+    again = resume(tiny_file, out)  # the file that started the force finishes it
+    assert again.counts == {"ok": 1} and store.read_manifest(out)["force_since"] is None
+    assert (store.load(out)["completed_at"] >= forced_at).all()
+    assert_like_reference(out, reference)
+
+
 FUTURE = "2999-01-01T00:00:00.000000+00:00"
 
 

@@ -110,6 +110,9 @@ def _check_shape(manifest: Any) -> None:
     if not isinstance(superseded, list) or not all(isinstance(s, str) for s in superseded):
         raise ValueError(f"'superseded_parts' = {_short(superseded)} is not a list of names")
     parse_moment(manifest.get("force_since"), "'force_since'")
+    owner = manifest.get("force_sweep")
+    if owner is not None and not isinstance(owner, str):
+        raise ValueError(f"'force_sweep' = {_short(owner)} is not a sha256")
     texts = manifest.setdefault("sweep_files", {})
     if not isinstance(texts, dict) or not all(isinstance(t, str) for t in texts.values()):
         raise ValueError(f"'sweep_files' = {_short(texts)} is not an object of texts")

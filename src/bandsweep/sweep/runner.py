@@ -290,12 +290,17 @@ def _session(sweep: Sweep, out: Path, runs: list[Run], opts: SweepOptions, clien
     try:
         index = store.reconcile(out, stream)
         (out / store.RUNS).mkdir(exist_ok=True)
-        force_since = _force_since(manifest, index, opts.force, stream)
+        pending, owners = _force_since(manifest, index, opts.force, stream)
+        ours = pending is not None and (not owners or sweep.sha256 in owners)
+        if pending is not None and not ours:  # another file's: left pending, nothing dropped
+            _note_other_force(out, manifest, pending, owners, stream)
+        force_since = pending if ours else None
         todo = pending_runs(runs, out, index.done(force_since))
         outcome = SweepOutcome(out=out, total=len(runs), skipped=len(runs) - len(todo))
         _warn_if_other_version(manifest, out, opts.stream)
         session = _start_session(manifest, sweep, opts, outcome)
-        manifest["force_since"] = _iso_us(force_since)
+        manifest["force_since"] = _iso_us(pending)
+        manifest["force_sweep"] = sweep.sha256 if ours else min(owners, default=None)
         manifest["superseded_parts"] = []  # an older version's --force, now in force_since
         store.write_manifest(out, manifest)
     except OSError as exc:  # a full disk or a read-only file system, before any run
@@ -366,20 +371,23 @@ def _prepare_parent(todo: Sequence[Run]) -> None:
 
 def _force_since(
     manifest: dict, index: store.Index, force: bool, stream=None
-) -> dt.datetime | None:
-    """Rows recorded before this moment are to be recomputed (a --force under way), or None.
+) -> tuple[dt.datetime | None, set[str]]:
+    """(the moment before which rows are to be recomputed, the sha256 of the sweep files
+    it belongs to) of a --force under way, or (None, empty): an empty set of owners is a
+    force of an older version that did not say whose it was (taken as this file's).
 
     A new ``--force`` starts now. Otherwise an unfinished one is carried on: from the
     manifest, or from the parts' provenance when the manifest is lost, or from an older
-    version's ``superseded_parts`` list (its rows are the ones to redo). A moment in the
-    future (an edited or damaged manifest or part, a clock that was ahead) is set aside: no row
-    written now would count as done, and the force would never finish. The latest other
-    moment is carried on, or, with none, a force starts now (recorded in the manifest and the
-    new parts, so an interrupted session is carried on from there).
+    version's ``superseded_parts`` list (its rows are the ones to redo); the caller carries it
+    on only for the sweep file that started it. A moment in the future (an edited or damaged
+    manifest or part, a clock that was ahead) is set aside: no row written now would count as
+    done, and the force would never finish. The latest other moment is carried on, or, with
+    none, a force starts now (recorded in the manifest and the new parts, so an interrupted
+    session is carried on from there).
     """
     now = store.utc_now()
     if force:
-        return now
+        return now, set()
     found = _force_moments(manifest, index)
     future = [moment for moment in found if moment > now]
     past = [moment for moment in found if moment <= now]
@@ -397,21 +405,46 @@ def _force_since(
             flush=True,
         )
     if past:
-        return max(past)
-    return now if future else None
+        return max(past), found[max(past)]
+    if future:
+        return now, set().union(*(found[moment] for moment in future))
+    return None, set()
 
 
-def _force_moments(manifest: dict, index: store.Index) -> list[dt.datetime]:
-    """Where a --force under way may have left its start: the parts, the manifest, an older
-    version's superseded parts."""
-    candidates: list[dt.datetime | None] = [*index.force_moments]
+def _force_moments(manifest: dict, index: store.Index) -> dict[dt.datetime, set[str]]:
+    """Where a --force under way may have left its start, with the sweep files it belongs to:
+    the parts (the sweep file of each session that wrote one under it), the manifest
+    (``force_sweep``, or, from an older version, the file of its last ``--force`` session),
+    an older version's superseded parts."""
+    found: dict[dt.datetime, set[str]] = {
+        moment: set(index.force_owners.get(moment, ())) for moment in index.force_moments
+    }
+    forced = [s.get("sweep_sha256") for s in manifest["sessions"] if s.get("force")]
+    owner = manifest.get("force_sweep") or (forced[-1] if forced else None)
+    owners = {owner} if isinstance(owner, str) else set()
     if manifest.get("force_since"):
-        candidates.append(dt.datetime.fromisoformat(manifest["force_since"]))
+        moment = dt.datetime.fromisoformat(manifest["force_since"])
+        found.setdefault(moment, set()).update(owners)
     superseded = set(manifest.get("superseded_parts") or ())
     stale = [e.completed_at for e in index.values() if e.part in superseded and e.completed_at]
     if stale:
-        candidates.append(max(stale) + dt.timedelta(microseconds=1))
-    return [c for c in candidates if c is not None]
+        found.setdefault(max(stale) + dt.timedelta(microseconds=1), set()).update(owners)
+    return found
+
+
+def _note_other_force(
+    out: Path, manifest: dict, since: dt.datetime, owners: set[str], stream
+) -> None:
+    """Say that a --force of another sweep file is under way, and left to that file."""
+    files = {s.get("sweep_sha256"): s.get("sweep_file") for s in manifest["sessions"]}
+    named = sorted(str(files.get(sha) or f"sha256 {sha[:12]}") for sha in owners)
+    print(
+        f"bandsweep: note: a --force of {' or '.join(named)} started at {_iso_us(since)} is "
+        f"not finished in {out}: this session of another sweep file leaves it to that file "
+        "(run it again to finish it) and counts every done row as done, deleting none",
+        file=sys.stderr if stream is None else stream,
+        flush=True,
+    )
 
 
 def _iso_us(moment: dt.datetime | None) -> str | None:
@@ -505,7 +538,7 @@ def _end_session(out, manifest, session, outcome, writer, force_since, runs) -> 
         if not stale & {run.run_id for run in runs}:  # the --force is complete
             try:
                 _drop_stale(out, writer.index, stale)
-                manifest["force_since"] = None
+                manifest["force_since"] = manifest["force_sweep"] = None
             except OSError as exc:
                 writer.error = exc
     status = "completed" if finished else "interrupted"

@@ -216,6 +216,9 @@ class Index(dict):
         self.force_since: dt.datetime | None = None
         #: Every ``force_since`` found in the parts (a damaged one may be in the future).
         self.force_moments: set[dt.datetime] = set()
+        #: ``{force_since: sweep_sha256s}``: the sweep files whose sessions wrote parts under
+        #: each force (a pending force belongs to the file that started it).
+        self.force_owners: dict[dt.datetime, set[str]] = {}
         #: Done runs whose profiles or snapshots are missing: not done, recomputed.
         self.incomplete: set[str] = set()
 
@@ -225,6 +228,9 @@ class Index(dict):
         if since:
             since = dt.datetime.fromisoformat(since)
             self.force_moments.add(since)
+            owner = raw.get("sweep_sha256")
+            if isinstance(owner, str):
+                self.force_owners.setdefault(since, set()).add(owner)
             self.force_since = since if self.force_since is None else max(self.force_since, since)
 
     def done(self, since: dt.datetime | None) -> dict[str, int]:
