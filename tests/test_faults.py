@@ -13,6 +13,7 @@ import multiprocessing
 import os
 import shutil
 import signal
+import struct
 import subprocess
 import sys
 import time
@@ -339,7 +340,7 @@ def _force_in_the_future_of_a_part(out: Path) -> None:
     provenance = json.loads(table.schema.metadata[store.METADATA_KEY])
     provenance["force_since"] = FUTURE
     metadata = {**table.schema.metadata, store.METADATA_KEY: json.dumps(provenance).encode()}
-    store.write_table_atomic(table.replace_schema_metadata(metadata), part)
+    store.write_part(table.replace_schema_metadata(metadata), part)
 
 
 def _force_in_the_future_of_the_manifest(out: Path) -> None:
@@ -802,6 +803,30 @@ def _renamed(column: str):
     return damage
 
 
+def _in_footer(part: Path, old: bytes, new: bytes, count: int = -1) -> None:
+    """Replace ``old`` by ``new`` (as long) in a part's footer: bytes that no page checksum
+    covers (the schema, the column chunks' statistics)."""
+    data = part.read_bytes()
+    at = len(data) - 8 - struct.unpack("<i", data[-8:-4])[0]
+    assert old in data[at:]
+    part.write_bytes(data[:at] + data[at:].replace(old, new, count))
+
+
+def _name_flipped(column: str, new: str):
+    def damage(part: Path) -> None:  # a thrift string: its length, then its bytes
+        thrift = [bytes([len(name)]) + name.encode() for name in (column, new)]
+        _in_footer(part, *thrift, count=1)
+
+    return damage
+
+
+def _seed_statistics_changed(part: Path) -> None:
+    """The seed column's min and max (one row: both its seed) made one less: a filtered read
+    skips the row group that holds the seed."""
+    (seed,) = pq.read_table(part, columns=["seed"])["seed"].to_pylist()
+    _in_footer(part, struct.pack("<Q", seed), struct.pack("<Q", seed - 1))
+
+
 PART_DAMAGES = {  # (table, damage, what the warning says)
     "flipped bit": ("runs", _provenance(b'{"command"z'), "not valid JSON"),
     "not an object": ("runs", _provenance(b"[1]"), "not a JSON object"),
@@ -830,6 +855,75 @@ def test_a_part_with_damaged_provenance_or_key_columns_is_set_aside(reference, t
     assert (out / "quarantine" / table / part.name).exists()
 
 
+def _rows_of_seed(out: Path, seed: int) -> int:
+    """The rows of a filtered read of the runs table by pyarrow (which skips row groups by
+    their statistics)."""
+    import pyarrow as pa
+    import pyarrow.dataset as ds
+
+    runs = ds.dataset(out / "runs", format="parquet")
+    return runs.to_table(filter=ds.field("seed") == pa.scalar(seed, pa.uint64())).num_rows
+
+
+def test_a_changed_statistic_is_found_by_verify_and_recomputed(
+    tiny_file, reference, tmp_path, capsys
+):
+    # issue 22, item 3: filtered reads dropped the row, and every page checksum passed
+    out = copy_of(reference, tmp_path)
+    part = first_part(out)
+    (seed,) = pq.read_table(part, columns=["seed"])["seed"].to_pylist()
+    _seed_statistics_changed(part)
+    store.read_part(part)  # the pages verify ...
+    assert _rows_of_seed(out, seed) == 0  # ... and a filtered read drops the row
+    assert cli.main(["verify", str(out)]) == 1
+    captured = capsys.readouterr()
+    (line,) = captured.out.strip().splitlines()  # one line per bad part
+    assert line.startswith(f"{part}: damaged") and "sha256" in line and "Traceback" not in line
+    stream = _Stream()
+    outcome = resume(tiny_file, out, stream=stream)
+    assert outcome.counts == {"ok": 1} and any("sha256" in line for line in stream.lines)
+    assert (out / "quarantine" / "runs" / part.name).exists()
+    assert _rows_of_seed(out, seed) == 1
+    assert cli.main(["verify", str(out)]) == 0
+    assert f"{2 * N_RUNS} parts of {out} verified" in capsys.readouterr().out
+    assert_like_reference(out, reference)
+
+
+def test_a_directory_without_hashes_loads_verifies_and_gets_them(
+    tiny_file, reference, tmp_path, capsys
+):
+    # an older version's directory has no parts.sha256: it loads and resumes as before
+    out = copy_of(reference, tmp_path)
+    (out / "parts.sha256").unlink()
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", store.StoreWarning)
+        assert_like_reference(out, reference)
+    assert cli.main(["verify", str(out)]) == 0
+    assert "no parts.sha256" in capsys.readouterr().err
+    assert resume(tiny_file, out).skipped == N_RUNS
+    lines = (out / "parts.sha256").read_text().splitlines()
+    assert len(lines) == len(list(out.glob("*/*.parquet")))  # every part's hash, recorded
+    assert cli.main(["verify", str(out)]) == 0
+    assert "no parts.sha256" not in capsys.readouterr().err
+
+
+def test_verify_names_a_file_that_is_not_a_part_and_refuses_a_non_results_directory(
+    reference, tmp_path, capsys
+):
+    out = copy_of(reference, tmp_path)
+    pd.DataFrame({"run_id": ["x"], "status": ["ok"]}).to_parquet(out / "runs" / "theirs.parquet")
+    assert cli.main(["verify", str(out)]) == 1
+    (line,) = capsys.readouterr().out.strip().splitlines()
+    assert "theirs.parquet: not a bandsweep part" in line
+    for where in (tmp_path, tmp_path / "missing", first_part(out)):
+        assert cli.main(["verify", str(where)]) == 2
+        captured = capsys.readouterr()
+        (line,) = captured.err.strip().splitlines()
+        assert "is not a sweep directory" in line and "Traceback" not in line
+
+
 # -- the sweep file's text, once (issue 22, item 9) -----------------------------------------------
 def test_the_sweep_files_text_is_stored_once(tiny_file, reference, tmp_path):
     # it was copied into every part and every session: a 2 MB file made 271 MB for 40 runs
@@ -854,7 +948,7 @@ def test_an_older_parts_sweep_text_still_says_it_recorded_snapshots(paired_refer
         del provenance["snapshot_steps"]
         provenance["sweep_text"] = PAIRED_SWEEP
         metadata = {**table.schema.metadata, store.METADATA_KEY: json.dumps(provenance).encode()}
-        store.write_table_atomic(table.replace_schema_metadata(metadata), part)
+        store.write_part(table.replace_schema_metadata(metadata), part)
     shutil.rmtree(out / "snapshots")
     index = store.reconcile(out, _Stream())
     assert len(index.incomplete) == N_PAIRED  # no snapshots: every run is recomputed

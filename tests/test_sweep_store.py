@@ -121,7 +121,7 @@ def test_hidden_files_and_orphan_profiles_are_ignored(tmp_path):
     (tmp_path / "runs" / "_SUCCESS").write_bytes(b"")
     # a crash between the profiles part and its runs part leaves an orphan profiles part
     orphan = store.part_name(["ffff"])
-    store.write_table_atomic(store.profiles_table([row(5)]), tmp_path / "profiles" / orphan)
+    store.write_part(store.profiles_table([row(5)]), tmp_path / "profiles" / orphan)
     assert len(pd.read_parquet(tmp_path / "runs")) == 1
     assert len(store.load(tmp_path)) == 1
     assert set(store.load_profiles(tmp_path)["run_id"]) == set(store.load(tmp_path)["run_id"])
@@ -196,7 +196,7 @@ def test_reconcile_repairs_duplicates_and_orphans_left_by_a_crash(tmp_path):
     write(tmp_path, [row(0, minutes=0), row(1, minutes=0)])  # no index: as if killed before
     write(tmp_path, [row(0, minutes=1, center=0.9)])  # ... the older row was removed
     orphan = store.part_name(["ffff"])
-    store.write_table_atomic(store.profiles_table([row(5)], {}), tmp_path / "profiles" / orphan)
+    store.write_part(store.profiles_table([row(5)], {}), tmp_path / "profiles" / orphan)
     assert len(pd.read_parquet(tmp_path / "runs")) == 3
     index = store.reconcile(tmp_path)
     runs = pd.read_parquet(tmp_path / "runs").set_index("replicate")

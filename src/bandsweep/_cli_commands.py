@@ -317,6 +317,35 @@ def _summarize(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _verify(args: argparse.Namespace) -> int:
+    from bandsweep.sweep import ledger, store
+    from bandsweep.sweep.verify import verify
+
+    try:
+        verdict = verify(args.directory)
+    except store.StoreError as exc:
+        raise UsageError(str(exc)) from None
+    for line in verdict.bad:
+        print(line, flush=True)
+    if not verdict.hashed:
+        print(
+            f"bandsweep: warning: {args.directory} has no {ledger.HASHES} (written by an older "
+            "version): the page checksums and schemas were checked, not the footers; the next "
+            "'bandsweep sweep' session into it records its parts' hashes",
+            file=sys.stderr,
+        )
+    if verdict.bad:
+        print(
+            f"bandsweep: {len(verdict.bad)} of {verdict.checked} parts of {args.directory} are "
+            "bad: do not read it with other tools; 'bandsweep sweep FILE --out DIR' sets the "
+            "damaged ones aside and recomputes their runs",
+            file=sys.stderr,
+        )
+        return EXIT_FAILED_RUNS
+    print(f"bandsweep: {verdict.checked} parts of {args.directory} verified")
+    return EXIT_OK
+
+
 def _cannot_write(what: str, where: Path, exc: OSError) -> str:
     """One line for a full disk (or another write error) while writing plots or figures;
     each file is written beside its name and renamed, so none is left half-made."""

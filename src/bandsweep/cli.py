@@ -1,10 +1,11 @@
 """The ``bandsweep`` command's parser and entry point (the commands themselves are in
 :mod:`bandsweep._cli_commands`): ``simulate`` one run, run a ``sweep`` file, ``summarize`` a
-sweep, draw the paper's ``figures`` and give verdicts on its ``claims`` from sweep results,
-and ``bench`` this machine.
+sweep, ``verify`` its parts, draw the paper's ``figures`` and give verdicts on its ``claims``
+from sweep results, and ``bench`` this machine.
 
-Exit codes: 0 success, 1 some run of a sweep failed, 2 a usage error (bad option, bad sweep
-file: reported in one line, nothing written), 130 interrupted (completed runs are saved).
+Exit codes: 0 success, 1 some run of a sweep failed (or a part ``verify`` found bad), 2 a
+usage error (bad option, bad sweep file: reported in one line, nothing written), 130
+interrupted (completed runs are saved).
 """
 
 from __future__ import annotations
@@ -28,6 +29,7 @@ from bandsweep._cli_commands import (
     _simulate,
     _summarize,
     _sweep,
+    _verify,
 )
 from bandsweep.params_help import FIELD_HELP
 
@@ -62,12 +64,14 @@ examples:
   bandsweep simulate --F1 1 --F2 0.5 --out run.parquet --plot run.png
   bandsweep sweep sweeps/quickstart.toml            # results in results/quickstart/
   bandsweep summarize results/quickstart            # table + plots/band_vs_*.png
+  bandsweep verify results/quickstart               # every part as written, or exit 1
   bandsweep figures results/paper-* --out docs/figures  # the paper's figures
   bandsweep claims results/paper-* --into docs/results.md  # verdicts on its claims
   bandsweep bench --sweep sweeps/c1.toml            # speed here, and the sweep's cost
   bandsweep <command> --help                        # the options of one command
 
-exit codes: 0 ok, 1 some run failed, 2 usage error (nothing written), 130 interrupted."""
+exit codes: 0 ok, 1 some run failed (verify: some part is bad), 2 usage error (nothing
+written), 130 interrupted."""
 
 SWEEP_EPILOG = """\
 A sweep file is TOML: a top-level seed and replicates, a [base] table of fixed parameters, a
@@ -267,6 +271,25 @@ def _add_summarize(subparsers) -> None:
     parser.set_defaults(handler=_summarize)
 
 
+def _add_verify(subparsers) -> None:
+    parser = subparsers.add_parser(
+        "verify",
+        help="check every part of a sweep's results, before other tools read them",
+        description=_paragraph(
+            "Check every Parquet part of a sweep directory: its pages against their "
+            "checksums, its schema against the declared one, and its whole file against the "
+            "sha256 recorded when it was written (parts.sha256), which covers the footer "
+            "(column names, statistics) that the page checksums do not. Prints one line per "
+            "bad part and exits 1; exits 0 when every part verifies. pandas, pyarrow, DuckDB "
+            "and Polars check none of this."
+        ),
+        epilog="example:\n  bandsweep verify results/quickstart && duckdb ...",
+        formatter_class=_Formatter,
+    )
+    parser.add_argument("directory", type=Path, metavar="DIR", help="a sweep's results directory")
+    parser.set_defaults(handler=_verify)
+
+
 def _add_figures(subparsers) -> None:
     parser = subparsers.add_parser(
         "figures",
@@ -352,6 +375,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_simulate(subparsers)
     _add_sweep(subparsers)
     _add_summarize(subparsers)
+    _add_verify(subparsers)
     _add_figures(subparsers)
     _add_claims(subparsers)
     _add_bench(subparsers)

@@ -18,6 +18,7 @@ import pyarrow as pa
 import pyarrow.dataset as ds
 import pyarrow.parquet as pq
 
+from bandsweep.sweep import ledger
 from bandsweep.sweep.schema import FAILURES, PAIRED, SCHEMAS, reading_schema
 
 #: Where damaged parts are set aside, one subdirectory per table.
@@ -76,6 +77,30 @@ def write_table_atomic(table: pa.Table, path: Path) -> Path:
     return path
 
 
+def write_part(table: pa.Table, path: Path) -> Path:
+    """:func:`write_table_atomic` for a part of a sweep directory (``DIR/<table>/<name>``):
+    its hash is recorded in the directory's ledger (:mod:`.ledger`) before the rename."""
+    tmp = stage_part(table, path)
+    try:
+        os.replace(tmp, path)
+    finally:
+        with contextlib.suppress(FileNotFoundError):
+            tmp.unlink()
+    return path
+
+
+def stage_part(table: pa.Table, path: Path) -> Path:
+    """:func:`stage` for a part of a sweep directory, its hash recorded in the ledger."""
+    tmp = stage(table, path)
+    try:
+        ledger.record(path.parent.parent, path.parent.name, path.name, ledger.file_digest(tmp))
+    except BaseException:
+        with contextlib.suppress(FileNotFoundError):
+            tmp.unlink()
+        raise
+    return tmp
+
+
 def write_json_atomic(data: Any, path: Path) -> Path:
     """Write JSON to a hidden temporary name beside ``path``, then rename it."""
     check_target(path)
@@ -121,7 +146,9 @@ def remove_parts(out: Path, names: Iterable[str]) -> None:
 #: The temporaries bandsweep writes: in a table's directory, a staged part
 #: (``.tmp-<part>-<8 hex>``); in the sweep directory itself, the manifest's and a probe's.
 _OWN_TEMPORARY = re.compile(re.escape(TMP_PREFIX) + r".+\.parquet-[0-9a-f]{8}")
-_OWN_TOP_TEMPORARY = re.compile(re.escape(TMP_PREFIX) + r"(manifest\.json|probe)-[0-9a-f]{8}")
+_OWN_TOP_TEMPORARY = re.compile(
+    re.escape(TMP_PREFIX) + r"(manifest\.json|parts\.sha256|probe)-[0-9a-f]{8}"
+)
 
 
 def check_layout(out: Path) -> None:
@@ -230,6 +257,32 @@ def read_part(path: Path, columns: Sequence[str] | None = None) -> pa.Table:
     return pq.read_table(path, columns=columns, **READ_OPTIONS)
 
 
+def check_file(path: Path, hashes: dict[str, set[str]] | None) -> str | None:
+    """Check a whole part file as a session's repair and ``bandsweep verify`` do: its pages
+    against their checksums, its schema against its table's declared one (:func:`check_part`),
+    and, when the sweep directory has a ledger (``hashes``, :func:`.ledger.recorded`), its
+    bytes against the hashes recorded when its table's parts were written, which covers the
+    footer too. Returns its sha256, or None for a Parquet file that is not bandsweep's; raises
+    one of :data:`DAMAGE_ERRORS` for a damaged part."""
+    data = pa.py_buffer(path.read_bytes())
+    found = pq.read_schema(pa.BufferReader(data))
+    if METADATA_KEY not in (found.metadata or {}):
+        return None
+    check_part(found, SCHEMAS.get(path.parent.name))
+    pq.read_table(pa.BufferReader(data), **READ_OPTIONS)
+    sha256 = ledger.digest(data)
+    if hashes is not None and sha256 not in hashes.get(path.parent.name, ()):
+        raise DamagedPart(HASH_MISMATCH)
+    return sha256
+
+
+#: Why a part whose bytes hash to none of the ledger's lines is damaged.
+HASH_MISMATCH = (
+    f"its bytes are not the ones bandsweep wrote: its sha256 is not in {ledger.HASHES} (a "
+    "change the page checksums do not cover, in its footer: its schema or statistics)"
+)
+
+
 #: The columns a session tells runs apart and resumes by: a part of a table that declares one
 #: but lacks it (a renamed column) is damaged, as a failed checksum is.
 KEY_COLUMNS = ("run_id", "status", "seed")
@@ -261,6 +314,25 @@ def check_part(found: pa.Schema, declared: pa.Schema | None) -> None:
         missing = [c for c in KEY_COLUMNS if c in declared.names and c not in found.names]
         if missing:
             raise DamagedPart(f"no {', '.join(map(repr, missing))} column")
+        _check_columns(found, declared)
+
+
+def _check_columns(found: pa.Schema, declared: pa.Schema) -> None:
+    """Raise :class:`DamagedPart` for a schema that no version of bandsweep wrote: a column
+    twice, or a declared column of another type (a null column, all nulls in a part of an
+    older version, is read as the declared type). A column the table does not declare is an
+    older version's, or a ratio key, and is kept; a renamed column (a flipped bit in a name)
+    looks the same, and only the part's hash (:mod:`.ledger`) tells them apart."""
+    names = found.names
+    twice = sorted({name for name in names if names.count(name) > 1})
+    if twice:
+        raise DamagedPart(f"its schema has the column {twice[0]!r} twice")
+    for f in found:
+        at = declared.get_field_index(f.name)
+        if at >= 0 and f.type != declared.field(at).type and not pa.types.is_null(f.type):
+            raise DamagedPart(
+                f"its column {f.name!r} is {f.type}, declared {declared.field(at).type}"
+            )
 
 
 _SCAN_FORMAT = ds.ParquetFileFormat(

@@ -14,6 +14,7 @@ from pathlib import Path
 import pyarrow as pa
 import pyarrow.compute as pc
 
+from bandsweep.sweep import ledger
 from bandsweep.sweep.parts import (
     _PART,
     DAMAGE_ERRORS,
@@ -21,15 +22,15 @@ from bandsweep.sweep.parts import (
     QUARANTINE,
     _checked_tables,
     _first_line,
+    check_file,
     check_layout,
     held_runs,
-    is_part,
     part_files,
     part_name,
     read_part,
     read_parts,
     remove_temporaries,
-    write_table_atomic,
+    write_part,
 )
 from bandsweep.sweep.schema import (
     DONE_STATUSES,
@@ -104,7 +105,7 @@ def _move_failed_rows(out: Path, table: pa.Table, run_ids: set[str]) -> None:
     if failed.num_rows:
         (out / FAILURES).mkdir(exist_ok=True)
         names = failed["run_id"].to_pylist()
-        write_table_atomic(failed, out / FAILURES / part_name(names))
+        write_part(failed, out / FAILURES / part_name(names))
 
 
 def _pair_partners(out: Path, index: Index) -> None:
@@ -144,7 +145,7 @@ def _pair_partners(out: Path, index: Index) -> None:
                 continue
             whole = read_part(path)
             mask = pc.is_in(whole["run_id"], value_set=pa.array(sorted(kept), pa.string()))
-            write_table_atomic(whole.filter(mask), path)
+            write_part(whole.filter(mask), path)
 
 
 def _copy_rows(directory: Path, target: str, sources: dict[str, str]) -> None:
@@ -159,7 +160,7 @@ def _copy_rows(directory: Path, target: str, sources: dict[str, str]) -> None:
         whole = read_part(directory / source)
         mask = pc.is_in(whole["run_id"], value_set=pa.array(sorted(run_ids), pa.string()))
         pieces.append(whole.filter(mask))
-    write_table_atomic(pa.concat_tables(pieces, promote_options="permissive"), path)
+    write_part(pa.concat_tables(pieces, promote_options="permissive"), path)
 
 
 def _note_incomplete(out: Path, index: Index, tables: dict[str, pa.Table], stream) -> None:
@@ -211,31 +212,42 @@ def _recorded_snapshots(table: pa.Table) -> bool:
 
 
 def _quarantine_damaged(out: Path, stream) -> None:
-    """Move every part that fails its full, checksummed read to ``quarantine/`` (a paired part
-    takes its partners along: its runs must be recomputed together)."""
+    """Move every part that fails :func:`check_file` (a failed checksum, a truncation, a
+    schema or, against the ledger, bytes that are not the ones written) to ``quarantine/`` (a
+    paired part takes its partners along: its runs must be recomputed together); then the
+    ledger holds the hashes of the parts left, those of an older version's directory too."""
+    hashes = ledger.recorded(out)
     damaged: dict[str, tuple[Path, str]] = {}
+    present: dict[Path, str] = {}
     for sub in (*PAIRED, FAILURES):
         for path in part_files(out / sub):
             try:
-                if is_part(path):
-                    read_part(path)
+                sha256 = check_file(path, hashes)
             except DAMAGE_ERRORS as exc:
                 damaged[f"{sub}/{path.name}"] = (path, _first_line(exc))
+                continue
+            if sha256 is not None:
+                present[path] = sha256
     for path, reason in damaged.values():
-        held = held_runs(path)
-        partners = [out / sub / path.name for sub in PAIRED] if path.parent.name in PAIRED else []
-        for victim in dict.fromkeys([path, *partners]):
-            if victim.exists():
-                target = out / QUARANTINE / victim.parent.name / victim.name
-                target.parent.mkdir(parents=True, exist_ok=True)
-                shutil.move(victim, target)
-        recompute = "recomputed by this session" if path.parent.name in PAIRED else "kept aside"
-        print(
-            f"bandsweep: warning: {path.relative_to(out)} is damaged ({reason}): moved to "
-            f"{QUARANTINE}/; it held {held}, {recompute}",
-            file=stream,
-            flush=True,
-        )
+        _set_aside(out, path, reason, stream)
+    ledger.rewrite(out, [(p.parent.name, p.name, sha) for p, sha in present.items() if p.exists()])
+
+
+def _set_aside(out: Path, path: Path, reason: str, stream) -> None:
+    held = held_runs(path)
+    partners = [out / sub / path.name for sub in PAIRED] if path.parent.name in PAIRED else []
+    for victim in dict.fromkeys([path, *partners]):
+        if victim.exists():
+            target = out / QUARANTINE / victim.parent.name / victim.name
+            target.parent.mkdir(parents=True, exist_ok=True)
+            shutil.move(victim, target)
+    recompute = "recomputed by this session" if path.parent.name in PAIRED else "kept aside"
+    print(
+        f"bandsweep: warning: {path.relative_to(out)} is damaged ({reason}): moved to "
+        f"{QUARANTINE}/; it held {held}, {recompute}",
+        file=stream,
+        flush=True,
+    )
 
 
 def done_runs(out: Path, exclude_parts: Iterable[str] = ()) -> dict[str, int]:

@@ -11,6 +11,7 @@ Layout of a sweep directory ``DIR``::
                                              file asks for ``snapshots``), long format
     DIR/failures/part-<run_id>-<uuid>.parquet every failed attempt (runs schema), a log
     DIR/quarantine/<table>/<part>            parts that failed their checksums, set aside
+    DIR/parts.sha256                         the sha256 of every part as written (:mod:`.ledger`)
 
 A chunk of completed runs is written as parts of the same name in ``runs/``, ``profiles/``
 (and ``snapshots/``), each to a hidden ``.tmp-*`` name first, then renamed into place, profiles
@@ -50,6 +51,7 @@ from bandsweep.sweep.parts import (
     WRITE_OPTIONS,
     StoreError,
     StoreWarning,
+    check_file,
     check_layout,
     check_target,
     check_writable,
@@ -66,6 +68,7 @@ from bandsweep.sweep.parts import (
     remove_temporaries,
     single_profiles_path,
     write_json_atomic,
+    write_part,
     write_table_atomic,
 )
 from bandsweep.sweep.resume import done_runs, reconcile
@@ -140,6 +143,7 @@ __all__ = [
     "SchemaError",
     "StoreError",
     "StoreWarning",
+    "check_file",
     "check_layout",
     "check_target",
     "check_writable",
@@ -177,6 +181,7 @@ __all__ = [
     "write_chunk",
     "write_json_atomic",
     "write_manifest",
+    "write_part",
     "write_single_run",
     "write_table_atomic",
 ]

@@ -25,7 +25,8 @@ from bandsweep.sweep.parts import (
     read_part,
     remove_parts,
     single_profiles_path,
-    stage,
+    stage_part,
+    write_part,
     write_table_atomic,
 )
 from bandsweep.sweep.schema import (
@@ -286,7 +287,7 @@ def write_chunk(
     if failed:  # after the done runs: rewriting a chunk again never repeats a failure
         (out / FAILURES).mkdir(parents=True, exist_ok=True)
         table = runs_table(failed, extra_columns, provenance)
-        write_table_atomic(table, out / FAILURES / part_name(r["run_id"] for r in failed))
+        write_part(table, out / FAILURES / part_name(r["run_id"] for r in failed))
     return name
 
 
@@ -317,7 +318,7 @@ def _write_done(
     try:
         for sub, table in tables.items():
             (out / sub).mkdir(parents=True, exist_ok=True)
-            staged[sub] = stage(table, out / sub / name)
+            staged[sub] = stage_part(table, out / sub / name)
         if index is not None:
             rewrites = _staged_rewrites(out, index, name, tables[RUNS])
         checkpoint("staged")
@@ -371,7 +372,7 @@ def _staged_rewrites(out: Path, index: Index, name: str, table: pa.Table):
             drop = pa.array(sorted(run_ids), pa.string())
             kept = whole.filter(pc.invert(pc.is_in(whole["run_id"], value_set=drop)))
             if kept.num_rows < whole.num_rows:
-                rewrites.append((sub, path, stage(kept, path) if kept.num_rows else None))
+                rewrites.append((sub, path, stage_part(kept, path) if kept.num_rows else None))
     return rewrites
 
 
@@ -402,7 +403,7 @@ def drop_rows(
         if kept.num_rows == 0:
             path.unlink()
         else:
-            write_table_atomic(kept, path)
+            write_part(kept, path)
 
 
 def write_single_run(
