@@ -24,7 +24,7 @@ import pyarrow.parquet as pq
 import pytest
 
 from bandsweep import cli
-from bandsweep.sweep import runner, store, write
+from bandsweep.sweep import parts, runner, store, write
 from bandsweep.sweep.spec import expand, load_sweep
 
 from faulty import FaultyTask, NewerTask, chunk_writes, kill_at
@@ -364,6 +364,38 @@ def test_a_force_since_in_the_future_finishes(tiny_file, reference, tmp_path, da
     again = resume(tiny_file, out)
     assert again.skipped == N_RUNS and sum(again.counts.values()) == 0
     assert_like_reference(out, reference)
+
+
+@pytest.mark.parametrize("reader", ["load", "load_profiles"])
+def test_a_reader_during_a_force_sees_every_run(
+    tiny_file, reference, tmp_path, monkeypatch, reader
+):
+    # issue 22, item 4: loads during a --force returned fewer rows, some with a false
+    # "damaged" warning: the parts a reader had listed were rewritten or deleted before it
+    # read them, their runs now in parts it had not listed
+    import warnings
+
+    out = copy_of(reference, tmp_path)
+    listed = parts.part_files
+    forced: list[Path] = []
+
+    def listed_then_forced(directory: Path) -> list[Path]:
+        files = listed(directory)
+        if not forced:  # the whole --force runs between the reader's listing and its reads
+            forced.append(directory)
+            resume(tiny_file, out, force=True, flush_every=1)
+        return files
+
+    monkeypatch.setattr(parts, "part_files", listed_then_forced)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", store.StoreWarning)
+        frame = getattr(store, reader)(out)
+    monkeypatch.undo()
+    names = [{p.name for p in _parts(d, "runs")} for d in (out, reference)]
+    assert forced and names[0].isdisjoint(names[1])  # every part was rewritten or replaced
+    expected = getattr(store, reader)(reference)
+    timing = [c for c in store.TIMING_COLUMNS if c in frame]
+    pd.testing.assert_frame_equal(frame.drop(columns=timing), expected.drop(columns=timing))
 
 
 # -- flushing on a timer --------------------------------------------------------------------------
@@ -829,6 +861,11 @@ def _seed_statistics_changed(part: Path) -> None:
 
 PART_DAMAGES = {  # (table, damage, what the warning says)
     "flipped bit": ("runs", _provenance(b'{"command"z'), "not valid JSON"),
+    # issue 22, item 3: one bit of the footer, which the page checksums do not cover
+    "band_center renamed": ("runs", _name_flipped("band_center", "band_centes"), "sha256"),
+    "F2 renamed": ("runs", _name_flipped("F2", "F3"), "sha256"),
+    "profiles velocity renamed": ("profiles", _name_flipped("velocity", "velocitx"), "sha256"),
+    "seed statistics changed": ("runs", _seed_statistics_changed, "sha256"),
     "not an object": ("runs", _provenance(b"[1]"), "not a JSON object"),
     "force_since": ("runs", _provenance(b'{"force_since": "garbage"}'), "force_since"),
     "seed renamed": ("runs", _renamed("seed"), "no 'seed' column"),

@@ -13,11 +13,11 @@ from bandsweep.sweep.parts import (
     DAMAGE_ERRORS,
     METADATA_KEY,
     StoreError,
-    _checked_tables,
     _first_line,
+    concat_parts,
     is_part,
     read_declared,
-    read_parts,
+    read_snapshot,
     single_profiles_path,
 )
 from bandsweep.sweep.schema import (
@@ -102,9 +102,9 @@ def _runs_and_failures(path: Path, failures: bool) -> pa.Table | None:
     source, single = _runs_path(Path(path))
     if single:
         return _single_file(source)
-    tables = [read_parts(source)]
-    if failures:
-        tables.append(read_parts(Path(path) / FAILURES))
+    directories = [source, Path(path) / FAILURES] if failures else [source]
+    parts = read_snapshot(directories)  # at once: a row moved between them is not missed
+    tables = [concat_parts(parts[directory]) for directory in directories]
     tables = [t for t in tables if t is not None]
     return pa.concat_tables(tables, promote_options="permissive") if tables else None
 
@@ -139,14 +139,17 @@ def load_failures(path: str | Path):
     """Every failed attempt of a sweep directory (``failures/``), sorted by run_id and time:
     the runs schema, status ``failed``, the exception or worker death in ``error``. A run
     retried with success keeps its failed attempts here; :func:`load` has its result."""
-    tables = [read_parts(Path(path) / FAILURES)]
-    legacy = read_parts(Path(path) / RUNS)  # directories of older versions kept them in runs/
+    parts = read_snapshot([Path(path) / FAILURES, Path(path) / RUNS])
+    tables = [concat_parts(parts[Path(path) / FAILURES])]
+    legacy = concat_parts(parts[Path(path) / RUNS])  # older versions kept them in runs/
     if legacy is not None:
         tables.append(legacy.filter(pc.equal(legacy["status"], STATUS_FAILED)))
     tables = [t for t in tables if t is not None and t.num_rows]
     if not tables:
         return _to_pandas(RUNS_SCHEMA.empty_table())
     frame = _to_pandas(pa.concat_tables(tables, promote_options="permissive"))
+    # one attempt read twice (moved from runs/ to failures/ while it was read) is one
+    frame = frame.drop_duplicates(["run_id", "completed_at", "error"], keep="last")
     frame = frame.sort_values(["run_id", "completed_at"], kind="stable")
     return frame.drop(columns=_PART).reset_index(drop=True)
 
@@ -209,13 +212,15 @@ def _partner_rows(out: Path, table: str, keys: list[str]):
     ``keys``; an empty frame of the declared schema when there are none."""
     import pandas as pd
 
-    runs = read_parts(out / RUNS, columns=["run_id", "status", "completed_at"])
+    keys_of_runs = {out / RUNS: ["run_id", "status", "completed_at"]}
+    parts = read_snapshot([out / RUNS, out / table], keys_of_runs)  # at once: none missed
+    runs = concat_parts(parts[out / RUNS])
     empty = SCHEMAS[table].empty_table().to_pandas()
     if runs is None:
         return empty
     chosen = _latest_rows(runs)
     frames = []
-    tables = {name: t.to_pandas() for name, t in _paired_tables(out / table, None)}
+    tables = _by_name(parts[out / table], keys)
     unpaired: set[str] = set()
     for part, group in chosen.groupby(_PART, sort=True):
         wanted = set(group["run_id"])
@@ -237,7 +242,17 @@ def _partner_rows(out: Path, table: str, keys: list[str]):
     return frame.sort_values(keys, kind="stable").reset_index(drop=True)
 
 
-def _paired_tables(directory: Path, names: set[str] | None):
-    """(name, table) of the parts of ``directory`` named in ``names`` (all if None), checked."""
-    for path, table in _checked_tables(directory, names=names):
-        yield path.name, table
+def _by_name(parts: list[tuple[Path, pa.Table]], keys: list[str]) -> dict:
+    """``{part name: frame}``; the versions of one part that a :func:`~.parts.snapshot` read
+    (a part rewritten while it was read) as one frame, one row per key."""
+    import pandas as pd
+
+    frames: dict[str, list] = {}
+    for path, table in parts:
+        frames.setdefault(path.name, []).append(table.to_pandas())
+    return {
+        name: versions[0]
+        if len(versions) == 1
+        else pd.concat(versions, ignore_index=True).drop_duplicates(keys, keep="last")
+        for name, versions in frames.items()
+    }

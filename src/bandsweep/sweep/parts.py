@@ -10,12 +10,13 @@ import os
 import re
 import uuid
 import warnings
-from collections.abc import Iterable, Iterator, Sequence
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 import pyarrow as pa
 import pyarrow.dataset as ds
+import pyarrow.fs as pafs
 import pyarrow.parquet as pq
 
 from bandsweep.sweep import ledger
@@ -340,15 +341,23 @@ _SCAN_FORMAT = ds.ParquetFileFormat(
 )
 
 
-def read_declared(path: Path, schema: pa.Schema, columns: Sequence[str] | None = None) -> pa.Table:
-    """One part read through its table's declared ``schema``, page checksums verified: the
-    declared types, a declared column the part lacks (written by an older version) as nulls,
-    and the part's undeclared columns (ratio keys, a column of an older version) kept; its
-    schema metadata (the provenance) is kept too."""
-    found = pq.read_schema(path)
+def read_declared(
+    source: Path | pa.Buffer, schema: pa.Schema, columns: Sequence[str] | None = None
+) -> pa.Table:
+    """One part (a file, or its bytes read by :func:`snapshot`) read through its table's
+    declared ``schema``, page checksums verified: the declared types, a declared column the
+    part lacks (written by an older version) as nulls, and the part's undeclared columns
+    (ratio keys, a column of an older version) kept; its schema metadata (the provenance) is
+    kept too."""
+    if isinstance(source, Path):
+        found = pq.read_schema(source)
+        fragment = _SCAN_FORMAT.make_fragment(str(source), filesystem=pafs.LocalFileSystem())
+    else:
+        found = pq.read_schema(pa.BufferReader(source))
+        fragment = _SCAN_FORMAT.make_fragment(pa.BufferReader(source))
     check_part(found, schema)
-    dataset = ds.dataset(str(path), schema=reading_schema(schema, found), format=_SCAN_FORMAT)
-    table = dataset.to_table(columns=None if columns is None else list(columns))
+    wanted = None if columns is None else list(columns)
+    table = fragment.to_table(schema=reading_schema(schema, found), columns=wanted)
     return table.replace_schema_metadata(found.metadata)
 
 
@@ -397,15 +406,137 @@ def read_parts(directory: Path, columns: Sequence[str] | None = None) -> pa.Tabl
     are none.
 
     Every part is read through its table's declared schema (:func:`read_declared`): a part of
-    an older version without a newer column has nulls there.
+    an older version without a newer column has nulls there. The parts are read as
+    :func:`read_snapshot` reads them: a session writing meanwhile hides no row.
     """
+    wanted = None if columns is None else {directory: columns}
+    return concat_parts(read_snapshot([directory], wanted)[directory])
+
+
+def concat_parts(
+    parts: Iterable[tuple[Path, pa.Table]], columns: Sequence[str] | None = None
+) -> pa.Table | None:
+    """Parts as one table (their ``columns``), with a ``_part`` column; None when none."""
     tables = [
-        table.append_column(_PART, pa.array([path.name] * len(table), pa.string()))
-        for path, table in _checked_tables(directory, columns)
+        (table if columns is None else table.select(list(columns))).append_column(
+            _PART, pa.array([path.name] * len(table), pa.string())
+        )
+        for path, table in parts
     ]
     if not tables:
         return None
     return pa.concat_tables(tables, promote_options="permissive")
+
+
+#: How many times a reader lists the directories again, reading the parts that changed since
+#: the last listing, before it takes what it has (a session renames a chunk's parts
+#: microseconds apart, and writes a chunk every few seconds at most).
+SNAPSHOT_ROUNDS = 100
+
+
+def _identity(st: os.stat_result) -> tuple[int, int, int, int]:
+    return (st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns)
+
+
+def snapshot(directories: Sequence[Path]) -> list[tuple[Path, pa.Buffer | OSError]]:
+    """The bytes of every part file of ``directories``, read so that a session writing
+    meanwhile hides no row: the directories are listed again, and every file that is new or
+    was replaced since it was read is read too, until a listing finds nothing new. What is
+    read then holds every file as it was at that last listing, and may hold, besides, an
+    older version of a file replaced meanwhile (a part before a rewrite that removed a run's
+    older row), which the loaders' one row per run resolves. A session never removes a row
+    before its replacement is in place, so no done run is missed. A file that cannot be read
+    gives its error instead of its bytes."""
+    Key = tuple[Path, tuple[int, int, int, int] | None]
+    seen: dict[Key, pa.Buffer | OSError] = {}
+    for _ in range(SNAPSHOT_ROUNDS):
+        changed = False
+        for directory in directories:
+            for path in part_files(directory):
+                try:
+                    if (path, _identity(path.stat())) in seen:
+                        continue
+                    with open(path, "rb") as fh:
+                        key: Key = (path, _identity(os.fstat(fh.fileno())))
+                        data: pa.Buffer | OSError = pa.py_buffer(fh.read())
+                except FileNotFoundError:  # removed since the listing: list again
+                    changed = True
+                    continue
+                except OSError as exc:  # a directory named *.parquet, no permission
+                    key, data = (path, None), exc
+                changed = changed or key not in seen
+                seen[key] = data
+        if not changed:
+            break
+    return [(path, data) for (path, _), data in seen.items()]
+
+
+def read_snapshot(
+    directories: Sequence[Path], columns: Mapping[Path, Sequence[str]] | None = None
+) -> dict[Path, list[tuple[Path, pa.Table]]]:
+    """``{directory: [(path, table)]}`` of every readable bandsweep part of ``directories``
+    from one :func:`snapshot`, each read through its table's declared schema and, when its
+    sweep directory has a ledger, checked against it (a renamed column or a changed
+    statistic), with only its directory's ``columns`` when given; damaged and foreign files
+    are skipped with a one-line :class:`StoreWarning`.
+    """
+    sweeps = {directory.parent for directory in directories}
+    before = {sweep: ledger.recorded(sweep) for sweep in sweeps}  # a rewrite may drop lines
+    files = snapshot(directories)
+    hashes = {sweep: _union(before[sweep], ledger.recorded(sweep)) for sweep in sweeps}
+    tables: dict[Path, list[tuple[Path, pa.Table]]] = {directory: [] for directory in directories}
+    for path, data in files:
+        wanted = None if columns is None else columns.get(path.parent)
+        table = _checked_bytes(path, data, hashes[path.parent.parent], wanted)
+        if table is not None:
+            tables[path.parent].append((path, table))
+    return tables
+
+
+def _union(*ledgers: dict[str, set[str]] | None) -> dict[str, set[str]] | None:
+    known = [hashes for hashes in ledgers if hashes is not None]
+    if not known:
+        return None
+    return {
+        table: set().union(*(h.get(table, set()) for h in known)) for k in known for table in k
+    }
+
+
+def _checked_bytes(
+    path: Path,
+    data: pa.Buffer | OSError,
+    hashes: dict[str, set[str]] | None,
+    columns: Sequence[str] | None = None,
+) -> pa.Table | None:
+    """One file of a :func:`snapshot` as a checked table, or None (with a warning)."""
+    try:
+        if isinstance(data, OSError):
+            raise data
+        found = pq.read_schema(pa.BufferReader(data))
+        if METADATA_KEY not in (found.metadata or {}):
+            warnings.warn(
+                f"{path} is not a bandsweep part (no '{METADATA_KEY.decode()}' schema "
+                "metadata): ignored",
+                StoreWarning,
+                stacklevel=4,
+            )
+            return None
+        declared = SCHEMAS.get(path.parent.name)
+        if declared is None:
+            table = pq.read_table(pa.BufferReader(data), columns=columns, **READ_OPTIONS)
+        else:
+            table = read_declared(data, declared, columns)
+        if hashes is not None and ledger.digest(data) not in hashes.get(path.parent.name, ()):
+            raise DamagedPart(HASH_MISMATCH)
+    except DAMAGE_ERRORS as exc:
+        warnings.warn(
+            f"{path} is damaged ({_first_line(exc)}), skipped; it held {held_runs(path)}; "
+            "run the sweep again to set it aside and recompute them",
+            StoreWarning,
+            stacklevel=4,
+        )
+        return None
+    return table
 
 
 def _first_line(exc: BaseException) -> str:
