@@ -230,7 +230,9 @@ def _quarantine_damaged(out: Path, stream) -> None:
                 present[path] = sha256
     for path, reason in damaged.values():
         _set_aside(out, path, reason, stream)
-    ledger.rewrite(out, [(p.parent.name, p.name, sha) for p, sha in present.items() if p.exists()])
+    if hashes is not None or present:  # a new directory gets its ledger with its first part
+        kept = [(p.parent.name, p.name, sha) for p, sha in present.items() if p.exists()]
+        ledger.rewrite(out, kept)
 
 
 def _set_aside(out: Path, path: Path, reason: str, stream) -> None:
