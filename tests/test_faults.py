@@ -13,6 +13,7 @@ import multiprocessing
 import os
 import shutil
 import signal
+import struct
 import subprocess
 import sys
 import time
@@ -23,7 +24,7 @@ import pyarrow.parquet as pq
 import pytest
 
 from bandsweep import cli
-from bandsweep.sweep import local, runner, store, write
+from bandsweep.sweep import local, parts, runner, store, write
 from bandsweep.sweep.spec import expand, load_sweep
 
 from faulty import STOP, FaultyTask, NewerTask, chunk_writes, kill_at
@@ -301,6 +302,33 @@ def test_an_interrupted_force_resumed_without_its_manifest_recomputes_the_rest(
     assert_like_reference(out, reference)
 
 
+@pytest.mark.parametrize("manifest", ["kept", "lost"])
+def test_an_interrupted_force_then_another_sweep_file_deletes_no_done_row(
+    tiny_file, reference, tmp_path, manifest
+):
+    # issue 22, item 2: the other file's session finished the force and dropped the rows of
+    # the runs it does not have, done rows the force had not recomputed yet
+    out = copy_of(reference, tmp_path)
+    with pytest.raises(KeyboardInterrupt):
+        resume(tiny_file, out, force=True, flush_every=1, task=interrupted_after(1))
+    forced_at = pd.Timestamp(store.read_manifest(out)["force_since"])
+    runs = store.load(out)
+    (redone,) = runs.loc[runs["completed_at"] >= forced_at, "F2_over_F1"]
+    subset = tmp_path / "subset.toml"  # the run the force redid, and only that one
+    subset.write_text(TINY.replace("F2_over_F1 = [0.0, 1.0]", f"F2_over_F1 = [{redone}]"))
+    if manifest == "lost":
+        (out / "manifest.json").unlink()
+    stream = _Stream()
+    outcome = resume(subset, out, stream=stream)
+    assert outcome.skipped == 1 and sum(outcome.counts.values()) == 0
+    assert_like_reference(out, reference)  # both runs, the one not yet redone too
+    assert any("--force" in line and "leaves it to that file" in line for line in stream.lines)
+    again = resume(tiny_file, out)  # the file that started the force finishes it
+    assert again.counts == {"ok": 1} and store.read_manifest(out)["force_since"] is None
+    assert (store.load(out)["completed_at"] >= forced_at).all()
+    assert_like_reference(out, reference)
+
+
 FUTURE = "2999-01-01T00:00:00.000000+00:00"
 
 
@@ -312,7 +340,7 @@ def _force_in_the_future_of_a_part(out: Path) -> None:
     provenance = json.loads(table.schema.metadata[store.METADATA_KEY])
     provenance["force_since"] = FUTURE
     metadata = {**table.schema.metadata, store.METADATA_KEY: json.dumps(provenance).encode()}
-    store.write_table_atomic(table.replace_schema_metadata(metadata), part)
+    store.write_part(table.replace_schema_metadata(metadata), part)
 
 
 def _force_in_the_future_of_the_manifest(out: Path) -> None:
@@ -336,6 +364,38 @@ def test_a_force_since_in_the_future_finishes(tiny_file, reference, tmp_path, da
     again = resume(tiny_file, out)
     assert again.skipped == N_RUNS and sum(again.counts.values()) == 0
     assert_like_reference(out, reference)
+
+
+@pytest.mark.parametrize("reader", ["load", "load_profiles"])
+def test_a_reader_during_a_force_sees_every_run(
+    tiny_file, reference, tmp_path, monkeypatch, reader
+):
+    # issue 22, item 4: loads during a --force returned fewer rows, some with a false
+    # "damaged" warning: the parts a reader had listed were rewritten or deleted before it
+    # read them, their runs now in parts it had not listed
+    import warnings
+
+    out = copy_of(reference, tmp_path)
+    listed = parts.part_files
+    forced: list[Path] = []
+
+    def listed_then_forced(directory: Path) -> list[Path]:
+        files = listed(directory)
+        if not forced:  # the whole --force runs between the reader's listing and its reads
+            forced.append(directory)
+            resume(tiny_file, out, force=True, flush_every=1)
+        return files
+
+    monkeypatch.setattr(parts, "part_files", listed_then_forced)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", store.StoreWarning)
+        frame = getattr(store, reader)(out)
+    monkeypatch.undo()
+    names = [{p.name for p in _parts(d, "runs")} for d in (out, reference)]
+    assert forced and names[0].isdisjoint(names[1])  # every part was rewritten or replaced
+    expected = getattr(store, reader)(reference)
+    timing = [c for c in store.TIMING_COLUMNS if c in frame]
+    pd.testing.assert_frame_equal(frame.drop(columns=timing), expected.drop(columns=timing))
 
 
 # -- flushing on a timer --------------------------------------------------------------------------
@@ -888,8 +948,37 @@ def _renamed(column: str):
     return damage
 
 
+def _in_footer(part: Path, old: bytes, new: bytes, count: int = -1) -> None:
+    """Replace ``old`` by ``new`` (as long) in a part's footer: bytes that no page checksum
+    covers (the schema, the column chunks' statistics)."""
+    data = part.read_bytes()
+    at = len(data) - 8 - struct.unpack("<i", data[-8:-4])[0]
+    assert old in data[at:]
+    part.write_bytes(data[:at] + data[at:].replace(old, new, count))
+
+
+def _name_flipped(column: str, new: str):
+    def damage(part: Path) -> None:  # a thrift string: its length, then its bytes
+        thrift = [bytes([len(name)]) + name.encode() for name in (column, new)]
+        _in_footer(part, *thrift, count=1)
+
+    return damage
+
+
+def _seed_statistics_changed(part: Path) -> None:
+    """The seed column's min and max (one row: both its seed) made one less: a filtered read
+    skips the row group that holds the seed."""
+    (seed,) = pq.read_table(part, columns=["seed"])["seed"].to_pylist()
+    _in_footer(part, struct.pack("<Q", seed), struct.pack("<Q", seed - 1))
+
+
 PART_DAMAGES = {  # (table, damage, what the warning says)
     "flipped bit": ("runs", _provenance(b'{"command"z'), "not valid JSON"),
+    # issue 22, item 3: one bit of the footer, which the page checksums do not cover
+    "band_center renamed": ("runs", _name_flipped("band_center", "band_centes"), "sha256"),
+    "F2 renamed": ("runs", _name_flipped("F2", "F3"), "sha256"),
+    "profiles velocity renamed": ("profiles", _name_flipped("velocity", "velocitx"), "sha256"),
+    "seed statistics changed": ("runs", _seed_statistics_changed, "sha256"),
     "not an object": ("runs", _provenance(b"[1]"), "not a JSON object"),
     "force_since": ("runs", _provenance(b'{"force_since": "garbage"}'), "force_since"),
     "seed renamed": ("runs", _renamed("seed"), "no 'seed' column"),
@@ -916,6 +1005,75 @@ def test_a_part_with_damaged_provenance_or_key_columns_is_set_aside(reference, t
     assert (out / "quarantine" / table / part.name).exists()
 
 
+def _rows_of_seed(out: Path, seed: int) -> int:
+    """The rows of a filtered read of the runs table by pyarrow (which skips row groups by
+    their statistics)."""
+    import pyarrow as pa
+    import pyarrow.dataset as ds
+
+    runs = ds.dataset(out / "runs", format="parquet")
+    return runs.to_table(filter=ds.field("seed") == pa.scalar(seed, pa.uint64())).num_rows
+
+
+def test_a_changed_statistic_is_found_by_verify_and_recomputed(
+    tiny_file, reference, tmp_path, capsys
+):
+    # issue 22, item 3: filtered reads dropped the row, and every page checksum passed
+    out = copy_of(reference, tmp_path)
+    part = first_part(out)
+    (seed,) = pq.read_table(part, columns=["seed"])["seed"].to_pylist()
+    _seed_statistics_changed(part)
+    store.read_part(part)  # the pages verify ...
+    assert _rows_of_seed(out, seed) == 0  # ... and a filtered read drops the row
+    assert cli.main(["verify", str(out)]) == 1
+    captured = capsys.readouterr()
+    (line,) = captured.out.strip().splitlines()  # one line per bad part
+    assert line.startswith(f"{part}: damaged") and "sha256" in line and "Traceback" not in line
+    stream = _Stream()
+    outcome = resume(tiny_file, out, stream=stream)
+    assert outcome.counts == {"ok": 1} and any("sha256" in line for line in stream.lines)
+    assert (out / "quarantine" / "runs" / part.name).exists()
+    assert _rows_of_seed(out, seed) == 1
+    assert cli.main(["verify", str(out)]) == 0
+    assert f"{2 * N_RUNS} parts of {out} verified" in capsys.readouterr().out
+    assert_like_reference(out, reference)
+
+
+def test_a_directory_without_hashes_loads_verifies_and_gets_them(
+    tiny_file, reference, tmp_path, capsys
+):
+    # an older version's directory has no parts.sha256: it loads and resumes as before
+    out = copy_of(reference, tmp_path)
+    (out / "parts.sha256").unlink()
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", store.StoreWarning)
+        assert_like_reference(out, reference)
+    assert cli.main(["verify", str(out)]) == 0
+    assert "no parts.sha256" in capsys.readouterr().err
+    assert resume(tiny_file, out).skipped == N_RUNS
+    lines = (out / "parts.sha256").read_text().splitlines()
+    assert len(lines) == len(list(out.glob("*/*.parquet")))  # every part's hash, recorded
+    assert cli.main(["verify", str(out)]) == 0
+    assert "no parts.sha256" not in capsys.readouterr().err
+
+
+def test_verify_names_a_file_that_is_not_a_part_and_refuses_a_non_results_directory(
+    reference, tmp_path, capsys
+):
+    out = copy_of(reference, tmp_path)
+    pd.DataFrame({"run_id": ["x"], "status": ["ok"]}).to_parquet(out / "runs" / "theirs.parquet")
+    assert cli.main(["verify", str(out)]) == 1
+    (line,) = capsys.readouterr().out.strip().splitlines()
+    assert "theirs.parquet: not a bandsweep part" in line
+    for where in (tmp_path, tmp_path / "missing", first_part(out)):
+        assert cli.main(["verify", str(where)]) == 2
+        captured = capsys.readouterr()
+        (line,) = captured.err.strip().splitlines()
+        assert "is not a sweep directory" in line and "Traceback" not in line
+
+
 # -- the sweep file's text, once (issue 22, item 9) -----------------------------------------------
 def test_the_sweep_files_text_is_stored_once(tiny_file, reference, tmp_path):
     # it was copied into every part and every session: a 2 MB file made 271 MB for 40 runs
@@ -940,7 +1098,7 @@ def test_an_older_parts_sweep_text_still_says_it_recorded_snapshots(paired_refer
         del provenance["snapshot_steps"]
         provenance["sweep_text"] = PAIRED_SWEEP
         metadata = {**table.schema.metadata, store.METADATA_KEY: json.dumps(provenance).encode()}
-        store.write_table_atomic(table.replace_schema_metadata(metadata), part)
+        store.write_part(table.replace_schema_metadata(metadata), part)
     shutil.rmtree(out / "snapshots")
     index = store.reconcile(out, _Stream())
     assert len(index.incomplete) == N_PAIRED  # no snapshots: every run is recomputed
