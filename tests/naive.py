@@ -606,17 +606,28 @@ def static_friction_cubic(new, c: Coefficients, planar: bool = False, slip=None)
             new[z_wall, i] = np.where(stuck, -dz, new[z_wall, i])
 
 
-def resultant_x(force):
-    """F_Rx = (XP + XM) + (XF + XB) ("The cubic lattice", *Resultants and transport*)."""
-    return (force[XP] + force[XM]) + (force[XF] + force[XB])
+def resultant_x(force, face_iso: bool = False):
+    """F_Rx = (XP + XM) + (XF + XB) ("The cubic lattice", *Resultants and transport*); with
+    ``face_iso`` the mean of the two pair sums, 0.5 ((XP + XM) + (XF + XB)) (departure 13)."""
+    total = (force[XP] + force[XM]) + (force[XF] + force[XB])
+    return 0.5 * total if face_iso else total
 
 
-def resultant_z(force):
-    """F_Rz = (ZU + ZD) + (ZR + ZL)."""
-    return (force[ZU] + force[ZD]) + (force[ZR] + force[ZL])
+def resultant_y(force, face_iso: bool = False):
+    """F_Ry = (YP + YM) + (YF + YB), halved with ``face_iso``."""
+    total = (force[YP] + force[YM]) + (force[YF] + force[YB])
+    return 0.5 * total if face_iso else total
 
 
-def psi_update_cubic(force, psi, rate, c: Coefficients, noise, planar: bool = False):
+def resultant_z(force, face_iso: bool = False):
+    """F_Rz = (ZU + ZD) + (ZR + ZL), halved with ``face_iso``."""
+    total = (force[ZU] + force[ZD]) + (force[ZR] + force[ZL])
+    return 0.5 * total if face_iso else total
+
+
+def psi_update_cubic(
+    force, psi, rate, c: Coefficients, noise, planar: bool = False, face_iso: bool = False
+):
     """Mass transport over six faces ("The cubic lattice", *Resultants and transport*; section
     4): rates from F_Rx, F_Ry, F_Rz with the 2D law, then the out- and in-limiters. The z terms
     come after the 2D ones everywhere; ``planar``: vz = 0 (no psi_z draw). Fills ``rate``;
@@ -624,13 +635,12 @@ def psi_update_cubic(force, psi, rate, c: Coefficients, noise, planar: bool = Fa
     I = INTERIOR
     ny = psi.shape[0]
     f = force[:, I]
-    vx = transport_rate(resultant_x(f), c) + c.sigma_psi * noise[TERM_PSI_X, I]
-    vy = transport_rate((f[YP] + f[YM]) + (f[YF] + f[YB]), c) + c.sigma_psi * noise[TERM_PSI_Y, I]
+    vx = transport_rate(resultant_x(f, face_iso), c) + c.sigma_psi * noise[TERM_PSI_X, I]
+    vy = transport_rate(resultant_y(f, face_iso), c) + c.sigma_psi * noise[TERM_PSI_Y, I]
     if planar:
         vz = np.zeros_like(vx)
     else:
-        f_rz = (f[ZU] + f[ZD]) + (f[ZR] + f[ZL])
-        vz = transport_rate(f_rz, c) + c.sigma_psi * noise[TERM_PSI_Z, I]
+        vz = transport_rate(resultant_z(f, face_iso), c) + c.sigma_psi * noise[TERM_PSI_Z, I]
     rate[0, I], rate[1, I], rate[2, I] = vx, vy, vz
     # walls are impermeable: no y flux into the glued rows; z is periodic
     rows = np.arange(1, ny - 1)[:, None, None]
@@ -682,7 +692,7 @@ def step_cubic(
     force = force_update_cubic(
         force, psi, c, noise, planar, slip, face_plane=face_plane, face_iso=face_iso
     )
-    psi, realised = psi_update_cubic(force, psi, rate, c, noise, planar)
+    psi, realised = psi_update_cubic(force, psi, rate, c, noise, planar, face_iso)
     return force, psi, realised
 
 
@@ -699,14 +709,14 @@ def row_sums(a):
     return a.reshape(a.shape[0], -1).sum(1)
 
 
-def profile_sums(force, psi, rate, realised):
+def profile_sums(force, psi, rate, realised, face_iso: bool = False):
     """One step's row sums over k and j of vx, |vx|, psi, realised x flux and F_Rx."""
     return [
         row_sums(rate[0]),
         row_sums(np.abs(rate[0])),
         row_sums(psi),
         row_sums(realised),
-        row_sums(resultant_x(force)),
+        row_sums(resultant_x(force, face_iso)),
     ]
 
 
@@ -724,7 +734,7 @@ def run_cubic(params, n_steps: int, noise=kernel_noise_cubic, slip=None):
         force, psi, realised = step_cubic(
             force, psi, rate, c, noise(params, t), planar, slip, face_plane, face_iso
         )
-        prof += profile_sums(force, psi, rate, realised)
+        prof += profile_sums(force, psi, rate, realised, face_iso)
     return force, psi, rate, prof
 
 
@@ -826,7 +836,7 @@ def step_split(
         force, psi, c, noise, slip=slip, resting=resting, face_plane=face_plane,
         face_iso=face_iso,
     )  # fmt: skip
-    psi, realised = psi_update_cubic(force, psi, rate, c, noise)
+    psi, realised = psi_update_cubic(force, psi, rate, c, noise, face_iso=face_iso)
     return force, psi, realised
 
 
@@ -846,6 +856,6 @@ def run_split(params, n_steps: int, noise=kernel_noise_cubic, slip=None):
         force, psi, realised = step_split(
             force, psi, rate, c, noise(params, t), resting, slip, face_plane, face_iso
         )
-        prof += profile_sums(force, psi, rate, realised)
+        prof += profile_sums(force, psi, rate, realised, face_iso)
         field += [realised.sum(-1), psi.sum(-1)]
     return force, psi, rate, prof, field
