@@ -23,7 +23,7 @@ import hashlib
 import numpy as np
 import pytest
 
-from bandsweep import Params, simulate
+from bandsweep import Params, metric_specs, simulate
 
 RUNS = {
     "square-complete": dict(nx=12, ny=10, steps=300, warmup=100, seed=11),
@@ -183,6 +183,11 @@ def digest(result) -> str:
     recorded = {name: result.metrics[name] for name in RECORDED_METRICS}
     h.update(repr(sorted(recorded.items())).encode())
     return h.hexdigest()
+
+
+def test_the_recorded_metrics_are_declared_ones():
+    """The list is the digests' history, not a declaration: it only names declared metrics."""
+    assert set(RECORDED_METRICS) <= set(metric_specs.SPECS)
 
 
 @pytest.mark.parametrize("name", list(RUNS))

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import datetime as dt
 import math
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -12,7 +13,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 
-from bandsweep import agglomeration, metrics
+from bandsweep import _display, agglomeration, dataset, metric_specs, metrics
 from bandsweep.params import FIELD_KINDS, Params
 from bandsweep.run import simulate, warm_up
 from bandsweep.sweep import schema, store
@@ -139,3 +140,27 @@ def test_a_session_resumes_a_directory_of_an_earlier_version(legacy_dir):
     assert len(frame) == 4 and frame.loc[rid, "vz_mean"] == 0.0
     assert frame.loc[rid, "static_friction"] == "hold" and frame.loc[rid, "zero_crossings"] == 2
     assert pd.isna(frame.loc[rid, "retired_metric"])
+
+
+# -- the metrics' one declaration -----------------------------------------------------------------
+DOCS = Path(__file__).resolve().parents[1] / "docs" / "sweeps.md"
+TABLE_BEGIN = "<!-- metric table: generated from bandsweep.metric_specs -->\n"
+TABLE_END = "\n<!-- metric table: end -->"
+
+
+def test_the_docs_metric_table_is_the_declaration():
+    text = DOCS.read_text(encoding="utf-8")
+    documented = text[text.index(TABLE_BEGIN) + len(TABLE_BEGIN) : text.index(TABLE_END)]
+    assert documented == metric_specs.docs_table(), (
+        "docs/sweeps.md's metric table differs from bandsweep.metric_specs.METRICS: paste the "
+        "output of `python -m bandsweep.metric_specs` between its markers"
+    )
+
+
+def test_every_metric_is_declared_once_and_read_from_the_declaration():
+    names = [spec.name for spec in metric_specs.METRICS]
+    assert len(names) == len(set(names)) == len(schema.METRIC_COLUMNS)
+    assert all(spec.kind in metric_specs.KINDS for spec in metric_specs.METRICS)
+    assert _display.decimals("density_spread") == 4 and _display.decimals("band_center") == 3
+    assert dataset._attrs("width_10_90_cells")["units"] == "cells"
+    assert "units" not in dataset._attrs("band_at_wall")  # a word has no units

@@ -20,24 +20,12 @@ import numpy as np
 import pandas as pd
 
 from bandsweep.bands import CENTER_MARGIN, WIDTH_BOUNDS
+from bandsweep.metric_specs import DEFAULT_DECIMALS, METRICS
 
-#: Decimals of each metric column (its standard error is shown to the same decimals). The band
-#: metrics are positions and widths in units of the gap, the fractions are shares of rows or
-#: cells: three decimals resolve a row of a 512-row lattice. ``density_spread`` is smaller.
-DECIMALS = {
-    "band_center": 3,
-    "band_width": 3,
-    "band_center_err": 3,
-    "band_width_err": 3,
-    "band_position": 3,
-    "band_position_err": 3,
-    "width_10_90": 3,
-    "zero_crossing": 3,
-    "stagnant_fraction": 3,
-    "density_spread": 4,
-    "agglomerated_fraction": 3,
-}
-DEFAULT_DECIMALS = 3
+#: Decimals of each metric column, as :data:`bandsweep.metric_specs.METRICS` declares them (its
+#: standard error is shown to the same decimals); any other column is shown to
+#: :data:`DEFAULT_DECIMALS`.
+DECIMALS = {spec.name: spec.decimals for spec in METRICS}
 WALL_FLAG = "band_at_wall"
 #: Metrics of the erf fit: a band at a wall leaves them undefined, a NaN is "no fit".
 FIT_METRICS = ("band_center", "band_width", "band_center_err", "band_width_err")

@@ -18,6 +18,8 @@ import math
 
 import numpy as np
 
+from bandsweep.metric_specs import names
+
 #: A cell is agglomerated while psi exceeds this (the paper: "above 60 percent of its capacity").
 LEVEL = 0.6
 #: Steps between two samples of psi: the resolution of the lifetimes. Ten steps is a hundredth
@@ -25,15 +27,8 @@ LEVEL = 0.6
 #: 3 percent of a default run.
 SAMPLE_EVERY = 10
 
-METRIC_KEYS = (
-    "agglomeration_time_fraction",
-    "agglomeration_episodes",
-    "agglomeration_censored_fraction",
-    "agglomeration_lifetime_mean",
-    "agglomeration_lifetime_p95",
-    "agglomeration_lifetime_max",
-    "agglomeration_longest_censored",
-)
+#: The keys of :meth:`EpisodeCounter.metrics`.
+METRIC_KEYS = names("agglomeration")
 
 
 class EpisodeCounter:

@@ -25,6 +25,8 @@ from typing import Any
 
 import numpy as np
 
+from bandsweep.metric_specs import SPECS
+
 #: Tables :func:`load_dataset` can return.
 TABLES = ("profiles", "snapshots")
 
@@ -33,8 +35,9 @@ _Y = (
     "1",
     "fraction of the gap: 0 at the bottom (F2, -x) wall row, 1 at the top (F1, +x) wall row",
 )
-#: (long_name, units, description) of the variables and coordinates the Dataset may have.
-#: Units as in docs/model.md: forces in the unit of F1, mass in cell capacities, time in steps.
+#: (long_name, units, description) of the variables and coordinates the Dataset may have,
+#: the metrics apart (:data:`bandsweep.metric_specs.METRICS` declares theirs). Units as in
+#: docs/model.md: forces in the unit of F1, mass in cell capacities, time in steps.
 ATTRS: dict[str, tuple[str, str, str]] = {
     "y": _Y,
     "row": ("lattice row of the profile", "1", "0 at the bottom (F2) wall, ascending y"),
@@ -61,25 +64,6 @@ ATTRS: dict[str, tuple[str, str, str]] = {
     "runtime": ("run time", "s", "seconds the run took on its worker"),
     "steps_done": ("steps done", "steps", "steps simulated (fewer when diverged)"),
     "completed_at": ("completed at", "", "when the sweep received the result, UTC"),
-    "band_center": ("band centre y_c", "1", "centre of the erf fit to the velocity profile"),
-    "band_width": ("band width w", "1", "width of the erf fit to the velocity profile"),
-    "band_center_err": ("error of y_c", "1", "standard error, time blocks' correlation counted"),
-    "band_width_err": ("error of w", "1", "standard error, time blocks' correlation counted"),
-    "band_position_err": ("error of the band position", "1", "standard error, as band_center's"),
-    "width_10_90_cells_err": ("error of the 10-90 width", "cells", "as band_center_err"),
-    "n_eff": ("independent blocks", "1", "the window's effective number of independent blocks"),
-    "stationary_from": ("stationary from", "steps", "step from which the window looks stationary"),
-    "band_at_wall": ("band at a wall", "", "bottom or top when the band sits at that wall"),
-    "width_10_90": ("10-90 width", "1", "distance between the 10 and 90 percent levels"),
-    "zero_crossing": ("zero crossing", "1", "where the velocity profile changes sign"),
-    "stagnant_fraction": ("stagnant fraction", "1", "rows slower than 5% of the wall speed"),
-    "density_spread": ("density spread", "capacity", "spread of psi over the lattice"),
-    "agglomerated_fraction": (
-        "agglomerated fraction",
-        "1",
-        "share of cells above 0.6 in the final state",
-    ),
-    "stationary": ("stationary", "", "no band measure nor the speed drifts within the window"),
 }
 #: Units of the Params fields (docs/model.md, "Parameters").
 PARAM_UNITS = {
@@ -266,13 +250,16 @@ def _attrs(name: str) -> dict[str, str]:
 
     if name in ATTRS:
         long_name, units, description = ATTRS[name]
+    elif name in SPECS:
+        spec = SPECS[name]
+        long_name, units, description = spec.long_name, spec.units, spec.description
     elif RATIO_SEPARATOR in name:
         a, _, b = name.partition(RATIO_SEPARATOR)
         long_name, units, description = f"{a} / {b}", "1", f"{a} = value * {b}"
     elif name in PARAM_UNITS or name in FIELD_HELP:
         long_name, units, description = name, PARAM_UNITS.get(name, ""), FIELD_HELP.get(name, "")
-    else:
-        long_name, units, description = name, "", "a metric of the run (bandsweep.metrics)"
+    else:  # a column of an older version, no longer declared
+        long_name, units, description = name, "", ""
     attrs = {"long_name": long_name, "units": units, "description": description}
     # no units on strings, flags and times: a time's units are xarray's encoding, not ours
     return {key: value for key, value in attrs.items() if value}

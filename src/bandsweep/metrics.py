@@ -20,18 +20,16 @@ from bandsweep.bands import (  # noqa: F401  (re-exported)
     band_position,
     erf_profile,
 )
-from bandsweep.blocks import MIN_STATIONARITY_BLOCKS, window_metrics
+from bandsweep.blocks import window_metrics
+from bandsweep.metric_specs import METRICS, RATE_METRICS, names
 
 
 def undefined_metrics() -> dict[str, float | bool | str]:
-    """The keys of ``band_metrics`` and ``window_metrics`` with NaN (False for the flags):
-    what a run that has no valid profile (a diverged one) reports."""
-    y = np.linspace(0.0, 1.0, MIN_ROWS)
-    blocks = np.tile(y - 0.5, (MIN_STATIONARITY_BLOCKS, 1))
-    keys = {**band_metrics(y, y - 0.5), **window_metrics(y, blocks, y - 0.5, 1.0, 0, {})}
-    flags = ("fit_converged", "band_resolved", "stationary", "fit_on_bound")
-    walls = ("band_at_wall", "band_near_wall")
-    return {k: (False if k in flags else "" if k in walls else math.nan) for k in keys}
+    """The keys of ``band_metrics`` and ``window_metrics`` with NaN (False for the flags, ""
+    for the walls): what a run that has no valid profile (a diverged one) reports."""
+    blank: dict[str, bool | str] = {"bool": False, "str": ""}
+    families = ("band", "window")
+    return {m.name: blank.get(m.kind, math.nan) for m in METRICS if m.family in families}
 
 
 def density_metrics(psi) -> dict[str, float]:
@@ -62,14 +60,6 @@ def density_metrics(psi) -> dict[str, float]:
 
 
 # -- a run's metrics, assembled -------------------------------------------------------------------
-#: Band metrics also reported for the requested transport rate (suffix ``_rate``) beside those
-#: of the profile of record, the realised mass-flux velocity.
-RATE_METRICS = (
-    "band_center", "band_width", "width_10_90", "width_10_90_cells", "zero_crossing",
-    "fit_r2", "band_at_wall", "stagnant_rows_bottom", "stagnant_rows_top",
-)  # fmt: skip
-
-
 def merged(*parts: dict) -> dict:
     """The metric families in one namespace (the columns of a sweep's table): a name defined
     twice would silently overwrite a metric, so it is an error."""
@@ -103,7 +93,7 @@ def profile_band_metrics(
 
 
 #: The keys of :func:`profile_shape_metrics`.
-SHAPE_METRICS = ("wall_step_bottom", "wall_step_top", "density_range", "band_position")
+SHAPE_METRICS = names("shape")
 
 
 def profile_shape_metrics(y, mass_velocity_profile, density_profile) -> dict[str, float]:

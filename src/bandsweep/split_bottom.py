@@ -28,6 +28,7 @@ import pandas as pd
 from scipy.optimize import least_squares
 from scipy.special import erf
 
+from bandsweep.metric_specs import METRICS
 from bandsweep.metrics import mass_velocity
 
 #: Bootstrap resamples of the time blocks (as the planar cell's ``BOOTSTRAP_SAMPLES`` order).
@@ -366,24 +367,7 @@ def centre_line_velocity(source) -> np.ndarray:
 
 
 #: The keys of :func:`split_metrics`, each with its one-line meaning.
-SPLIT_METRICS = {
-    "surface_width": "W at the surface h = H, cells (NaN: no fit, or the zone is a step)",
-    "surface_width_err": "bootstrap standard error of surface_width over the time blocks",
-    "surface_centre": "c at the surface, cells (> 0: the zone moved outward, off the strip)",
-    "surface_centre_err": "bootstrap standard error of surface_centre over the time blocks",
-    "surface_amplitude": "A at the surface: the moving side's velocity in strip speeds",
-    "surface_r2": "R^2 of the surface row's fit on v/V",
-    "dome_height": "height where v/V above the strip centre falls below 1/2: the dome's top",
-    "reaches_surface": "the moving region above the strip reaches the surface (no dome)",
-    "strip_speed": "V, the moving strip's speed in cells per step: the unit of the fits",
-    "strip_rate": "the strip's transport rate, Result.wall_speed (NaN if not known)",
-    "zone_width_slope": "dW/dh, least squares over the heights with a resolved width",
-    "surface_rest_speed": "v/V at the surface above the middle of the part at rest (the line "
-    "farthest from both splits): 0 when the zone stays near the split, about A when the two "
-    "zones have met across the part at rest",
-    "merge_height": "the lowest height where the part at rest moves at more than half the "
-    "speed over the strip centre (the two zones have met above it; NaN: never)",
-}
+SPLIT_METRICS = {spec.name: spec.description for spec in METRICS if spec.family == "split"}
 
 
 def split_metrics(source, fits: pd.DataFrame | None = None, **fit_options) -> dict:

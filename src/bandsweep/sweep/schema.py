@@ -4,8 +4,9 @@ Every part is written with these schemas and read back through them
 (``pyarrow.dataset.dataset(path, schema=...)``), so a table's columns and their types never
 depend on what a session happened to compute: a column that a part lacks (a part written by an
 older version, before the column existed) reads as null. The Params columns come from
-:data:`bandsweep.params.FIELD_KINDS`; the metric columns from :data:`METRIC_COLUMNS`, which a
-test holds equal to what ``bandsweep.simulate`` returns.
+:data:`bandsweep.params.FIELD_KINDS`; the metric columns from :data:`METRIC_COLUMNS`, read off
+the metrics' one declaration (:mod:`bandsweep.metric_specs`), which a test holds equal to what
+``bandsweep.simulate`` returns.
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ from collections.abc import Sequence
 import pyarrow as pa
 
 from bandsweep import params as params_module
+from bandsweep.metric_specs import METRICS
 from bandsweep.sweep.definition import RATIO_SEPARATOR
 
 #: The tables of a sweep directory, each a subdirectory of parts.
@@ -46,91 +48,12 @@ CATEGORIES = {
     "status": STATUSES,
 }
 
-#: The metric columns of the runs table, in order, with their kind. These are the keys of a
-#: run's ``Result.metrics``: the band metrics of the profile of record (``bands``), the same
-#: on the requested rate (suffix ``_rate``, ``metrics.RATE_METRICS``), the errors that
-#: count the time blocks' correlation and the window's convergence check (``blocks``; tables
-#: written before them have ``n_boot_converged``, a bootstrap's count, which reads no more),
-#: the density field and the agglomeration lifetimes. Every metric column is nullable: a
-#: failed run has none, and a diverged run has no integer or boolean metric (its NaN is
-#: stored as null).
-METRIC_COLUMNS: dict[str, str] = {
-    "band_center": "float",
-    "band_width": "float",
-    "erf_offset": "float",
-    "erf_amplitude": "float",
-    "fit_r2": "float",
-    "fit_rmse": "float",
-    "fit_converged": "bool",
-    "band_resolved": "bool",
-    "band_at_wall": "str",
-    "band_near_wall": "str",
-    "fit_on_bound": "bool",
-    "width_10_90": "float",
-    "width_10_90_cells": "float",
-    "center_moment": "float",
-    "width_moment": "float",
-    "zero_crossing": "float",
-    "zero_crossings": "int",
-    "stagnant_fraction": "float",
-    "stagnant_rows_bottom": "int",
-    "stagnant_rows_top": "int",
-    "wall_decay_length": "float",
-    "band_center_rate": "float",
-    "band_width_rate": "float",
-    "width_10_90_rate": "float",
-    "width_10_90_cells_rate": "float",
-    "zero_crossing_rate": "float",
-    "fit_r2_rate": "float",
-    "band_at_wall_rate": "str",
-    "stagnant_rows_bottom_rate": "int",
-    "stagnant_rows_top_rate": "int",
-    "band_center_err": "float",
-    "band_width_err": "float",
-    "width_10_90_err": "float",
-    "width_10_90_cells_err": "float",
-    "band_position_err": "float",
-    "band_tau": "float",
-    "n_eff": "float",
-    "stationary": "bool",
-    "drift_z": "float",
-    "half_z": "float",
-    "trend_z": "float",
-    "stationary_from": "float",
-    "window_start": "int",
-    "interior_overshoot": "float",
-    "density_mean": "float",
-    "density_spread": "float",
-    "density_min": "float",
-    "density_max": "float",
-    "agglomerated_fraction": "float",
-    "vz_mean": "float",
-    "wall_step_bottom": "float",
-    "wall_step_top": "float",
-    "density_range": "float",
-    "band_position": "float",
-    "agglomeration_time_fraction": "float",
-    "agglomeration_episodes": "int",
-    "agglomeration_censored_fraction": "float",
-    "agglomeration_lifetime_mean": "float",
-    "agglomeration_lifetime_p95": "float",
-    "agglomeration_lifetime_max": "float",
-    "agglomeration_longest_censored": "float",
-    # the split-bottom cell (``split_bottom.SPLIT_METRICS``; NaN in the Couette geometry)
-    "surface_width": "float",
-    "surface_width_err": "float",
-    "surface_centre": "float",
-    "surface_centre_err": "float",
-    "surface_amplitude": "float",
-    "surface_r2": "float",
-    "dome_height": "float",
-    "reaches_surface": "bool",
-    "strip_speed": "float",
-    "strip_rate": "float",
-    "zone_width_slope": "float",
-    "surface_rest_speed": "float",
-    "merge_height": "float",
-}
+#: The metric columns of the runs table, in order, with their kind: the keys of a run's
+#: ``Result.metrics``, as :data:`bandsweep.metric_specs.METRICS` declares them (tables written
+#: before the window's errors have ``n_boot_converged``, a bootstrap's count, which reads no
+#: more). Every metric column is nullable: a failed run has none, and a diverged run has no
+#: integer or boolean metric (its NaN is stored as null).
+METRIC_COLUMNS: dict[str, str] = {spec.name: spec.kind for spec in METRICS}
 
 #: Columns of the profiles table after ``run_id`` and ``row``, one value per lattice row.
 PROFILE_COLUMNS = ("y", "velocity", "speed", "density", "flux", "force")
