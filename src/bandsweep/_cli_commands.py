@@ -5,6 +5,7 @@ entry point are in :mod:`bandsweep.cli`), and the exit codes they return.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import math
 import os
 import signal
@@ -100,9 +101,8 @@ def _check_distinct(out: Path | None, plot: Path | None, cubic: bool) -> None:
 
 def _write_simulate_outputs(result, out: Path | None, plot: Path | None) -> None:
     """Plot first (the likeliest to fail), then the tables: no output is left half-made."""
-    import uuid
-
     from bandsweep.sweep import runner, spec, store
+    from bandsweep.sweep.parts import replacing
 
     if plot is not None:
         from bandsweep.plots import plot_run, plot_slices
@@ -110,17 +110,9 @@ def _write_simulate_outputs(result, out: Path | None, plot: Path | None) -> None
         figures = [(plot_run, plot)]
         if result.params.cubic:
             figures.append((plot_slices, slices_path(plot)))
-        made = []
-        try:
+        with contextlib.ExitStack() as written:  # every figure drawn before any replaces
             for draw, path in figures:
-                tmp = path.with_name(f"{store.TMP_PREFIX}{uuid.uuid4().hex[:8]}-{path.name}")
-                made.append(tmp)
-                draw(result, tmp)
-            for tmp, (_, path) in zip(made, figures, strict=True):
-                os.replace(tmp, path)
-        finally:
-            for tmp in made:
-                tmp.unlink(missing_ok=True)
+                draw(result, written.enter_context(replacing(path)))
     if out is not None:
         rid = spec.run_id(result.params, 0)
         row = {
@@ -364,7 +356,7 @@ def _figures(args: argparse.Namespace) -> int:
 
 def _claims(args: argparse.Namespace) -> int:
     from bandsweep.paper import report
-    from bandsweep.sweep.store import TMP_PREFIX
+    from bandsweep.sweep.parts import replacing
 
     tables = _load_tables(args.directories)
     document = None
@@ -385,12 +377,8 @@ def _claims(args: argparse.Namespace) -> int:
         print(markdown)
         return EXIT_OK
     text = report.embed(markdown, document) if document is not None else markdown + "\n"
-    tmp = target.with_name(f"{TMP_PREFIX}{target.name}")
-    try:
+    with replacing(target) as tmp:
         tmp.write_text(text, encoding="utf-8")
-        os.replace(tmp, target)
-    finally:
-        tmp.unlink(missing_ok=True)
     print(f"wrote {target}")
     return EXIT_OK
 

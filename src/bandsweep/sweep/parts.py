@@ -50,6 +50,26 @@ def check_target(path: Path) -> None:
         raise StoreError(f"{path} exists and is not a regular file: refusing to replace it")
 
 
+def temporary_beside(path: Path) -> Path:
+    """A hidden name beside ``path``, ``.tmp-<name>-<8 hex>``."""
+    return path.with_name(f"{TMP_PREFIX}{path.name}-{uuid.uuid4().hex[:8]}")
+
+
+@contextlib.contextmanager
+def replacing(path: Path) -> Iterator[Path]:
+    """A hidden temporary name beside ``path`` to write to, renamed onto ``path`` when the
+    block ends and removed if it raises: a reader finds the old file or the whole new one,
+    never a part of one. Never replaces a non-regular file."""
+    check_target(path)
+    tmp = temporary_beside(path)
+    try:
+        yield tmp
+        os.replace(tmp, path)
+    finally:
+        with contextlib.suppress(FileNotFoundError):
+            tmp.unlink()
+
+
 def parse_moment(value: Any, what: str) -> dt.datetime | None:
     """A timezone-aware ISO 8601 moment of a manifest or a part's provenance (None stays None);
     ValueError naming ``what`` for anything else."""
@@ -65,27 +85,17 @@ def parse_moment(value: Any, what: str) -> dt.datetime | None:
 
 
 def write_table_atomic(table: pa.Table, path: Path) -> Path:
-    """Write a Parquet file (with page checksums) to a hidden temporary name beside ``path``,
-    flush it to disk, then rename it into place; never writes into a non-regular file."""
-    tmp = stage(table, path)  # the rename must not outlive the data on a power cut: fsynced
-    try:
-        os.replace(tmp, path)
-    finally:
-        with contextlib.suppress(FileNotFoundError):
-            tmp.unlink()
+    """Write a Parquet file (with page checksums) beside ``path``, flush it to disk, then
+    rename it into place (:func:`replacing`)."""
+    with replacing(path) as tmp:
+        _write_synced(table, tmp)  # the rename must not outlive the data on a power cut
     return path
 
 
 def write_json_atomic(data: Any, path: Path) -> Path:
-    """Write JSON to a hidden temporary name beside ``path``, then rename it."""
-    check_target(path)
-    tmp = path.with_name(f"{TMP_PREFIX}{path.name}-{uuid.uuid4().hex[:8]}")
-    try:
+    """Write JSON beside ``path``, then rename it into place (:func:`replacing`)."""
+    with replacing(path) as tmp:
         tmp.write_text(json.dumps(data, indent=2, sort_keys=False) + "\n", encoding="utf-8")
-        os.replace(tmp, path)
-    finally:
-        with contextlib.suppress(FileNotFoundError):
-            tmp.unlink()
     return path
 
 
@@ -97,17 +107,21 @@ def part_name(run_ids: Iterable[str]) -> str:
 def stage(table: pa.Table, path: Path) -> Path:
     """``table`` written, with page checksums and fsync, to a hidden name beside ``path``."""
     check_target(path)
-    tmp = path.with_name(f"{TMP_PREFIX}{path.name}-{uuid.uuid4().hex[:8]}")
+    tmp = temporary_beside(path)
     try:
-        with open(tmp, "wb") as fh:
-            pq.write_table(table, fh, **WRITE_OPTIONS)
-            fh.flush()
-            os.fsync(fh.fileno())
+        _write_synced(table, tmp)
     except BaseException:
         with contextlib.suppress(FileNotFoundError):
             tmp.unlink()
         raise
     return tmp
+
+
+def _write_synced(table: pa.Table, path: Path) -> None:
+    with open(path, "wb") as fh:
+        pq.write_table(table, fh, **WRITE_OPTIONS)
+        fh.flush()
+        os.fsync(fh.fileno())
 
 
 def remove_parts(out: Path, names: Iterable[str]) -> None:

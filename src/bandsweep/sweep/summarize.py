@@ -3,16 +3,15 @@
 from __future__ import annotations
 
 import math
-import os
-import uuid
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 from bandsweep import _display
 from bandsweep.params import field_names
+from bandsweep.sweep.parts import replacing
 from bandsweep.sweep.spec import RATIO_SEPARATOR
-from bandsweep.sweep.store import STATUS_DIVERGED, STATUS_FAILED, STATUS_OK, TMP_PREFIX, load
+from bandsweep.sweep.store import STATUS_DIVERGED, STATUS_FAILED, STATUS_OK, load
 
 #: Metrics shown by ``bandsweep summarize``, in this order, when the runs table has them.
 SUMMARY_METRICS = (
@@ -275,12 +274,8 @@ def plot_against(table, x: str, by: Sequence[str], path: Path) -> Path:
         if ax.get_legend_handles_labels()[0] and k == 0:
             ax.legend(fontsize="small")
     fig.suptitle(f"shear band against {_axis_label(x)}  (mean ± standard error over replicates)")
-    tmp = path.with_name(f"{TMP_PREFIX}{uuid.uuid4().hex[:8]}-{path.name}")
-    try:  # a full disk leaves no truncated PNG: written beside, then renamed into place
+    with replacing(path) as tmp:  # a full disk leaves no truncated PNG
         fig.savefig(tmp, dpi=120, format="png")
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
     return path
 
 
