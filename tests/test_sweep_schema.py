@@ -39,7 +39,7 @@ def test_a_diverged_run_has_the_same_metric_columns():
     for name, value in result.metrics.items():  # a NaN where an int belongs is stored as null
         nan = isinstance(value, float) and math.isnan(value)
         assert nan or kinds({name: value})[name] == schema.METRIC_COLUMNS[name], name
-    undefined = {**metrics.undefined_metrics(), **agglomeration.undefined_metrics()}
+    undefined = {**metrics.undefined_band_metrics(), **agglomeration.undefined_episode_metrics()}
     assert set(undefined) < set(schema.METRIC_COLUMNS)
 
 

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
-from bandsweep.bands import CENTER_MARGIN, WIDTH_BOUNDS
+from bandsweep.bands import WIDTH_BOUNDS
 from bandsweep.metric_specs import DEFAULT_DECIMALS, METRICS
 
 #: Decimals of each metric column, as :data:`bandsweep.metric_specs.METRICS` declares them (its
@@ -64,9 +64,9 @@ def inferred_wall(center) -> str:
     center = _as_float(center)
     if math.isnan(center):
         return ""
-    if abs(center - (0.0 - CENTER_MARGIN)) <= _TOL:
+    if abs(center) <= _TOL:
         return "bottom"
-    if abs(center - (1.0 + CENTER_MARGIN)) <= _TOL:
+    if abs(center - 1.0) <= _TOL:
         return "top"
     return ""
 

@@ -102,6 +102,6 @@ class EpisodeCounter:
         }
 
 
-def undefined_metrics() -> dict[str, float | int]:
+def undefined_episode_metrics() -> dict[str, float | int]:
     """What a run without a valid window (a diverged one) reports."""
     return {key: (0 if key == "agglomeration_episodes" else math.nan) for key in METRIC_KEYS}

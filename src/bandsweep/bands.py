@@ -25,14 +25,8 @@ from scipy.special import erf, erfinv
 
 ERF_10_90 = 2.0 * float(erfinv(0.8))  # width_10_90 / band_width for an erf profile (~1.8124)
 STAGNANT_LEVEL = 0.05  # a row is stagnant below this fraction of the wall speed
-AGGLOMERATION_LEVEL = 0.6  # the paper's agglomeration: a cell filled above 60% of capacity
 MIN_ROWS = 5  # four parameters of the erf fit, plus one degree of freedom
 WIDTH_BOUNDS = (1e-4, 10.0)  # w > 0, and wide enough to fit a linear (band-free) profile
-# y_c stays in the gap: a fit that would put it beyond a wall (an asymmetric profile whose
-# short plateau the erf cannot follow) reports the band at that wall, not at y = -0.5
-CENTER_MARGIN = 0.0
-
-_TWO_OVER_SQRT_PI = 2.0 / math.sqrt(math.pi)
 _FIT_KEYS = (
     "band_center",
     "band_width",
@@ -204,16 +198,27 @@ def _erf_residuals(p: np.ndarray, y: np.ndarray, v: np.ndarray) -> np.ndarray:
     return erf_profile(y, *p) - v
 
 
+_TWO_OVER_SQRT_PI = 2.0 / math.sqrt(math.pi)
+
+
+def erf_slope(s):
+    """d erf(s) / ds = 2 / sqrt(pi) exp(-s^2), for the fits' Jacobians."""
+    return _TWO_OVER_SQRT_PI * np.exp(-s * s)
+
+
 def _erf_jacobian(p: np.ndarray, y: np.ndarray, v: np.ndarray) -> np.ndarray:
     _, amplitude, center, width = p
     s = (y - center) / width
-    slope = _TWO_OVER_SQRT_PI * np.exp(-s * s) * amplitude / width
+    slope = erf_slope(s) * amplitude / width
     return np.column_stack([np.ones_like(y), erf(s), -slope, -slope * s])
 
 
 def _fit_bounds(y: np.ndarray) -> tuple[list[float], list[float]]:
-    low = [-np.inf, -np.inf, y[0] - CENTER_MARGIN, WIDTH_BOUNDS[0]]
-    high = [np.inf, np.inf, y[-1] + CENTER_MARGIN, WIDTH_BOUNDS[1]]
+    """Bounds of (offset, amplitude, centre, width): y_c stays in the gap, so a fit that would
+    put it beyond a wall (an asymmetric profile whose short plateau the erf cannot follow)
+    reports the band at that wall, not at y = -0.5."""
+    low = [-np.inf, -np.inf, y[0], WIDTH_BOUNDS[0]]
+    high = [np.inf, np.inf, y[-1], WIDTH_BOUNDS[1]]
     return low, high
 
 
@@ -351,7 +356,7 @@ def measured_only(fit: dict, y: np.ndarray, crosses_inside: bool = False) -> dic
     return out
 
 
-def _wall_decay_length(y: np.ndarray, v: np.ndarray, wall: str) -> float:
+def _wall_decay_length(v: np.ndarray, wall: str) -> float:
     """Distance, in rows, from the wall row where the band sits to where the velocity has
     covered 1 - 1/e of its change across the gap (the e-folding length of the velocity
     deficit next to that wall, measured with the running maximum as the 10-90 width is)."""
@@ -497,5 +502,5 @@ def band_metrics(
         "stagnant_fraction": stagnant,
         "stagnant_rows_bottom": rows_bottom,
         "stagnant_rows_top": rows_top,
-        "wall_decay_length": _wall_decay_length(y, v, wall) if wall else math.nan,
+        "wall_decay_length": _wall_decay_length(v, wall) if wall else math.nan,
     }

@@ -99,8 +99,9 @@ class _Formatter(argparse.RawDescriptionHelpFormatter):
         super().__init__(prog, max_help_position=30)
 
 
-#: Fields whose default depends on the geometry.
-GEOMETRY_DEFAULTS = {
+#: The help's words for the defaults that depend on the geometry (``params.GEOMETRY_DEFAULTS``
+#: and the split-bottom cell's F2 and strip width, resolved by ``Params``).
+GEOMETRY_DEFAULT_HELP = {
     "F2": "1.0; 0 in the split-bottom cell",
     "strip_width": "nz // 2",
     "face_average": "line; plane in the split-bottom cell",
@@ -125,8 +126,8 @@ def _field_option(group, f) -> None:
     help_text = FIELD_HELP.get(f.name, "")
     if f.name == "nz":
         help_text += " (default: nx on the cubic lattice, 1 on the square one)"
-    elif f.name in GEOMETRY_DEFAULTS:
-        help_text += f" (default: {GEOMETRY_DEFAULTS[f.name]})"
+    elif f.name in GEOMETRY_DEFAULT_HELP:
+        help_text += f" (default: {GEOMETRY_DEFAULT_HELP[f.name]})"
     elif f.default is None:
         help_text += " (default: from the model preset)"
     else:

@@ -49,8 +49,6 @@ def kernel_inputs(params: Params) -> tuple[np.ndarray, np.ndarray]:
     flags = np.zeros(arch.N_FLAGS, dtype=np.int64)
     flags[arch.PENALTY_GRADIENT] = params.penalty == "gradient"
     flags[arch.TRANSPORT_THRESHOLD] = params.transport == "threshold"
-    flags[arch.STATIC_TOP] = params.F1 == 0
-    flags[arch.STATIC_BOTTOM] = params.F2 == 0
     flags[arch.STATIC_HOLD] = params.static_friction == "hold"
     flags[arch.STATIC_PERMANENT] = params.static_slip == "permanent"
     flags[arch.FACE_PLANE] = params.face_average == "plane"

@@ -11,8 +11,8 @@ import math
 
 import numpy as np
 
+from bandsweep import agglomeration
 from bandsweep.bands import (  # noqa: F401  (re-exported)
-    AGGLOMERATION_LEVEL,
     ERF_10_90,
     MIN_ROWS,
     STAGNANT_LEVEL,
@@ -24,7 +24,7 @@ from bandsweep.blocks import window_metrics
 from bandsweep.metric_specs import METRICS, RATE_METRICS, names
 
 
-def undefined_metrics() -> dict[str, float | bool | str]:
+def undefined_band_metrics() -> dict[str, float | bool | str]:
     """The keys of ``band_metrics`` and ``window_metrics`` with NaN (False for the flags, ""
     for the walls): what a run that has no valid profile (a diverged one) reports."""
     blank: dict[str, bool | str] = {"bool": False, "str": ""}
@@ -55,7 +55,7 @@ def density_metrics(psi) -> dict[str, float]:
         "density_spread": float(psi.std()),
         "density_min": float(psi.min()),
         "density_max": float(psi.max()),
-        "agglomerated_fraction": float(np.mean(psi > AGGLOMERATION_LEVEL)),
+        "agglomerated_fraction": float(np.mean(psi > agglomeration.LEVEL)),
     }
 
 
@@ -163,7 +163,7 @@ def run_metrics(
         overshoot = float(np.max(np.abs(velocity_profile[1:-1])) / wall_speed)
         parts.append({"interior_overshoot": overshoot})
     else:
-        undefined = undefined_metrics()
+        undefined = undefined_band_metrics()
         parts.append(undefined)
         parts.append({f"{k}_rate": undefined[k] for k in RATE_METRICS})
         parts.append({"interior_overshoot": math.nan})

@@ -344,9 +344,8 @@ class Params:
     @property
     def strip(self) -> range:
         """The lines k of the moving strip (split-bottom: the middle of z; empty otherwise)."""
-        width = cast(int, self.strip_width)  # resolved by __post_init__, as nz
-        k0 = (cast(int, self.nz) - width) // 2
-        return range(k0, k0 + width)
+        # strip_width and nz are resolved by __post_init__
+        return strip_lines(cast(int, self.nz), cast(int, self.strip_width))
 
     @property
     def cells(self) -> int:
@@ -366,6 +365,13 @@ def fields() -> tuple[dataclasses.Field, ...]:
 
 def field_names() -> tuple[str, ...]:
     return tuple(f.name for f in fields())
+
+
+def strip_lines(nz: int, strip_width: int) -> range:
+    """The lines k of the split-bottom cell's moving strip, in the middle of z:
+    ``k0 = (nz - strip_width) // 2 .. k0 + strip_width - 1``."""
+    k0 = (nz - strip_width) // 2
+    return range(k0, k0 + strip_width)
 
 
 def _as_int(name: str, value: Any) -> int:

@@ -144,7 +144,10 @@ def simulate(
                 break
         window.coarsen(MAX_BLOCKS)
         result = measured()
-    lifetimes = agglomeration.undefined_metrics() if diverged else sampler.episodes.metrics()
+    if diverged:
+        lifetimes = agglomeration.undefined_episode_metrics()
+    else:
+        lifetimes = sampler.episodes.metrics()
     from bandsweep import split_bottom  # pandas: only when a run ends, not at import
 
     split, zones = split_bottom.run_split_metrics(result)

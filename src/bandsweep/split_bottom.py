@@ -28,10 +28,12 @@ import pandas as pd
 from scipy.optimize import least_squares
 from scipy.special import erf
 
+from bandsweep.bands import ON_BOUND_TOL, erf_slope
 from bandsweep.metric_specs import METRICS
 from bandsweep.metrics import mass_velocity
 
-#: Bootstrap resamples of the time blocks (as the planar cell's ``BOOTSTRAP_SAMPLES`` order).
+#: Bootstrap resamples of the time blocks behind the zone fits' errors (the planar cell's errors
+#: need none: :mod:`bandsweep.blocks` linearises its measures).
 BOOTSTRAP_SAMPLES = 200
 #: A zone narrower than this (cells) is a step between two lines: its width is not measured.
 RESOLVED_WIDTH = 0.5
@@ -43,8 +45,6 @@ WIDTH_MIN = 0.05
 #: more trades amplitude for width on a profile without plateaus (the two zones have met
 #: above the part at rest, which then moves too): on the bound, it is no measurement.
 AMPLITUDE_BOUNDS = (1e-6, 1.5)
-#: A parameter within this fraction of its range of a bound is on it: not a measurement.
-ON_BOUND_TOL = 1e-6
 #: erf(x) is 1 to double precision beyond this: images farther away than it do not count.
 ERF_REACH = 6.0
 #: The moving region above the strip centre ends where v/V falls below this level.
@@ -59,7 +59,6 @@ COLUMNS = (
 )  # fmt: skip
 _LM_ITERATIONS = 30  # batched Levenberg-Marquardt steps of a bootstrap refit (from the full fit)
 _LM_TOL = 1e-6  # relative parameter change below which a refit has converged
-_TWO_OVER_SQRT_PI = 2.0 / math.sqrt(math.pi)
 
 
 class SplitField(NamedTuple):
@@ -108,6 +107,11 @@ class SplitField(NamedTuple):
         return int(np.shape(self.velocity)[1])
 
     @property
+    def rest_line(self) -> int:
+        """The line k over the part at rest farthest from both splits."""
+        return (self.strip.stop + (self.nz - len(self.strip)) // 2) % self.nz
+
+    @property
     def splits(self) -> tuple[float, float]:
         """z of the left and right splits (the strip's edges, between cell centres)."""
         return self.strip.start - 0.5, self.strip.stop - 0.5
@@ -144,8 +148,8 @@ def _model_and_jacobian(p: np.ndarray, z: np.ndarray, splits, nz: int):
     shift = _images(z, [splits[0] - c, splits[1] + c], w, nz)[:, None]
     s_left = (z - (splits[0] - c) + shift) / w
     s_right = (z - (splits[1] + c) + shift) / w
-    g_left = _TWO_OVER_SQRT_PI * np.exp(-s_left * s_left)
-    g_right = _TWO_OVER_SQRT_PI * np.exp(-s_right * s_right)
+    g_left = erf_slope(s_left)
+    g_right = erf_slope(s_right)
     shape = 0.5 * (erf(s_left) - erf(s_right)).sum(axis=1)
     d_centre = (0.5 * a / w * (g_left + g_right)).sum(axis=1)
     d_width = (0.5 * a / w * (g_right * s_right - g_left * s_left)).sum(axis=1)
@@ -193,7 +197,8 @@ def _fit_one(z: np.ndarray, u: np.ndarray, field: SplitField) -> np.ndarray | No
 
 
 def _on_bound(p: np.ndarray, low: np.ndarray, high: np.ndarray) -> bool:
-    """Centre or amplitude on a bound, or width on its upper one (the lower one is a step)."""
+    """Centre or amplitude on a bound, or width on its upper one (the lower one is a step):
+    within ``ON_BOUND_TOL`` of the parameter's range, as the planar band's fit judges."""
     tol = ON_BOUND_TOL * (high - low)
     near = (p - low <= tol) | (high - p <= tol)
     return bool(near[0] or near[1] or high[2] - p[2] <= tol[2])
@@ -408,7 +413,7 @@ def merge_height(source) -> float:
     speeds (NaN if none): the two zones have met above the part at rest, and the shear has
     left the split (a plug that dies out above the strip while nothing moves is a dome)."""
     field = SplitField.of(source)
-    far = (field.strip.stop + (field.nz - len(field.strip)) // 2) % field.nz
+    far = field.rest_line
     u = np.asarray(field.velocity, dtype=float)
     strip = centre_line_velocity(field) * field.strip_speed
     for h in range(1, field.filling + 1):
@@ -420,8 +425,8 @@ def merge_height(source) -> float:
 
 def _rest_speed(field: SplitField) -> float:
     """v/V at the surface line farthest from both splits, over the part at rest."""
-    far = (field.strip.stop + (field.nz - len(field.strip)) // 2) % field.nz
-    return float(np.asarray(field.velocity, dtype=float)[field.filling, far] / field.strip_speed)
+    rest = np.asarray(field.velocity, dtype=float)[field.filling, field.rest_line]
+    return float(rest / field.strip_speed)
 
 
 def _number(row, key: str) -> float:

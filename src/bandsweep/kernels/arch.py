@@ -21,10 +21,11 @@ XP, XM, YP, YM = 0, 1, 2, 3
 # Indices into the coefficient vector ``coef`` (float64) and the switch vector ``flags`` (int64).
 A_LINE, A_OPP, A_TOUCH, A_SELF, C1, C2, EPS, K, KF, SIGMA, SIGMA_PSI, F0, KAPPA = range(13)
 N_COEF = 13
-(
-    PENALTY_GRADIENT, TRANSPORT_THRESHOLD, STATIC_TOP, STATIC_BOTTOM, STATIC_HOLD,
-    STATIC_PERMANENT, FACE_PLANE,
-) = range(7)  # fmt: skip
+# Flags 2 and 3 were the static walls' (F1 == 0, F2 == 0), which no kernel read: a boundary's
+# ``held`` arrays carry them. The slots stay free rather than renumber the others, which a
+# kernel loaded from Numba's cache holds as compiled constants (it does not see them change).
+PENALTY_GRADIENT, TRANSPORT_THRESHOLD = 0, 1
+STATIC_HOLD, STATIC_PERMANENT, FACE_PLANE = 4, 5, 6
 N_FLAGS = 7
 
 # Rows of ``stuck`` (uint8, one entry per cell of a row): 1 while a cell next to a wall with zero

@@ -84,7 +84,7 @@ def profile_figure(tables: Tables, sweep: str, path: Path, title: str | None = N
         ax_v, ax_d = axes[row]
         at_case = runs[np.isclose(runs["wall_ratio"], ratio)]
         if average:
-            _draw_average(tables, at_case, configs, ax_v, ax_d, len(groups))
+            _draw_average(tables, at_case, configs, ax_v, ax_d)
         else:
             _draw_configs(tables, at_case, configs, ax_v, ax_d)
         ax_v.set_ylabel(f"{case}\n|v| (mass-flux velocity, cells / step)")
@@ -123,7 +123,7 @@ def _draw_configs(tables, at_case, configs, ax_v, ax_d) -> None:
         _band(ax_d, y, density, f"C{k}", label)
 
 
-def _draw_average(tables, at_case, configs, ax_v, ax_d, n_configs) -> None:
+def _draw_average(tables, at_case, configs, ax_v, ax_d) -> None:
     """Mean over configurations of each configuration's mean profile; shaded dark: s.e. over
     configurations, light: their spread (± 1 standard deviation)."""
     means_v, means_d = [], []

@@ -19,6 +19,7 @@ from bandsweep import split_bottom
 from bandsweep.paper.canvas import figure, save
 from bandsweep.paper.measures import PowerLaw, fit_power_law, fmt, mean_sem
 from bandsweep.paper.tables import Tables, reading_of
+from bandsweep.params import strip_lines
 
 #: The readings the section reports, in this order (others are listed after them): the
 #: planar readings' names, with "faces=line" where the face averages are not the split-bottom
@@ -64,8 +65,9 @@ def zones_of_today(tables: Tables):
     """The zones table with today's validity rule (as ``refresh_band_metrics`` does for the
     planar band): a fit whose amplitude reached ``split_bottom.AMPLITUDE_BOUNDS`` (older tables
     allowed more) is no zone, nor is a fit at or above the height where the two zones have met
-    above the part at rest (:func:`merge_height`: the profile is then a bump on a moving
-    background, and its "width" measures the background); their values are NaN, ``ok`` False.
+    above the part at rest (:func:`bandsweep.split_bottom.merge_height`: the profile is then a
+    bump on a moving background, and its "width" measures the background); their values are
+    NaN, ``ok`` False.
     Computed once per set of tables."""
     cached = getattr(tables.split, "_today", None)
     if cached is not None:
@@ -91,19 +93,23 @@ def merge_heights(tables: Tables) -> dict:
     if cached is None:
         runs = split_runs(tables)
         cached = {} if runs is None else {
-            (run["sweep"], run["run_id"]): merge_height(tables, run) for _, run in runs.iterrows()
+            (run["sweep"], run["run_id"]): _stored_merge_height(tables, run)
+            for _, run in runs.iterrows()
         }  # fmt: skip
         object.__setattr__(tables.split, "_merge", cached)
     return cached
 
 
-def merge_height(tables: Tables, run) -> float:
-    """The height where the two zones meet above the part at rest (from the stored field)."""
-    strip = range((int(run["nz"]) - int(run["strip_width"])) // 2,
-                  (int(run["nz"]) + int(run["strip_width"])) // 2)  # fmt: skip
+def _stored_merge_height(tables: Tables, run) -> float:
+    """:func:`bandsweep.split_bottom.merge_height` of a run's stored field."""
     return split_bottom.merge_height(
-        split_bottom.SplitField(_field(tables, run), None, strip, 1.0)
+        split_bottom.SplitField(_field(tables, run), None, _strip(run), 1.0)
     )
+
+
+def _strip(run) -> range:
+    """The lines k of a runs-table row's moving strip."""
+    return strip_lines(int(run["nz"]), int(run["strip_width"]))
 
 
 def filling_summary(tables: Tables):
@@ -182,10 +188,7 @@ def surface_profiles(tables: Tables, runs):
         ]
         if not len(top) or not len(fit) or not run["strip_speed"] > 0:
             continue
-        strip = range(
-            (int(run["nz"]) - int(run["strip_width"])) // 2,
-            (int(run["nz"]) - int(run["strip_width"])) // 2 + int(run["strip_width"]),
-        )
+        strip = _strip(run)
         profiles.append(
             split_bottom.SurfaceProfile(
                 top["z"].to_numpy(dtype=float), top["velocity"].to_numpy() / run["strip_speed"],
@@ -406,8 +409,8 @@ def cross_section_figure(tables: Tables, reading: str, path: Path) -> Path | Non
         image = ax.imshow(u, origin="lower", cmap="viridis", vmin=0.0, vmax=1.0,
                           aspect="auto", interpolation="nearest")  # fmt: skip
         ax.contour(u, levels=[0.1, 0.5, 0.9], colors=["w", "r", "w"], linewidths=1.0)
-        k0 = (int(run["nz"]) - int(run["strip_width"])) // 2
-        for z in (k0 - 0.5, k0 + int(run["strip_width"]) - 0.5):
+        strip = _strip(run)
+        for z in (strip.start - 0.5, strip.stop - 0.5):
             ax.axvline(z, color="k", linestyle=":", linewidth=1.0)
         ax.set_title(f"H = {int(run['filling'])} cells, strip {int(run['strip_width'])}")
         ax.set_xlabel("z (cells; dotted: the splits)")
@@ -435,12 +438,11 @@ def zone_figure(tables: Tables, reading: str, path: Path) -> Path | None:
     for h, color in zip(fillings, colors, strict=True):
         run = chosen[chosen["filling"] == h].iloc[0]
         u = _field(tables, run)
-        k0 = (int(run["nz"]) - int(run["strip_width"])) // 2
-        d = np.arange(int(run["nz"])) - (k0 - 0.5)  # from the left split, + over the strip
-        half = slice(0, k0 + int(run["strip_width"]) // 2)
+        strip = _strip(run)
+        d = np.arange(int(run["nz"])) - (strip.start - 0.5)  # from the left split, + over it
+        half = slice(0, strip.start + len(strip) // 2)
         ax_s.plot(d[half], u[h, half], "o-", color=color, markersize=3, label=f"H = {h}")
-        ax_c.plot(split_bottom.centre_line_velocity(
-            split_bottom.SplitField(u, None, range(k0, k0 + int(run["strip_width"])), 1.0)),
+        ax_c.plot(split_bottom.centre_line_velocity(split_bottom.SplitField(u, None, strip, 1.0)),
             np.arange(h + 1), color=color, label=f"H = {h}")  # fmt: skip
     x = np.linspace(-8, 8, 200)
     ax_s.plot(x, 0.5 * (1 + erf(x)), "k--", linewidth=1.0, label="erf, W = 1 cell")
