@@ -247,7 +247,8 @@ def test_manifest_and_part_metadata_hold_the_provenance(tiny_file, reference):
     assert manifest["sweep_files"] == {session["sweep_sha256"]: TINY}  # the text, once
     assert "sweep_text" not in session and session["status"] == "completed"
     assert session["root_seed"] == 11 and session["counts"]["ok"] == N_RUNS
-    assert set(session["versions"]) >= {"bandsweep", "numpy", "numba", "git_commit"}
+    recorded = {"bandsweep", "numpy", "numba", "scipy", "emcee", "git_commit"}
+    assert set(session["versions"]) >= recorded
     assert session["started_at"] <= session["ended_at"]
     part = store.part_files(reference / "runs")[0]
     meta = store.provenance_of(part)

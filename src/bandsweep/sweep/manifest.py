@@ -37,7 +37,9 @@ def git_commit() -> str | None:
 
 def versions() -> dict[str, str | None]:
     """Versions of bandsweep and the libraries that decide its numbers."""
+    import emcee
     import numba
+    import scipy
 
     import bandsweep
 
@@ -45,6 +47,8 @@ def versions() -> dict[str, str | None]:
         "bandsweep": bandsweep.__version__,
         "numpy": np.__version__,
         "numba": numba.__version__,
+        "scipy": scipy.__version__,  # the fits (the golden digests hash their output)
+        "emcee": emcee.__version__,  # the errors' autocorrelation times
         "pyarrow": pa.__version__,
         "python": sys.version.split()[0],
         "git_commit": git_commit(),
