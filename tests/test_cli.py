@@ -57,7 +57,7 @@ def test_help_lists_every_params_field_with_defaults_and_examples(capsys):
         (["--F1", "1e-20", "--F2", "0"], "F1=1e-20 must be 0 or at least 1e-12"),
         (["--F2", "1e-13"], "F2=1e-13 must be 0 or at least 1e-12"),
         # sizes: refused before anything is allocated
-        (["--nx", "8192", "--ny", "8192"], "needs about 14.5 GB of memory"),
+        (["--nx", "8192", "--ny", "8192"], "needs about 15.6 GB of memory"),
         (["--lattice", "cubic", "--nx", "406", "--ny", "406", "--nz", "406"], "--max-memory"),
         (["--steps", "1000000000000"], "steps=1000000000000 needs about"),
         (["--steps", "1000000000000", "--warmup", "999999999999"], "above the limit of 4 GB"),

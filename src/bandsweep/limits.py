@@ -21,9 +21,10 @@ DEFAULT_MAX_RUNS = 100_000
 #: A sweep with more runs than this shows progress while it is expanded and validated.
 EXPAND_PROGRESS_RUNS = 10_000
 
-#: float64 arrays per cell of the lattice state (force, spare, psi, rate, flux, limiter, moved,
-#: bonds) and of the final fields a Result copies, on each lattice (see simulate.State).
-_STATE_ARRAYS = {"square": 17, "cubic": 36}
+#: float64 arrays per cell of the lattice state and its workspace (force, spare, psi, rate,
+#: flux, limiter, moved, three bonds, psi_next) and of the final fields a Result copies, on
+#: each lattice (``state.State``, ``workspace.Workspace``).
+_STATE_ARRAYS = {"square": 19, "cubic": 37}
 _FIELD_ARRAYS = {"square": 7, "cubic": 16}
 _EPISODE_BYTES_PER_CELL = 24  # the agglomeration counters (int64) of each interior cell
 #: The per-step time series (3 float64) is kept in chunks and concatenated at the end, with
