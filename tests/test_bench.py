@@ -1,4 +1,5 @@
-"""bandsweep bench: it runs and reports (no timing assertions: the machine may be busy)."""
+"""bandsweep bench: it runs and reports what it measured (no assertion on a time's size: the
+machine may be busy; the report's numbers are held to the measurements behind them)."""
 
 import platform
 
@@ -27,14 +28,39 @@ def tiny_sweep(tmp_path):
     return path
 
 
-def test_bench_quick_with_a_sweep_file(tiny_sweep, capsys):
+def test_bench_quick_with_a_sweep_file(tiny_sweep, capsys, monkeypatch):
+    reports = []
+    original = bench_report.format_report
+
+    def format_report(report):
+        reports.append(report)
+        return original(report)
+
+    monkeypatch.setattr(bench_report, "format_report", format_report)
     code = cli.main(["bench", "--quick", "--sweep", str(tiny_sweep), "--jobs", "2"])
     out, err = capsys.readouterr()
     assert code == 0
+    (report,) = reports
+    # one table row per measured lattice, its rate and its time per cell, as measured
+    assert [(r.lattice, r.n, r.steps) for r in report.rates] == list(bench_report.QUICK_SIZES)
+    for r in report.rates:
+        assert r.per_second > 0 and r.cells == r.n ** (3 if r.lattice == "cubic" else 2)
+        row = f"{r.lattice:8s}{r.size:>10s}{r.per_second / 1e6:20.1f}{1e9 / r.per_second:14.1f}"
+        assert row in out
+    assert f"noise generator (64 x 64) {report.noise_ns:.2f} ns per draw" in out
+    # the sweep's estimate: 4 runs of 8 x 8 x 20 steps at the rate measured for 64 cells
+    e = report.estimate
+    assert e.runs == 4 and e.cell_updates == 4 * 64 * 20 and e.per_run_overhead == 0.0
+    rate_64 = bench_report.rate_for(report.rates, "square", 64)
+    assert e.serial == pytest.approx(4 * 64 * 20 / rate_64)
+    ideal = 2 if bench.os.cpu_count() >= 2 else 1  # --quick measures no speed-up
+    assert e.wall == pytest.approx(max(e.serial / ideal, e.serial / 4))
+    duration = bench_report._duration
+    assert f"estimated wall time: {duration(e.serial)} on 1 worker, {duration(e.wall)} on 2" in out
     assert "bandsweep bench: kernel" in err  # progress on stderr
     assert "Numba target" in out and "vector features" in out
-    assert "M cell updates/s" in out and "square" in out and "cubic" in out
-    assert "noise generator (64 x 64)" in out and "ns per draw" in out  # no 64 x 64 rate here
+    assert "M cell updates/s" in out
+    assert "draws a cell" not in out  # no 64 x 64 rate to compare the noise with in --quick
     assert "AVX-512 against AVX2: skipped (--quick)" in out
     assert f"sweep {tiny_sweep}: 4 runs" in out and "4 runs of 8 x 8, 20 steps" in out
     assert "estimated wall time" in out and "on 2 workers" in out
