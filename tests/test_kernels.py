@@ -11,7 +11,7 @@ from bandsweep.state import initial_state
 from bandsweep.stepper import advance
 
 import naive
-from conftest import KERNEL_ATOL, KERNEL_RTOL
+from conftest import KERNEL_ATOL, KERNEL_RTOL, NO_JIT, reference_only, steps
 
 WALLS = {"both": (1.0, 0.7), "bottom-static": (1.0, 0.0), "top-static": (0.0, 1.3)}
 CASES = list(itertools.product(MODELS, PENALTIES, TRANSPORTS, WALLS))
@@ -35,8 +35,8 @@ def test_kernel_matches_reference_over_100_steps(model, penalty, transport, wall
     params = small_params(model, penalty, transport, walls)
     state = initial_state(params)
     prof = np.zeros((arch.N_PROF, params.ny))
-    _, diverged = advance(state, params, 100, prof=prof)
-    force, psi, rate, prof_ref = naive.run(params, 100)
+    _, diverged = advance(state, params, steps(100), prof=prof)
+    force, psi, rate, prof_ref = naive.run(params, steps(100))
     assert not diverged
     assert_close(state.force, force)
     assert_close(state.psi, psi)
@@ -61,11 +61,11 @@ def test_reference_sees_the_noise_the_kernel_draws():
 def test_chunked_advance_equals_one_call():
     params = small_params("complete", "gradient", "log1p", "both")
     whole = initial_state(params)
-    advance(whole, params, 90)
+    advance(whole, params, steps(90))
     parts = initial_state(params)
-    for n in (1, 30, 59):
+    for n in (1, steps(30), steps(90) - 1 - steps(30)):
         advance(parts, params, n)
-    assert parts.step == whole.step == 90
+    assert parts.step == whole.step == steps(90)
     np.testing.assert_array_equal(parts.force, whole.force)
     np.testing.assert_array_equal(parts.psi, whole.psi)
 
@@ -74,9 +74,9 @@ def test_chunked_advance_equals_one_call():
 def test_row_parallel_kernel_is_bit_identical(model):
     params = small_params(model, "gradient", "log1p", "both", nx=13, ny=17)
     serial = initial_state(params)
-    advance(serial, params, 60)
+    advance(serial, params, steps(60))
     threaded = initial_state(params)
-    advance(threaded, params, 60, threads=2, force_parallel=True)
+    advance(threaded, params, steps(60), threads=2, force_parallel=True)
     np.testing.assert_array_equal(threaded.force, serial.force)
     np.testing.assert_array_equal(threaded.psi, serial.psi)
     np.testing.assert_array_equal(threaded.rate, serial.rate)
@@ -86,7 +86,7 @@ def test_glued_wall_rows_never_change():
     params = small_params("complete", "gradient", "log1p", "bottom-static")
     state = initial_state(params)
     before = state.force[:, [0, -1]].copy(), state.psi[[0, -1]].copy()
-    advance(state, params, 50)
+    advance(state, params, steps(50))
     np.testing.assert_array_equal(state.force[:, [0, -1]], before[0])
     np.testing.assert_array_equal(state.psi[[0, -1]], before[1])
 
@@ -98,7 +98,7 @@ KAPPAS = (0.5, 3.0)
 #: amplifies that about tenfold per step (measured from the initial state: 1e-13 after 10
 #: steps, O(1) after 40). So they are compared over a few steps, from a developed state where
 #: the density differences, and with them kappa, matter.
-KAPPA_DEVELOP, KAPPA_STEPS = 100, 5
+KAPPA_DEVELOP, KAPPA_STEPS = steps(100), 5
 
 
 def compare_from_developed(params, develop, steps):
@@ -127,12 +127,14 @@ def test_kernel_matches_reference_with_kappa(kappa, penalty):
     assert_close(state.force, force)
     assert_close(state.psi, psi)
     assert_close(state.rate, rate)
-    assert state.psi[1:-1].std() > 0.1  # density differences of 0.1 and more: e^kappa|d| bites
+    if not NO_JIT:  # a fifth of the development leaves smaller density differences
+        assert state.psi[1:-1].std() > 0.1  # differences of 0.1 and more: e^kappa|d| bites
     # and kappa is seen: the same steps with kappa = 1 end elsewhere
     unit, _ = compare_from_developed(params.replace(kappa=1.0), KAPPA_DEVELOP, KAPPA_STEPS)
     assert np.abs(unit.force - state.force).max() > 1e-3
 
 
+@reference_only
 @pytest.mark.parametrize("kappa", [*KAPPAS, 1.0])
 def test_reference_penalty_factor_is_printed_with_kappa(kappa):
     # eqs 7-10: d / (|d| + epsilon) e^(kappa |d|); kappa = 1 through the kernels' exp_unit

@@ -26,9 +26,9 @@ from bandsweep.state import initial_state, n_profiles
 from bandsweep.stepper import advance
 
 import naive
-from conftest import KERNEL_ATOL, KERNEL_RTOL
+from conftest import KERNEL_ATOL, KERNEL_RTOL, NO_JIT, reference_only, steps
 
-STEPS = 40
+STEPS = steps(40)
 CLOSE = dict(rtol=KERNEL_RTOL, atol=KERNEL_ATOL)
 F0_COMPLETE = 0.1  # holds part of the resting row's cells; permanent slip releases some
 F0_SIMPLE = 0.05  # no penalty kicks: the simple model's forces stay smaller
@@ -79,7 +79,9 @@ def max_differences(params, steps=STEPS):
     }
 
 
-@pytest.mark.parametrize("strip_width", [3, 4])
+# an even strip width as well as an odd one; under NUMBA_DISABLE_JIT the odd one alone, which
+# executes the same kernel lines
+@pytest.mark.parametrize("strip_width", [3] if NO_JIT else [3, 4])
 @pytest.mark.parametrize("case", list(CASES))
 def test_kernel_matches_reference_split_bottom(case, strip_width):
     params = split_params(strip_width, **CASES[case])
@@ -126,6 +128,7 @@ def held_counts(params, steps=STEPS):
     return counts, int(resting.sum())
 
 
+@reference_only
 @pytest.mark.parametrize(
     "case", ["hold-reversible", "hold-permanent", "printed-reversible", "printed-permanent"]
 )
@@ -143,6 +146,7 @@ def test_static_friction_is_exercised(case):
             assert series[1] > series[-1], direction
 
 
+@reference_only
 def test_no_static_friction_without_a_resting_part():
     # F2 != 0: the whole bottom moves and nothing holds row ny-2, whatever F0 and the reading
     params = split_params(F2=0.5, F0=10.0)
@@ -188,6 +192,7 @@ ABLATIONS = {
 }
 
 
+@reference_only
 @pytest.mark.parametrize("ablation", list(ABLATIONS))
 def test_each_rule_changes_the_result(ablation, monkeypatch):
     params = split_params(F0=0.3)

@@ -27,7 +27,7 @@ from test_cubic import cubic, run_with_profile
 from test_kernels import small_params
 
 import naive
-from conftest import KERNEL_ATOL, KERNEL_RTOL
+from conftest import KERNEL_ATOL, KERNEL_RTOL, NO_JIT, reference_only, steps
 from naive import XB, XF, XM, XP, ZD, ZL, ZR, ZU
 
 READINGS = ("hold", "printed")
@@ -60,16 +60,18 @@ def conditions(force, params, planar=True):
     return {"x": np.abs(d) < params.F0, "z": np.abs(dz) < params.F0}
 
 
-def rule_counts(params, steps):
+def rule_counts(params, n_steps):
     """Cells the rule acts on at each step of the reference run, per direction."""
     return [
         {direction: int(mask.sum()) for direction, mask in held.items()}
-        for *_, held in held_row_steps(params, steps)
+        for *_, held in held_row_steps(params, n_steps)
     ]
 
 
-def assert_rule_is_exercised(params, steps):
-    counts = rule_counts(params, steps)
+def assert_rule_is_exercised(params, n_steps):
+    if NO_JIT:  # a second reference run, and a property of the reference alone
+        return
+    counts = rule_counts(params, n_steps)
     cells = params.nx * params.nz
     for direction in counts[0]:
         series = [step[direction] for step in counts]
@@ -88,9 +90,9 @@ def test_square_kernel_matches_reference_with_static_friction(model, reading, sl
         model, "gradient", "log1p", walls, F0=F0_SIMPLE if model == "simple" else F0_SQUARE,
         static_friction=reading, static_slip=slip,
     )  # fmt: skip
-    state, prof, _, diverged = run_with_profile(params, 100)
+    state, prof, _, diverged = run_with_profile(params, steps(100))
     assert not diverged
-    assert_matches(state, prof, naive.run(params, 100))
+    assert_matches(state, prof, naive.run(params, steps(100)))
     assert_rule_is_exercised(params, 100)
 
 
@@ -105,14 +107,14 @@ def test_cubic_kernel_matches_reference_with_static_friction(components, reading
         static_slip=slip,
     )  # fmt: skip
     params = cubic(square, nz=4, components=components)
-    state, prof, _, diverged = run_with_profile(params, 60)
+    state, prof, _, diverged = run_with_profile(params, steps(60))
     assert not diverged
-    assert_matches(state, prof, naive.run_cubic(params, 60))
+    assert_matches(state, prof, naive.run_cubic(params, steps(60)))
     assert_rule_is_exercised(params, 60)
 
 
 # -- the reference's rule on its own ------------------------------------------------------------
-def held_row_steps(params, steps):
+def held_row_steps(params, n_steps):
     """Yield (force, rate, noise, held) after each reference step; held: {direction: mask} of
     the cells the rule acted on at that step."""
     c = naive.Coefficients.from_params(params)
@@ -122,7 +124,7 @@ def held_row_steps(params, steps):
     else:
         force, psi, rate = naive.initial_state(params)
     slip = {}
-    for t in range(steps):
+    for t in range(n_steps):
         if params.cubic:
             noise = naive.kernel_noise_cubic(params, t)
             force, psi, _ = naive.step_cubic(force, psi, rate, c, noise, planar, slip)
@@ -136,6 +138,7 @@ def held_row_steps(params, steps):
         yield force, rate, noise, held
 
 
+@reference_only
 @pytest.mark.parametrize("walls", STATIC_WALLS)
 @pytest.mark.parametrize("slip", SLIPS)
 @pytest.mark.parametrize("lattice", ["square", "planar"])
@@ -156,6 +159,7 @@ def test_hold_makes_the_resultant_exactly_zero_on_held_cells(lattice, slip, wall
     assert held_somewhere > 0
 
 
+@reference_only
 @pytest.mark.parametrize("walls", STATIC_WALLS)
 @pytest.mark.parametrize("slip", SLIPS)
 def test_cubic_hold_cancels_x_and_z_on_held_cells(slip, walls):
@@ -185,6 +189,7 @@ def test_cubic_hold_cancels_x_and_z_on_held_cells(slip, walls):
     assert held_somewhere > 0
 
 
+@reference_only
 @pytest.mark.parametrize("walls", STATIC_WALLS)
 def test_printed_reading_doubles_the_resultant_on_held_cells(walls):
     params = small_params(
@@ -200,6 +205,7 @@ def test_printed_reading_doubles_the_resultant_on_held_cells(walls):
     assert held_somewhere > 0
 
 
+@reference_only
 def test_permanent_release_is_for_good():
     # once a cell's condition fails it follows the regular equation: its mask never comes back
     params = small_params(
@@ -215,6 +221,7 @@ def test_permanent_release_is_for_good():
     assert not previous.all()
 
 
+@reference_only
 @pytest.mark.parametrize(("reading", "slip"), list(itertools.product(READINGS, SLIPS)))
 def test_no_static_friction_when_both_walls_are_driven(reading, slip):
     # the rule applies only next to a wall whose force is exactly zero
