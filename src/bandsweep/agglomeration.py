@@ -19,6 +19,7 @@ import math
 import numpy as np
 
 from bandsweep.kernels.episodes import take_sample
+from bandsweep.metric_specs import names
 
 #: A cell is agglomerated while psi exceeds this (the paper: "above 60 percent of its capacity").
 LEVEL = 0.6
@@ -27,15 +28,8 @@ LEVEL = 0.6
 #: 3 percent of a default run.
 SAMPLE_EVERY = 10
 
-METRIC_KEYS = (
-    "agglomeration_time_fraction",
-    "agglomeration_episodes",
-    "agglomeration_censored_fraction",
-    "agglomeration_lifetime_mean",
-    "agglomeration_lifetime_p95",
-    "agglomeration_lifetime_max",
-    "agglomeration_longest_censored",
-)
+#: The keys of :meth:`EpisodeCounter.metrics`.
+METRIC_KEYS = names("agglomeration")
 
 
 class EpisodeCounter:
@@ -109,6 +103,6 @@ class EpisodeCounter:
         }
 
 
-def undefined_metrics() -> dict[str, float | int]:
+def undefined_episode_metrics() -> dict[str, float | int]:
     """What a run without a valid window (a diverged one) reports."""
     return {key: (0 if key == "agglomeration_episodes" else math.nan) for key in METRIC_KEYS}
