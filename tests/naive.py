@@ -613,6 +613,15 @@ def resultant_x(force, face_iso: bool = False):
     return 0.5 * total if face_iso else total
 
 
+def stress_x(force, face_iso: bool = False):
+    """F_Rx of every row for the stress profile: the interior's (``resultant_x``), and the
+    glued rows' own 2D resultant XP + XM, which sets their speed (departure 13: the mean of the
+    pair sums is the interior's rule)."""
+    out = resultant_x(force, face_iso)
+    out[[0, -1]] = resultant_x(force)[[0, -1]]
+    return out
+
+
 def resultant_y(force, face_iso: bool = False):
     """F_Ry = (YP + YM) + (YF + YB), halved with ``face_iso``."""
     total = (force[YP] + force[YM]) + (force[YF] + force[YB])
@@ -716,7 +725,7 @@ def profile_sums(force, psi, rate, realised, face_iso: bool = False):
         row_sums(np.abs(rate[0])),
         row_sums(psi),
         row_sums(realised),
-        row_sums(resultant_x(force, face_iso)),
+        row_sums(stress_x(force, face_iso)),
     ]
 
 
