@@ -316,12 +316,15 @@ def rate_row(i, nf, psi, rate, flux, noise, work, bits, row_stats, coef, flags, 
     else:
         # face_average = "isotropic": the mean of the two pair sums, so that a cell whose four
         # faces carry one force has the 2D resultant, as the walls do (docs/model.md,
-        # departure 13); 1.0 (exact) for the other readings
-        pairs = 0.5 if flags[FACE_ISOTROPIC] != 0 else 1.0
+        # departure 13); the other readings sum them (a loop-invariant test, which LLVM
+        # unswitches: their loop and flop count are unchanged)
+        iso = flags[FACE_ISOTROPIC] != 0
         for m in range(n):
-            fx = pairs * ((nf[XP, i, m] + nf[XM, i, m]) + (nf[XF, i, m] + nf[XB, i, m]))
-            fy = pairs * ((nf[YP, i, m] + nf[YM, i, m]) + (nf[YF, i, m] + nf[YB, i, m]))
-            fz = pairs * ((nf[ZU, i, m] + nf[ZD, i, m]) + (nf[ZR, i, m] + nf[ZL, i, m]))
+            fx = (nf[XP, i, m] + nf[XM, i, m]) + (nf[XF, i, m] + nf[XB, i, m])
+            fy = (nf[YP, i, m] + nf[YM, i, m]) + (nf[YF, i, m] + nf[YB, i, m])
+            fz = (nf[ZU, i, m] + nf[ZD, i, m]) + (nf[ZR, i, m] + nf[ZL, i, m])
+            if iso:
+                fx, fy, fz = 0.5 * fx, 0.5 * fy, 0.5 * fz
             rate[0, i, m] = fx
             rate[1, i, m] = fy
             rate[2, i, m] = fz
