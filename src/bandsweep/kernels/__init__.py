@@ -28,7 +28,10 @@ def drop_stale_cache(package: Path = Path(__file__).parent) -> bool:
     fingerprint of all the package's sources, kept beside the in-tree cache
     (``__pycache__``), drops the cache files when any source changes. Where that directory is
     not writable Numba caches per user, keyed by each file's path and time stamp, which an
-    install renews; nothing is done there. Returns whether files were dropped.
+    install renews; nothing is done there. One race is left: a process that imported the
+    older sources and is still compiling can write its cache after a newer process wrote the
+    stamp; after editing a kernel while such a process runs, delete ``__pycache__``.
+    Returns whether files were dropped.
     """
     digest = hashlib.sha256()
     for source in sorted(package.glob("*.py")):
