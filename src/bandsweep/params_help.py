@@ -17,7 +17,7 @@ FIELD_HELP = {
     "face_average": "cubic lattice: line (each face's along-line average along the "
     "component's own direction, the 2D rule), plane (over both directions of the face's "
     "plane, halved) or isotropic (the line rule on all four faces of a component, each "
-    "paired with the mean of the other three: y and z alike for x)",
+    "face's opposite term the mean of the other three; departure 13)",
     "geometry": "couette: planar Couette flow between the two driven walls; split-bottom: the "
     "split-bottom cell (cubic lattice only), a free surface on top",
     "strip_width": "split-bottom: lines of the moving strip across z, in the middle (1 .. nz-1)",
