@@ -90,32 +90,20 @@ def test_kernel_matches_reference_cubic_options(penalty, transport):
     assert_matches_reference(state, prof, (force, psi, rate, prof_ref))
 
 
+@pytest.mark.parametrize("face_average", ["plane", "isotropic"])
 @pytest.mark.parametrize("model", MODELS)
-def test_kernel_matches_reference_face_average_plane(model):
-    # face_average = "plane": every face's line spans its plane (docs/model.md); the reference
-    # writes it from that text
+def test_kernel_matches_reference_face_averages(model, face_average):
+    # the readings of docs/model.md that couple the lines across z: "plane" (every face's line
+    # spans its plane, departure 12) and "isotropic" (every face's line along its component's
+    # own direction, its opposite term the mean of the component's other three faces,
+    # departure 13); the reference writes each from that text, and each differs from the others
     params = cubic(small_params(model, "gradient", "log1p", "both", nx=5, ny=8), nz=4)
-    params = params.replace(face_average="plane")
+    params = params.replace(face_average=face_average)
     state, prof, _, diverged = run_with_profile(params, 60)
     force, psi, rate, prof_ref = naive.run_cubic(params, 60)
     assert not diverged
     assert_matches_reference(state, prof, (force, psi, rate, prof_ref))
-    line = params.replace(face_average="line")
-    assert not np.allclose(run_with_profile(line, 60)[0].force, state.force)
-
-
-@pytest.mark.parametrize("model", MODELS)
-def test_kernel_matches_reference_face_average_isotropic(model):
-    # face_average = "isotropic" (docs/model.md, departure 13): every face's line along its
-    # component's own direction, every opposite term the mean of the other three faces of the
-    # component; the reference writes it from that text
-    params = cubic(small_params(model, "gradient", "log1p", "both", nx=5, ny=8), nz=4)
-    params = params.replace(face_average="isotropic")
-    state, prof, _, diverged = run_with_profile(params, 60)
-    force, psi, rate, prof_ref = naive.run_cubic(params, 60)
-    assert not diverged
-    assert_matches_reference(state, prof, (force, psi, rate, prof_ref))
-    for other in ("line", "plane"):
+    for other in {"line", "plane", "isotropic"} - {face_average}:
         assert not np.allclose(
             run_with_profile(params.replace(face_average=other), 60)[0].force, state.force
         )
