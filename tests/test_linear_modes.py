@@ -105,6 +105,36 @@ def update_matrix_cubic(model, face_average="line"):
     return np.array(columns).T, shape
 
 
+def assert_only_neutral(m, basis):
+    """The eigenvalues of ``m`` of modulus 1 are exactly 1, as many as ``basis`` (a list of
+    modes) holds, their eigenvectors span it, and every other mode is damped."""
+    n_neutral = len(basis)
+    values, vectors = np.linalg.eig(m)
+    keep = np.abs(values) > 1 - 1e-9
+    assert keep.sum() == n_neutral
+    np.testing.assert_allclose(values[keep], 1.0, atol=1e-9)
+    span = np.array([mode.reshape(-1) for mode in basis]).T
+    vecs = vectors[:, keep].real
+    projection = span @ np.linalg.lstsq(span, vecs, rcond=None)[0]
+    np.testing.assert_allclose(projection, vecs, atol=1e-9)
+    assert np.sort(np.abs(values))[:-n_neutral].max() < 0.999
+
+
+def line_modes(shape, x_faces, z_faces):
+    """x uniform on ``x_faces`` along each line (i, k), and z on ``z_faces`` along (i, j)."""
+    modes = []
+    for i in range(NY - 2):
+        for k in range(NZ):
+            mode = np.zeros(shape)
+            mode[x_faces, i, k, :] = 1.0
+            modes.append(mode)
+        for j in range(NX):
+            mode = np.zeros(shape)
+            mode[z_faces, i, :, j] = 1.0
+            modes.append(mode)
+    return modes
+
+
 def test_cubic_complete_preset_leaves_only_the_wall_pairs_neutral():
     # the cubic lattice keeps the square lattice's neutral modes in every plane k (XP = XM
     # uniform along a line of j) and adds their z twins (ZU = ZD uniform along a line of k):
@@ -113,26 +143,7 @@ def test_cubic_complete_preset_leaves_only_the_wall_pairs_neutral():
     # line and touching face would otherwise never leave the row (docs/model.md, "The cubic
     # lattice").
     m, shape = update_matrix_cubic("complete")
-    values, vectors = np.linalg.eig(m)
-    keep = np.abs(values) > 1 - 1e-9
-    n_neutral = (NY - 2) * NZ + (NY - 2) * NX
-    assert keep.sum() == n_neutral
-    np.testing.assert_allclose(values[keep], 1.0, atol=1e-9)
-    basis = []
-    for i in range(NY - 2):
-        for k in range(NZ):
-            mode = np.zeros(shape)
-            mode[[0, 1], i, k, :] = 1.0  # XP = XM along the line (i, k)
-            basis.append(mode.reshape(-1))
-        for j in range(NX):
-            mode = np.zeros(shape)
-            mode[[8, 9], i, :, j] = 1.0  # ZU = ZD along the line (i, j)
-            basis.append(mode.reshape(-1))
-    basis = np.array(basis).T
-    vecs = vectors[:, keep].real
-    projection = basis @ np.linalg.lstsq(basis, vecs, rcond=None)[0]
-    np.testing.assert_allclose(projection, vecs, atol=1e-9)
-    assert np.sort(np.abs(values))[:-n_neutral].max() < 0.999
+    assert_only_neutral(m, line_modes(shape, [0, 1], [8, 9]))
 
 
 def test_cubic_simple_model_damps_everything():
@@ -147,20 +158,13 @@ def test_cubic_plane_averages_leave_only_the_row_means_neutral():
     # mode per row), held through c1 and the walls; everything else, the period-2 mode of
     # departure 2 included, is damped
     m, shape = update_matrix_cubic("complete", face_average="plane")
-    values, vectors = np.linalg.eig(m)
-    keep = np.abs(values) > 1 - 1e-9
-    assert keep.sum() == 2 * (NY - 2)
-    basis = []
+    row_means = []
     for i in range(NY - 2):
         for pair in ([0, 1], [8, 9]):
             mode = np.zeros(shape)
             mode[pair, i] = 1.0
-            basis.append(mode.reshape(-1))
-    basis = np.array(basis).T
-    vecs = vectors[:, keep].real
-    projection = basis @ np.linalg.lstsq(basis, vecs, rcond=None)[0]
-    np.testing.assert_allclose(projection, vecs, atol=1e-9)
-    assert np.sort(np.abs(values))[: -2 * (NY - 2)].max() < 0.999
+            row_means.append(mode)
+    assert_only_neutral(m, row_means)
 
 
 def test_cubic_isotropic_averages_leave_only_the_four_face_line_modes_neutral():
@@ -170,26 +174,7 @@ def test_cubic_isotropic_averages_leave_only_the_four_face_line_modes_neutral():
     # one line (i, j); both held through c1 and the walls, as on the square lattice. Everything
     # else, the front and back faces' x included, is damped
     m, shape = update_matrix_cubic("complete", face_average="isotropic")
-    values, vectors = np.linalg.eig(m)
-    keep = np.abs(values) > 1 - 1e-9
-    n_neutral = (NY - 2) * NZ + (NY - 2) * NX
-    assert keep.sum() == n_neutral
-    np.testing.assert_allclose(values[keep], 1.0, atol=1e-9)
-    basis = []
-    for i in range(NY - 2):
-        for k in range(NZ):
-            mode = np.zeros(shape)
-            mode[[0, 1, 4, 5], i, k, :] = 1.0  # XP = XM = XF = XB along the line (i, k)
-            basis.append(mode.reshape(-1))
-        for j in range(NX):
-            mode = np.zeros(shape)
-            mode[[8, 9, 10, 11], i, :, j] = 1.0  # ZU = ZD = ZR = ZL along the line (i, j)
-            basis.append(mode.reshape(-1))
-    basis = np.array(basis).T
-    vecs = vectors[:, keep].real
-    projection = basis @ np.linalg.lstsq(basis, vecs, rcond=None)[0]
-    np.testing.assert_allclose(projection, vecs, atol=1e-9)
-    assert np.sort(np.abs(values))[:-n_neutral].max() < 0.999
+    assert_only_neutral(m, line_modes(shape, [0, 1, 4, 5], [8, 9, 10, 11]))
 
 
 def test_cubic_isotropic_simple_model_damps_everything():
