@@ -12,7 +12,8 @@ The families name what computes them: ``band`` (:func:`bandsweep.bands.band_metr
 interior rows' mass-flux velocity, the profile of record), ``rate`` (the same on the requested
 transport rate, :data:`RATE_METRICS`), ``window`` (:func:`bandsweep.blocks.window_metrics`:
 errors and the convergence check), ``run`` and ``density`` and ``shape``
-(:mod:`bandsweep.metrics`), ``agglomeration`` (:mod:`bandsweep.agglomeration`) and ``split``
+(:mod:`bandsweep.metrics`), ``agglomeration`` (:mod:`bandsweep.agglomeration`), ``coherence``
+(:mod:`bandsweep.coherence`) and ``split``
 (:mod:`bandsweep.split_bottom`, NaN in the Couette cell).
 """
 
@@ -206,6 +207,15 @@ _AGGLOMERATION = _family(
     ("agglomeration_longest_censored", "float", "steps", "longest censored episode",
      "longest censored episode (a lower bound of its lifetime)"),
 )  # fmt: skip  # fmt: skip  # fmt: skip
+_COHERENCE = _family(
+    "coherence",
+    ("reversal_share", "float", UNITLESS, "reversal share",
+     "share of interior cells whose x rate changes sign from one step to the next (the rows "
+     "chatter), mean over the window's sampled step pairs"),
+    ("row_coherence", "float", UNITLESS, "row coherence",
+     "share of interior cells moving with their row (the sign of vx that of the row's mean "
+     "vx), mean over the window's samples"),
+)  # fmt: skip
 _SPLIT = _family(
     "split",
     ("surface_width", "float", "cells", "surface zone width W",
@@ -249,6 +259,7 @@ METRICS: tuple[MetricSpec, ...] = (
     *_VZ,
     *_SHAPE,
     *_AGGLOMERATION,
+    *_COHERENCE,
     *_SPLIT,
 )
 #: :data:`METRICS` by name.

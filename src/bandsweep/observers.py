@@ -15,7 +15,7 @@ from typing import Protocol
 
 import numpy as np
 
-from bandsweep import agglomeration
+from bandsweep import agglomeration, coherence
 from bandsweep.params import Params
 from bandsweep.state import State
 
@@ -61,6 +61,29 @@ class On:
         return self.steps[k] if k < len(self.steps) else None
 
 
+class Pairs:
+    """Fires at the steps ``phase + k period - 1`` and ``phase + k period`` for k >= 1: a
+    sample and the step before it (``period`` >= 2)."""
+
+    def __init__(self, period: int, phase: int = 0) -> None:
+        if period < 2:
+            raise ValueError(f"period={period} must be at least 2")
+        self.period, self.phase = period, phase
+
+    def first(self, step: int) -> bool:
+        """Whether ``step`` is the first of a pair (the step before a sample)."""
+        return step > self.phase and (step + 1 - self.phase) % self.period == 0
+
+    def __call__(self, step: int) -> bool:
+        return step > self.phase and (step - self.phase) % self.period in (0, self.period - 1)
+
+    def next_after(self, step: int) -> int:
+        # the two interleaved periodic triggers: the samples, and the steps before them
+        samples = Periodic(self.period, self.phase).next_after(step)
+        before = Periodic(self.period, self.phase - 1).next_after(step)
+        return min(samples, before)
+
+
 def fire(observers: Iterable[Observer], state: State) -> None:
     """Let every observer whose trigger fires at ``state.step`` observe the state."""
     for observer in observers:
@@ -86,6 +109,23 @@ class AgglomerationSampler:
 
     def observe(self, state: State) -> None:
         self.episodes.add(state.psi[1:-1] > agglomeration.LEVEL)
+
+
+class FlowSampler:
+    """Samples the interior cells' x rates every ``coherence.SAMPLE_EVERY`` steps of the
+    averaging window, each time at the step before too, for the chatter and the row coherence
+    of the flow (``coherence.FlowCounter``)."""
+
+    def __init__(self, params: Params) -> None:
+        self.trigger: Trigger = Pairs(coherence.SAMPLE_EVERY, phase=params.warmup)
+        self.flow = coherence.FlowCounter()
+
+    def observe(self, state: State) -> None:
+        vx = state.rate[0]
+        if self.trigger.first(state.step):
+            self.flow.look_before(vx)
+        else:
+            self.flow.add(vx)
 
 
 class Snapshots:

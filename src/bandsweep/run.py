@@ -10,8 +10,8 @@ from typing import Any
 
 import numpy as np
 
-from bandsweep import agglomeration, limits, metrics
-from bandsweep.observers import AgglomerationSampler, Snapshots, fire, next_stop
+from bandsweep import agglomeration, coherence, limits, metrics
+from bandsweep.observers import AgglomerationSampler, FlowSampler, Snapshots, fire, next_stop
 from bandsweep.params import Params
 from bandsweep.result import Result, build_result
 from bandsweep.state import initial_state, n_profiles
@@ -98,7 +98,8 @@ def simulate(
     series_chunks: list[np.ndarray] = []
     diverged = False
     sampler, snapshots = AgglomerationSampler(params), Snapshots(snapshot_steps)
-    observers = (sampler, snapshots)
+    flow = FlowSampler(params)
+    observers = (sampler, flow, snapshots)
     fire(observers, state)
 
     def run(n: int, prof: np.ndarray | None = None, field: np.ndarray | None = None) -> bool:
@@ -155,12 +156,14 @@ def simulate(
         result = measured()
     if diverged:
         lifetimes = agglomeration.undefined_episode_metrics()
+        chatter = coherence.undefined_metrics()
     else:
         lifetimes = sampler.episodes.metrics()
+        chatter = flow.flow.metrics()
     from bandsweep import split_bottom  # pandas: only when a run ends, not at import
 
     split, zones = split_bottom.run_split_metrics(result)
-    result.metrics = metrics.merged(result.metrics, lifetimes, split)
+    result.metrics = metrics.merged(result.metrics, lifetimes, chatter, split)
     if zones is not None:
         result.extra["zones"] = zones
     if snapshot_steps:
