@@ -34,7 +34,7 @@ from joblib import Parallel, delayed
 MEASURES = ("band_center", "band_width", "width_10_90_cells", "band_position")
 COLUMNS = (
     *MEASURES, *(f"{m}_err" for m in MEASURES), "stationary", "drift_z", "n_eff",
-    "stationary_from", "steps_done",
+    "stationary_from",
 )  # fmt: skip
 
 
@@ -42,7 +42,7 @@ def _run(point: dict) -> dict:
     from bandsweep import Params, simulate
 
     result = simulate(Params(**point))
-    return point | {k: result.metrics.get(k, result.steps_done) for k in COLUMNS}
+    return point | {k: result.metrics[k] for k in COLUMNS} | {"steps_done": result.steps_done}
 
 
 def runs(points: list[dict], store: Path, jobs: int) -> pd.DataFrame:
@@ -62,7 +62,8 @@ def runs(points: list[dict], store: Path, jobs: int) -> pd.DataFrame:
 
 def coverage_table(rows: pd.DataFrame, by: list[str]) -> str:
     lines = [f"{'point':30s} {'measure':18s} {'n':>3s} {'mean':>9s} {'sd':>9s} "
-             f"{'med err':>9s} {'sd/err':>7s} {'within':>7s} {'no err':>6s}"]  # fmt: skip
+             f"{'med err':>9s} {'sd/err':>7s} {'rsd/err':>7s} {'within':>7s} {'no err':>6s} "
+             f"{'steps':>7s}"]  # fmt: skip
     for key, part in rows.groupby(by):
         label = ", ".join(f"{b}={v:g}" for b, v in zip(by, np.atleast_1d(key), strict=True))
         for m in ("band_center", "band_width", "width_10_90_cells", "band_position"):
@@ -73,11 +74,15 @@ def coverage_table(rows: pd.DataFrame, by: list[str]) -> str:
                 continue
             v, e = values[finite], errors[judged]
             sd = v.std(ddof=1)
+            # the scatter is heavy-tailed (a run in 16 sits in a rarer state of the band):
+            # a robust scale beside the standard deviation says how much of a misfit is tails
+            robust = 1.4826 * np.median(np.abs(v - np.median(v)))
             within = np.mean(np.abs(values[judged] - v.mean()) <= e)
+            steps = float(np.median(part["steps_done"]))
             lines.append(
                 f"{label:30s} {m:18s} {finite.sum():3d} {v.mean():9.4f} {sd:9.5f} "
-                f"{np.median(e):9.5f} {sd / np.median(e):7.2f} {within:7.0%} "
-                f"{finite.sum() - judged.sum():6d}"
+                f"{np.median(e):9.5f} {sd / np.median(e):7.2f} {robust / np.median(e):7.2f} "
+                f"{within:7.0%} {finite.sum() - judged.sum():6d} {steps:7.0f}"
             )
     return "\n".join(lines)
 
@@ -125,16 +130,22 @@ def main() -> None:
     parser.add_argument("--ny", type=int, default=32)
     parser.add_argument("--ratios", type=float, nargs="+", default=[0.25, 0.5, 1.0])
     parser.add_argument("--steps", type=int, default=20000)
+    parser.add_argument(
+        "--max-steps", type=int, default=0,
+        help="extend each run until it has converged, up to this many steps (0: fixed length)",
+    )  # fmt: skip
     parser.add_argument("--jobs", type=int, default=2)
     parser.add_argument("--store", type=Path, default=Path("error-coverage.parquet"))
     a = parser.parse_args()
     base = dict(nx=a.nx, ny=a.ny, F1=1.0)
     if a.study == "coverage":
+        extend = dict(max_steps=a.max_steps) if a.max_steps else {}
         points = [
-            base | dict(F2=r, steps=a.steps, warmup=a.steps // 2, seed=1000 + s)
+            base | dict(F2=r, steps=a.steps, warmup=a.steps // 2, seed=1000 + s) | extend
             for r in a.ratios for s in range(a.seeds)
         ]  # fmt: skip
-        print(coverage_table(runs(points, a.store, a.jobs), ["nx", "ny", "F2", "steps"]))
+        by = ["nx", "ny", "F2", "steps", *extend]
+        print(coverage_table(runs(points, a.store, a.jobs), by))
     elif a.study == "convergence":
         lengths = (2000, 4000, 8000, 16000, 32000, 64000, 128000, 256000)
         points = [
