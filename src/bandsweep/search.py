@@ -11,12 +11,17 @@ set that covers the box evenly in every projection, of ``n`` points over
 - c2 (density penalty), log-uniform in [0.01, 1];
 - k_f (force scale), log-uniform in [5, 100];
 - sigma (edge noise), log-uniform in [1e-3, 0.1];
+- K (transport rate scale), log-uniform in [0.01, 0.3];
+- sigma_psi (mass noise), log-uniform in [1e-3, 0.1];
 
 crossed with the complete model's readings (the default, penalty = "printed",
 transport = "threshold", static_friction = "printed") and the paper's three wall cases. The
-simple model, which claim 6 compares against, runs at every point's k_f and sigma (it has no
-c1, c2, F0 and no density term, so epsilon does not enter it). :func:`write_sweeps` writes the
-two sweep files (``sweeps/search-claims.toml`` and ``sweeps/search-claims-simple.toml``);
+simple model, which claim 6 compares against, runs at every point's k_f, sigma, K and
+sigma_psi (it has no c1, c2, F0 and no density term, so epsilon does not enter it). K and
+sigma_psi were added to the space (issue 18): at a small epsilon the penalty's kick moves
+about c2 K k_f of mass per step, so whether the rows chatter depends on K as much as on c2.
+:func:`write_sweeps` writes the two sweep files (``sweeps/search-claims.toml`` and
+``sweeps/search-claims-simple.toml``);
 :func:`evaluate` judges claims 1-6 and 8 at every point from the tables, with that point's
 parameters as "the paper's values"; :func:`search_markdown` and :func:`map_figure` report it.
 Claim 7 (parameter space itself) and claim 9 (several gap heights) are not point properties
@@ -44,7 +49,11 @@ AXES: dict[str, tuple[float, float, bool]] = {
     "c2": (0.01, 1.0, True),
     "k_f": (5.0, 100.0, True),
     "sigma": (1e-3, 0.1, True),
+    "K": (0.01, 0.3, True),
+    "sigma_psi": (1e-3, 0.1, True),
 }
+#: The axes the simple model's reference runs share with the complete model's points.
+SIMPLE_AXES = ("k_f", "sigma", "K", "sigma_psi")
 #: The readings searched: (name in READINGS, the columns that make it).
 SEARCH_READINGS = ("complete", "penalty=printed", "transport=threshold", "static=printed")
 SWEEP_NAME = "search-claims"
@@ -115,12 +124,13 @@ def sweep_texts(n_points: int = DEFAULT_POINTS, seed: int = DEFAULT_SEED) -> dic
         + reading_zip
     )
     simple_zip = "".join(
-        f"{name} = {_toml_list([p[name] for p in points])}\n" for name in ("k_f", "sigma")
+        f"{name} = {_toml_list([p[name] for p in points])}\n" for name in SIMPLE_AXES
     )
     simple = (
         header
         + f'name = "{SIMPLE_SWEEP_NAME}"\n'
-        + f'description = "claims search: the simple model at the k_f and sigma of the {n_points} '
+        + f'description = "claims search: the simple model at the {", ".join(SIMPLE_AXES)} of the '
+        + f"{n_points} "
         + 'points"\n'
         + f"seed = {seed + 1}\nreplicates = 1\n{snapshots}\n[base]\n{run}F1 = 1.0\n"
         + 'model = "simple"\n\n[grid]\nF2_over_F1 = [1.0, 0.5, 0.0]\n\n[[zip]]\n'
@@ -151,7 +161,7 @@ def search_points(tables: Tables):
 def _point_tables(tables: Tables, point: dict[str, float]) -> Tables:
     runs = tables.runs
     mask = runs["sweep"].isin([SWEEP_NAME, SIMPLE_SWEEP_NAME]).to_numpy().copy()
-    for name in ("k_f", "sigma"):  # shared by the simple reference
+    for name in SIMPLE_AXES:  # shared by the simple reference
         mask &= np.isclose(runs[name].to_numpy(dtype=float), point[name])
     keys = runs.loc[mask, ["sweep", "run_id"]]
     profiles = tables.profiles.merge(keys, on=["sweep", "run_id"])
@@ -230,7 +240,7 @@ def search_markdown(tables: Tables, table=None) -> list[str]:
     lines = [
         f"- Covered: {n_points} Sobol points over {covered}; readings "
         f"{', '.join(SEARCH_READINGS)}; the three wall cases; the simple model at every point's "
-        f"k_f and sigma. {len(runs)} runs ({int((runs['status'] == 'diverged').sum())} "
+        f"{', '.join(SIMPLE_AXES)}. {len(runs)} runs ({int((runs['status'] == 'diverged').sum())} "
         f"diverged), {cost / 3600:.2f} core-hours of simulation.",
         f"- Claims judged at each point: {', '.join(numbers)} (7 and 9 are not properties of "
         "one point).",
@@ -283,7 +293,7 @@ def _mark(verdict: str) -> str:
 
 def map_figure(tables: Tables, path: Path, table=None) -> Path | None:
     """The number of claims holding at each point, one row of panels per reading and one
-    panel per pair of axes (epsilon x F0, c1 x c2, k_f x sigma)."""
+    panel per pair of axes (epsilon x F0, c1 x c2, k_f x sigma, K x sigma_psi)."""
     from bandsweep.paper.canvas import figure as _figure
     from bandsweep.paper.canvas import save as _save
 
@@ -291,7 +301,7 @@ def map_figure(tables: Tables, path: Path, table=None) -> Path | None:
         if not (tables.runs["sweep"] == SWEEP_NAME).any():
             return None
         table = evaluate(tables)
-    pairs = (("epsilon", "F0"), ("c1", "c2"), ("k_f", "sigma"))
+    pairs = (("epsilon", "F0"), ("c1", "c2"), ("k_f", "sigma"), ("K", "sigma_psi"))
     readings = list(dict.fromkeys(table["reading"]))
     fig = _figure(4.0 * len(pairs), 3.2 * len(readings))
     axes = np.atleast_2d(fig.subplots(len(readings), len(pairs), squeeze=False))
