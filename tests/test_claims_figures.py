@@ -12,7 +12,9 @@ import pandas as pd
 import pytest
 from PIL import Image
 
+from bandsweep import load
 from bandsweep.cli import main
+from bandsweep.metrics import SHAPE_METRICS, mass_velocity
 from bandsweep.paper import claims, figures, measures, report
 from bandsweep.paper.tables import (
     READINGS,
@@ -345,7 +347,7 @@ penalty = ["gradient", "printed"]
 def test_width_laws_without_usable_widths_are_empty_and_a_short_fit_raises(tables):
     failures: list[str] = []
     runs = tables.runs.copy()
-    runs["band_width"] = float("nan")  # no usable width anywhere: every law has < 3 points
+    runs["band_width_cells"] = float("nan")  # no usable width anywhere: < 3 points per law
     laws = measures.width_laws(
         Tables(runs, tables.profiles, tables.snapshots, tables.reference), failures
     )
@@ -368,15 +370,9 @@ def test_band_metrics_are_measured_again_from_the_stored_profiles(tables):
 
 
 def test_a_failed_fit_is_a_reported_failure_not_an_abort(tables, monkeypatch):
-    import scipy.optimize
-
-    def no_fit(*args, **kwargs):
-        raise RuntimeError("Optimal parameters not found")
-
     def singular(*args, **kwargs):
         raise np.linalg.LinAlgError("SVD did not converge")
 
-    monkeypatch.setattr(scipy.optimize, "curve_fit", no_fit)  # the tanh fits of erf_shape
     monkeypatch.setattr(measures, "fit_power_law", singular)  # the width laws
     monkeypatch.setattr(claims, "fit_power_law", singular)  # claim 9
     runs = tables.runs
@@ -384,18 +380,20 @@ def test_a_failed_fit_is_a_reported_failure_not_an_abort(tables, monkeypatch):
     assert len(complete) and not complete["penalty"].ne("gradient").any()
     # three k_f values of a resolved band: a width law to fit, which fails
     law_runs = pd.concat(
-        [complete.assign(k_f=k_f, fit_r2=1.0, band_resolved=True, band_width=0.3)
+        [complete.assign(k_f=k_f, fit_r2=1.0, band_resolved=True, band_width_cells=2.7)
          for k_f in (10.0, 20.0, 40.0)]
     )  # fmt: skip
     law_tables = Tables(law_runs, tables.profiles, tables.snapshots, tables.reference)
     failures: list[str] = []
     assert measures.width_laws(law_tables, failures) == []
     assert len(failures) == 1 and "no fit (SVD did not converge)" in failures[0]
-    shape = measures.erf_shape(tables)
+    no_tanh = Tables(tables.runs.assign(tanh_rmse=np.nan), tables.profiles, tables.snapshots,
+                     tables.reference)  # fmt: skip  # the runs' tanh fits failed
+    shape = measures.erf_shape(no_tanh)
     assert shape["tanh_failed"] == shape["n_runs"] > 0
     text = report.report_markdown(law_tables)  # the whole `bandsweep claims` output
     assert "### Claims" in text and "no fit (SVD did not converge)" in text
-    assert f"no tanh fit for {shape['n_runs']} runs" in report.report_markdown(tables)
+    assert f"no tanh fit for {shape['n_runs']} runs" in report.report_markdown(no_tanh)
 
 
 def test_figures_never_write_outside_the_output_directory(tiny, tmp_path, capsys):
@@ -447,3 +445,30 @@ def test_a_full_disk_is_one_line_and_leaves_no_truncated_png(
     assert list(plots.iterdir()) == []  # no PNG, whole or truncated, and no temporary
     if command == "summarize":
         assert "band_center" in captured.out  # the table is printed before the plots
+
+
+def test_the_report_reads_the_measures_the_runs_wrote(tables, tiny):
+    written = load(tiny).set_index("run_id")
+    ok = written[written["status"] == "ok"]
+    fresh = tables.runs.set_index("run_id").loc[ok.index]
+    # load_tables measures the stored profiles again through the run's own functions: the
+    # columns of a run of this version come back bit for bit
+    for name in (*SHAPE_METRICS, "band_width_cells"):
+        np.testing.assert_array_equal(fresh[name], ok[name], err_msg=name)
+    # what the claims once measured from the profiles at report time is the runs' column
+    at_rest = 0
+    for rid, group in tables.profiles.groupby("run_id"):
+        if rid not in ok.index:
+            continue
+        v = mass_velocity(group["flux"].to_numpy(), group["density"].to_numpy())
+        steepest = bool(np.argmax(np.abs(np.diff(v))) == 0)
+        assert bool(ok.loc[rid, "steepest_at_bottom_wall"]) == steepest
+        if ok.loc[rid, "F2"] == 0:  # the first interior row's velocity over the top wall's
+            assert ok.loc[rid, "wall_step_bottom"] == v[1] / v[-1]
+            at_rest += 1
+    assert at_rest
+    runs = tables.runs
+    resting = (runs["model"] == "complete") & (runs["wall_ratio"] == 0)
+    held = runs[resting & (runs["status"] == "ok")]["wall_step_bottom"]
+    expected = f"first interior row at {measures.fmt(*measures.mean_sem(held), 3)}"
+    assert any(expected in line for line in report.claim_4_static_friction(tables))

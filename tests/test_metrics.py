@@ -479,8 +479,25 @@ def test_profile_shape_metrics_of_a_profile_resting_at_the_bottom_wall():
     assert m["wall_step_top"] == pytest.approx(0.1)
     assert m["density_range"] == pytest.approx(0.05)
     assert m["band_position"] == 0.0  # no sign change: the row where |v| is least
+    assert m["steepest_at_bottom_wall"] is True  # 0.5 of the 1.0: the largest step
+    assert math.isnan(m["tanh_rmse"])  # four interior rows: too few for a fit
     same = profile_shape_metrics(y, np.ones(6), density)
     assert math.isnan(same["wall_step_bottom"]) and math.isnan(same["wall_step_top"])
+    inside = profile_shape_metrics(y, np.array([0.0, 0.1, 0.5, 0.9, 0.95, 1.0]), density)
+    assert inside["steepest_at_bottom_wall"] is False
+
+
+def test_tanh_rmse_is_the_residual_of_a_tanh_fit():
+    from bandsweep.bands import fit_erf, tanh_rmse
+
+    y = np.linspace(0.0, 1.0, 31)
+    assert tanh_rmse(y, 0.2 + 0.7 * np.tanh((y - 0.4) / 0.1)) < 1e-8  # a tanh: no residual
+    erf_band = erf((y - 0.5) / 0.12)
+    # an erf is not a tanh: a residual of about a percent of the amplitude, where the erf
+    # fit has none
+    assert 1e-3 < tanh_rmse(y, erf_band) < 0.03
+    assert fit_erf(y, erf_band)["fit_rmse"] < 1e-8
+    assert math.isnan(tanh_rmse(y, np.ones(31)))
 
 
 def test_band_position_is_the_sign_change_nearest_mid_gap():

@@ -294,6 +294,30 @@ def fit_erf(
     return failed
 
 
+def tanh_rmse(y, v) -> float:
+    """Root-mean-square residual of the least-squares fit ``v(y) = a + b tanh((y - c) / w)``:
+    the band's shape against a tanh, beside the erf fit's ``fit_rmse`` on the same rows.
+
+    Unbounded Levenberg-Marquardt (scipy's ``method="lm"``, as ``curve_fit``), from the erf
+    fit's start (:func:`_erf_start`); NaN for a flat profile, one of fewer rows than the
+    erf fit needs (``MIN_ROWS``), or a fit that failed."""
+    y, v = np.asarray(y, dtype=float), np.asarray(v, dtype=float)
+    if y.size < MIN_ROWS or np.ptp(v) == 0:
+        return math.nan
+
+    def residuals(p: np.ndarray) -> np.ndarray:
+        return p[0] + p[1] * np.tanh((y - p[2]) / p[3]) - v
+
+    try:
+        with np.errstate(all="ignore"):  # a trial step may take w through 0: its cost is inf
+            fit = least_squares(residuals, _erf_start(y, v), method="lm", max_nfev=5000)
+    except (ValueError, np.linalg.LinAlgError):
+        return math.nan
+    if fit.status <= 0 or not np.all(np.isfinite(fit.fun)):
+        return math.nan
+    return float(np.sqrt(np.mean(fit.fun**2)))
+
+
 def _fit_summary(y: np.ndarray, v: np.ndarray, p: np.ndarray, residuals: np.ndarray) -> dict:
     offset, amplitude, center, width = (float(x) for x in p)
     ss_res = float(np.sum(residuals**2))
@@ -439,8 +463,9 @@ def band_metrics(
             speed that the transport noise alone gives a cell at rest (sigma_psi sqrt(2/pi)).
         ``stagnant_rows_bottom``, ``stagnant_rows_top``
             Rows at rest by the same test, contiguous from the first (last) row.
-        ``width_10_90_cells``
-            ``width_10_90`` in rows (lattice cells), for comparing gaps of different height.
+        ``width_10_90_cells``, ``band_width_cells``
+            ``width_10_90`` and ``w`` in rows (lattice cells), for comparing gaps of different
+            height.
         ``band_at_wall``, ``band_near_wall``, ``fit_on_bound``, ``wall_decay_length``
             ``"bottom"`` or ``"top"`` when the fitted centre sits on (within half a row of) the
             bound at that wall and the profile does not change sign inside (else ``""``);
@@ -492,9 +517,11 @@ def band_metrics(
     fit = measured_only(fit_erf(y, v), y, crosses_inside=inside)
     wall = fit["band_at_wall"]
     width = _width_10_90(y, v)
+    row = float(np.mean(np.diff(y)))
     return fit | {
         "width_10_90": width,
-        "width_10_90_cells": width / float(np.mean(np.diff(y))),
+        "width_10_90_cells": width / row,
+        "band_width_cells": fit["band_width"] / row,
         "center_moment": center_m,
         "width_moment": width_m,
         "zero_crossing": float(crossings[0]) if crossings.size == 1 else math.nan,

@@ -81,6 +81,8 @@ _BAND = _family(
      "first and last interior rows"),
     ("width_10_90_cells", "float", "cells", "10-90 width in cells",
      "width_10_90 in rows of the lattice"),
+    ("band_width_cells", "float", "cells", "band width w in cells",
+     "band_width in rows of the lattice"),
     ("center_moment", "float", UNITLESS, "shear-rate centre",
      "mean position of the shear rate dv/dy across the gap"),
     ("width_moment", "float", UNITLESS, "shear-rate width",
@@ -188,6 +190,12 @@ _SHAPE = _family(
     ("band_position", "float", UNITLESS, "band position",
      "the sign change of the whole mass-flux profile nearest mid-gap, else the row where its "
      "abs value is least: defined for every run, unlike zero_crossing"),
+    ("steepest_at_bottom_wall", "bool", "", "steepest step at the bottom wall",
+     "the mass-flux velocity's largest step between neighbouring rows is the one between the "
+     "bottom wall row and the first interior row (the band at that wall)"),
+    ("tanh_rmse", "float", VELOCITY, "RMS residual of a tanh fit",
+     "root-mean-square residual of the fit v = a + b tanh((y - c) / w) to the rows of the erf "
+     "fit: the band's shape against a tanh, beside fit_rmse (NaN: flat, or no fit)"),
 )  # fmt: skip  # fmt: skip  # fmt: skip
 _AGGLOMERATION = _family(
     "agglomeration",

@@ -19,6 +19,7 @@ from bandsweep.bands import (  # noqa: F401  (re-exported)
     band_metrics,
     band_position,
     erf_profile,
+    tanh_rmse,
 )
 from bandsweep.blocks import window_metrics
 from bandsweep.metric_specs import METRICS, RATE_METRICS, names
@@ -108,7 +109,10 @@ def profile_shape_metrics(y, mass_velocity_profile, density_profile) -> dict[str
         between the two wall rows (``v[-1] - v[0]``: with one wall at rest, a fraction of the
         moving wall's velocity); NaN when the walls move alike. ``density_range``: max - min
         of the interior rows' density. ``band_position``: :func:`bandsweep.bands.band_position`
-        of the whole profile.
+        of the whole profile. ``steepest_at_bottom_wall``: the largest |step| between
+        neighbouring rows of the whole profile is the one between the bottom wall row and the
+        first interior row (claims 3 and 4: a band at the resting wall). ``tanh_rmse``:
+        :func:`bandsweep.bands.tanh_rmse` of the interior rows, the rows of the erf fit.
     """
     v = mass_velocity_profile
     span = v[-1] - v[0]
@@ -117,6 +121,8 @@ def profile_shape_metrics(y, mass_velocity_profile, density_profile) -> dict[str
         "wall_step_top": float((v[-1] - v[-2]) / span) if span else math.nan,
         "density_range": float(np.ptp(density_profile[INNER])),
         "band_position": band_position(y, v),
+        "steepest_at_bottom_wall": bool(np.argmax(np.abs(np.diff(v))) == 0),
+        "tanh_rmse": tanh_rmse(y[INNER], v[INNER]),
     }
 
 

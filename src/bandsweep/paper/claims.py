@@ -26,7 +26,6 @@ from bandsweep.paper.measures import (
     organisation,
     phase_grid,
     phase_sweeps,
-    profile_measures,
     sweep_files,
     width_in_cells,
 )
@@ -190,22 +189,16 @@ def claim_2(tables: Tables) -> Claim:
     )
 
 
-def _resting_wall(ok, runs_measures):
-    rows = at_wall_ratio(ok, 0.0)
-    return rows.merge(runs_measures, on=["sweep", "run_id"], how="left")
-
-
 def claim_3(tables: Tables) -> Claim:
     """Simple model, F2 = 0: the band sits at the stationary wall."""
-    measures = profile_measures(tables)
 
     def judge(ok):
-        rows = _resting_wall(ok, measures)
+        rows = at_wall_ratio(ok, 0.0)
         if rows.empty:
             return NO_DATA, "no F2 = 0 runs", rows
         stag, stag_sem, n = mean_sem(rows["stagnant_rows_bottom"])
         step, step_sem, _ = mean_sem(rows["wall_step_bottom"])
-        steepest = rows["steepest_at_wall"].astype(bool)
+        steepest = rows["steepest_at_bottom_wall"].astype(bool)
         # at the wall: no stagnant interior row, and the profile's steepest step is the one
         # between the resting wall row and the first interior row
         at_wall = stag < 0.5 and steepest.all()
@@ -225,15 +218,14 @@ def claim_3(tables: Tables) -> Claim:
 
 def claim_4(tables: Tables) -> Claim:
     """Complete model, F2 = 0: band close to the wall but not at it, a large resting mass."""
-    measures = profile_measures(tables)
 
     def judge(ok):
-        rows = _resting_wall(ok, measures)
+        rows = at_wall_ratio(ok, 0.0)
         if rows.empty:
             return NO_DATA, "no F2 = 0 runs", rows
         interior = float(rows["ny"].iloc[0]) - 2
         stag, stag_sem, n = mean_sem(rows["stagnant_rows_bottom"])
-        steepest = rows["steepest_at_wall"].astype(bool)
+        steepest = rows["steepest_at_bottom_wall"].astype(bool)
         large = max(math.ceil(LARGE_STAGNANT_SHARE * interior), LARGE_STAGNANT_MIN_ROWS)
         parts = [
             ("a large resting mass", stag >= large),

@@ -1,5 +1,10 @@
 """Measures of the runs in sweep tables: the band criterion, means with standard errors,
-profile measures, phase grids, row organisation, power-law width fits and lattice comparison.
+phase grids, row organisation, power-law width fits and lattice comparison.
+
+Every band measure is a column of the runs table, measured by the run
+(``bandsweep.metrics.run_metrics``) and, for tables of older versions, again from the stored
+profiles through the same functions (``tables.refresh_band_metrics``): nothing here measures a
+profile again.
 """
 
 from __future__ import annotations
@@ -10,7 +15,6 @@ from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 
-from bandsweep.metrics import mass_velocity
 from bandsweep.paper.tables import Tables, at_paper_values, reading_mask
 from bandsweep.params import PRESET_DEFAULTS
 
@@ -41,43 +45,6 @@ def has_band(runs):
     r2 = runs["fit_r2"].to_numpy(dtype=float)
     width = runs["width_10_90"].to_numpy(dtype=float)
     return ok & fit & (r2 >= BAND_MIN_R2) & (width <= BAND_MAX_WIDTH)
-
-
-# -- measures from the profiles -------------------------------------------------------------------
-def profile_measures(tables: Tables):
-    """Per run (``sweep``, ``run_id``), on the profile of record (the realised mass-flux
-    velocity, flux / density): ``steepest_at_wall`` (the step between the bottom wall row and
-    the first interior row is the largest of the profile) and ``first_row_velocity`` (the
-    first interior row's velocity in units of the top wall row's). Computed once per
-    :class:`Tables`. What every run measures (``stagnant_rows_bottom``, ``wall_step_bottom``,
-    ``density_range``, ``band_position``) is a column of the runs table, measured by
-    ``metrics.run_metrics`` and refreshed from the profiles by ``refresh_band_metrics``."""
-    if tables._measures is None:
-        tables._measures = _profile_measures(tables)
-    return tables._measures
-
-
-def _profile_measures(tables: Tables):
-    import pandas as pd
-
-    rows = []
-    for (sweep, rid), group in tables.profiles.groupby(["sweep", "run_id"], sort=False):
-        # the profile of record, the mass-flux velocity <flux> / <psi> (Result.profiles_frame's
-        # "mass_velocity"; the tables keep flux and density)
-        v = mass_velocity(group["flux"].to_numpy(), group["density"].to_numpy())
-        if not np.all(np.isfinite(v)):
-            rows.append((sweep, rid, False, math.nan))
-            continue
-        steps = np.abs(np.diff(v))
-        first = float(v[1] / v[-1]) if v[-1] else math.nan
-        rows.append((sweep, rid, bool(np.argmax(steps) == 0), first))
-    columns = ["sweep", "run_id", "steepest_at_wall", "first_row_velocity"]
-    return pd.DataFrame(rows, columns=columns)
-
-
-def with_profile_measures(tables: Tables):
-    """The runs table joined with :func:`profile_measures`."""
-    return tables.runs.merge(profile_measures(tables), on=["sweep", "run_id"], how="left")
 
 
 def mean_sem(values, errors=None) -> tuple[float, float, int]:
@@ -140,7 +107,7 @@ def phase_grid(runs, x: str, y: str):
     frame = runs.assign(
         diverged=runs["status"] == "diverged",
         band=has_band(runs),
-        width_rows=runs["width_10_90"] * (runs["ny"] - 1),
+        width_rows=runs["width_10_90_cells"],
         center_dev=(runs["band_center"] - 0.5).abs(),
     )
     grouped = frame.groupby([x, y], sort=True)
@@ -285,7 +252,7 @@ def width_laws(tables: Tables, failures: list[str] | None = None) -> list[PowerL
     runs = runs[reading_mask(runs, "complete") & np.isclose(runs["wall_ratio"], 1.0)]
     good = (runs["status"] == "ok") & runs["fit_converged"].fillna(False).astype(bool)
     good &= (runs["fit_r2"] >= BAND_MIN_R2) & runs["band_resolved"].fillna(False).astype(bool)
-    runs = runs[good].assign(width_rows=lambda r: r["band_width"] * (r["ny"] - 1))
+    runs = runs[good].assign(width_rows=lambda r: r["band_width_cells"])
     defaults = tables.reference.to_dict()
     laws = []
     for parameter in ("k_f", "sigma", "ny"):
@@ -317,39 +284,25 @@ def width_laws(tables: Tables, failures: list[str] | None = None) -> list[PowerL
 
 def erf_shape(tables: Tables) -> dict[str, float]:
     """How well an erf describes the band (complete model, F1 = F2, paper's values): mean R^2
-    and RMS residual over amplitude of the erf fits, and of a tanh fit for comparison (over
-    the runs whose tanh fit converged; ``tanh_failed`` counts the others)."""
-    from scipy.optimize import curve_fit
-
+    and RMS residual of the runs' erf fits (``fit_r2``, ``fit_rmse``), and of their tanh fits
+    on the same rows for comparison (``tanh_rmse``, over the runs whose tanh fit converged;
+    ``tanh_failed`` counts the others), both over the erf amplitude ``|erf_amplitude|``."""
     runs = tables.runs
     mask = at_paper_values(runs, tables.reference) & reading_mask(runs, "complete")
     mask &= (runs["status"] == "ok").to_numpy()
     rows = runs[mask & np.isclose(runs["wall_ratio"], 1.0)]
     if rows.empty:
         return {}
-    profiles = tables.profiles.merge(rows[["sweep", "run_id"]], on=["sweep", "run_id"])
-    tanh_rms, tanh_failed = [], 0
-    for _, g in profiles.groupby(["sweep", "run_id"]):
-        y, v = g["y"].to_numpy(), mass_velocity(g["flux"].to_numpy(), g["density"].to_numpy())
-        amp = 0.5 * abs(v[-1] - v[0])
-
-        def tanh(y, a, b, c, w):
-            return a + b * np.tanh((y - c) / w)
-
-        try:
-            p, _ = curve_fit(tanh, y, v, p0=[0.0, amp, 0.5, 0.1], maxfev=5000)
-        except (RuntimeError, ValueError):  # one failed fit is a finding, not an abort
-            tanh_failed += 1
-            continue
-        tanh_rms.append(np.sqrt(np.mean((tanh(y, *p) - v) ** 2)) / amp)
-    rms = rows["fit_rmse"] / rows["erf_amplitude"].abs()
+    amplitude = rows["erf_amplitude"].abs()
+    tanh = (rows["tanh_rmse"] / amplitude).to_numpy(dtype=float)
+    fitted = np.isfinite(tanh)
     return {
         "n_runs": len(rows),
-        "tanh_failed": tanh_failed,
+        "tanh_failed": int((~fitted).sum()),
         "erf_r2": float(rows["fit_r2"].mean()),
-        "erf_rms_over_amplitude": float(rms.mean()),
-        "tanh_rms_over_amplitude": float(np.mean(tanh_rms)) if tanh_rms else math.nan,
-        "width_rows": float((rows["band_width"] * (rows["ny"] - 1)).mean()),
+        "erf_rms_over_amplitude": float((rows["fit_rmse"] / amplitude).mean()),
+        "tanh_rms_over_amplitude": float(tanh[fitted].mean()) if fitted.any() else math.nan,
+        "width_rows": float(rows["band_width_cells"].mean()),
     }
 
 

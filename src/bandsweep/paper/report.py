@@ -14,7 +14,6 @@ from bandsweep.paper.measures import (
     mean_sem,
     width_in_cells,
     width_laws,
-    with_profile_measures,
 )
 from bandsweep.paper.tables import READINGS, Tables, at_paper_values, reading_mask
 
@@ -44,8 +43,8 @@ def width_cells_markdown(tables: Tables) -> list[str]:
 def claim_4_static_friction(tables: Tables) -> list[str]:
     """Claim 4 against F0 (complete model, F2 = 0): one line per static-friction rule, slip
     mode and F0 value in the tables; the held row's velocity is the first interior row's, in
-    units of the moving wall's."""
-    runs = with_profile_measures(tables)
+    units of the moving wall's (``wall_step_bottom``: the bottom wall is at rest)."""
+    runs = tables.runs
     mask = (runs["model"] == "complete").to_numpy() & np.isclose(runs["wall_ratio"], 0.0)
     mask &= at_paper_values(runs, tables.reference, free=("F0", "static_friction", "static_slip"))
     mask &= (runs["penalty"] == "gradient").to_numpy() & (runs["transport"] == "log1p").to_numpy()
@@ -55,7 +54,7 @@ def claim_4_static_friction(tables: Tables) -> list[str]:
     keys = ["static_friction", "static_slip", "F0"]
     for (rule, slip, f0), group in rows.groupby(keys, sort=True):
         stag = mean_sem(group["stagnant_rows_bottom"])
-        held = mean_sem(group["first_row_velocity"])
+        held = mean_sem(group["wall_step_bottom"])
         decay = mean_sem(group["wall_decay_length"]) if "wall_decay_length" in group else None
         lines.append(
             f"static_friction = {rule}, {slip}, F0 = {f0:g}: first interior row at "
@@ -131,7 +130,7 @@ def report_markdown(tables: Tables) -> str:
             f"- erf fit: mean R² = {shape['erf_r2']:.4f}, RMS residual / amplitude = "
             f"{shape['erf_rms_over_amplitude']:.4f} over {shape['n_runs']} runs; erf width "
             f"w = {shape['width_rows']:.2f} rows",
-            f"- tanh fit of the same profiles: RMS residual / amplitude = "
+            f"- tanh fit of the same rows: RMS residual / amplitude = "
             f"{shape['tanh_rms_over_amplitude']:.4f}"
             + (f" (no tanh fit for {shape['tanh_failed']} runs)" if shape["tanh_failed"] else ""),
             "",

@@ -89,8 +89,6 @@ class Tables:
     reference: Params = field(default_factory=Params)
     #: The readings judged (default :data:`READINGS`).
     readings: dict = field(default_factory=lambda: dict(READINGS))
-    #: :func:`profile_measures`, computed once for the claims that need them.
-    _measures: pd.DataFrame | None = field(default=None, init=False, repr=False, compare=False)
     #: The split-bottom runs, kept apart: every claim is about the planar Couette cell.
     split: SplitTables = field(default_factory=SplitTables)
     #: The ``[adaptive]`` section of each adaptive sweep, by sweep name (drawn as maps).
