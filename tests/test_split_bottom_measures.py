@@ -4,6 +4,7 @@ and once on a tiny simulated cell."""
 import math
 
 import numpy as np
+import pandas as pd
 import pytest
 from scipy.special import erf
 
@@ -11,6 +12,7 @@ from bandsweep import Params, simulate
 from bandsweep.split_bottom import (
     COLUMNS,
     SPLIT_METRICS,
+    ZONE_VALUES,
     SplitField,
     SurfaceProfile,
     centre_line_velocity,
@@ -242,4 +244,32 @@ def test_merge_height_is_where_the_part_at_rest_moves_at_half_the_strip_speed():
     assert merge_height(merged) == 5.0
     fits = zone_fits(merged, n_boot=0)
     assert (fits["amplitude"].dropna() <= 1.5).all()
+    # from h = 5 up no zone is measured: flagged, not ok, no values (at the source)
+    assert fits["above_merge"].tolist() == [h >= 5 for h in range(1, 11)]
+    assert not fits.loc[fits["above_merge"], "ok"].any()
+    assert fits.loc[fits["above_merge"], list(ZONE_VALUES)].isna().all().all()
     assert math.isnan(merge_height(synthetic(0.9, 0.0, 1.0, noise=0.0)[0]))
+    assert not zone_fits(synthetic(0.9, 0.0, 1.0, noise=0.0)[0], n_boot=0)["above_merge"].any()
+
+
+def test_zone_fits_stored_before_above_merge_are_judged_as_zone_fits_judges():
+    from bandsweep.split_bottom import judge_stored_zones
+
+    heights = np.arange(12)
+    field, _ = synthetic(0.9, 0.0, np.linspace(1.0, 3.0, 12), noise=0.0)
+    velocity = np.array(field.velocity)
+    rest = np.ones(NZ, dtype=bool)
+    rest[STRIP.start : STRIP.stop] = False
+    velocity[:, rest] += (0.1 * heights)[:, None]  # the part at rest dragged: merged at h = 5
+    merged = SplitField(velocity, None, STRIP, 1.0)
+    today = zone_fits(merged, n_boot=0)
+    stored = today.drop(columns="above_merge")  # as written before the flag
+    above = today["above_merge"].to_numpy()
+    assert above.any() and (~above).any()
+    stored.loc[above, ["centre", "width", "amplitude", "r2", "ok"]] = [1.0, 3.0, 0.6, 0.9, True]
+    pd.testing.assert_frame_equal(judge_stored_zones(stored, merged), today)
+    # an older version's amplitude bound was wider: a fit on today's bound is no zone either
+    below = np.flatnonzero(~above & today["ok"].to_numpy())[0]
+    stored.iloc[below, stored.columns.get_loc("amplitude")] = 1.6
+    judged = judge_stored_zones(stored, merged)
+    assert not judged["ok"].iloc[below] and math.isnan(judged["width"].iloc[below])

@@ -1,14 +1,20 @@
 """The split-bottom cell end to end: sweep -> fields and zones tables -> report and figures."""
 
+import shutil
+
 import numpy as np
+import pandas as pd
+import pyarrow as pa
+import pyarrow.parquet as pq
 import pytest
 
-from bandsweep import load_fields, load_zones, simulate, split_bottom
+from bandsweep import load, load_fields, load_zones, simulate, split_bottom
 from bandsweep.cli import main
 from bandsweep.paper import report, split_cell
+from bandsweep.paper.measures import mean_sem
 from bandsweep.paper.tables import load_tables
 from bandsweep.params import Params
-from bandsweep.sweep import spec
+from bandsweep.sweep import ledger, spec
 from bandsweep.sweep.runner import run_sweep
 
 SPLIT = """
@@ -131,3 +137,81 @@ def test_simulate_cli_reports_the_surface_zone(capsys):
     code = main(["simulate", *args.split(), "--warmup", "150", "--quiet"])
     out = capsys.readouterr().out
     assert code == 0 and "surface zone" in out and "plug" in out and "band centre" not in out
+
+
+# -- one definition: the zones analysts load are the zones the report reads ----------------------
+def test_the_report_reads_the_zones_that_load_zones_returns(sweeps):
+    split, _ = sweeps
+    tables = load_tables(sweeps)
+    loaded = load_zones(split)
+    reported = tables.split.zones.drop(columns=["sweep", "sweep_file"])
+    pd.testing.assert_frame_equal(reported.reset_index(drop=True), loaded)
+    # no zone at or above a run's merge height: the flag, ok False and no values, at the source
+    runs = tables.split.runs.set_index("run_id")
+    merge = runs.loc[loaded["run_id"], "merge_height"].to_numpy()
+    above = loaded["above_merge"].to_numpy()
+    np.testing.assert_array_equal(above, np.isfinite(merge) & (loaded["height"] >= merge))
+    assert above.any() and (~above).any()  # both kinds of height in these runs
+    assert not loaded.loc[above, "ok"].any()
+    assert loaded.loc[above, list(split_bottom.ZONE_VALUES)].isna().all().all()
+
+
+def test_the_reported_surface_zone_is_the_runs_column_and_the_zones_top_row(sweeps):
+    tables = load_tables(sweeps)
+    runs, zones = split_cell.split_runs(tables), tables.split.zones
+    for _, run in runs.iterrows():
+        top = zones[(zones["run_id"] == run["run_id"]) & (zones["height"] == run["filling"])]
+        for name in ("width", "centre", "amplitude", "r2"):
+            np.testing.assert_array_equal(top[name].to_numpy(), [run[f"surface_{name}"]])
+    summary = split_cell.filling_summary(tables)
+    for _, row in summary.iterrows():
+        group = runs[runs["filling"] == row["filling"]]
+        for name in ("surface_width", "surface_centre", "surface_amplitude", "dome_height",
+                     "merge_height"):  # fmt: skip
+            np.testing.assert_array_equal(row[name], mean_sem(group[name])[0])
+        rest = "surface_rest_speed"
+        np.testing.assert_array_equal(row["rest_speed"], mean_sem(group[rest])[0])
+
+
+def test_the_split_metrics_refreshed_from_stored_tables_are_the_runs_own(sweeps):
+    split, _ = sweeps
+    written = load(split).set_index("run_id")
+    refreshed = load_tables(sweeps).split.runs.set_index("run_id").loc[written.index]
+    for name in split_bottom.SPLIT_METRICS:
+        np.testing.assert_array_equal(refreshed[name], written[name], err_msg=name)
+
+
+def _rewrite_parts(directory, edit) -> None:
+    """Every part of ``directory`` rewritten as ``edit(table)`` returns it, the provenance kept
+    and its hash in the sweep's ledger (a part as an earlier version wrote it)."""
+    for part in sorted(directory.glob("*.parquet")):
+        table = pq.read_table(part)
+        pq.write_table(edit(table).replace_schema_metadata(table.schema.metadata), part)
+        ledger.record(directory.parent, directory.name, part.name, ledger.file_digest(part))
+
+
+def test_zones_and_metrics_written_before_above_merge_are_judged_as_today(sweeps, tmp_path):
+    split, planar = sweeps
+    old = tmp_path / "split-tiny"
+    shutil.copytree(split, old)
+
+    def unjudged(table):  # the fits above the merge height kept, as earlier versions did
+        frame = table.to_pandas()
+        above = frame["above_merge"].to_numpy()
+        frame.loc[above, ["centre", "width", "amplitude", "r2", "ok"]] = [1.0, 3.0, 0.6, 0.9, True]
+        schema = table.schema.remove(table.schema.get_field_index("above_merge"))
+        frame = frame.drop(columns="above_merge")
+        return pa.Table.from_pandas(frame, schema, preserve_index=False)
+
+    def stale(table):  # the surface metrics of those fits
+        at = table.schema.get_field_index("surface_width")
+        return table.set_column(at, "surface_width", pa.array([3.0] * len(table)))
+
+    _rewrite_parts(old / "zones", unjudged)
+    _rewrite_parts(old / "runs", stale)
+    assert "above_merge" not in pq.read_schema(next((old / "zones").glob("*.parquet"))).names
+    pd.testing.assert_frame_equal(load_zones(old), load_zones(split))
+    today = load_tables([split, planar]).split.runs.set_index("run_id")
+    judged = load_tables([old, planar]).split.runs.set_index("run_id").loc[today.index]
+    for name in split_bottom.SPLIT_METRICS:
+        np.testing.assert_array_equal(judged[name], today[name], err_msg=name)

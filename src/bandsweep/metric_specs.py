@@ -217,7 +217,8 @@ _AGGLOMERATION = _family(
 _SPLIT = _family(
     "split",
     ("surface_width", "float", "cells", "surface zone width W",
-     "W at the surface h = H (NaN: no fit, or the zone is a step)"),
+     "W at the surface h = H, the zones table's row there (NaN: no fit, the zone is a step, "
+     "or the surface is at or above merge_height)"),
     ("surface_width_err", "float", "cells", "error of W",
      "bootstrap standard error of surface_width over the time blocks"),
     ("surface_centre", "float", "cells", "surface zone centre c",
@@ -237,7 +238,7 @@ _SPLIT = _family(
     ("strip_rate", "float", VELOCITY, "strip rate",
      "the strip's transport rate, Result.wall_speed (NaN if not known)"),
     ("zone_width_slope", "float", UNITLESS, "zone width slope",
-     "dW/dh, least squares over the heights with a resolved width"),
+     "dW/dh, least squares over the heights with a resolved width (below merge_height)"),
     ("surface_rest_speed", "float", "strip speed", "surface rest speed",
      "v/V at the surface above the middle of the part at rest (the line farthest from both "
      "splits): 0 when the zone stays near the split, about A when the two zones have met "

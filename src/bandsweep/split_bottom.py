@@ -31,6 +31,7 @@ from scipy.special import erf
 from bandsweep.bands import ON_BOUND_TOL, erf_slope
 from bandsweep.metric_specs import METRICS
 from bandsweep.metrics import mass_velocity
+from bandsweep.params import strip_lines
 
 #: Bootstrap resamples of the time blocks behind the zone fits' errors (the planar cell's errors
 #: need none: :mod:`bandsweep.blocks` linearises its measures).
@@ -52,11 +53,13 @@ DOME_LEVEL = 0.5
 #: The part at rest is dragged along when it moves faster than this (strip speeds): above the
 #: drift of a single line at rest (0.04-0.07, docs/model.md).
 MERGE_MIN_SPEED = 0.1
-#: The zone_fits columns (``ok``, ``resolved``, ``on_bound`` are flags).
+#: The zone_fits columns (``ok``, ``resolved``, ``on_bound``, ``above_merge`` are flags).
 COLUMNS = (
     "height", "centre", "centre_err", "width", "width_err", "amplitude", "r2", "ok",
-    "resolved", "on_bound", "n_boot_converged",
+    "resolved", "on_bound", "n_boot_converged", "above_merge",
 )  # fmt: skip
+#: The values of a zone fit, NaN where a height has no zone (``ok`` False).
+ZONE_VALUES = ("centre", "centre_err", "width", "width_err", "amplitude", "r2")
 _LM_ITERATIONS = 30  # batched Levenberg-Marquardt steps of a bootstrap refit (from the full fit)
 _LM_TOL = 1e-6  # relative parameter change below which a refit has converged
 
@@ -101,6 +104,22 @@ class SplitField(NamedTuple):
         if unit == "rate" or not (math.isfinite(speed) and speed > 0):
             speed = rate
         return cls(velocity, blocks, strip, speed, rate)
+
+    @classmethod
+    def stored(cls, run, field_rows) -> SplitField | None:
+        """The field of a stored run: ``run`` its runs-table row (``ny``, ``nz``,
+        ``strip_width``, ``strip_speed``, ``strip_rate``), ``field_rows`` its rows of the fields
+        table (``height``, ``z``, ``velocity``: ``Result.velocity_field``, as the run measured
+        it); None when they do not make a field (no rows, no strip speed)."""
+        speed = float(run["strip_speed"]) if run["strip_speed"] is not None else math.nan
+        if field_rows is None or not len(field_rows) or not (math.isfinite(speed) and speed > 0):
+            return None
+        velocity = np.full((int(run["ny"]), int(run["nz"])), np.nan)
+        heights, lines = field_rows["height"].to_numpy(), field_rows["z"].to_numpy()
+        velocity[heights, lines] = field_rows["velocity"].to_numpy(dtype=float)
+        strip = strip_lines(int(run["nz"]), int(run["strip_width"]))
+        rate = run.get("strip_rate", math.nan)
+        return cls(velocity, None, strip, speed, math.nan if rate is None else float(rate))
 
     @property
     def nz(self) -> int:
@@ -269,31 +288,34 @@ def zone_fits(source, n_boot: int = BOOTSTRAP_SAMPLES, seed: int = 0) -> pd.Data
         the resample's mean of the block velocities), NaN with fewer than two blocks or two
         converged refits; ``n_boot_converged`` counts them. ``ok`` False (all values NaN)
         when the line is flat, the fit failed, or c, A or the upper bound of W stopped it
-        (``on_bound``). ``resolved`` False when W < 0.5 cells: the zone is a step between two
-        lines, c is only known within that cell (|c| < 1/2: the zone is at the split) and W
-        and both errors are NaN.
+        (``on_bound``), and at or above the :func:`merge_height` (``above_merge``, not fitted:
+        the two zones have met above the part at rest, the profile is a bump on a moving
+        background and its "width" would measure the background). ``resolved`` False when
+        W < 0.5 cells: the zone is a step between two lines, c is only known within that
+        cell (|c| < 1/2: the zone is at the split) and W and both errors are NaN.
     """
     field = SplitField.of(source)
     u_all = np.asarray(field.velocity, dtype=float) / field.strip_speed
     heights = np.arange(1, field.filling + 1)
     z = np.arange(field.nz, dtype=float)
     low, high = _bounds(field)
+    above = above_merge(heights, merge_height(field))
     rows = []
     params = np.full((heights.size, 3), np.nan)
     for i, h in enumerate(heights):
-        u = u_all[h]
-        p = _fit_one(z, u, field)
         row = dict.fromkeys(COLUMNS, math.nan) | {
             "height": int(h), "ok": False, "resolved": False, "on_bound": False,
-            "n_boot_converged": 0,
+            "n_boot_converged": 0, "above_merge": bool(above[i]),
         }  # fmt: skip
+        p = None if above[i] else _fit_one(z, u_all[h], field)
         if p is not None:
             row["on_bound"] = _on_bound(p, low, high)
             row["ok"] = not row["on_bound"]
         if row["ok"] and p is not None:
             params[i] = p
             model = zone_profile(z, p[0], p[1], p[2], field.splits, field.nz)
-            row |= {"amplitude": p[0], "centre": p[1], "width": p[2], "r2": _r2(u, model)}
+            fitted = {"amplitude": p[0], "centre": p[1], "width": p[2]}
+            row |= fitted | {"r2": _r2(u_all[h], model)}
             row["resolved"] = bool(p[2] >= RESOLVED_WIDTH)
         rows.append(row)
     frame = pd.DataFrame(rows, columns=list(COLUMNS)).set_index("height", drop=False)
@@ -421,6 +443,31 @@ def merge_height(source) -> float:
         if strip[h] > 0 and moving and u[h, far] > 0.5 * strip[h]:
             return float(h)
     return math.nan
+
+
+def above_merge(heights, merge: float) -> np.ndarray:
+    """Which ``heights`` are at or above the ``merge`` height (none when it is NaN): there the
+    two zones have met above the part at rest, and no zone is measured."""
+    heights = np.asarray(heights)
+    return np.isfinite(merge) & (heights >= merge)
+
+
+def judge_stored_zones(zones: pd.DataFrame, field: SplitField) -> pd.DataFrame:
+    """A run's zone fits as stored by a version before ``above_merge``, judged by the rule
+    :func:`zone_fits` applies today: no zone at or above the :func:`merge_height` of the run's
+    ``field``, nor where the stored (A, c, W) lie on today's bounds (:func:`_on_bound`; older
+    versions allowed a larger amplitude). Those heights get ``ok`` False and NaN values, as
+    :func:`zone_fits` gives them; the other rows are as stored."""
+    zones = zones.copy()
+    low, high = _bounds(field)
+    stored = zones[["amplitude", "centre", "width"]].to_numpy(dtype=float)
+    bound = np.array([_on_bound(p, low, high) for p in stored], dtype=bool)
+    above = above_merge(zones["height"].to_numpy(), merge_height(field))
+    no_zone = above | bound
+    zones.loc[no_zone, list(ZONE_VALUES)] = math.nan
+    zones["ok"] = zones["ok"].fillna(False).astype(bool).to_numpy() & ~no_zone
+    zones["above_merge"] = above
+    return zones
 
 
 def _rest_speed(field: SplitField) -> float:

@@ -53,89 +53,35 @@ def split_reading(run) -> str:
     return name if faces == "plane" else f"{name}, faces={faces}"
 
 
-def rest_speed(tables: Tables, run) -> float:
-    """v/V at the surface above the middle of the part at rest (from the stored field)."""
-    u = _field(tables, run)
-    width, nz = int(run["strip_width"]), int(run["nz"])
-    far = ((nz - width) // 2 + width + (nz - width) // 2) % nz
-    return float(u[int(run["filling"]), far])
-
-
-def zones_of_today(tables: Tables):
-    """The zones table with today's validity rule (as ``refresh_band_metrics`` does for the
-    planar band): a fit whose amplitude reached ``split_bottom.AMPLITUDE_BOUNDS`` (older tables
-    allowed more) is no zone, nor is a fit at or above the height where the two zones have met
-    above the part at rest (:func:`bandsweep.split_bottom.merge_height`: the profile is then a
-    bump on a moving background, and its "width" measures the background); their values are
-    NaN, ``ok`` False.
-    Computed once per set of tables."""
-    cached = getattr(tables.split, "_today", None)
-    if cached is not None:
-        return cached
-    zones = tables.split.zones.copy()
-    if len(zones):
-        high = split_bottom.AMPLITUDE_BOUNDS[1] * (1 - split_bottom.ON_BOUND_TOL)
-        bad = (zones["amplitude"] >= high).to_numpy().copy()
-        merged = merge_heights(tables)
-        start = np.array([merged.get(k, math.nan) for k in zip(zones["sweep"], zones["run_id"],
-                                                               strict=True)])  # fmt: skip
-        bad |= np.isfinite(start) & (zones["height"].to_numpy() >= start)
-        values = ["centre", "centre_err", "width", "width_err", "amplitude", "r2"]
-        zones.loc[bad, values] = math.nan
-        zones["ok"] = zones["ok"].astype(bool) & ~bad
-    object.__setattr__(tables.split, "_today", zones)
-    return zones
-
-
-def merge_heights(tables: Tables) -> dict:
-    """{(sweep, run_id): merge height} of every split-bottom run, once per set of tables."""
-    cached = getattr(tables.split, "_merge", None)
-    if cached is None:
-        runs = split_runs(tables)
-        cached = {} if runs is None else {
-            (run["sweep"], run["run_id"]): _stored_merge_height(tables, run)
-            for _, run in runs.iterrows()
-        }  # fmt: skip
-        object.__setattr__(tables.split, "_merge", cached)
-    return cached
-
-
-def _stored_merge_height(tables: Tables, run) -> float:
-    """:func:`bandsweep.split_bottom.merge_height` of a run's stored field."""
-    return split_bottom.merge_height(
-        split_bottom.SplitField(_field(tables, run), None, _strip(run), 1.0)
-    )
-
-
 def _strip(run) -> range:
     """The lines k of a runs-table row's moving strip."""
     return strip_lines(int(run["nz"]), int(run["strip_width"]))
 
 
 def filling_summary(tables: Tables):
-    """One row per (sweep, reading, strip width, filling H): replicate means of the surface
-    zone (from the zone fits at h = H) and of the plug, the share of heights whose zone is a
-    step (W < 0.5 cells) and the height where the two zones meet above the part at rest."""
+    """One row per (sweep, reading, strip width, filling H): replicate means of the runs'
+    surface zone (``surface_width``, ``surface_centre``, ``surface_amplitude``: the zone fit
+    at h = H), ``surface_rest_speed``, ``dome_height`` and ``merge_height``, and the share of
+    the heights with a zone (the zones table, as ``bandsweep.load_zones`` returns it) whose
+    zone is a step (W < 0.5 cells)."""
     import pandas as pd
 
     runs = split_runs(tables)
     if runs is None:
         return None
-    zones = zones_of_today(tables)
+    zones = tables.split.zones
     rows = []
     keys = ["sweep", "reading", "strip_width", "nz", "filling"]
     for values, group in runs.groupby(keys, sort=True):
         z = zones[zones["run_id"].isin(set(group["run_id"])) & (zones["sweep"] == values[0])]
         fitted = z[z["ok"].astype(bool)]
-        top = z[z["height"] == values[-1]]
-        width, width_err, n_width = mean_sem(top["width"])
-        centre, centre_err, _ = mean_sem(top["centre"])
-        amplitude, amplitude_err, _ = mean_sem(top["amplitude"])
+        # the runs' own measures (refreshed by load_tables where a definition changed)
+        width, width_err, n_width = mean_sem(group["surface_width"])
+        centre, centre_err, _ = mean_sem(group["surface_centre"])
+        amplitude, amplitude_err, _ = mean_sem(group["surface_amplitude"])
         dome, _, n_dome = mean_sem(group["dome_height"])
-        rest, rest_err, _ = mean_sem([rest_speed(tables, run) for _, run in group.iterrows()])
-        merged = merge_heights(tables)
-        merge, _, n_merge = mean_sem([merged[key] for key in zip(group["sweep"], group["run_id"],
-                                                                 strict=True)])  # fmt: skip
+        rest, rest_err, _ = mean_sem(group["surface_rest_speed"])
+        merge, _, n_merge = mean_sem(group["merge_height"])
         rows.append(
             dict(
                 zip(keys, values, strict=True),
@@ -175,26 +121,22 @@ def width_law(summary, reading: str, strip_width: int | None = None) -> PowerLaw
 
 
 def surface_profiles(tables: Tables, runs):
-    """The surface profile (v/V against z, with its zone fit) of each run, for the collapse."""
-    fields, zones = tables.split.fields, zones_of_today(tables)
+    """The surface profile (v/V against z) of each run with its surface zone (the run's
+    ``surface_centre``, ``surface_width``, ``surface_amplitude``), for the collapse."""
+    fields = tables.split.fields
     profiles = []
     for _, run in runs.iterrows():
         key = (fields["sweep"] == run["sweep"]) & (fields["run_id"] == run["run_id"])
         top = fields[key & (fields["height"] == run["filling"])].sort_values("z")
-        fit = zones[
-            (zones["sweep"] == run["sweep"])
-            & (zones["run_id"] == run["run_id"])
-            & (zones["height"] == run["filling"])
-        ]
-        if not len(top) or not len(fit) or not run["strip_speed"] > 0:
+        if not len(top) or not run["strip_speed"] > 0:
             continue
         strip = _strip(run)
         profiles.append(
             split_bottom.SurfaceProfile(
                 top["z"].to_numpy(dtype=float), top["velocity"].to_numpy() / run["strip_speed"],
                 (strip.start - 0.5, strip.stop - 0.5), int(run["nz"]),
-                float(fit["centre"].iloc[0]), float(fit["width"].iloc[0]),
-                float(fit["amplitude"].iloc[0]), int(run["filling"]),
+                float(run["surface_centre"]), float(run["surface_width"]),
+                float(run["surface_amplitude"]), int(run["filling"]),
             )
         )  # fmt: skip
     return profiles
@@ -221,11 +163,14 @@ def width_with_height(tables: Tables, reading: str):
     if not len(chosen):
         return None, {}
     deepest = chosen[chosen["filling"] == chosen["filling"].max()]
-    zones = zones_of_today(tables)
+    zones = tables.split.zones
     rows = zones[(zones["sweep"].isin(set(deepest["sweep"])))
                  & zones["run_id"].isin(set(deepest["run_id"]))]  # fmt: skip
     means = rows.groupby("height")["width"].mean()
-    return int(deepest["filling"].iloc[0]), {int(h): float(w) for h, w in means.items()}
+    heights, widths = means.index.to_numpy(), means.to_numpy(dtype=float)
+    return int(deepest["filling"].iloc[0]), {
+        int(h): float(w) for h, w in zip(heights, widths, strict=True)
+    }
 
 
 def split_markdown(tables: Tables) -> list[str]:

@@ -133,10 +133,12 @@ def load_tables(directories: Iterable[str | Path], reference: Params | None = No
     frame["wall_ratio"] = frame["F2"] / frame["F1"]
     profiles = pd.concat(profiles, ignore_index=True)
     is_split = frame["geometry"] == "split-bottom"
+    split_fields = pd.concat(fields, ignore_index=True)
+    split_zones = pd.concat(zones, ignore_index=True)
     split = SplitTables(
-        frame[is_split].reset_index(drop=True),
-        pd.concat(fields, ignore_index=True),
-        pd.concat(zones, ignore_index=True),
+        refresh_split_metrics(frame[is_split].reset_index(drop=True), split_fields, split_zones),
+        split_fields,
+        split_zones,
     )
     frame = frame[~is_split].reset_index(drop=True)
     keys = set(zip(frame["sweep"], frame["run_id"], strict=True))
@@ -181,6 +183,38 @@ def refresh_band_metrics(runs, profiles):
             profile_band_metrics(y, v, rate, speed, wall_speed, noise[key]),
             profile_shape_metrics(y, v, group["density"].to_numpy()),
         )
+    return _with_fresh_metrics(runs, values)
+
+
+def refresh_split_metrics(runs, fields, zones):
+    """The split-bottom runs table with its split metrics (``split_bottom.SPLIT_METRICS``)
+    measured again from the stored velocity fields and zone fits, with today's
+    :func:`bandsweep.split_bottom.split_metrics`, as ``split_bottom.run_split_metrics`` does
+    during a run: ``zones`` are the zone fits as ``bandsweep.load_zones`` returns them (a part
+    written before ``above_merge`` judged by today's rule), so the surface zone of a run is its
+    zones table's row at h = H. For a run written by this version the values are its own, bit
+    for bit. Runs without a stored field or zone fits keep theirs."""
+    from bandsweep.split_bottom import SplitField, split_metrics
+
+    if not len(runs) or not len(zones):
+        return runs
+    at = {key: i for i, key in enumerate(zip(runs["sweep"], runs["run_id"], strict=True))}
+    stored = dict(tuple(fields.groupby(["sweep", "run_id"], sort=False))) if len(fields) else {}
+    values: dict[tuple[str, str], dict] = {}
+    for key, fits in zones.groupby(["sweep", "run_id"], sort=False):
+        if key not in at or runs["status"].iloc[at[key]] != "ok":
+            continue
+        run = runs.iloc[at[key]]
+        field = SplitField.stored(run, stored.get(key))
+        fits = fits.set_index("height", drop=False)
+        if field is not None and field.filling in fits.index:
+            values[key] = split_metrics(field, fits)
+    return _with_fresh_metrics(runs, values)
+
+
+def _with_fresh_metrics(runs, values: dict):
+    """``runs`` with the metrics of ``values`` ({(sweep, run_id): {metric: value}}) in place of
+    the stored ones for those runs (a metric the tables did not have yet is added)."""
     if not values:
         return runs
     import pandas as pd
@@ -198,7 +232,8 @@ def refresh_band_metrics(runs, profiles):
         column_values = pd.Series(
             np.where(renewed, merged[new].astype(object).to_numpy(), old), index=merged.index
         ).infer_objects()
-        if column_values.dtype == object and not column_values.map(type).eq(str).any():
+        words = column_values.map(lambda value: type(value) is str)
+        if column_values.dtype == object and not words.any():
             column_values = pd.to_numeric(column_values)  # ints with NaN: float
         merged[column] = column_values
         merged = merged.drop(columns=new)

@@ -199,11 +199,46 @@ def load_fields(path: str | Path):
 
 def load_zones(path: str | Path):
     """The split-bottom cell's shear-zone fits of a sweep directory, one row per run and
-    height (``bandsweep.split_bottom.zone_fits``), sorted by run_id and height."""
+    height (``bandsweep.split_bottom.zone_fits``), sorted by run_id and height.
+
+    These are the zones the report reads (``bandsweep claims``). A part written before the
+    ``above_merge`` column is judged as :func:`~bandsweep.split_bottom.zone_fits` judges today
+    (:func:`~bandsweep.split_bottom.judge_stored_zones`, on the run's stored velocity field):
+    no zone at or above the run's merge height, nor on today's fit bounds.
+    """
     _, single = _runs_path(Path(path))
     if single:
         return ZONES_SCHEMA.empty_table().to_pandas()
-    return _partner_rows(Path(path), ZONES, ["run_id", "height"])
+    zones = _partner_rows(Path(path), ZONES, ["run_id", "height"])
+    legacy = zones["above_merge"].isna().to_numpy()
+    if legacy.any():
+        zones = _judged_legacy_zones(Path(path), zones, legacy)
+    zones["above_merge"] = zones["above_merge"].astype(bool)
+    return zones
+
+
+def _judged_legacy_zones(out: Path, zones, legacy):
+    """``zones`` with the runs that have rows without ``above_merge`` (written before it)
+    judged by :func:`bandsweep.split_bottom.judge_stored_zones` on their stored fields."""
+    import pandas as pd
+
+    from bandsweep.split_bottom import SplitField, judge_stored_zones
+
+    old = set(zones.loc[legacy, "run_id"])
+    runs = load(out)
+    runs = runs[runs["run_id"].isin(old)].set_index("run_id", drop=False)
+    fields = load_fields(out)
+    fields = dict(tuple(fields[fields["run_id"].isin(old)].groupby("run_id", sort=False)))
+    parts = []
+    for run_id, group in zones.groupby("run_id", sort=False):
+        field = None
+        if run_id in old and run_id in runs.index:
+            field = SplitField.stored(runs.loc[run_id], fields.get(run_id))
+        if field is None:  # not judged: no stored field to judge by (kept as written)
+            parts.append(group.assign(above_merge=group["above_merge"].fillna(False)))
+        else:
+            parts.append(judge_stored_zones(group, field))
+    return pd.concat(parts).sort_values(["run_id", "height"], kind="stable").reset_index(drop=True)
 
 
 def _partner_rows(out: Path, table: str, keys: list[str]):

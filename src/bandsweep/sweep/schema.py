@@ -62,9 +62,13 @@ SNAPSHOT_FIELDS = ("vx", "vy", "psi")
 #: Columns of the split-bottom cell's fields table after ``run_id``, ``height`` and ``z``.
 FIELD_COLUMNS = ("velocity", "density", "flux")
 #: Columns of the split-bottom cell's zones table after ``run_id`` and ``height`` (floats),
-#: then ``ok`` (bool): the shear zone's fit across the splits at each height
-#: (``bandsweep.split_bottom.zone_fits``).
+#: then the flags ``ok`` and ``above_merge`` (:data:`ZONE_FLAGS`): the shear zone's fit across
+#: the splits at each height (``bandsweep.split_bottom.zone_fits``).
 ZONE_COLUMNS = ("centre", "centre_err", "width", "width_err", "amplitude", "r2")
+#: The zones table's flags: ``ok`` (a zone was measured at that height) and ``above_merge``
+#: (the height is at or above the run's ``merge_height``: no zone; null in parts written
+#: before the column, which ``load_zones`` judges from the stored fields).
+ZONE_FLAGS = ("ok", "above_merge")
 
 ARROW_KINDS = {"int": pa.int64(), "float": pa.float64(), "str": pa.string(), "bool": pa.bool_()}
 
@@ -152,7 +156,7 @@ ZONES_SCHEMA = pa.schema(
         pa.field("height", pa.int64(), nullable=False),
     ]
     + [pa.field(name, pa.float64()) for name in ZONE_COLUMNS]
-    + [pa.field("ok", pa.bool_())]
+    + [pa.field(name, pa.bool_()) for name in ZONE_FLAGS]
 )
 
 

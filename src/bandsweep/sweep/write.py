@@ -46,6 +46,7 @@ from bandsweep.sweep.schema import (
     SNAPSHOTS_SCHEMA,
     STATUS_FAILED,
     ZONE_COLUMNS,
+    ZONE_FLAGS,
     ZONES,
     ZONES_SCHEMA,
     runs_schema,
@@ -152,7 +153,7 @@ def zones_table(
     rows: Sequence[Mapping[str, Any]], provenance: Mapping[str, Any] | None = None
 ) -> pa.Table:
     """The shear-zone fits of the split-bottom runs, one row per height (``row["zones"]``: a
-    dict of aligned arrays, ``height`` and ``ZONE_COLUMNS`` and ``ok``)."""
+    dict of aligned arrays, ``height``, ``ZONE_COLUMNS`` and ``ZONE_FLAGS``)."""
     columns: dict[str, list] = {name: [] for name in ZONES_SCHEMA.names}
     for row in rows:
         zones = row.get("zones")
@@ -163,7 +164,8 @@ def zones_table(
         columns["height"].append(np.asarray(zones["height"], dtype=np.int64))
         for name in ZONE_COLUMNS:
             columns[name].append(np.asarray(zones[name], dtype=np.float64))
-        columns["ok"].append(np.asarray(zones["ok"], dtype=bool))
+        for name in ZONE_FLAGS:
+            columns[name].append(np.asarray(zones[name], dtype=bool))
     return _table(columns, ZONES_SCHEMA, provenance)
 
 
