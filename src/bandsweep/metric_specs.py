@@ -82,6 +82,8 @@ _BAND = _family(
      "first and last interior rows"),
     ("width_10_90_cells", "float", "cells", "10-90 width in cells",
      "width_10_90 in rows of the lattice"),
+    ("band_width_cells", "float", "cells", "band width w in cells",
+     "band_width in rows of the lattice"),
     ("center_moment", "float", UNITLESS, "shear-rate centre",
      "mean position of the shear rate dv/dy across the gap"),
     ("width_moment", "float", UNITLESS, "shear-rate width",
@@ -189,6 +191,12 @@ _SHAPE = _family(
     ("band_position", "float", UNITLESS, "band position",
      "the sign change of the whole mass-flux profile nearest mid-gap, else the row where its "
      "abs value is least: defined for every run, unlike zero_crossing"),
+    ("steepest_at_bottom_wall", "bool", "", "steepest step at the bottom wall",
+     "the mass-flux velocity's largest step between neighbouring rows is the one between the "
+     "bottom wall row and the first interior row (the band at that wall)"),
+    ("tanh_rmse", "float", VELOCITY, "RMS residual of a tanh fit",
+     "root-mean-square residual of the fit v = a + b tanh((y - c) / w) to the rows of the erf "
+     "fit: the band's shape against a tanh, beside fit_rmse (NaN: flat, or no fit)"),
 )  # fmt: skip  # fmt: skip  # fmt: skip
 _AGGLOMERATION = _family(
     "agglomeration",
@@ -219,7 +227,8 @@ _COHERENCE = _family(
 _SPLIT = _family(
     "split",
     ("surface_width", "float", "cells", "surface zone width W",
-     "W at the surface h = H (NaN: no fit, or the zone is a step)"),
+     "W at the surface h = H, the zones table's row there (NaN: no fit, the zone is a step, "
+     "or the surface is at or above merge_height)"),
     ("surface_width_err", "float", "cells", "error of W",
      "bootstrap standard error of surface_width over the time blocks"),
     ("surface_centre", "float", "cells", "surface zone centre c",
@@ -239,7 +248,7 @@ _SPLIT = _family(
     ("strip_rate", "float", VELOCITY, "strip rate",
      "the strip's transport rate, Result.wall_speed (NaN if not known)"),
     ("zone_width_slope", "float", UNITLESS, "zone width slope",
-     "dW/dh, least squares over the heights with a resolved width"),
+     "dW/dh, least squares over the heights with a resolved width (below merge_height)"),
     ("surface_rest_speed", "float", "strip speed", "surface rest speed",
      "v/V at the surface above the middle of the part at rest (the line farthest from both "
      "splits): 0 when the zone stays near the split, about A when the two zones have met "
