@@ -485,6 +485,27 @@ def test_profile_shape_metrics_of_a_profile_resting_at_the_bottom_wall():
     assert math.isnan(same["wall_step_bottom"]) and math.isnan(same["wall_step_top"])
     inside = profile_shape_metrics(y, np.array([0.0, 0.1, 0.5, 0.9, 0.95, 1.0]), density)
     assert inside["steepest_at_bottom_wall"] is False
+    assert math.isnan(m["force_line_residual"])  # no force profile given
+
+
+def test_force_line_residual_is_zero_on_a_line_and_grows_with_an_s_shape():
+    from bandsweep.metrics import force_line_residual
+
+    y = np.linspace(0.0, 1.0, 34)
+    line = 4.0 * y - 2.0  # walls at -2 and +2, the rows between on the line
+    assert force_line_residual(y, line) == pytest.approx(0.0, abs=1e-12)
+    # an S about the line: the rows near each wall hold the wall's force, the middle turns
+    s_shape = 2.0 * np.tanh(6.0 * (y - 0.5))
+    s_shape[[0, -1]] = [-2.0, 2.0]
+    expected = np.std(s_shape[1:-1] - np.polyval(np.polyfit(y[1:-1], s_shape[1:-1], 1),
+                                                     y[1:-1])) / 4.0  # fmt: skip
+    assert force_line_residual(y, s_shape) == pytest.approx(expected)
+    assert 0.05 < expected < 0.2  # a clear S, on the scale the issue measured
+    # the interior alone decides: moving the wall rows' own values off the line changes only
+    # the scale
+    assert force_line_residual(y, np.where(y == 0, -4.0, line)) == pytest.approx(0.0, abs=1e-12)
+    assert math.isnan(force_line_residual(y, np.ones_like(y)))  # equal walls: no scale
+    assert math.isnan(force_line_residual(y, np.full_like(y, np.nan)))
 
 
 def test_tanh_rmse_is_the_residual_of_a_tanh_fit():

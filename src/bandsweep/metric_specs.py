@@ -197,6 +197,9 @@ _SHAPE = _family(
     ("tanh_rmse", "float", VELOCITY, "RMS residual of a tanh fit",
      "root-mean-square residual of the fit v = a + b tanh((y - c) / w) to the rows of the erf "
      "fit: the band's shape against a tanh, beside fit_rmse (NaN: flat, or no fit)"),
+    ("force_line_residual", "float", UNITLESS, "force profile's departure from a line",
+     "rms residual of the interior rows' x force about their least-squares line, over the "
+     "force difference between the wall rows (0: a linear stress profile; NaN: equal walls)"),
 )  # fmt: skip  # fmt: skip  # fmt: skip
 _AGGLOMERATION = _family(
     "agglomeration",

@@ -97,7 +97,26 @@ def profile_band_metrics(
 SHAPE_METRICS = names("shape")
 
 
-def profile_shape_metrics(y, mass_velocity_profile, density_profile) -> dict[str, float]:
+def force_line_residual(y, force_profile) -> float:
+    """How far the x force profile across the gap is from a straight line: the rms residual
+    of the interior rows' resultant about their least-squares line, in units of the force
+    difference between the two wall rows (glued rows included in ``force_profile``, ascending
+    y). 0 for the linear stress profile of a Couette cell whose rows pass force on freely; it
+    grows when the transfer between rows stops being saturated and the profile turns S-shaped
+    (issue 18: 0.008 at ny = 32, 0.10-0.20 at ny >= 64 at the defaults). NaN when the walls
+    carry the same force (no difference to scale by) or the profile is not finite."""
+    f = np.asarray(force_profile, dtype=float)
+    span = abs(float(f[-1] - f[0]))
+    if not span > 0 or not np.all(np.isfinite(f)) or f.size < 5:
+        return math.nan
+    yi, fi = np.asarray(y, dtype=float)[INNER], f[INNER]
+    slope, intercept = np.polyfit(yi, fi, 1)
+    return float(np.sqrt(np.mean((fi - (slope * yi + intercept)) ** 2)) / span)
+
+
+def profile_shape_metrics(
+    y, mass_velocity_profile, density_profile, force_profile=None
+) -> dict[str, float]:
     """How a run's time-averaged profiles (glued rows included, ascending y) meet the walls,
     how uniform the density is and where the band sits.
 
@@ -113,6 +132,8 @@ def profile_shape_metrics(y, mass_velocity_profile, density_profile) -> dict[str
         neighbouring rows of the whole profile is the one between the bottom wall row and the
         first interior row (claims 3 and 4: a band at the resting wall). ``tanh_rmse``:
         :func:`bandsweep.bands.tanh_rmse` of the interior rows, the rows of the erf fit.
+        ``force_line_residual``: :func:`force_line_residual` of ``force_profile`` (NaN
+        without one).
     """
     v = mass_velocity_profile
     span = v[-1] - v[0]
@@ -123,13 +144,16 @@ def profile_shape_metrics(y, mass_velocity_profile, density_profile) -> dict[str
         "band_position": band_position(y, v),
         "steepest_at_bottom_wall": bool(np.argmax(np.abs(np.diff(v))) == 0),
         "tanh_rmse": tanh_rmse(y[INNER], v[INNER]),
+        "force_line_residual": (
+            math.nan if force_profile is None else force_line_residual(y, force_profile)
+        ),
     }
 
 
 def run_metrics(
     *, y, mass_velocity_profile, block_mass_velocity, velocity_profile, speed_profile, psi,
     block_series, wall_speed, valid, block_steps, window_start, noise_speed=0.0,
-    vz_profile=None, density_profile=None,
+    vz_profile=None, density_profile=None, force_profile=None,
 ) -> dict:  # fmt: skip
     """Band, density and window metrics of one run (NaN band metrics when not ``valid``).
 
@@ -179,7 +203,9 @@ def run_metrics(
         vz_mean = float(np.mean(vz_profile[1:-1]) / wall_speed)
     parts.append({"vz_mean": vz_mean})
     if valid and density_profile is not None:
-        parts.append(profile_shape_metrics(y, mass_velocity_profile, density_profile))
+        parts.append(
+            profile_shape_metrics(y, mass_velocity_profile, density_profile, force_profile)
+        )
     else:
         parts.append(dict.fromkeys(SHAPE_METRICS, math.nan))
     out = merged(*parts)

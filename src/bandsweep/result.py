@@ -131,6 +131,7 @@ def build_result(params, state, window, series_chunks, diverged, t0) -> Result:
         velocity_profile=mean[arch.PROF_V],
         speed_profile=mean[arch.PROF_SPEED],
         density_profile=mean[arch.PROF_PSI],
+        force_profile=mean[arch.PROF_FORCE],
         noise_speed=params.sigma_psi * math.sqrt(2.0 / math.pi),
         psi=state.psi,
         block_series=_block_series(series, window.start, sizes),

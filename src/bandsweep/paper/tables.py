@@ -181,9 +181,14 @@ def refresh_band_metrics(runs, profiles):
         y = group["y"].to_numpy()
         values[key] = merged(
             profile_band_metrics(y, v, rate, speed, wall_speed, noise[key]),
-            profile_shape_metrics(y, v, group["density"].to_numpy()),
+            profile_shape_metrics(y, v, group["density"].to_numpy(), _force(group)),
         )
     return _with_fresh_metrics(runs, values)
+
+
+def _force(group):
+    """The stored force profile of one run (None in tables older than the column)."""
+    return group["force"].to_numpy() if "force" in group else None
 
 
 def refresh_split_metrics(runs, fields, zones):
