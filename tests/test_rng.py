@@ -8,6 +8,8 @@ The second part checks the kernels' draws bit for bit against the noise's defini
 one draw at a time (tests/naive_rng.py), over many counters and at the edges of the layers.
 """
 
+import hashlib
+
 import numpy as np
 import pytest
 from scipy import stats
@@ -100,10 +102,10 @@ def test_the_reference_tables_are_the_kernels():
 
 
 def test_row_fill_is_the_definition_bit_for_bit():
-    # 1000 rows of lengths that leave every remainder of the 4-word groups, 220000 draws: about
-    # 3300 go through a wedge and 50 through the tail
+    # 1001 rows of lengths on each side of the 64-draw blocks, 239000 draws: about 3500 go
+    # through a wedge and 55 through the tail
     paths = []
-    for r, n in enumerate([1, 2, 3, 5, 8, 42, 383, 384, 385, 960] * 100):
+    for r, n in enumerate([1, 2, 3, 5, 42, 63, 64, 65, 129, 383, 384, 960, 1000] * 77):
         rkey = naive_rng.row_key(naive_rng.seed_key(20261217), r, n)
         expected, p = naive_rng.row_draws(rkey, n)
         assert_same_bits(kernel_row(rkey, n), expected)
@@ -113,20 +115,36 @@ def test_row_fill_is_the_definition_bit_for_bit():
 
 @pytest.mark.parametrize("layer", [0, 1, 2, 128, 254, 255])
 def test_row_fill_at_the_edges_of_the_layers(layer):
-    # chosen bits, placed at every position of a 42-draw row (the counter inverted through
-    # mix64): both signs, the abscissa's extremes and each side of the rectangle's edge (layer
-    # 1 has no rectangle: k = 0)
+    # chosen bits, placed in a row (the counter inverted through mix64) at every position of a
+    # 42-draw row, at each end of a 64-draw block and as the only draw of a row: both signs,
+    # the abscissa's extremes and each side of the rectangle's edge (layer 1 has no
+    # rectangle: k = 0)
     ki = naive_rng.KI[layer]
     edges = sorted(r for r in {0, 1, ki - 1, ki, ki + 1, 2**52 - 1} if 0 <= r < 2**52)
     cases = [(sign, rabs) for sign in (0, 1) for rabs in edges]
     for case, (sign, rabs) in enumerate(cases):
         bits = (rabs << 9) | (sign << 8) | layer
-        for position in (case % 42, 40, 41):
+        for n, position in ((42, case % 42), (42, 41), (1, 0), (65, 63), (65, 64), (130, 128)):
             rkey = (naive_rng.unmix64(bits) - (position + 1) * naive_rng.GOLDEN) % 2**64
-            expected, paths = naive_rng.row_draws(rkey, 42)
+            expected, paths = naive_rng.row_draws(rkey, n)
             assert paths[position] == ("rectangle" if rabs < ki else
                                        "tail" if layer == 0 else "wedge")  # fmt: skip
-            assert_same_bits(kernel_row(rkey, 42), expected)
+            assert_same_bits(kernel_row(rkey, n), expected)
+
+
+# The draws of fill_row_noise as it was before the 64-draw blocks (issue 19, item 1): 3000 rows
+# of lengths on each side of the blocks, 700000 draws (10142 wedges, 169 tails), hashed.
+FROZEN_ROWS = [1, 2, 3, 5, 42, 63, 64, 65, 127, 128, 129, 383, 384, 385, 960, 1000]
+FROZEN_DIGEST = "df752a703c5237dd8e9a9044485414efdb3af1828d04d2fa4b4192f72422dd8b"
+
+
+def test_row_fill_is_the_frozen_generators():
+    digest = hashlib.sha256()
+    key = rng.seed_key(20261219)
+    for r in range(3000):
+        n = FROZEN_ROWS[r % len(FROZEN_ROWS)]
+        digest.update(kernel_row(rng.row_key(key, r // 7, r), n).tobytes())
+    assert digest.hexdigest() == FROZEN_DIGEST
 
 
 def test_step_noise_is_the_definition_on_both_lattices():

@@ -21,6 +21,8 @@ from __future__ import annotations
 
 import numpy as np
 from numba import njit
+from numba.core.extending import overload
+from numba.cpython.unsafe.numbers import trailing_zeros
 
 from bandsweep._config import JIT_OPTIONS
 
@@ -81,8 +83,12 @@ _LAYER_SIGN = np.uint64(0x1FF)
 # the bits of the double 2**52: OR-ed with an integer below 2**52 they are 2**52 + that integer
 _EXP52 = np.uint64(0x4330000000000000)
 _TWO52 = 4503599627370496.0  # 2**52
+# ... so the rectangle's edge k[layer] < 2**52 as the double 2**52 + k, by the same 9-bit index
+# as the width: rabs < k exactly when 2**52 + rabs < 2**52 + k (both exact)
+_KI_EXP52 = (np.concatenate((_KI, _KI)) | _EXP52).view(np.float64)
 _ZERO = np.uint64(0)
-_GROUP = 4  # fill_row_noise looks for its slow-path draws this many words at a time
+_BLOCK = 64  # fill_row_noise's fast path marks its slow draws in one 64-bit word per block
+_PICKS = 4  # slow draws taken out of a block's word without a branch (0.95 on average)
 
 
 @njit(inline="always", **JIT_OPTIONS)
@@ -165,24 +171,40 @@ def normal(bits):
     return _normal_slow(bits)
 
 
+def _lowest_bit(word):
+    """Position of the lowest set bit of a uint64 (64 for 0), without Numba (NUMBA_DISABLE_JIT)."""
+    return np.uint64((int(word) & -int(word)).bit_length() - 1 if word else 64)
+
+
+@overload(_lowest_bit, jit_options={"inline": "always"})
+def _lowest_bit_jit(word):
+    # compiled: LLVM's cttz, one tzcnt (numba.cpython.unsafe.numbers.trailing_zeros)
+    return lambda word: np.uint64(trailing_zeros(word))
+
+
 @njit(**JIT_OPTIONS)
 def fill_row_noise(rkey, bits, out):
     """Fill ``out[term * nx + j]`` with the draws of one row, ``out.size = NDRAW * nx``.
 
     Draw k of the row is ``normal(mix64(rkey + (k + 1) * GOLDEN))``, bit for bit. ``bits`` is
     scratch space of the same length. Written so that both loops vectorise on AVX2 as on
-    AVX-512 (docs/performance.md, "How", 1):
+    AVX-512 (docs/performance.md, "The noise on AVX2"):
 
     - the counter is stepped by adding GOLDEN, not multiplied (a 64-bit vector multiply is
       three 32-bit ones on AVX2);
     - ``float64(rabs)`` is made without an integer -> double conversion (x86 has a vector one
       only with AVX-512DQ; without it the ziggurat loop compiled to scalar code): the hashing
       loop ORs the 52-bit abscissa into the mantissa of 2**52 and stores those bits in ``out``,
-      which read as a double is 2**52 + rabs exactly; the fast path subtracts 2**52;
-    - the sign is the table's: ``x * -w == -(x * w)`` exactly;
-    - the fast path leaves in ``bits`` only the draws it could not finish (1.5 percent; the
-      others become 0, which no slow draw is), so the pass that redoes them skips four words
-      at a time.
+      which read as a double is 2**52 + rabs exactly; the fast path subtracts 2**52, and tests
+      the rectangle on that double against 2**52 + k;
+    - the sign is the table's: ``x * -w == -(x * w)`` exactly; the hashing loop leaves in
+      ``bits`` only the 9-bit index (layer, sign) of both tables, so the fast path's emulated
+      gathers load it once per draw;
+    - the fast path marks its slow draws (1.5 percent, those outside their layer's rectangle)
+      as bits of one word per block of 64 draws, which a vector OR reduces; the first four of
+      a block are taken out of the word without a branch (``tzcnt``) into a list at the front
+      of ``bits``, so one loop redoes the row's slow draws: the mispredicted exits of a loop
+      per block (or of a test per group of words) cost more than the draws themselves.
     """
     n = out.size
     mantissa = out.view(np.uint64)
@@ -190,28 +212,33 @@ def fill_row_noise(rkey, bits, out):
     for k in range(n):
         counter += GOLDEN  # rkey + (k + 1) * GOLDEN
         b = mix64(counter)
-        bits[k] = b
+        bits[k] = b & _LAYER_SIGN
         mantissa[k] = ((b >> _S9) & _MASK52) | _EXP52
-    slow = 0
-    for k in range(n):
-        b = bits[k]
-        out[k] = (out[k] - _TWO52) * _WI_SIGNED[b & _LAYER_SIGN]
-        outside = (b >> _S9) & _MASK52 >= _KI[b & _BYTE]
-        bits[k] = b if outside else _ZERO
-        slow += outside
-    if slow:
-        full = n - n % _GROUP
-        for start in range(0, full, _GROUP):
-            found = _ZERO
-            for k in range(start, start + _GROUP):
-                found |= bits[k]
-            if found:
-                for k in range(start, start + _GROUP):
-                    if bits[k]:
-                        out[k] = _normal_slow(bits[k])
-        for k in range(full, n):
-            if bits[k]:
-                out[k] = _normal_slow(bits[k])
+    # unsigned indices: a signed one would make LLVM wrap negative ones and not vectorise
+    slow = _ZERO  # bits[:slow] are the slow draws' positions; never past a consumed block
+    for block in range((n + _BLOCK - 1) // _BLOCK):
+        start = np.uint64(block * _BLOCK)
+        end = np.uint64(min(block * _BLOCK + _BLOCK, n))
+        outside = _ZERO
+        for k in range(start, end):
+            layer_sign = bits[k]
+            shifted = out[k]  # 2**52 + rabs
+            out[k] = (shifted - _TWO52) * _WI_SIGNED[layer_sign]
+            outside |= np.uint64(shifted >= _KI_EXP52[layer_sign]) << (k - start)
+        last = end - _ONE
+        for _ in range(_PICKS):
+            # with no bit left this writes a spare slot that the next position overwrites;
+            # when every draw so far was slow, last at last, which is then its right value
+            bits[min(slow, last)] = min(start + _lowest_bit(outside), last)
+            slow += np.uint64(outside != _ZERO)
+            outside &= outside - _ONE
+        while outside:
+            bits[slow] = start + _lowest_bit(outside)
+            slow += _ONE
+            outside &= outside - _ONE
+    for p in range(slow):
+        k = bits[p]
+        out[k] = _normal_slow(mix64(np.uint64(rkey) + (k + _ONE) * GOLDEN))
 
 
 @njit(**JIT_OPTIONS)
