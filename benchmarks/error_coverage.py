@@ -53,9 +53,13 @@ def runs(points: list[dict], store: Path, jobs: int) -> pd.DataFrame:
     todo = [p for p in points if tuple(p.values()) not in have]
     if todo:
         print(f"{len(todo)} runs to do ({len(points) - len(todo)} stored) ...", flush=True)
-        new = Parallel(n_jobs=jobs, verbose=5)(delayed(_run)(p) for p in todo)
-        done = pd.concat([done, pd.DataFrame(new)], ignore_index=True)
-        done.to_parquet(store)
+        # stored after every few runs: a study stopped half way keeps what it computed
+        batch = 4 * jobs
+        for start in range(0, len(todo), batch):
+            new = Parallel(n_jobs=jobs)(delayed(_run)(p) for p in todo[start : start + batch])
+            done = pd.concat([done, pd.DataFrame(new)], ignore_index=True)
+            done.to_parquet(store)
+            print(f"  {min(start + batch, len(todo))}/{len(todo)} runs done", flush=True)
     rows = pd.DataFrame(points).merge(done, on=keys, how="left")
     return rows
 

@@ -70,6 +70,19 @@ def test_flow_counter_shares_on_hand_made_rates():
     assert m["row_coherence"] == pytest.approx((7 / 8 + 1.0) / 2)
 
 
+def test_motion_below_the_noise_neither_reverses_nor_goes_against_its_row():
+    # a resting row whose cells' rates are transport noise (|vx| <= 0.03), and a moving row
+    # with one cell slower than the noise that flips and points backwards
+    flow = FlowCounter(noise=0.03)
+    before = _lattice([[0.02, -0.01, 0.03, -0.02], [0.5, 0.4, 0.02, 0.6]])
+    now = _lattice([[-0.02, 0.01, -0.03, 0.02], [0.5, -0.4, -0.01, 0.6]])
+    flow.look_before(before)
+    flow.add(now)
+    m = flow.metrics()
+    assert m["reversal_share"] == pytest.approx(1 / 8)  # only the moving (0.4 -> -0.4) cell
+    assert m["row_coherence"] == pytest.approx(7 / 8)  # only that cell goes against its row
+
+
 def test_flow_counter_on_the_cubic_lattice_takes_a_row_as_its_plane():
     flow = FlowCounter()
     vx = np.ones((4, 2, 3))  # (ny, nz, nx)
@@ -88,9 +101,9 @@ def test_flow_counter_needs_the_step_before_and_says_nan_without_samples():
 
 def test_runs_either_side_of_the_chatter():
     """16 x 16, 4000 steps: the defaults move as rows, epsilon = 1e-3 with F2 = 0 chatters
-    (measured 0.03 / 0.98 and 0.22 / 0.68 at this size; the 32 x 32 figures of the issue are
-    0.007 / 0.994 and 0.26 / 0.65). The bounds are the band criterion's, which the two must
-    fall either side of, with a margin of twice the smaller distance measured."""
+    (measured: reversal 0.0011 and coherence 0.997 against 0.147 and 0.789; at 32 x 32 and
+    20000 steps 0.002 / 0.998 against 0.209 / 0.678). The two must fall either side of the
+    band criterion's bounds (0.05 and 0.9), which each clears by at least 0.05."""
     base = dict(nx=16, ny=16, steps=4000, warmup=2000, seed=7)
     calm = simulate(Params(**base)).metrics
     chatter = simulate(Params(**base, epsilon=1e-3, F2=0.0)).metrics

@@ -10,7 +10,10 @@ Two digests per run:
   digest as it was, while a change of a recorded one fails. Recorded again when the window
   went from 20 time blocks to 200 and the errors and the convergence check were replaced
   (issue 23): the profiles are then the weighted mean of 200 block means, which rounds
-  differently; checked bit for bit against the earlier code run with 200 blocks.
+  differently; checked bit for bit against the earlier code run with 200 blocks. Recorded
+  again when ``band_width_err`` was withheld (issue 23: the erf width's within-run error
+  undercovers its seed scatter 1.4-4x; the number moved to ``band_width_within_err``): every
+  other recorded metric, profile, field and series is unchanged (the state digests too).
 
 They hold on the machines the suite runs on (no fastmath, counter-based noise, the kernels'
 own exp and log); a digest that changes without a change of the model is a refactor that
@@ -100,8 +103,8 @@ DIGESTS = {
     "square-complete": "31b8b9fddd6283fa56c1f480d0831f49e8587c9ec21951d01accf0e00c21efa6",
     "square-simple-printed-k3": "a900d2b05d45be1e5b429927e27276c3d5891798ef8adabd5b5ec4970fb07047",
     "square-literal-top-k0.5": "c2e7ab1b9b0b0f30db85816873caa5601f787390ffc1b1dada1532e33553f037",
-    "cubic-bottom-permanent": "b2b64e14a97d6a9222c4b62137e7c88c855380bb916b97bb8444e1a65e1d560e",
-    "cubic-simple-printed-k3": "1ee1c947cca276682dfe5d20a76159dc88c92ef00ade5e83bd88305624bd4496",
+    "cubic-bottom-permanent": "3780e4c873039c1252d4f85712988004aa553ff708d4072bb338f451f53d8d84",
+    "cubic-simple-printed-k3": "9d53e87515db296ec125be8db2f5c1c6a6264addbcc6f8aeb7eb657410919e80",
     "cubic-planar-thin": "d97b2eaf2ea3b0c0de99b6e44dec803613d6c0f1cb740c0348d79b97fbf91e54",
 }
 

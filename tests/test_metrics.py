@@ -273,7 +273,8 @@ def test_errors_of_independent_blocks_match_the_fit_standard_error():
     out = window_metrics(y, blocks, blocks.mean(axis=0), 1.0, 0, {})
     # the error of an error from 200 white blocks scatters by 5-10 percent: 3 of those
     assert 0.7 < out["band_center_err"] / se[2] < 1.3
-    assert 0.7 < out["band_width_err"] / se[3] < 1.3
+    assert 0.7 < out["band_width_within_err"] / se[3] < 1.3
+    assert math.isnan(out["band_width_err"])  # withheld: no claim (docs/model.md)
     assert out["n_eff"] == pytest.approx(n_blocks, rel=0.3)
 
 
@@ -310,7 +311,7 @@ def test_no_error_for_a_measure_that_is_not_reported():
     rng = np.random.default_rng(6)
     blocks = (2 * y - 1) + 0.01 * rng.standard_normal((40, y.size))
     out = window_metrics(y, blocks, blocks.mean(axis=0), 1.0, 0, {})
-    assert math.isnan(out["band_center_err"]) and math.isnan(out["band_width_err"])
+    assert math.isnan(out["band_center_err"]) and math.isnan(out["band_width_within_err"])
     assert math.isfinite(out["band_position_err"])
 
 
@@ -319,7 +320,7 @@ def test_an_unresolved_step_has_no_width_error():
     rng = np.random.default_rng(7)
     blocks = np.where(y < 0.5013, -1.0, 1.0) + 0.01 * rng.standard_normal((40, y.size))
     out = window_metrics(y, blocks, blocks.mean(axis=0), 1.0, 0, {})
-    assert math.isnan(out["band_width_err"])
+    assert math.isnan(out["band_width_within_err"])
 
 
 @pytest.mark.parametrize("block_v", [np.zeros((4, 31)), np.zeros(32), np.full((4, 32), np.nan)])
@@ -553,8 +554,9 @@ def test_a_fit_that_does_not_respond_linearly_has_no_error():
             err = out[f"{name}_err"]
             assert math.isnan(err) or err <= (29.0 if name.endswith("cells") else 1.0)
         if seed == 12:  # measured: R^2 0.19, neither centre nor width responds linearly
-            assert math.isnan(out["band_center_err"]) and math.isnan(out["band_width_err"])
+            assert math.isnan(out["band_center_err"])
+            assert math.isnan(out["band_width_within_err"])
     rng = np.random.default_rng(12)
     band = erf_band(y, 0.45, 0.08) + 0.05 * rng.standard_normal((200, y.size))
     out = window_metrics(y, band, band.mean(axis=0), 1.0, 0, {})
-    assert 0 < out["band_center_err"] < 0.01 and 0 < out["band_width_err"] < 0.01
+    assert 0 < out["band_center_err"] < 0.01 and 0 < out["band_width_within_err"] < 0.01

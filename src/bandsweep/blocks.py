@@ -432,7 +432,9 @@ def window_metrics(
         ``stationary_block`` given as ``stationary_from``, the step from which the window
         looks stationary, and ``window_start``. With fewer than :data:`MIN_JUDGED_BLOCKS`
         independent band positions in the window the errors are NaN: the window is too short
-        for them to be a claim (the drift test still judges it).
+        for them to be a claim (the drift test still judges it). ``band_width_err`` is always
+        NaN and the erf width's error is ``band_width_within_err``: no error from one run's
+        blocks covers the erf width's seed scatter (docs/model.md).
     """
     band = band_block_series(y, block_v, mean_v)
     window = common_window(band)
@@ -445,6 +447,12 @@ def window_metrics(
         # a linearisation that does not hold (a profile with no shape to speak of)
         span = gap / float(np.mean(np.diff(y))) if name.endswith("_cells") else gap
         out[f"{name}_err"] = err if err <= span else math.nan
+    # The erf width's within-run error is kept apart and band_width_err withheld: measured
+    # on 32 seeds (docs/model.md, "Errors and convergence") it is 1.4-4x below the seeds'
+    # scatter at 20000 and at 128000 steps alike, from a slow part of the bulk and states of
+    # the band that outlive the window; an error bar that small is a wrong claim.
+    out["band_width_within_err"] = out["band_width_err"]
+    out["band_width_err"] = math.nan
     # the band position's tau, from its error's own estimate (1 for a band held in place)
     tau = taus["band_position"]
     out["band_tau"] = tau * block_steps
@@ -453,7 +461,7 @@ def window_metrics(
     start = check.pop("stationary_block")
     if not out["n_eff"] >= MIN_JUDGED_BLOCKS:  # NaN too: a band position that never moved
         # the band has not wandered through its range often enough: no error is a claim
-        for name in ERROR_MEASURES:
+        for name in (*ERROR_MEASURES, "band_width_within"):
             out[f"{name}_err"] = math.nan
     out.update(check)
     out["stationary_from"] = float(window_start + start * block_steps)

@@ -8,10 +8,18 @@ a mixture of cells moving either way) can look like a band. Two shares, sampled 
 excluded), tell a band from such a mixture (docs/model.md, "Chatter and row coherence"):
 
 * ``reversal_share``: the share of cells whose x rate changes sign between two consecutive
-  steps (``vx(t - 1) vx(t) < 0``; a cell held at rest reverses nothing);
-* ``row_coherence``: the share of cells that move with their row, the sign of their x rate
-  equal to that of the row's mean x rate at the same step (a row at rest, and its cells at
-  rest, count as coherent; a cell held while its row moves does not).
+  steps while moving faster than the transport noise at both (``vx(t - 1) vx(t) < 0`` and
+  ``|vx| > NOISE_SIGMAS sigma_psi``);
+* ``row_coherence``: the share of cells that do not move against their row: the sign of their
+  x rate is that of the row's mean x rate at the same step, or they move no faster than the
+  transport noise.
+
+The rate a cell reports includes the transport noise (``sigma_psi``, a normal deviate per cell
+and step), so the sign of a cell at rest, or of one in the band's centre moving slower than
+the noise, is a coin toss every step. Counted as chatter, it made the row held by static
+friction next to a resting wall "reverse" 48-51 percent per step, and a band with K = 0.005
+(its wall speed twice sigma_psi) a "mixture" (the independent review, docs/model.md); only
+motion above the noise can chatter.
 
 Both are means over the samples: :class:`FlowCounter` accumulates them, the observer that
 feeds it (``observers.FlowSampler``) picks the steps.
@@ -31,6 +39,11 @@ from bandsweep.metric_specs import names
 #: about 1 percent of the run.
 SAMPLE_EVERY = 500
 
+#: A cell moves, for the two shares, when its x rate is above this many standard deviations
+#: of the transport noise (the rate of a resting cell is that noise alone: three sigmas leave
+#: 0.3 percent of resting cells counted as moving).
+NOISE_SIGMAS = 3.0
+
 #: The keys of :meth:`FlowCounter.metrics`.
 METRIC_KEYS = names("coherence")
 
@@ -41,9 +54,11 @@ def _row_cells(vx: np.ndarray) -> np.ndarray:
 
 
 class FlowCounter:
-    """Running sums of the two shares over the samples of a window."""
+    """Running sums of the two shares over the samples of a window; ``noise`` is the rate a
+    cell must exceed to count as moving (``NOISE_SIGMAS sigma_psi`` in a run)."""
 
-    def __init__(self) -> None:
+    def __init__(self, noise: float = 0.0) -> None:
+        self.noise = float(noise)
         self.before: np.ndarray | None = None  # x rates one step before the sample
         self.reversed = 0.0
         self.coherent = 0.0
@@ -59,9 +74,11 @@ class FlowCounter:
         if self.before is None:
             raise RuntimeError("a flow sample needs the rates of the step before it")
         now = _row_cells(vx)
-        self.reversed += float(np.mean(self.before * now < 0.0))
+        moving = np.abs(now) > self.noise
+        flips = (self.before * now < 0.0) & moving & (np.abs(self.before) > self.noise)
+        self.reversed += float(np.mean(flips))
         row = np.sign(now.mean(axis=1, keepdims=True))
-        self.coherent += float(np.mean(np.sign(now) == row))
+        self.coherent += float(np.mean((np.sign(now) == row) | ~moving))
         self.samples += 1
         self.before = None
 

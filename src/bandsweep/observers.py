@@ -117,12 +117,13 @@ class FlowSampler:
     of the flow (``coherence.FlowCounter``)."""
 
     def __init__(self, params: Params) -> None:
-        self.trigger: Trigger = Pairs(coherence.SAMPLE_EVERY, phase=params.warmup)
-        self.flow = coherence.FlowCounter()
+        self.pairs = Pairs(coherence.SAMPLE_EVERY, phase=params.warmup)
+        self.trigger: Trigger = self.pairs
+        self.flow = coherence.FlowCounter(coherence.NOISE_SIGMAS * params.sigma_psi)
 
     def observe(self, state: State) -> None:
         vx = state.rate[0]
-        if self.trigger.first(state.step):
+        if self.pairs.first(state.step):
             self.flow.look_before(vx)
         else:
             self.flow.add(vx)

@@ -32,9 +32,10 @@ BAND_MIN_R2 = 0.9
 #: ... and the cells of a row move together: a time-averaged profile of rows whose cells
 #: chatter (reverse their x rate from step to step, or move against their row) can be fitted
 #: by an erf with R^2 near 1 and is a mixture, not a band (issue 18: epsilon = 1e-3, F2 = 0,
-#: centre 0.86, R^2 0.998 beside 26 percent of cells reversing per step). Measured at 32 x 32
-#: (docs/results.md, "Small epsilon"): 0.7 percent reverse and 99.4 percent move with their
-#: row at the defaults, 22-26 and 65-70 percent at epsilon = 1e-3.
+#: centre 0.86, R^2 0.998 beside 21 percent of cells reversing per step). Measured at 32 x 32
+#: (docs/model.md, "Chatter and row coherence"): 0.2 percent reverse and 99.8 percent move
+#: with their row at the defaults, 19-21 and 68-72 percent at epsilon = 1e-3; the bounds sit
+#: in that gap.
 BAND_MAX_REVERSAL = 0.05
 BAND_MIN_COHERENCE = 0.9
 #: Square against cubic: the band centres agree when they differ by less than this many
