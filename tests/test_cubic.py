@@ -190,18 +190,18 @@ def test_cubic_results_are_reproducible_and_seeded():
     a, b = simulate(params), simulate(params)
     for name in a.fields:
         np.testing.assert_array_equal(a.fields[name], b.fields[name])
-    np.testing.assert_array_equal(a.velocity_profile, b.velocity_profile)
+    np.testing.assert_array_equal(a.rate_profile, b.rate_profile)
     c = simulate(params.replace(seed=10))
     assert not np.array_equal(a.fields["psi"], c.fields["psi"])
 
 
 def test_cubic_result_shapes():
     r = simulate(Params(lattice="cubic", nx=6, ny=8, nz=3, steps=40, warmup=20))
-    assert r.ok and r.velocity_profile.shape == (8,) and r.block_velocity.shape[1] == 8
+    assert r.ok and r.rate_profile.shape == (8,) and r.block_rate.shape[1] == 8
     assert r.fields["psi"].shape == (8, 3, 6)
     assert {"force_xp", "force_zl", "vx", "vy", "vz"} <= set(r.fields)
     # profiles are means over both wall directions: the wall rows move at the wall speed
-    assert r.velocity_profile[-1] == pytest.approx(r.wall_speed)
+    assert r.rate_profile[-1] == pytest.approx(r.wall_speed)
     assert r.vz_profile.shape == (8,) and r.vz_profile[0] == r.vz_profile[-1] == 0.0
     assert r.metrics["vz_mean"] == pytest.approx(np.mean(r.vz_profile[1:-1]) / r.wall_speed)
     assert np.isnan(simulate(Params(nx=6, ny=8, steps=40, warmup=20)).metrics["vz_mean"])

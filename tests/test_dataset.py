@@ -81,15 +81,15 @@ def test_dimensions_coordinates_and_run_variables(ds, tables):
 def test_profiles_round_trip(ds, tables):
     runs, profiles = tables
     failed = runs.loc[runs["status"] == "failed", "run_id"].item()
-    assert np.isnan(ds.velocity.values[_row(ds, failed)]).all()
+    assert np.isnan(ds.rate.values[_row(ds, failed)]).all()
     for run_id, rows in profiles.groupby("run_id"):
-        for name in ("velocity", "speed", "density", "flux", "force"):
+        for name in ("rate", "speed", "density", "flux", "force"):
             np.testing.assert_array_equal(ds[name].values[_row(ds, run_id)], rows[name])
     # and back to the long table
-    back = to_frame(ds[["velocity"]])
-    assert {"run_id", "F2_over_F1", "c1", "replicate", "y", "velocity"} <= set(back.columns)
-    back = back.dropna(subset=["velocity"]).sort_values(["run_id", "y"])
-    np.testing.assert_array_equal(back["velocity"], profiles["velocity"])
+    back = to_frame(ds[["rate"]])
+    assert {"run_id", "F2_over_F1", "c1", "replicate", "y", "rate"} <= set(back.columns)
+    back = back.dropna(subset=["rate"]).sort_values(["run_id", "y"])
+    np.testing.assert_array_equal(back["rate"], profiles["rate"])
 
 
 def test_sel_on_a_swept_parameter(ds, tables):
@@ -97,9 +97,9 @@ def test_sel_on_a_swept_parameter(ds, tables):
     half = ds.sel(F2_over_F1=0.5)
     expected = runs.loc[runs["F2_over_F1"] == 0.5, "run_id"]
     assert sorted(half.run_id.values) == sorted(expected)
-    assert half.velocity.dims == ("run", "y")  # still along run, whatever is left
+    assert half.rate.dims == ("run", "y")  # still along run, whatever is left
     assert (half.F2_over_F1 == 0.5).all()
-    np.testing.assert_array_equal(half.velocity.mean("run"), ds.velocity[
+    np.testing.assert_array_equal(half.rate.mean("run"), ds.rate[
         np.flatnonzero(ds.F2_over_F1.values == 0.5)].mean("run"))  # fmt: skip
     one = ds.sel(F2_over_F1=0.5).sel(c1=0.05).sel(replicate=1)
     rows = runs[(runs.F2_over_F1 == 0.5) & (runs.c1 == 0.05) & (runs.replicate == 1)]
@@ -113,7 +113,7 @@ def test_the_grid(ds, tables):
     runs, _ = tables
     grid = as_grid(ds)
     assert dict(grid.band_center.sizes) == {"F2_over_F1": 2, "c1": 2, "replicate": 2}
-    assert dict(grid.velocity.sizes) == {"F2_over_F1": 2, "c1": 2, "replicate": 2, "y": 8}
+    assert dict(grid.rate.sizes) == {"F2_over_F1": 2, "c1": 2, "replicate": 2, "y": 8}
     row = runs.iloc[0]
     cell = grid.sel(F2_over_F1=row.F2_over_F1, c1=row.c1, replicate=row.replicate)
     assert cell.run_id.item() == row.run_id
@@ -124,8 +124,8 @@ def test_groupby_a_swept_parameter(ds, tables):
     means = ds.groupby("c1").mean()
     assert list(means.c1.values) == [0.02, 0.05]
     long = profiles.merge(runs[["run_id", "c1"]], on="run_id")
-    expected = long.groupby(["c1", "y"])["velocity"].mean().unstack("y")
-    np.testing.assert_allclose(means.velocity.values, expected.to_numpy(), rtol=1e-12)
+    expected = long.groupby(["c1", "y"])["rate"].mean().unstack("y")
+    np.testing.assert_allclose(means.rate.values, expected.to_numpy(), rtol=1e-12)
     ok = runs[runs["status"] == "ok"]
     np.testing.assert_allclose(
         means.band_center.values, ok.groupby("c1")["band_center"].mean(), rtol=1e-12
@@ -133,7 +133,7 @@ def test_groupby_a_swept_parameter(ds, tables):
 
 
 def test_units_and_descriptions(ds):
-    assert ds.velocity.attrs["units"] == "capacity / step"
+    assert ds.rate.attrs["units"] == "capacity / step"
     assert "F2" in ds.y.attrs["description"]
     assert ds.F2_over_F1.attrs["long_name"] == "F2 / F1"
     assert ds.c1.attrs["units"] == "force" and "friction" in ds.c1.attrs["description"]
@@ -164,12 +164,12 @@ def test_lattices_of_different_sizes_are_joined_on_y():
             "y": [0.0, 0.5, 1.0, 0.0, 0.25, 0.5, 0.75, 1.0],
         }
     )
-    for name in ("velocity", "speed", "density", "flux", "force"):
+    for name in ("rate", "speed", "density", "flux", "force"):
         frame[name] = np.arange(8.0)
     arrays, coords = _profiles(frame, pd.Series(["a", "b"]))
     np.testing.assert_array_equal(coords["y"], [0.0, 0.25, 0.5, 0.75, 1.0])
-    np.testing.assert_array_equal(arrays["velocity"][1][0], [0, np.nan, 1, np.nan, 2])
-    np.testing.assert_array_equal(arrays["velocity"][1][1], [3, 4, 5, 6, 7])
+    np.testing.assert_array_equal(arrays["rate"][1][0], [0, np.nan, 1, np.nan, 2])
+    np.testing.assert_array_equal(arrays["rate"][1][1], [3, 4, 5, 6, 7])
     runs = pd.DataFrame({"run_id": ["a", "b"], "ny": [3, 5]})
     cells = [("a", i, j) for i in range(3) for j in range(2)] + [
         ("b", i, j) for i in range(5) for j in range(2)
@@ -201,8 +201,8 @@ def test_a_single_run_file(tmp_path):
     assert cli.main([*args, "--quiet", "--out", str(out)]) == 0
     ds = bandsweep.load_dataset(out)
     assert dict(ds.sizes) == {"run": 1, "y": 8}
-    assert ds.sel(replicate=0).velocity.shape == (8,)  # a unique label: like isel(run=0)
-    assert dict(as_grid(ds).velocity.sizes) == {"replicate": 1, "y": 8}
+    assert ds.sel(replicate=0).rate.shape == (8,)  # a unique label: like isel(run=0)
+    assert dict(as_grid(ds).rate.sizes) == {"replicate": 1, "y": 8}
     assert dict(bandsweep.load_dataset(out, "snapshots").sizes) == {
         "run": 1, "step": 0, "i": 0, "j": 0
     }  # fmt: skip

@@ -15,7 +15,7 @@ import hashlib, numpy as np
 from bandsweep import Params, simulate
 r = simulate(Params(**{params!r}))
 h = hashlib.sha256()
-for a in (r.velocity_profile, r.density_profile, r.block_velocity, *r.fields.values(),
+for a in (r.rate_profile, r.density_profile, r.block_rate, *r.fields.values(),
           *r.series.values()):
     h.update(np.ascontiguousarray(a).tobytes())
 h.update(repr(sorted(r.metrics.items())).encode())
@@ -25,7 +25,7 @@ print(h.hexdigest())
 
 def fingerprint(result) -> str:
     h = hashlib.sha256()
-    for a in (result.velocity_profile, result.density_profile, result.block_velocity,
+    for a in (result.rate_profile, result.density_profile, result.block_rate,
               *result.fields.values(), *result.series.values()):  # fmt: skip
         h.update(np.ascontiguousarray(a).tobytes())
     h.update(repr(sorted(result.metrics.items())).encode())

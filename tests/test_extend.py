@@ -29,7 +29,7 @@ def test_a_run_that_has_not_converged_goes_on_until_it_has():
     assert run.steps_done - m["window_start"] >= 10 * m["band_tau"]
     # the window is what is left after the transient the check dropped, up to the end
     assert SHORT["warmup"] <= m["window_start"] < run.steps_done
-    assert len(run.block_velocity) <= MAX_BLOCKS
+    assert len(run.block_rate) <= MAX_BLOCKS
     assert len(run.series["step"]) == run.steps_done
 
 
@@ -43,7 +43,7 @@ def test_an_extended_run_is_deterministic():
     a = simulate(Params(**SHORT, max_steps=64000, err_target=0.003))
     b = simulate(Params(**SHORT, max_steps=64000, err_target=0.003))
     assert a.steps_done == b.steps_done
-    np.testing.assert_array_equal(a.block_velocity, b.block_velocity)
+    np.testing.assert_array_equal(a.block_rate, b.block_rate)
     np.testing.assert_array_equal(a.fields["psi"], b.fields["psi"])
     assert a.metrics.keys() == b.metrics.keys()
     for key, value in a.metrics.items():

@@ -179,7 +179,7 @@ def test_a_bit_flip_in_a_value_is_caught_by_the_page_checksums(
 ):
     out = copy_of(reference, tmp_path)
     part = first_part(out, table)
-    column = "band_center" if table == "runs" else "velocity"
+    column = "band_center" if table == "runs" else "rate"
     meta = pq.ParquetFile(part).metadata.row_group(0)
     (chunk,) = [
         meta.column(i) for i in range(meta.num_columns) if meta.column(i).path_in_schema == column
@@ -977,7 +977,7 @@ PART_DAMAGES = {  # (table, damage, what the warning says)
     # issue 22, item 3: one bit of the footer, which the page checksums do not cover
     "band_center renamed": ("runs", _name_flipped("band_center", "band_centes"), "sha256"),
     "F2 renamed": ("runs", _name_flipped("F2", "F3"), "sha256"),
-    "profiles velocity renamed": ("profiles", _name_flipped("velocity", "velocitx"), "sha256"),
+    "profiles rate renamed": ("profiles", _name_flipped("rate", "ratf"), "sha256"),
     "seed statistics changed": ("runs", _seed_statistics_changed, "sha256"),
     "not an object": ("runs", _provenance(b"[1]"), "not a JSON object"),
     "force_since": ("runs", _provenance(b'{"force_since": "garbage"}'), "force_since"),

@@ -172,8 +172,8 @@ def state_digest(result) -> str:
 def digest(result) -> str:
     h = hashlib.sha256()
     arrays = (
-        result.velocity_profile, result.speed_profile, result.density_profile,
-        result.flux_profile, result.force_profile, result.block_velocity, result.block_speed,
+        result.rate_profile, result.speed_profile, result.density_profile,
+        result.flux_profile, result.force_profile, result.block_rate, result.block_speed,
         result.block_density, *result.fields.values(), *result.series.values(),
     )  # fmt: skip
     if result.vz_profile is not None:

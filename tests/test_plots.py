@@ -40,7 +40,7 @@ def fake_result(nx=24, ny=16, center=0.5, width=0.1, f2=1.0, seed=0, metrics=Non
         metrics = {"band_center": center, "band_width": width}
     return SimpleNamespace(
         y=y,
-        velocity_profile=velocity,
+        rate_profile=velocity,
         speed_profile=np.abs(vx[::-1]).mean(axis=1),
         density_profile=psi[::-1].mean(axis=1),
         fields={"psi": psi, "vx": vx, "vy": vy},
@@ -144,7 +144,7 @@ def test_profiles_of_one_result(tmp_path):
     ax_v, ax_d = plot_profiles(run)
     assert ax_v.figure is ax_d.figure
     (v_x, v_y), (s_x, s_y) = line_data(ax_v)  # the signed velocity (solid), the speed (dashed)
-    np.testing.assert_array_equal(v_x, run.velocity_profile)
+    np.testing.assert_array_equal(v_x, run.rate_profile)
     np.testing.assert_array_equal(s_x, run.speed_profile)
     np.testing.assert_array_equal(v_y, run.y)
     np.testing.assert_array_equal(s_y, run.y)
@@ -215,7 +215,7 @@ def test_plot_run_writes_a_png_and_leaves_no_open_figure(tmp_path, recorded):
     assert page["suptitle"] == "status: ok; band centre 0.450, width 0.100"
     assert page["titles"] == [plots._run_title(run.params), "velocity profile", "density profile"]
     arrows, (velocity, speed), (density,) = page["lines"]
-    assert arrows == [] and np.array_equal(velocity[0], run.velocity_profile)
+    assert arrows == [] and np.array_equal(velocity[0], run.rate_profile)
     assert np.array_equal(speed[0], run.speed_profile)
     assert np.array_equal(density[0], run.density_profile)
     (interior, walls), _, _ = page["arrows"]
@@ -227,7 +227,7 @@ def test_plot_run_writes_a_png_and_leaves_no_open_figure(tmp_path, recorded):
 def test_a_diverged_run_with_nan_fields_still_plots(tmp_path, recorded):
     run = fake_result(metrics={"band_center": math.nan, "band_width": math.nan})
     run.fields["vx"][3:5] = np.nan
-    run.velocity_profile = np.full_like(run.y, np.nan)
+    run.rate_profile = np.full_like(run.y, np.nan)
     run.status = "diverged"
     assert_png(plot_run(run, tmp_path / "diverged.png"))
     assert recorded[0]["suptitle"] == "status: diverged; no band fitted"

@@ -20,13 +20,13 @@ def test_profiles_are_aligned_and_ascend_in_y(result):
     ny = SMALL["ny"]
     assert result.status == STATUS_OK and result.ok and result.message == ""
     np.testing.assert_allclose(result.y, np.linspace(0, 1, ny))
-    for name in ("velocity_profile", "speed_profile", "density_profile", "flux_profile",
+    for name in ("rate_profile", "speed_profile", "density_profile", "flux_profile",
                  "force_profile"):  # fmt: skip
         assert getattr(result, name).shape == (ny,)
     # bottom wall (y = 0) moves in -x, top wall in +x, at the wall speed
-    assert result.velocity_profile[0] == pytest.approx(-result.wall_speed)
-    assert result.velocity_profile[-1] == pytest.approx(result.wall_speed)
-    assert np.all(result.speed_profile >= np.abs(result.velocity_profile) - 1e-15)
+    assert result.rate_profile[0] == pytest.approx(-result.wall_speed)
+    assert result.rate_profile[-1] == pytest.approx(result.wall_speed)
+    assert np.all(result.speed_profile >= np.abs(result.rate_profile) - 1e-15)
     assert result.force_profile[[0, -1]] == pytest.approx([-2.0, 2.0])
 
 
@@ -34,15 +34,23 @@ def test_fields_series_blocks(result):
     ny, nx = SMALL["ny"], SMALL["nx"]
     for name in ("psi", "force_xp", "force_xm", "force_yp", "force_ym", "vx", "vy"):
         assert result.fields[name].shape == (ny, nx)
-    assert result.block_velocity.shape == (MAX_BLOCKS, ny)
-    np.testing.assert_allclose(result.block_velocity.mean(0), result.velocity_profile)
+    assert result.block_rate.shape == (MAX_BLOCKS, ny)
+    np.testing.assert_allclose(result.block_rate.mean(0), result.rate_profile)
     assert len(result.series["step"]) == SMALL["steps"] == result.steps_done
     assert set(result.series) == {"step", "mean_speed", "psi_spread", "total_mass"}
     assert result.runtime > 0
     frame = result.profiles_frame()
     assert list(frame.columns) == [
-        "y", "velocity", "speed", "density", "flux", "force", "mass_velocity",
+        "y", "rate", "speed", "density", "flux", "force", "mass_velocity",
     ]  # fmt: skip
+
+
+def test_the_former_names_of_the_rate_profile_warn_and_alias_it(result):
+    # velocity_profile held the requested rate, not the profile of record (issue 20)
+    with pytest.warns(DeprecationWarning, match="rate_profile"):
+        assert result.velocity_profile is result.rate_profile
+    with pytest.warns(DeprecationWarning, match="block_rate"):
+        assert result.block_velocity is result.block_rate
 
 
 def test_metrics_are_reported(result):
@@ -94,7 +102,7 @@ def test_literal_complete_model_diverges_as_a_status_not_a_crash():
     assert 0 < r.steps_done < 3000
     assert "exceeded" in r.message and str(r.steps_done) in r.message
     assert np.isnan(r.metrics["band_center"]) and r.metrics["fit_converged"] is False
-    assert np.all(np.isnan(r.velocity_profile))
+    assert np.all(np.isnan(r.rate_profile))
     # what was computed before the blow-up is kept
     assert len(r.series["total_mass"]) == r.steps_done
 

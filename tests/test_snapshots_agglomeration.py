@@ -79,7 +79,7 @@ def test_an_episode_spanning_the_whole_window_is_censored_not_a_lifetime():
 def test_snapshots_change_nothing_else():
     plain = simulate(SMALL)
     snapped = simulate(SMALL, snapshot_steps=[300, 0, 7, 150])
-    np.testing.assert_array_equal(plain.velocity_profile, snapped.velocity_profile)
+    np.testing.assert_array_equal(plain.rate_profile, snapped.rate_profile)
     np.testing.assert_array_equal(plain.fields["psi"], snapped.fields["psi"])
     assert plain.metrics.keys() == snapped.metrics.keys()
     for key, value in plain.metrics.items():

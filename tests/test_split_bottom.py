@@ -180,14 +180,14 @@ def test_serial_and_row_parallel_are_bit_identical():
             state, params, 120, prof=prof, field=field, threads=threads,
             force_parallel=force_parallel,
         )  # fmt: skip
-        runs.append((state.force, state.psi, state.rate, state.stuck, prof, field, series))
+        runs.append((state.force, state.psi, state.rate, state.engaged, prof, field, series))
     for a, b in zip(*runs, strict=True):
         np.testing.assert_array_equal(a, b)
 
 
 def _outputs(result):
     return (
-        result.velocity_profile, result.density_profile, result.flux_profile,
+        result.rate_profile, result.density_profile, result.flux_profile,
         result.density_field, result.flux_field, result.block_density_field,
         result.block_flux_field, *result.fields.values(), *result.series.values(),
     )  # fmt: skip

@@ -33,7 +33,7 @@ def held_row_velocity(**kw):
     the moving wall's velocity (the row at y = 1/(ny - 1): index 1 of the ascending profile)."""
     r = simulate(Params(**{**BASE, **kw}))
     assert r.ok
-    return r.velocity_profile[1] / r.wall_speed
+    return r.rate_profile[1] / r.wall_speed
 
 
 @pytest.mark.parametrize("slip", ["reversible", "permanent"])
@@ -72,7 +72,7 @@ def test_hold_cancels_the_resultant_exactly_on_held_cells():
 
 def test_the_top_wall_at_rest_is_held_the_same_way():
     r = simulate(Params(**{**BASE, "F1": 0.0, "F2": 1.0, "F0": 1.0}))
-    assert abs(r.velocity_profile[-2] / r.wall_speed) < 0.05
+    assert abs(r.rate_profile[-2] / r.wall_speed) < 0.05
 
 
 def test_cubic_hold_stops_x_and_z_transport_of_the_held_row():
@@ -87,6 +87,6 @@ def test_cubic_hold_stops_x_and_z_transport_of_the_held_row():
     drive_z = f["force_zu"][row] + f["force_zr"][row] + f["force_zl"][row]
     np.testing.assert_allclose(drive_x + f["force_xm"][row], 0.0, atol=1e-15)
     np.testing.assert_allclose(drive_z + f["force_zd"][row], 0.0, atol=1e-15)
-    assert abs(r.velocity_profile[1] / r.wall_speed) < 0.05
+    assert abs(r.rate_profile[1] / r.wall_speed) < 0.05
     free = simulate(r.params.replace(F0=0.0))
-    assert free.velocity_profile[1] / free.wall_speed > 0.05
+    assert free.rate_profile[1] / free.wall_speed > 0.05

@@ -82,7 +82,8 @@ def legacy_row(replicate: int, status: str = "ok") -> dict:
 
 
 def write_legacy(out, rows: list[dict]) -> None:
-    """Parts as the earlier writer made them: types inferred from the values of the chunk."""
+    """Parts as the earlier writer made them: types inferred from the values of the chunk, the
+    profiles' requested rate under its former name, ``velocity``."""
     name = store.part_name(row["run_id"] for row in rows)
     meta = {store.METADATA_KEY: b'{"sweep_name": "legacy"}'}
     runs = pa.Table.from_pylist(rows)
@@ -121,6 +122,32 @@ def test_a_directory_of_an_earlier_version_loads_with_the_declared_columns(legac
     assert len(store.load_profiles(legacy_dir)) == 3 * NY
 
 
+def test_profiles_written_with_the_former_velocity_column_load_it_as_rate(legacy_dir):
+    # the earlier writer named the requested rate "velocity" (issue 20): read as "rate"
+    profiles = store.load_profiles(legacy_dir)
+    assert "velocity" not in profiles.columns
+    assert list(profiles.columns) == ["run_id", "row", *schema.PROFILE_COLUMNS]
+    written = pq.read_table(next((legacy_dir / "profiles").glob("*.parquet")))
+    assert "velocity" in written.column_names and "rate" not in written.column_names
+    assert profiles["rate"].notna().all()
+    assert set(profiles["rate"]) == set(profiles["y"])  # the legacy parts wrote y's values
+    assert store.read_declared(
+        next((legacy_dir / "profiles").glob("*.parquet")), schema.PROFILES_SCHEMA, ["rate"]
+    ).column_names == ["rate"]
+
+
+def test_a_part_merging_rows_of_both_names_reads_each_under_rate(tmp_path):
+    # rows copied into one part from a part of each version: each name null in the other's rows
+    old = pa.table({"run_id": ["a", "a"], "row": [0, 1], "velocity": [1.0, 2.0]})
+    new = pa.table({"run_id": ["b", "b"], "row": [0, 1], "rate": [3.0, 4.0]})
+    merged = pa.concat_tables([old, new], promote_options="permissive")
+    meta = {store.METADATA_KEY: b'{"sweep_name": "merged"}'}
+    pq.write_table(merged.replace_schema_metadata(meta), tmp_path / "part.parquet")
+    table = store.read_declared(tmp_path / "part.parquet", schema.PROFILES_SCHEMA)
+    assert table.column_names == ["run_id", "row", *schema.PROFILE_COLUMNS]
+    assert table["rate"].to_pylist() == [1.0, 2.0, 3.0, 4.0]
+
+
 def test_a_session_resumes_a_directory_of_an_earlier_version(legacy_dir):
     assert store.reconcile(legacy_dir).keys() == set(store.load(legacy_dir)["run_id"])
     params = Params(nx=4, ny=NY, steps=20, warmup=10, seed=9)
@@ -140,6 +167,8 @@ def test_a_session_resumes_a_directory_of_an_earlier_version(legacy_dir):
     assert len(frame) == 4 and frame.loc[rid, "vz_mean"] == 0.0
     assert frame.loc[rid, "static_friction"] == "hold" and frame.loc[rid, "zero_crossings"] == 2
     assert pd.isna(frame.loc[rid, "retired_metric"])
+    profiles = store.load_profiles(legacy_dir)  # old parts' "velocity" and the new "rate"
+    assert len(profiles) == 4 * NY and profiles["rate"].notna().all()
 
 
 # -- the metrics' one declaration -----------------------------------------------------------------

@@ -45,7 +45,7 @@ def row(replicate: int, status: str = "ok", minutes: int = 0, center: float = 0.
         if failed
         else {
             "y": y,
-            "velocity": y - 0.5,
+            "rate": y - 0.5,
             "speed": abs(y - 0.5),
             "density": y * 0,
             "flux": y,

@@ -41,10 +41,11 @@ _Y = (
 ATTRS: dict[str, tuple[str, str, str]] = {
     "y": _Y,
     "row": ("lattice row of the profile", "1", "0 at the bottom (F2) wall, ascending y"),
-    "velocity": (
-        "x velocity",
+    "rate": (
+        "x transport rate",
         "capacity / step",
-        "signed x velocity of the row, averaged along the walls and over the averaging window",
+        "signed requested x transport rate of the row, averaged along the walls and over the "
+        "averaging window (the profile of record, the mass-flux velocity, is flux / density)",
     ),
     "speed": ("speed", "capacity / step", "mean speed of the row's cells, time-averaged"),
     "density": ("density psi", "capacity", "mean grain mass of the row's cells, time-averaged"),
@@ -92,7 +93,7 @@ def load_dataset(path: str | Path, table: str = "profiles"):
     path
         A sweep directory (or a runs file written by ``bandsweep simulate --out``).
     table : {"profiles", "snapshots"}
-        ``"profiles"``: variables ``velocity``, ``speed``, ``density``, ``flux``, ``force`` of
+        ``"profiles"``: variables ``rate``, ``speed``, ``density``, ``flux``, ``force`` of
         dimensions ``(run, y)``. ``"snapshots"``: ``vx``, ``vy``, ``psi`` of dimensions
         ``(run, step, i, j)``, with ``y`` (``1 - i/(ny-1)``) a coordinate of ``i`` (of
         ``(run, i)`` when ``ny`` is swept); empty when the sweep recorded none.
@@ -113,7 +114,7 @@ def load_dataset(path: str | Path, table: str = "profiles"):
     Examples
     --------
     >>> ds = bandsweep.load_dataset("results/quickstart")  # doctest: +SKIP
-    >>> ds.velocity.sel(F2_over_F1=0.5).mean("run")  # doctest: +SKIP
+    >>> ds.rate.sel(F2_over_F1=0.5).mean("run")  # doctest: +SKIP
     >>> ds.groupby("F2_over_F1").mean().band_center  # doctest: +SKIP
     >>> as_grid(ds).band_center  # (F2_over_F1, replicate)  # doctest: +SKIP
 

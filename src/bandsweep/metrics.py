@@ -80,16 +80,17 @@ INNER = slice(1, -1)
 
 
 def profile_band_metrics(
-    y, mass_velocity_profile, velocity_profile, speed_profile, wall_speed, noise_speed=0.0
+    y, mass_velocity_profile, rate_profile, speed_profile, wall_speed, noise_speed=0.0
 ) -> dict:
     """The band metrics of a run's time-averaged profiles (glued rows included, ascending y):
     on the interior rows' mass-flux velocity, and the ``RATE_METRICS`` again on the requested
-    rate (suffix ``_rate``), "at rest" judged on ``speed_profile`` above ``noise_speed``."""
+    rate ``rate_profile`` (suffix ``_rate``), "at rest" judged on ``speed_profile`` above
+    ``noise_speed``."""
     at_rest = {
         "wall_speed": wall_speed, "speed": speed_profile[INNER], "noise_speed": noise_speed,
     }  # fmt: skip
     record = band_metrics(y[INNER], mass_velocity_profile[INNER], **at_rest)
-    rate = band_metrics(y[INNER], velocity_profile[INNER], **at_rest)
+    rate = band_metrics(y[INNER], rate_profile[INNER], **at_rest)
     return merged(record, {f"{k}_rate": rate[k] for k in RATE_METRICS})
 
 
@@ -151,7 +152,7 @@ def profile_shape_metrics(
 
 
 def run_metrics(
-    *, y, mass_velocity_profile, block_mass_velocity, velocity_profile, speed_profile, psi,
+    *, y, mass_velocity_profile, block_mass_velocity, rate_profile, speed_profile, psi,
     block_series, wall_speed, valid, block_steps, window_start, noise_speed=0.0,
     vz_profile=None, density_profile=None, force_profile=None,
 ) -> dict:  # fmt: skip
@@ -162,9 +163,9 @@ def run_metrics(
     time blocks (``block_steps`` steps each, from step ``window_start``) that count their
     correlation in time, and the window's convergence check (:func:`bandsweep.blocks.
     window_metrics`, on the band measures and on ``block_series``, the mean speed and density
-    spread of each block); the main ones are measured on the requested transport rate too
-    (``RATE_METRICS``, suffix ``_rate``). Both judge "at rest" on the mean speed, ``|v|``
-    averaged over time and the row, above the speed the transport noise alone gives
+    spread of each block); the main ones are measured on the requested transport rate
+    ``rate_profile`` too (``RATE_METRICS``, suffix ``_rate``). Both judge "at rest" on the mean
+    speed, ``|v|`` averaged over time and the row, above the speed the transport noise alone gives
     (``noise_speed``). ``interior_overshoot`` is the largest mean |v| of an interior row over
     the wall speed: above 1, the interior moves faster than the wall that drives it (the fixed
     force scales c1 and c2 inject force of their own; docs/model.md).
@@ -179,7 +180,7 @@ def run_metrics(
     if valid:
         parts.append(
             profile_band_metrics(
-                y, mass_velocity_profile, velocity_profile, speed_profile, wall_speed,
+                y, mass_velocity_profile, rate_profile, speed_profile, wall_speed,
                 noise_speed,
             )
         )  # fmt: skip
@@ -190,7 +191,7 @@ def run_metrics(
                 block_steps, window_start, window,
             )
         )  # fmt: skip
-        overshoot = float(np.max(np.abs(velocity_profile[1:-1])) / wall_speed)
+        overshoot = float(np.max(np.abs(rate_profile[1:-1])) / wall_speed)
         parts.append({"interior_overshoot": overshoot})
     else:
         undefined = undefined_band_metrics()
@@ -223,7 +224,7 @@ EMPTY_ROW = 1e-9
 def mass_velocity(flux: np.ndarray, density: np.ndarray) -> np.ndarray:
     """<flux> / <psi> row by row, the profile of record; 0 for a row that holds no mass (the
     printed penalty empties whole rows), which moves none. NaN stays NaN (a diverged run)."""
-    held = density > EMPTY_ROW
+    has_mass = density > EMPTY_ROW
     with np.errstate(invalid="ignore", divide="ignore"):
-        velocity = np.where(held, flux / np.where(held, density, 1.0), 0.0)
+        velocity = np.where(has_mass, flux / np.where(has_mass, density, 1.0), 0.0)
     return np.where(np.isnan(density) | np.isnan(flux), np.nan, velocity)

@@ -2,8 +2,9 @@
 
 The functions take a duck-typed result:
 
-* ``y``, ``velocity_profile``, ``speed_profile``, ``density_profile``: one value per row, ``y``
-  ascending from the bottom wall (0) to the top wall (1);
+* ``y``, ``rate_profile`` (the signed transport rate v), ``speed_profile``,
+  ``density_profile``: one value per row, ``y`` ascending from the bottom wall (0) to the top
+  wall (1);
 * ``fields``: ``psi``, ``vx``, ``vy`` of shape (ny, nx) in lattice order, row 0 the top wall
   row and ``vy > 0`` pointing towards the top wall; (ny, nz, nx) on the cubic lattice, whose
   snapshot shows one plane k and whose slices (:func:`plot_slices`) show the others;
@@ -265,7 +266,7 @@ def _velocity_label(velocity: str) -> str:
 def _plot_one_profile(ax_v: Axes, ax_d: Axes, result, label: str, color, velocity: str) -> None:
     y = np.asarray(result.y, dtype=float)
     if velocity in ("both", "signed"):
-        ax_v.plot(result.velocity_profile, y, color=color, label=label)
+        ax_v.plot(result.rate_profile, y, color=color, label=label)
     if velocity in ("both", "speed"):
         speed_label = label if velocity == "speed" else None
         ax_v.plot(result.speed_profile, y, color=color, ls="--", label=speed_label)
@@ -285,7 +286,7 @@ def plot_profiles(
     Parameters
     ----------
     result_or_results : Result-like or sequence of them
-        Runs to overlay; each needs ``y``, ``velocity_profile``, ``speed_profile``,
+        Runs to overlay; each needs ``y``, ``rate_profile``, ``speed_profile``,
         ``density_profile``, ``params`` and ``metrics``.
     axes : pair of matplotlib.axes.Axes, optional
         The velocity and density panels; a new figure is made when omitted.

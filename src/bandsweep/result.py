@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import time
+import warnings
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -29,12 +30,15 @@ class Result:
     message: str
     steps_done: int
     y: np.ndarray
-    velocity_profile: np.ndarray
+    #: the requested transport rate of each row (the kernels' vx, time-averaged): what the
+    #: forces asked for, before the limiters; the ``*_rate`` metric twins are measured on it.
+    #: The profile of record is :attr:`mass_velocity_profile`.
+    rate_profile: np.ndarray
     speed_profile: np.ndarray
     density_profile: np.ndarray
     flux_profile: np.ndarray
     force_profile: np.ndarray
-    block_velocity: np.ndarray
+    block_rate: np.ndarray  # rate_profile per time block (blocks, ny)
     block_speed: np.ndarray
     block_density: np.ndarray
     series: dict[str, np.ndarray]
@@ -69,17 +73,31 @@ class Result:
         return mass_velocity(self.flux_profile, self.density_profile)
 
     @property
+    def velocity_profile(self) -> np.ndarray:
+        """Deprecated alias of :attr:`rate_profile` (the requested rate, not the profile of
+        record :attr:`mass_velocity_profile`); to be removed in the release after this one."""
+        _renamed("velocity_profile", "rate_profile")
+        return self.rate_profile
+
+    @property
+    def block_velocity(self) -> np.ndarray:
+        """Deprecated alias of :attr:`block_rate`; to be removed in the release after this one."""
+        _renamed("block_velocity", "block_rate")
+        return self.block_rate
+
+    @property
     def ok(self) -> bool:
         return self.status == STATUS_OK
 
     def profiles_frame(self):
-        """The profiles as a pandas DataFrame, one row per lattice row."""
+        """The profiles as a pandas DataFrame, one row per lattice row: ``rate`` is the
+        requested transport rate, ``mass_velocity`` the profile of record."""
         import pandas as pd
 
         return pd.DataFrame(
             {
                 "y": self.y,
-                "velocity": self.velocity_profile,
+                "rate": self.rate_profile,
                 "speed": self.speed_profile,
                 "density": self.density_profile,
                 "flux": self.flux_profile,
@@ -128,7 +146,7 @@ def build_result(params, state, window, series_chunks, diverged, t0) -> Result:
         y=y,
         mass_velocity_profile=mass_velocity(mean[arch.PROF_FLUX], mean[arch.PROF_PSI]),
         block_mass_velocity=mass_velocity(blocks[:, arch.PROF_FLUX], blocks[:, arch.PROF_PSI]),
-        velocity_profile=mean[arch.PROF_V],
+        rate_profile=mean[arch.PROF_V],
         speed_profile=mean[arch.PROF_SPEED],
         density_profile=mean[arch.PROF_PSI],
         force_profile=mean[arch.PROF_FORCE],
@@ -147,12 +165,12 @@ def build_result(params, state, window, series_chunks, diverged, t0) -> Result:
         message=message,
         steps_done=state.step,
         y=y,
-        velocity_profile=mean[arch.PROF_V],
+        rate_profile=mean[arch.PROF_V],
         speed_profile=mean[arch.PROF_SPEED],
         density_profile=mean[arch.PROF_PSI],
         flux_profile=mean[arch.PROF_FLUX],
         force_profile=mean[arch.PROF_FORCE],
-        block_velocity=blocks[:, arch.PROF_V],
+        block_rate=blocks[:, arch.PROF_V],
         block_speed=blocks[:, arch.PROF_SPEED],
         block_density=blocks[:, arch.PROF_PSI],
         series={
@@ -170,6 +188,15 @@ def build_result(params, state, window, series_chunks, diverged, t0) -> Result:
         flux_field=None if field_mean is None else field_mean[0],
         block_density_field=None if field_blocks is None else field_blocks[:, 1],
         block_flux_field=None if field_blocks is None else field_blocks[:, 0],
+    )
+
+
+def _renamed(old: str, new: str) -> None:
+    warnings.warn(
+        f"Result.{old} is deprecated, use Result.{new}: it holds the requested transport rate; "
+        "the profile of record is Result.mass_velocity_profile",
+        DeprecationWarning,
+        stacklevel=3,
     )
 
 

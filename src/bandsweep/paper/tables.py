@@ -173,7 +173,7 @@ def refresh_band_metrics(runs, profiles):
     for key, group in profiles.groupby(["sweep", "run_id"], sort=False):
         speed = group["speed"].to_numpy()
         v = mass_velocity(group["flux"].to_numpy(), group["density"].to_numpy())
-        rate = group["velocity"].to_numpy()
+        rate = group["rate"].to_numpy()
         finite = np.all(np.isfinite(v)) and np.all(np.isfinite(rate))
         wall_speed = max(speed[0], speed[-1])  # the glued rows' |v|: their rate
         if not finite or key not in noise or not wall_speed > 0:

@@ -157,9 +157,11 @@ def load_failures(path: str | Path):
 def load_profiles(path: str | Path):
     """The profiles table of a sweep directory (long format), sorted by run_id and row.
 
-    Columns: ``run_id``, ``row`` (0 at the bottom wall, ascending ``y``), ``y``, ``velocity``,
-    ``speed``, ``density``, ``flux``. Only the profiles of the runs :func:`load` returns are
-    included (failed runs have none).
+    Columns: ``run_id``, ``row`` (0 at the bottom wall, ascending ``y``), ``y``, ``rate``
+    (the requested transport rate; the profile of record, the mass-flux velocity, is
+    ``flux / density``), ``speed``, ``density``, ``flux``, ``force``. Only the profiles of the
+    runs :func:`load` returns are included (failed runs have none). A part written before
+    ``rate`` was named so has it as ``velocity``: it is read as ``rate``.
     """
     source, single = _runs_path(Path(path))
     if single:

@@ -15,12 +15,13 @@ from pathlib import Path
 from typing import Any
 
 import pyarrow as pa
+import pyarrow.compute as pc
 import pyarrow.dataset as ds
 import pyarrow.fs as pafs
 import pyarrow.parquet as pq
 
 from bandsweep.sweep import ledger
-from bandsweep.sweep.schema import FAILURES, PAIRED, SCHEMAS, reading_schema
+from bandsweep.sweep.schema import FAILURES, PAIRED, SCHEMAS, former_names, reading_schema
 
 #: Where damaged parts are set aside, one subdirectory per table.
 QUARANTINE = "quarantine"
@@ -361,8 +362,9 @@ def read_declared(
     """One part (a file, or its bytes read by :func:`snapshot`) read through its table's
     declared ``schema``, page checksums verified: the declared types, a declared column the
     part lacks (written by an older version) as nulls, and the part's undeclared columns
-    (ratio keys, a column of an older version) kept; its schema metadata (the provenance) is
-    kept too."""
+    (ratio keys, a column of an older version) kept, and a column renamed since it was written
+    (:data:`~bandsweep.sweep.schema.FORMER_NAMES`) under its new name; its schema metadata
+    (the provenance) is kept too."""
     if isinstance(source, Path):
         found = pq.read_schema(source)
         fragment = _SCAN_FORMAT.make_fragment(str(source), filesystem=pafs.LocalFileSystem())
@@ -370,8 +372,14 @@ def read_declared(
         found = pq.read_schema(pa.BufferReader(source))
         fragment = _SCAN_FORMAT.make_fragment(pa.BufferReader(source))
     check_part(found, schema)
-    wanted = None if columns is None else list(columns)
+    former = former_names(schema, found)  # a part written before a column was renamed
+    wanted = None if columns is None else [*columns, *(former[c] for c in columns if c in former)]
     table = fragment.to_table(schema=reading_schema(schema, found), columns=wanted)
+    for name, old in former.items():  # the old column's values under the new name
+        if name in table.column_names and old in table.column_names:
+            at = table.schema.get_field_index(name)
+            merged = pc.coalesce(table[name], table[old])  # rows of both versions (a merge)
+            table = table.set_column(at, table.schema.field(at), merged).drop_columns([old])
     return table.replace_schema_metadata(found.metadata)
 
 

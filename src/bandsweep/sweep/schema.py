@@ -55,8 +55,10 @@ CATEGORIES = {
 #: integer or boolean metric (its NaN is stored as null).
 METRIC_COLUMNS: dict[str, str] = {spec.name: spec.kind for spec in METRICS}
 
-#: Columns of the profiles table after ``run_id`` and ``row``, one value per lattice row.
-PROFILE_COLUMNS = ("y", "velocity", "speed", "density", "flux", "force")
+#: Columns of the profiles table after ``run_id`` and ``row``, one value per lattice row:
+#: ``rate`` is the requested transport rate (``Result.rate_profile``), not the profile of
+#: record, the mass-flux velocity ``flux / density``.
+PROFILE_COLUMNS = ("y", "rate", "speed", "density", "flux", "force")
 #: Fields of the snapshots table, one value per cell and recorded step.
 SNAPSHOT_FIELDS = ("vx", "vy", "psi")
 #: Columns of the split-bottom cell's fields table after ``run_id``, ``height`` and ``z``.
@@ -158,6 +160,25 @@ ZONES_SCHEMA = pa.schema(
     + [pa.field(name, pa.float64()) for name in ZONE_COLUMNS]
     + [pa.field(name, pa.bool_()) for name in ZONE_FLAGS]
 )
+
+
+#: Columns renamed since parts were first written, ``{table: {name: former name}}``: a part
+#: that has the former name and not the new one reads its column under the new name
+#: (:func:`former_names`). The profiles' ``rate`` was ``velocity`` (issue 20), which the
+#: fields table's ``velocity`` (the mass-flux velocity) still is.
+FORMER_NAMES: dict[str, dict[str, str]] = {PROFILES: {"rate": "velocity"}}
+
+
+def former_names(declared: pa.Schema, found: pa.Schema) -> dict[str, str]:
+    """``{name: former name}`` of the ``declared`` schema's columns that the part's schema
+    ``found`` holds under their former name (a part written before the rename, or one that
+    merged rows of parts written before and after it: then both, each null in the other's
+    rows)."""
+    renames: dict[str, str] = {}
+    for table, names in FORMER_NAMES.items():
+        if SCHEMAS[table].equals(declared):
+            renames |= {new: old for new, old in names.items() if old in found.names}
+    return renames
 
 
 def reading_schema(declared: pa.Schema, found: pa.Schema) -> pa.Schema:
