@@ -222,8 +222,8 @@ def penalty_y(psi, c: Coefficients):
 
 def force_update(force, psi, c: Coefficients, noise, slip=None):
     """F(t) -> F(t + tau) for the interior rows (eqs 2-5 / 7-10), then static friction; the
-    glued wall rows are copied. ``slip``: the stuck cells, carried between steps when
-    ``static_slip = "permanent"`` (``static_friction``)."""
+    glued wall rows are copied. ``slip``: the cells static friction is engaged on, carried
+    between steps when ``static_slip = "permanent"`` (``static_friction``)."""
     xp, xm, yp, ym = force
     n = noise[:, INTERIOR]
     I = INTERIOR
@@ -253,13 +253,13 @@ def force_update(force, psi, c: Coefficients, noise, slip=None):
 #   printed: wall side := opposite side (the sentence as printed; F_R = 2 x opposite);
 #   hold:    wall side := -(the rest of the cell's force along that direction), so that the
 #            resultant F_R is zero (the stated purpose).
-# static_slip = "reversible": checked at every step; "permanent": a cell starts stuck and is
+# static_slip = "reversible": checked at every step; "permanent": a cell starts engaged and is
 # released for good at the first step its condition fails (|force| >= F0).
 
 
-def _stuck(c: Coefficients, slip, key, condition):
+def _engaged(c: Coefficients, slip, key, condition):
     """Where the rule acts this step: the condition itself, or (permanent) the cells whose
-    condition has held at every step so far (``slip[key]``, updated in place)."""
+    condition has been true at every step so far (``slip[key]``, updated in place)."""
     if not c.permanent:
         return condition
     if slip is None:
@@ -276,12 +276,12 @@ def static_friction(new, c: Coefficients, slip=None):
     if c.static_bottom:
         i = new.shape[1] - 2
         xp = new[0, i]
-        stuck = _stuck(c, slip, ("bottom", "x"), np.abs(xp) < c.F0)
-        new[1, i] = np.where(stuck, -xp if c.hold else xp, new[1, i])
+        engages = _engaged(c, slip, ("bottom", "x"), np.abs(xp) < c.F0)
+        new[1, i] = np.where(engages, -xp if c.hold else xp, new[1, i])
     if c.static_top:
         xm = new[1, 1]
-        stuck = _stuck(c, slip, ("top", "x"), np.abs(xm) < c.F0)
-        new[0, 1] = np.where(stuck, -xm if c.hold else xm, new[0, 1])
+        engages = _engaged(c, slip, ("top", "x"), np.abs(xm) < c.F0)
+        new[0, 1] = np.where(engages, -xm if c.hold else xm, new[0, 1])
 
 
 def transport_rate(f, c: Coefficients):
@@ -598,12 +598,12 @@ def static_friction_cubic(new, c: Coefficients, planar: bool = False, slip=None)
         walls.append(("top", 1, XP, XM, ZU, ZD))
     for wall, i, x_wall, x_opp, z_wall, z_opp in walls:
         d = (new[x_opp, i] + new[XF, i]) + new[XB, i]
-        stuck = _stuck(c, slip, (wall, "x"), np.abs(d) < c.F0)
-        new[x_wall, i] = np.where(stuck, -d, new[x_wall, i])
+        engages = _engaged(c, slip, (wall, "x"), np.abs(d) < c.F0)
+        new[x_wall, i] = np.where(engages, -d, new[x_wall, i])
         if not planar:
             dz = (new[z_opp, i] + new[ZR, i]) + new[ZL, i]
-            stuck = _stuck(c, slip, (wall, "z"), np.abs(dz) < c.F0)
-            new[z_wall, i] = np.where(stuck, -dz, new[z_wall, i])
+            engages = _engaged(c, slip, (wall, "z"), np.abs(dz) < c.F0)
+            new[z_wall, i] = np.where(engages, -dz, new[z_wall, i])
 
 
 def resultant_x(force, face_iso: bool = False):
@@ -823,15 +823,15 @@ def static_friction_split(new, c: Coefficients, resting, slip=None):
         return
     i = new.shape[1] - 2
     if not c.hold:
-        stuck = _stuck(c, slip, ("bottom", "x"), np.abs(new[XP, i]) < c.F0) & resting
-        new[XM, i] = np.where(stuck, new[XP, i], new[XM, i])
+        engages = _engaged(c, slip, ("bottom", "x"), np.abs(new[XP, i]) < c.F0) & resting
+        new[XM, i] = np.where(engages, new[XP, i], new[XM, i])
         return
     d = (new[XP, i] + new[XF, i]) + new[XB, i]
-    stuck = _stuck(c, slip, ("bottom", "x"), np.abs(d) < c.F0) & resting
-    new[XM, i] = np.where(stuck, -d, new[XM, i])
+    engages = _engaged(c, slip, ("bottom", "x"), np.abs(d) < c.F0) & resting
+    new[XM, i] = np.where(engages, -d, new[XM, i])
     dz = (new[ZU, i] + new[ZR, i]) + new[ZL, i]
-    stuck = _stuck(c, slip, ("bottom", "z"), np.abs(dz) < c.F0) & resting
-    new[ZD, i] = np.where(stuck, -dz, new[ZD, i])
+    engages = _engaged(c, slip, ("bottom", "z"), np.abs(dz) < c.F0) & resting
+    new[ZD, i] = np.where(engages, -dz, new[ZD, i])
 
 
 def step_split(

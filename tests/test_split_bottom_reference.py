@@ -96,11 +96,12 @@ def test_kernel_matches_reference_split_bottom(case, strip_width):
     np.testing.assert_allclose(prof[: arch.N_PROF], prof_ref, **CLOSE)
     np.testing.assert_allclose(field, field_ref, **CLOSE)
     if params.static_slip == "permanent":
-        # the cells still held, over the resting part (the only cells the rule can act on)
+        # where static friction is still engaged, over the resting part (the only cells the
+        # rule can act on)
         resting = naive.resting_cells(params)
-        rows = {"x": arch.STUCK_X_BOTTOM, "z": arch.STUCK_Z_BOTTOM}
+        rows = {"x": arch.ENGAGED_X_BOTTOM, "z": arch.ENGAGED_Z_BOTTOM}
         for key, mask in slip.items():
-            kernel_mask = state.stuck[rows[key[1]]].reshape(params.nz, params.nx) != 0
+            kernel_mask = state.engaged[rows[key[1]]].reshape(params.nz, params.nx) != 0
             np.testing.assert_array_equal(kernel_mask[resting], mask[resting])
 
 

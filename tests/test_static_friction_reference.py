@@ -9,7 +9,7 @@ row ny-2; F1 = 0: row 1), after the force update and before the transport rates,
 - ``hold``: the wall-side force cancels the rest of the cell's force along x, so that F_Rx = 0:
   x- := -x+ / x+ := -x-; on the cubic lattice with D the cell's x force but its wall face,
   (XP + XF) + XB at the bottom, and the same along z, ZD := -((ZU + ZR) + ZL);
-- ``reversible``: checked at every step; ``permanent``: a cell starts stuck and is released for
+- ``reversible``: checked at every step; ``permanent``: a cell starts engaged and is released for
   good at the first step its condition fails.
 
 F0 is chosen so that on these small lattices the rule holds some cells and not others, and the

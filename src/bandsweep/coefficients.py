@@ -57,7 +57,7 @@ def kernel_inputs(params: Params) -> tuple[np.ndarray, np.ndarray]:
 
 
 def boundary(params: Params) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Boundaries as data (``kernels.step.Boundary``): ``held`` ((2, ny, cells of a row)),
+    """Boundaries as data (``kernels.step.Boundary``): ``resting`` ((2, ny, cells of a row)),
     ``closed`` and ``free`` ((2, ny)), uint8, rows as in ``arch``. Rows 0 and ny - 1 are glued.
 
     couette: static friction acts on every cell of the row next to a wall with zero force
@@ -70,18 +70,18 @@ def boundary(params: Params) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     the experiment, or the strip itself when F1 = 0).
     """
     ny = params.ny
-    held = np.zeros((2, ny, params.row_cells), dtype=np.uint8)
+    resting = np.zeros((2, ny, params.row_cells), dtype=np.uint8)
     closed = np.zeros((2, ny), dtype=np.uint8)
     free = np.zeros((2, ny), dtype=np.uint8)
     closed[arch.CLOSED_ABOVE, 1] = 1
     closed[arch.CLOSED_BELOW, ny - 2] = 1
     if params.split_bottom:
         free[arch.FREE_ABOVE, 1] = 1
-        held[arch.HELD_BELOW, ny - 2] = bottom_force(params).ravel() == 0
+        resting[arch.RESTING_BELOW, ny - 2] = bottom_force(params).ravel() == 0
     else:
-        held[arch.HELD_ABOVE, 1] = params.F1 == 0
-        held[arch.HELD_BELOW, ny - 2] = params.F2 == 0
-    return held, closed, free
+        resting[arch.RESTING_ABOVE, 1] = params.F1 == 0
+        resting[arch.RESTING_BELOW, ny - 2] = params.F2 == 0
+    return resting, closed, free
 
 
 def bottom_force(params: Params) -> np.ndarray:

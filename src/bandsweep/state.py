@@ -1,4 +1,4 @@
-"""The state of one run (forces, mass, rates, static friction hold, step) and its initial value.
+"""The state of one run (forces, mass, rates, engaged static friction, step) and its start.
 
 The scratch buffers of the kernels that advance it are not state: they live in
 :class:`bandsweep.workspace.Workspace`.
@@ -28,7 +28,7 @@ class State:
     force: np.ndarray  # (4, ny, nx): x+, x-, y+, y-
     psi: np.ndarray  # (ny, nx)
     rate: np.ndarray  # (2, ny, nx): signed x and y transport rates
-    stuck: np.ndarray  # (N_STUCK, nx) uint8: cells still held by static friction
+    engaged: np.ndarray  # (N_ENGAGED, nx) uint8: cells static friction is still engaged on
     step: int = 0
 
 
@@ -66,7 +66,7 @@ def initial_state(params: Params) -> State:
         force=force,
         psi=psi,
         rate=rate,
-        stuck=staggered((arch.N_STUCK, *cells[1:]), 13, np.uint8, 1),
+        engaged=staggered((arch.N_ENGAGED, *cells[1:]), 13, np.uint8, 1),
     )
 
 

@@ -53,7 +53,9 @@ def advance(
         workspace.scratch_rows(numba.config.NUMBA_NUM_THREADS)  # type: ignore[attr-defined]
     cubic = params.cubic
     flat = flat_rows if cubic else (lambda a: a)
-    lattice = step.Lattice(flat(state.force), flat(state.psi), flat(state.rate), flat(state.stuck))
+    lattice = step.Lattice(
+        flat(state.force), flat(state.psi), flat(state.rate), flat(state.engaged)
+    )
     scratch, bounds, model = _kernel_args(workspace, params)
     field = NO_FIELD if field is None else field
     run = (

@@ -289,7 +289,7 @@ def z_faces(
 
 
 @njit(**JIT_OPTIONS)
-def static_friction(drive, wall, stuck, coef, flags, where):
+def static_friction(drive, wall, engaged, coef, flags, where):
     """Static friction next to a wall with zero force (end of section 4b), on one row's cells.
 
     ``drive`` is the lateral force of each cell without its wall-side face (the opposite face
@@ -302,7 +302,8 @@ def static_friction(drive, wall, stuck, coef, flags, where):
     - printed: ``wall := drive``, the equality as printed, which doubles the resultant.
 
     With static_slip = "permanent" a cell whose drive once reaches F0 is released for good
-    (``stuck`` records which cells are still held); "reversible" checks at every step. Only
+    (``engaged`` records on which cells static friction is still engaged); "reversible" checks
+    at every step. Only
     the cells ``where`` is nonzero (those next to the part of the wall with zero force) are
     concerned.
     """
@@ -313,11 +314,11 @@ def static_friction(drive, wall, stuck, coef, flags, where):
         if where[j] == 0:
             continue
         d = drive[j]
-        held = abs(d) < f0
+        engages = abs(d) < f0
         if permanent:
-            held = held and stuck[j] != 0
-            stuck[j] = held
-        if held:
+            engages = engages and engaged[j] != 0
+            engaged[j] = engages
+        if engages:
             wall[j] = -d if hold else d
 
 

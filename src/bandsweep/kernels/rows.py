@@ -19,7 +19,8 @@ extra face components and the z transport: their terms are added after the squar
 same order, and leaving out the zeros they are when off is exact, so a planar cubic lattice
 one cell thick reproduces the square lattice bit for bit.
 
-Boundaries are data (``held``, ``closed``, rows as in ``arch.HELD_*`` and ``arch.CLOSED_*``):
+Boundaries are data (``resting``, ``closed``, rows as in ``arch.RESTING_*`` and
+``arch.CLOSED_*``):
 which rows static friction holds from which side, and which faces no mass crosses.
 """
 
@@ -40,10 +41,12 @@ from bandsweep.kernels.arch import (
     C2,
     CLOSED_ABOVE,
     CLOSED_BELOW,
+    ENGAGED_X_BOTTOM,
+    ENGAGED_X_TOP,
+    ENGAGED_Z_BOTTOM,
+    ENGAGED_Z_TOP,
     FACE_ISOTROPIC,
     FACE_PLANE,
-    HELD_ABOVE,
-    HELD_BELOW,
     KF,
     N_PROF,
     PENALTY_GRADIENT,
@@ -52,6 +55,8 @@ from bandsweep.kernels.arch import (
     PROF_PSI,
     PROF_SPEED,
     PROF_V,
+    RESTING_ABOVE,
+    RESTING_BELOW,
     ROW_FLUX,
     ROW_FORCE,
     ROW_PSI,
@@ -64,10 +69,6 @@ from bandsweep.kernels.arch import (
     SIGMA,
     SIGMA_PSI,
     STATIC_HOLD,
-    STUCK_X_BOTTOM,
-    STUCK_X_TOP,
-    STUCK_Z_BOTTOM,
-    STUCK_Z_TOP,
     TRANSPORT_THRESHOLD,
     XM,
     XP,
@@ -231,7 +232,7 @@ def _face_loops(
 
 
 @njit(**JIT_OPTIONS)
-def _static_row(i, nf, work, stuck, coef, flags, planar, top, where):
+def _static_row(i, nf, work, engaged, coef, flags, planar, top, where):
     """Static friction on the cells ``where`` of row i from a wall with zero force above
     (``top``) or below it.
 
@@ -243,28 +244,28 @@ def _static_row(i, nf, work, stuck, coef, flags, planar, top, where):
     n = nf.shape[2]
     hold = flags[STATIC_HOLD] != 0
     wall_x, opp_x = (XP, XM) if top else (XM, XP)
-    stuck_x = stuck[STUCK_X_TOP if top else STUCK_X_BOTTOM]
+    engaged_x = engaged[ENGAGED_X_TOP if top else ENGAGED_X_BOTTOM]
     if not hold or planar:
-        static_friction(nf[opp_x, i], nf[wall_x, i], stuck_x, coef, flags, where)
+        static_friction(nf[opp_x, i], nf[wall_x, i], engaged_x, coef, flags, where)
         return
     drive = work[:n]
     for m in range(n):
         drive[m] = (nf[opp_x, i, m] + nf[XF, i, m]) + nf[XB, i, m]
-    static_friction(drive, nf[wall_x, i], stuck_x, coef, flags, where)
+    static_friction(drive, nf[wall_x, i], engaged_x, coef, flags, where)
     wall_z, opp_z = (ZU, ZD) if top else (ZD, ZU)
     for m in range(n):
         drive[m] = (nf[opp_z, i, m] + nf[ZR, i, m]) + nf[ZL, i, m]
-    static_friction(drive, nf[wall_z, i], stuck[STUCK_Z_TOP if top else STUCK_Z_BOTTOM], coef,
-                    flags, where)  # fmt: skip
+    engaged_z = engaged[ENGAGED_Z_TOP if top else ENGAGED_Z_BOTTOM]
+    static_friction(drive, nf[wall_z, i], engaged_z, coef, flags, where)
 
 
 @njit(**JIT_OPTIONS)
 def force_row(
-    i, segs, f, nf, bx, by, bz, noise, coef, flags, limit, planar, work, stuck, held, held_rows,
-    free,
+    i, segs, f, nf, bx, by, bz, noise, coef, flags, limit, planar, work, engaged, resting,
+    resting_rows, free,
 ):  # fmt: skip
     """Steps 1-2 for row i: new face forces (segment by segment) and static friction on the
-    cells ``held`` says (``held_rows``: on any cell of the row). ``free`` is (free surface
+    cells ``resting`` says (``resting_rows``: on any cell of the row). ``free`` is (free surface
     above, below) row i. Returns the number of blown-up cells (the long segment's provisional
     line ends are checked too: they are combinations of the same forces, so they cannot blow
     up alone)."""
@@ -272,10 +273,10 @@ def force_row(
     for s in range(segs.shape[0]):
         bad += _force_segment(i, segs, s, f, nf, bx, by, bz, noise, coef, flags, limit, planar,
                               free)  # fmt: skip
-    if held_rows[HELD_BELOW, i] != 0:
-        _static_row(i, nf, work, stuck, coef, flags, planar, False, held[HELD_BELOW, i])
-    if held_rows[HELD_ABOVE, i] != 0:
-        _static_row(i, nf, work, stuck, coef, flags, planar, True, held[HELD_ABOVE, i])
+    if resting_rows[RESTING_BELOW, i] != 0:
+        _static_row(i, nf, work, engaged, coef, flags, planar, False, resting[RESTING_BELOW, i])
+    if resting_rows[RESTING_ABOVE, i] != 0:
+        _static_row(i, nf, work, engaged, coef, flags, planar, True, resting[RESTING_ABOVE, i])
     return bad
 
 

@@ -47,8 +47,8 @@ from bandsweep.kernels.rows import (
 )
 
 #: What the step advances: forces (components, ny, n), psi (ny, n), rates (directions, ny, n)
-#: and the static friction hold (N_STUCK, n) uint8.
-Lattice = namedtuple("Lattice", "force psi rate stuck")
+#: and where static friction is still engaged (N_ENGAGED, n) uint8.
+Lattice = namedtuple("Lattice", "force psi rate engaged")
 #: Work buffers, contents free between calls except ``spare``'s glued rows (the wall forces)
 #: and the glued rows of ``flux`` (0) and ``limiter`` (1). ``bond_z`` and ``psi_next`` are
 #: (ny, n); ``noise``, ``bits`` and ``work`` have one row per thread that may run a pass.
@@ -56,11 +56,12 @@ Scratch = namedtuple(
     "Scratch",
     "spare flux limiter moved bond_x bond_y bond_z psi_next noise bits work row_stats",
 )
-#: Boundaries as data (uint8, ``arch`` has their rows): ``held`` (2, ny, n) which cells static
-#: friction holds from a wall below or above, ``closed`` (2, ny) which faces of a row no mass
-#: crosses, ``free`` (2, ny) which faces of a row are a free surface. The glued rows' forces
+#: Boundaries as data (uint8, ``arch`` has their rows): ``resting`` (2, ny, n) which cells
+#: have a resting wall (zero force) below or above, where static friction acts, ``closed``
+#: (2, ny) which faces of a row no mass crosses, ``free`` (2, ny) which faces of a row are a
+#: free surface. The glued rows' forces
 #: and rates (``Lattice``, per cell) are the rest of the boundary: a geometry is these arrays.
-Boundary = namedtuple("Boundary", "held closed free")
+Boundary = namedtuple("Boundary", "resting closed free")
 #: Coefficients and switches (``arch`` indices), the run's seed key, the divergence threshold,
 #: the length nx of a line and ``planar`` (no extra cubic components: the square lattice).
 Model = namedtuple("Model", "coef flags key force_limit nx planar")
@@ -82,7 +83,8 @@ def _time_loop(bond_row, force_row, rate_row, limiter_row, psi_row):
     @njit(**{**JIT_OPTIONS, "inline": "always"})
     def _row_forces_and_rates(
         i, step, key, cur, nxt, psi, rate, flux, bond_x, bond_y, bond_z, noise, bits, work,
-        row_stats, coef, flags, limit, planar, stuck, held, held_rows, closed, free, segs,
+        row_stats, coef, flags, limit, planar, engaged, resting, resting_rows, closed, free,
+        segs,
     ):  # fmt: skip
         """Steps 1-4a for row i; returns the number of blown-up cells. The row's draws are one
         counter stream, ``out[term n + m]`` (docs/model.md, "The cubic lattice")."""
@@ -90,7 +92,7 @@ def _time_loop(bond_row, force_row, rate_row, limiter_row, psi_row):
         n_draw = (NDRAW if planar else NDRAW_CUBIC) * n
         fill_row_noise(row_key(key, step, i), bits[:n_draw], noise[:n_draw])
         bad = force_row(i, segs, cur, nxt, bond_x, bond_y, bond_z, noise, coef, flags, limit,
-                        planar, work, stuck, held, held_rows,
+                        planar, work, engaged, resting, resting_rows,
                         (free[FREE_ABOVE, i] != 0, free[FREE_BELOW, i] != 0))  # fmt: skip
         rate_row(i, nxt, psi, rate, flux, noise, work, bits, row_stats, coef, flags, planar,
                  closed)  # fmt: skip
@@ -111,11 +113,11 @@ def _time_loop(bond_row, force_row, rate_row, limiter_row, psi_row):
         The structures are unpacked once: an array taken out of a tuple is a new reference,
         and counting references row by row costs a tenth of the time on a 128 x 128 lattice.
         """
-        force, psi, rate, stuck = lat
+        force, psi, rate, engaged = lat
         spare, flux, limiter, moved, bond_x, bond_y, bond_z, psi_next, noise, bits, work, stats = (
             scr
         )
-        held, closed, free = bnd
+        resting, closed, free = bnd
         coef, flags, key, limit, nx, planar = mdl
         planar = True if square else planar
         prof, series, accumulate, field = rec
@@ -128,10 +130,10 @@ def _time_loop(bond_row, force_row, rate_row, limiter_row, psi_row):
         in_place = square  # no segment overlaps another (rows.psi_row)
         threads = noise.shape[0]
         row_bad = np.zeros(ny, dtype=np.int64)
-        held_rows = np.zeros((2, ny), dtype=np.uint8)  # rows with a held cell, once per call
+        resting_rows = np.zeros((2, ny), dtype=np.uint8)  # rows with a resting cell, once a call
         for side in range(2):
             for i in range(ny):
-                held_rows[side, i] = held[side, i].any()
+                resting_rows[side, i] = resting[side, i].any()
         cur = force
         nxt = spare
         done = 0
@@ -146,8 +148,8 @@ def _time_loop(bond_row, force_row, rate_row, limiter_row, psi_row):
                 t = get_thread_id() % threads if parallel else 0
                 row_bad[i] = _row_forces_and_rates(
                     i, step, key, cur, nxt, psi, rate, flux, bond_x, bond_y, bond_z, noise[t],
-                    bits[t], work[t], stats, coef, flags, limit, planar, stuck, held, held_rows,
-                    closed, free, segs,
+                    bits[t], work[t], stats, coef, flags, limit, planar, engaged, resting,
+                    resting_rows, closed, free, segs,
                 )  # fmt: skip
             for i in prange(1, ny - 1):
                 limiter_row(i, segs, psi, flux, limiter, planar)
