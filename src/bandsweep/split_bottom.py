@@ -60,6 +60,15 @@ COLUMNS = (
 )  # fmt: skip
 #: The values of a zone fit, NaN where a height has no zone (``ok`` False).
 ZONE_VALUES = ("centre", "centre_err", "width", "width_err", "amplitude", "r2")
+# Two optimisers of one least-squares problem, each where it earns its place
+# (benchmarks/test_bench_zone_fits.py, issue 20): scipy's bounded least_squares fits each
+# height from three cold starts (_fit_one), a hand-written Levenberg-Marquardt batched over
+# the resamples refits the bootstrap from that fit (refit_batch). On 24 heights x 200
+# resamples the batched LM takes 0.50 s where least_squares one resample at a time takes
+# 23.9 s, for the same errors (within 2e-7 of themselves); on the fit itself it agrees on
+# well-posed profiles (8x faster) but lands elsewhere on hard ones (6 of 11: an amplitude
+# above its bound, a zone against the strip, a step, W near the period; c or W off by up to
+# 1.7 cells), where the bounded trust-region solver is the reference.
 _LM_ITERATIONS = 30  # batched Levenberg-Marquardt steps of a bootstrap refit (from the full fit)
 _LM_TOL = 1e-6  # relative parameter change below which a refit has converged
 
