@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 from scipy.special import erf, erfinv
 
+from bandsweep import blocks
 from bandsweep.blocks import (
     ERROR_MEASURES,
     autocorrelation_time,
@@ -360,6 +361,45 @@ def test_a_transient_is_found_where_it_ends():
     start = stationary_start(x)
     assert 40 <= start <= 140  # the transient has fallen below the noise by 60-100 blocks
     assert stationary_start(ar1(rng, 400, 0.5)) <= 40
+
+
+def stationary_start_one_by_one(x):
+    """Chodera's start as written first: one autocorrelation_time call per candidate."""
+    x = np.asarray(x, dtype=float)
+    n = x.size
+    if n < 2 * blocks.MIN_STATIONARITY_BLOCKS or not np.all(np.isfinite(x)):
+        return 0
+    starts = np.unique(np.linspace(0, n // 2, blocks.EQUILIBRATION_CANDIDATES).astype(int))
+    best, best_eff = 0, -math.inf
+    for t0 in starts:
+        tau = autocorrelation_time(x[t0:])
+        eff = (n - t0) / tau if math.isfinite(tau) else -math.inf
+        if eff > best_eff:
+            best, best_eff = int(t0), eff
+    return best
+
+
+def test_the_stacked_suffix_taus_are_the_calls_one_by_one_bit_for_bit():
+    # random walks, near-constant noise, AR(1) on a ramp, series with constant suffixes; the
+    # lengths span both FFT sizes of the candidates and stacks above NumPy's 256 KiB temporary
+    rng = np.random.default_rng(5)
+    for trial in range(120):
+        n = int(rng.integers(16, 3000 if trial % 10 == 0 else 600))
+        kind = trial % 4
+        if kind == 0:
+            x = np.cumsum(rng.standard_normal(n))
+        elif kind == 1:
+            x = 0.3 + 1e-3 * rng.standard_normal(n)
+        elif kind == 2:
+            x = ar1(rng, n, 0.95) + np.linspace(0.0, 5.0, n)
+        else:
+            x = np.round(rng.standard_normal(n))
+            x[n // 2 - 3 :] = 1.0  # the latest candidates are constant: not judgeable
+        starts = np.unique(np.linspace(0, n // 2, blocks.EQUILIBRATION_CANDIDATES).astype(int))
+        stacked = blocks._suffix_taus(x, starts)
+        one_by_one = [autocorrelation_time(x[t0:]) for t0 in starts]
+        assert np.array(stacked).tobytes() == np.array(one_by_one).tobytes()
+        assert stationary_start(x) == stationary_start_one_by_one(x)
 
 
 def test_too_few_blocks_is_not_judged():

@@ -204,10 +204,15 @@ def autocorrelation_time(x, window: int | None = None, means: int = 1) -> float:
     if not _judgeable(x):
         return math.nan
     acf, own = _window(x)
-    m = own if window is None else window
-    m = max(1, min(m, int(MAX_WINDOW_SHARE * x.size)))
-    tau_hat = max(1.0, 2.0 * float(np.sum(acf[: m + 1])) - 1.0)
-    return _unbiased_tau(tau_hat, m, x.size // means)
+    return _windowed_tau(acf, own if window is None else window, x.size // means)
+
+
+def _windowed_tau(acf: np.ndarray, window: int, n: int) -> float:
+    """Sokal's estimate over ``window`` lags (capped at :data:`MAX_WINDOW_SHARE` of ``acf``),
+    unbiased for a series of ``n``: the part of :func:`autocorrelation_time` after the ACF."""
+    m = max(1, min(window, int(MAX_WINDOW_SHARE * acf.size)))
+    tau_hat = max(1.0, 2.0 * float(acf[: m + 1].sum()) - 1.0)
+    return _unbiased_tau(tau_hat, m, n)
 
 
 def _unbiased_tau(tau_hat: float, window: int, n: int) -> float:
@@ -282,12 +287,66 @@ def stationary_start(x) -> int:
         return 0
     starts = np.unique(np.linspace(0, n // 2, EQUILIBRATION_CANDIDATES).astype(int))
     best, best_eff = 0, -math.inf
-    for t0 in starts:
-        tau = autocorrelation_time(x[t0:])
+    for t0, tau in zip(starts, _suffix_taus(x, starts), strict=True):
         eff = (n - t0) / tau if math.isfinite(tau) else -math.inf
         if eff > best_eff:
             best, best_eff = int(t0), eff
     return best
+
+
+def _suffix_taus(x: np.ndarray, starts: np.ndarray) -> list[float]:
+    """``autocorrelation_time(x[t0:])`` of each start, bit for bit, in one FFT and one inverse
+    per padded length instead of a pair per start (tests/test_metrics.py checks them against
+    the calls one by one). ``x`` is finite and every suffix at least
+    :data:`MIN_STATIONARITY_BLOCKS` long (what :func:`stationary_start` checks).
+
+    :func:`emcee.autocorr.function_1d`'s steps on a stack of the suffixes: each less its mean,
+    zero-padded to twice the power of two at or above its length (two lengths among the
+    candidates of :func:`stationary_start`), transformed row by row (NumPy's FFT of a stack is
+    that of each row), ``f conj(f)``, transformed back, the real part over the suffix's length
+    divided by its lag 0; then Sokal's window (:func:`_auto_windows`) and :func:`_windowed_tau`
+    as :func:`autocorrelation_time` has them. A call per start cost some hundred microseconds
+    of Python each, 200 of them a run: most of the time of its convergence check.
+    """
+    taus = [math.nan] * len(starts)
+    # x is finite and every suffix long enough (stationary_start): judgeable unless constant
+    varies = np.maximum.accumulate(x[::-1])[::-1] > np.minimum.accumulate(x[::-1])[::-1]
+    groups: dict[int, list[int]] = {}
+    for r, t0 in enumerate(starts):
+        if varies[t0]:
+            groups.setdefault(_next_pow_two(x.size - int(t0)), []).append(r)
+    for size, rows in groups.items():
+        lengths = np.array([x.size - int(starts[r]) for r in rows])
+        padded = np.zeros((len(rows), 2 * size))
+        for k, r in enumerate(rows):
+            suffix = x[starts[r] :]
+            padded[k, : suffix.size] = suffix - np.mean(suffix)
+        f = np.fft.fft(padded, axis=1)
+        # named, not ``f * np.conjugate(f)``: on a stack above 256 KiB NumPy would reuse that
+        # temporary in place, conj(f) * f, which rounds apart from function_1d's f * conj(f)
+        conj = np.conjugate(f)
+        acf = np.fft.ifft(f * conj, axis=1).real[:, : lengths.max()]
+        acf /= acf[:, :1].copy()
+        windows = _auto_windows(2.0 * np.cumsum(acf, axis=1) - 1.0, lengths)
+        for k, r in enumerate(rows):
+            taus[r] = _windowed_tau(acf[k, : lengths[k]], int(windows[k]), int(lengths[k]))
+    return taus
+
+
+def _next_pow_two(n: int) -> int:
+    return 1 << max(0, n - 1).bit_length()
+
+
+def _auto_windows(taus: np.ndarray, lengths: np.ndarray) -> np.ndarray:
+    """:func:`emcee.autocorr.auto_window` (constant :data:`AUTOCORR_WINDOW`) of each row's
+    first ``lengths`` entries: the first lag ``M`` with ``M >= c tau(M)`` (0 if every lag is
+    below, as there), else the last lag."""
+    lag = np.arange(taus.shape[1])
+    inside = lag < lengths[:, None]
+    below = (lag < AUTOCORR_WINDOW * taus) & inside
+    reached = ~below & inside
+    first = np.where(reached.any(axis=1), np.argmax(reached, axis=1), 0)
+    return np.where(below.any(axis=1), first, lengths - 1)
 
 
 def convergence(series: dict[str, np.ndarray], z_max: float = DRIFT_Z_MAX) -> dict:
