@@ -17,6 +17,7 @@ The band is described three ways, from the most to the least model-dependent:
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -265,6 +266,22 @@ def fit_erf(
         is a step between two rows, w only tells that it is narrower than that, and y_c is
         known only to lie between those rows).
     """
+    y, v = np.asarray(y, dtype=float), np.asarray(v, dtype=float)
+    first = None if start is None else np.asarray(start, dtype=float).tobytes()
+    return dict(_fit_erf_of(y.tobytes(), v.tobytes(), first, tol))
+
+
+#: A run fits its mean profile twice, for its band metrics and for the linearisation of its
+#: errors (``blocks.band_block_series``): the fits of the latest inputs are kept, some
+#: milliseconds of the optimiser's Python each.
+FITS_KEPT = 8
+
+
+@functools.lru_cache(maxsize=FITS_KEPT)
+def _fit_erf_of(y_bytes: bytes, v_bytes: bytes, start_bytes: bytes | None, tol: float) -> dict:
+    """:func:`fit_erf` of the profile, and start, given as their float64 bytes."""
+    y, v = np.frombuffer(y_bytes), np.frombuffer(v_bytes)
+    start = None if start_bytes is None else np.frombuffer(start_bytes)
     failed = dict.fromkeys(_FIT_KEYS, math.nan) | {"fit_converged": False, "band_resolved": False}
     if np.ptp(v) == 0:  # no shear at all: y_c and w are undefined
         return failed
