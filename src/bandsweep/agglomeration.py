@@ -18,7 +18,7 @@ import math
 
 import numpy as np
 
-from bandsweep.kernels.episodes import take_sample
+from bandsweep.kernels.episodes import ABOVE, SAMPLES, take_sample
 from bandsweep.metric_specs import names
 
 #: A cell is agglomerated while psi exceeds this (the paper: "above 60 percent of its capacity").
@@ -35,6 +35,11 @@ METRIC_KEYS = names("agglomeration")
 class EpisodeCounter:
     """Episodes of ``above`` (a boolean per cell) over a sequence of samples.
 
+    The episodes that have ended are kept as histograms of their lengths in samples,
+    ``complete[k]`` and ``censored[k]`` (``kernels/episodes.py``): the lifetime statistics
+    depend only on those counts, and a sample costs no allocation, whether :meth:`add` takes
+    it or the step kernel (:meth:`kernel_state`).
+
     Parameters
     ----------
     n_cells : int
@@ -47,12 +52,27 @@ class EpisodeCounter:
         self.every = int(every)
         self.run = np.zeros(n_cells, dtype=np.int64)  # samples of the episode now alive
         self.from_start = np.ones(n_cells, dtype=bool)  # that episode began at sample 0
-        self.complete: list[np.ndarray] = []  # lengths (samples) of ended, uncensored episodes
-        self.censored: list[np.ndarray] = []
-        self.samples = 0
-        self.above_total = 0
-        # take_sample's scratch: the episodes that end at a sample, complete and censored
-        self._ended = (np.empty(n_cells, dtype=np.int64), np.empty(n_cells, dtype=np.int64))
+        self.complete = np.zeros(1, dtype=np.int64)  # ended, uncensored episodes by length
+        self.censored = np.zeros(1, dtype=np.int64)
+        self.totals = np.zeros(2, dtype=np.int64)  # samples, cells seen above (episodes.py)
+
+    @property
+    def samples(self) -> int:
+        return int(self.totals[SAMPLES])
+
+    @property
+    def above_total(self) -> int:
+        return int(self.totals[ABOVE])
+
+    def kernel_state(self, samples: int) -> tuple[np.ndarray, ...]:
+        """The episode state as ``kernels.step.Sample`` takes it (``run``, ``from_start``,
+        ``complete``, ``censored``, ``totals``), with room for ``samples`` more samples."""
+        need = self.samples + samples + 1  # the longest episode then possible, and length 0
+        if self.complete.size < need:
+            more = max(need, 2 * self.complete.size) - self.complete.size
+            self.complete = np.concatenate([self.complete, np.zeros(more, dtype=np.int64)])
+            self.censored = np.concatenate([self.censored, np.zeros(more, dtype=np.int64)])
+        return self.run, self.from_start, self.complete, self.censored, self.totals
 
     def add(self, above) -> None:
         """Take one sample: ``above[c]`` is True while cell ``c`` is agglomerated."""
@@ -60,15 +80,7 @@ class EpisodeCounter:
         if above.size != self.run.size:
             raise ValueError(f"a sample has {above.size} cells, not {self.run.size}")
         # an episode alive since sample 0 stays left-censored (``from_start``)
-        complete, censored = self._ended
-        n_complete, n_censored, n_above = take_sample(
-            above, self.run, self.from_start, complete, censored
-        )
-        if n_complete or n_censored:
-            self.complete.append(complete[:n_complete].copy())
-            self.censored.append(censored[:n_censored].copy())
-        self.samples += 1
-        self.above_total += int(n_above)
+        take_sample(above, *self.kernel_state(1))
 
     def metrics(self) -> dict[str, float | int]:
         """Lifetime statistics in steps; NaN where there is nothing to measure.
@@ -81,8 +93,9 @@ class EpisodeCounter:
         of its lifetime).
         """
         still_alive = self.run > 0
-        complete = np.concatenate([*self.complete, np.zeros(0, dtype=np.int64)])
-        censored = np.concatenate([*self.censored, self.run[still_alive]])
+        lengths = np.arange(self.complete.size)
+        complete = np.repeat(lengths, self.complete)
+        censored = np.concatenate([np.repeat(lengths, self.censored), self.run[still_alive]])
         n = complete.size + censored.size
         life = complete * self.every
         cells = self.run.size

@@ -1,4 +1,5 @@
-"""Observers of a run, each fired by a trigger at given steps: agglomeration sampling, snapshots.
+"""Observers of a run, each fired by a trigger at given steps (snapshots), and the agglomeration
+sampler, whose trigger the step kernel fires itself.
 
 A trigger is a boolean function of the time step that also says when it fires next (so that
 the time loop can stop there: chunked stepping is bit-identical to one call). The time loop
@@ -16,6 +17,7 @@ from typing import Protocol
 import numpy as np
 
 from bandsweep import agglomeration
+from bandsweep.kernels.step import Sample
 from bandsweep.params import Params
 from bandsweep.state import State
 
@@ -44,6 +46,10 @@ class Periodic:
 
     def next_after(self, step: int) -> int:
         return self.phase + self.period * (max(step - self.phase, 0) // self.period + 1)
+
+    def count(self, after: int, upto: int) -> int:
+        """How many times it fires at the steps ``after + 1`` to ``upto``."""
+        return max(upto - self.phase, 0) // self.period - max(after - self.phase, 0) // self.period
 
 
 class On:
@@ -77,12 +83,25 @@ def next_stop(observers: Iterable[Observer], step: int, end: int) -> int:
 class AgglomerationSampler:
     """Samples which interior cells hold an agglomeration (psi above ``agglomeration.LEVEL``)
     every ``agglomeration.SAMPLE_EVERY`` steps of the averaging window, for the lifetimes of
-    the episodes (``agglomeration.EpisodeCounter``)."""
+    the episodes (``agglomeration.EpisodeCounter``).
+
+    Not an observer of the time loop: the step kernel takes the samples inside its call, at
+    the steps of :attr:`trigger` (:meth:`in_kernel`), so that the loop is not stopped every
+    ten steps for them (a call and its Python cost more than the sample). :meth:`observe`
+    takes one sample of a state, the same one.
+    """
 
     def __init__(self, params: Params) -> None:
         every = agglomeration.SAMPLE_EVERY
-        self.trigger: Trigger = Periodic(every, phase=params.warmup)
+        self.trigger = Periodic(every, phase=params.warmup)
         self.episodes = agglomeration.EpisodeCounter((params.ny - 2) * params.row_cells, every)
+
+    def in_kernel(self, step: int, n_steps: int) -> Sample:
+        """What the kernel needs to take the samples of steps ``step + 1`` to ``step +
+        n_steps`` (``kernels.step.Sample``)."""
+        t = self.trigger
+        room = self.episodes.kernel_state(t.count(step, step + n_steps))
+        return Sample(t.period, t.phase, agglomeration.LEVEL, *room)
 
     def observe(self, state: State) -> None:
         self.episodes.add(state.psi[1:-1] > agglomeration.LEVEL)

@@ -98,16 +98,17 @@ def simulate(
     series_chunks: list[np.ndarray] = []
     diverged = False
     sampler, snapshots = AgglomerationSampler(params), Snapshots(snapshot_steps)
-    observers = (sampler, snapshots)
+    observers = (snapshots,)  # the sampler's samples are taken inside the kernel calls
     fire(observers, state)
 
     def run(n: int, prof: np.ndarray | None = None, field: np.ndarray | None = None) -> bool:
         # stop wherever an observer fires: chunked advance is bit-identical to one call
         end, div = state.step + n, False
         while state.step < end and not div:
-            stop = next_stop(observers, state.step, end)
-            chunk, div = advance(state, params, stop - state.step, prof=prof, field=field,
-                                 threads=threads, workspace=workspace)  # fmt: skip
+            n_steps = next_stop(observers, state.step, end) - state.step
+            chunk, div = advance(state, params, n_steps, prof=prof, field=field, threads=threads,
+                                 workspace=workspace,
+                                 sample=sampler.in_kernel(state.step, n_steps))  # fmt: skip
             series_chunks.append(chunk)
             fire(observers, state)
         if progress is not None:
@@ -320,8 +321,6 @@ def warm_up(*, parallel: bool = False, lattice: str = "square") -> Result:
     if lattice == "cubic":
         shape = {**shape, "lattice": "cubic", "nz": 3}
     result = simulate(Params(**shape, steps=3, warmup=1, seed=0))
-    # the agglomeration sampler's kernel (the tiny run's window is too short to sample)
-    agglomeration.EpisodeCounter(1).add(np.zeros(1, dtype=bool))
     if parallel:
         params = Params(**shape, steps=2, warmup=1)
         advance(initial_state(params), params, 1, threads=2, force_parallel=True)

@@ -18,6 +18,11 @@ from bandsweep.workspace import Workspace, flat_rows
 PARALLEL_MIN_CELLS = 256 * 256
 #: The ``field`` of a step that records none.
 NO_FIELD = np.zeros((2, 0, 0))
+#: The agglomeration sample of a call that takes none (``step.Sample``).
+NO_SAMPLE = step.Sample(
+    0, 0, 0.0, np.zeros(0, dtype=np.int64), np.zeros(0, dtype=bool), np.zeros(0, dtype=np.int64),
+    np.zeros(0, dtype=np.int64), np.zeros(2, dtype=np.int64),
+)  # fmt: skip
 
 
 def advance(
@@ -30,6 +35,7 @@ def advance(
     threads: int = 1,
     force_parallel: bool = False,
     workspace: Workspace | None = None,
+    sample: step.Sample = NO_SAMPLE,
 ) -> tuple[np.ndarray, bool]:
     """Advance ``state`` in place by ``n_steps``; returns (series, diverged).
 
@@ -38,7 +44,8 @@ def advance(
     line along x (the velocity field vx(y, z)).
     ``workspace`` holds the kernels' scratch buffers (made for this call when not given; a
     run passes its own so that chunks of steps allocate nothing). Results do not depend on it,
-    nor on ``threads``.
+    nor on ``threads``. ``sample`` is the agglomeration sampling the kernel does on the way
+    (``observers.AgglomerationSampler.in_kernel``; none by default).
     """
     workspace = Workspace.for_state(state, params) if workspace is None else workspace
     accumulate = prof is not None
@@ -57,8 +64,8 @@ def advance(
     scratch, bounds, model = _kernel_args(workspace, params)
     field = NO_FIELD if field is None else field
     run = (
-        lattice, scratch, bounds, model, step.Record(prof, series, accumulate, field), state.step,
-        n_steps,
+        lattice, scratch, bounds, model, step.Record(prof, series, accumulate, field), sample,
+        state.step, n_steps,
     )  # fmt: skip
     if use_parallel:
         with _numba_threads(threads):

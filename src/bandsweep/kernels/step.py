@@ -33,6 +33,7 @@ from numba import get_thread_id, njit, prange
 
 from bandsweep._config import JIT_OPTIONS, PARALLEL_JIT_OPTIONS
 from bandsweep.kernels.arch import C2, EPS, FREE_ABOVE, FREE_BELOW, KAPPA
+from bandsweep.kernels.episodes import sample_rows
 from bandsweep.kernels.rng import NDRAW, NDRAW_CUBIC, fill_row_noise, row_key
 from bandsweep.kernels.rows import (
     bond_row,
@@ -67,6 +68,11 @@ Model = namedtuple("Model", "coef flags key force_limit nx planar")
 #: Output: ``prof`` accumulates row sums when ``accumulate``; ``series[:, s]`` gets step means;
 #: ``field`` (2, ny, nz), when it has rows, accumulates the x flux and mass of each line.
 Record = namedtuple("Record", "prof series accumulate field")
+#: The agglomeration sample (``episodes.sample_rows``) taken after every step t with
+#: ``t > phase`` and ``(t - phase) % every == 0`` (none when ``every`` is 0): cells above
+#: ``level``, into the episode state ``run``, ``from_start``, ``complete``, ``censored`` and
+#: ``totals`` of an ``agglomeration.EpisodeCounter``.
+Sample = namedtuple("Sample", "every phase level run from_start complete censored totals")
 
 
 def _time_loop(bond_row, force_row, rate_row, limiter_row, psi_row):
@@ -97,7 +103,7 @@ def _time_loop(bond_row, force_row, rate_row, limiter_row, psi_row):
         return bad
 
     @njit(**{**JIT_OPTIONS, "inline": "always"})
-    def _steps(lat, scr, bnd, mdl, rec, step0, n_steps, parallel, square):
+    def _steps(lat, scr, bnd, mdl, rec, smp, step0, n_steps, parallel, square):
         """The body of every driver; ``prange`` is ``range`` in the serial ones.
 
         ``parallel`` and ``square`` are constants of each driver. The serial drivers must not
@@ -120,6 +126,7 @@ def _time_loop(bond_row, force_row, rate_row, limiter_row, psi_row):
         planar = True if square else planar
         prof, series, accumulate, field = rec
         with_field = accumulate and field.shape[1] > 0
+        every, phase, level, ep_run, from_start, complete, censored, totals = smp
         ny, n = psi.shape
         segs = segments(n // nx, nx)
         eps, kappa = coef[EPS], coef[KAPPA]
@@ -161,6 +168,11 @@ def _time_loop(bond_row, force_row, rate_row, limiter_row, psi_row):
                 for i in prange(ny):
                     field_row(i, psi, rate, moved, i == 0 or i == ny - 1, field, nx)
             record(s, stats, accumulate, prof, series, n)
+            # sampled here, not by stopping the call: a call and its Python every ten steps
+            # cost more than the sample (episodes.py)
+            since = step + 1 - phase
+            if every > 0 and since > 0 and since % every == 0:
+                sample_rows(psi, level, ep_run, from_start, complete, censored, totals)
             cur, nxt = nxt, cur
             done = s + 1
             if row_bad.any():
@@ -185,33 +197,33 @@ _steps_parallel = _time_loop(bond_row, force_row, rate_row, limiter_row, psi_row
 
 
 @njit(**JIT_OPTIONS)
-def advance_square(lat, scr, bnd, mdl, rec, step0, n_steps):
+def advance_square(lat, scr, bnd, mdl, rec, smp, step0, n_steps):
     """Advance the square lattice by ``n_steps`` steps from step ``step0``, serially.
 
     ``lat.force`` holds F(step0) on entry and the latest forces on return. Returns the number
     of steps done and whether the forces blew up (any |F| > ``force_limit`` or not finite),
-    which ends the call early.
+    which ends the call early. ``smp`` is the agglomeration sample (``Sample``).
     """
-    return _steps_serial(lat, scr, bnd, mdl, rec, step0, n_steps, False, True)
+    return _steps_serial(lat, scr, bnd, mdl, rec, smp, step0, n_steps, False, True)
 
 
 @njit(**PARALLEL_JIT_OPTIONS)
-def advance_square_parallel(lat, scr, bnd, mdl, rec, step0, n_steps):
+def advance_square_parallel(lat, scr, bnd, mdl, rec, smp, step0, n_steps):
     """:func:`advance_square` with each pass split over rows on Numba's threads (bit-identical
     to it). ``scr.noise``, ``bits`` and ``work`` need one row per Numba thread."""
-    return _steps_parallel(lat, scr, bnd, mdl, rec, step0, n_steps, True, True)
+    return _steps_parallel(lat, scr, bnd, mdl, rec, smp, step0, n_steps, True, True)
 
 
 @njit(**JIT_OPTIONS)
-def advance_cubic(lat, scr, bnd, mdl, rec, step0, n_steps):
+def advance_cubic(lat, scr, bnd, mdl, rec, smp, step0, n_steps):
     """:func:`advance_square` on the cubic lattice (each row flat, module docstring)."""
-    return _steps_serial(lat, scr, bnd, mdl, rec, step0, n_steps, False, False)
+    return _steps_serial(lat, scr, bnd, mdl, rec, smp, step0, n_steps, False, False)
 
 
 @njit(**PARALLEL_JIT_OPTIONS)
-def advance_cubic_parallel(lat, scr, bnd, mdl, rec, step0, n_steps):
+def advance_cubic_parallel(lat, scr, bnd, mdl, rec, smp, step0, n_steps):
     """:func:`advance_cubic` split over rows, as :func:`advance_square_parallel`."""
-    return _steps_parallel(lat, scr, bnd, mdl, rec, step0, n_steps, True, False)
+    return _steps_parallel(lat, scr, bnd, mdl, rec, smp, step0, n_steps, True, False)
 
 
 #: The driver of each (lattice is cubic, row-parallel).
