@@ -1,12 +1,9 @@
-"""The roofline and the per-run tax (issue 19, items 3 and 5).
+"""The roofline (issue 19, item 5; the per-run tax, item 3, is ``test_bench_tax.py``).
 
 - ``test_fma_peak``: the FMA peak of one core (``bench.fma_peak_gflops``'s kernel), GFLOP/s;
 - ``test_kernel_share_of_peak``: the square kernel at 32, 64 and 256, with its GFLOP/s
   (``kernels/flops.py``'s count) and its share of the peak measured in the same test, after
-  each round of the kernel (best of both);
-- ``test_run_tax``: one 32 x 32 x 20000 ``simulate``, the share of its time outside the kernel
-  (kernel calls' dispatch, observers, errors and metrics), from timing wrappers in the same run
-  (``bench.run_tax``).
+  each round of the kernel (best of both).
 """
 
 import pytest
@@ -20,7 +17,6 @@ from bandsweep.bench import (
     lattice_params,
     peak_share,
     record,
-    run_tax,
     timed_advance,
 )
 from bandsweep.kernels.flops import FMA_DEPTH, flops_per_cell, fma_chains
@@ -53,13 +49,3 @@ def test_kernel_share_of_peak(benchmark, n):
     benchmark.extra_info["gflops"] = rate.per_second * flops_per_cell() / 1e9
     benchmark.extra_info["peak_gflops"] = max(peaks)
     benchmark.extra_info["share_of_peak"] = peak_share(rate, max(peaks))
-
-
-def test_run_tax(benchmark):
-    benchmark.group = "run-tax"
-    taxes = []
-    benchmark.pedantic(lambda: taxes.append(run_tax(rounds=1)), rounds=3)
-    tax = min(taxes, key=lambda t: t.total)  # the least disturbed round
-    for name in ("total", "kernel", "outside", "share", "dispatch", "observers", "result"):
-        benchmark.extra_info[name] = getattr(tax, name)
-    benchmark.extra_info["kernel_calls"] = tax.calls

@@ -24,7 +24,7 @@ import sys
 import tempfile
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -205,11 +205,12 @@ class RunTax:
     """Where the time of one ``simulate`` goes (seconds of its best round)."""
 
     total: float
-    kernel: float  # inside the kernel calls, less their dispatch
+    kernel: float  # inside the kernel calls, less their dispatch (agglomeration samples too)
     calls: int  # kernel calls
     dispatch: float  # the calls' dispatch: calls x the time of a call of 0 steps
-    observers: float  # agglomeration sampling and snapshots (``observers.fire``)
+    observers: float  # snapshots (``observers.fire``; agglomeration samples are in the kernel)
     result: float  # the Result: profiles, errors, convergence, metrics (``build_result``)
+    bare: float = math.nan  # the kernel alone: the run's steps in one call, no samples
 
     @property
     def outside(self) -> float:
@@ -217,21 +218,39 @@ class RunTax:
 
     @property
     def share(self) -> float:
-        """The share of the run spent outside the kernel."""
+        """The share of the run spent outside the kernel calls."""
         return self.outside / self.total
+
+    @property
+    def tax(self) -> float:
+        """The run's time beyond advancing its lattice: all but :attr:`bare`."""
+        return self.total - self.bare
+
+    @property
+    def tax_share(self) -> float:
+        """The share of the run that is not the bare kernel (issue 19's "per-run tax")."""
+        return self.tax / self.total
+
+    @property
+    def sampling(self) -> float:
+        """Inside the kernel calls beyond the bare steps: the agglomeration samples, each
+        call's setup, and the difference of two timings (noise)."""
+        return self.kernel - self.bare
 
 
 def run_tax(
     params: Params | None = None, rounds: int = 3, clock: Callable[[], float] = time.perf_counter
 ) -> RunTax:
     """Time ``simulate(params)`` (default :data:`TAX_RUN`) and, in the same rounds, its kernel
-    calls, observers and result building, by timing wrappers around them; the best round (the
-    least total) is kept. A kernel call's dispatch (the time of a call of 0 steps, measured
-    before) counts as outside the kernel."""
+    calls, observers and result building, by timing wrappers around them, then the bare
+    kernel: ``stepper.advance`` of the run's steps in one call from the initial state. The
+    best round (the least total) is kept, and the least bare time. A kernel call's dispatch
+    (the time of a call of 0 steps, measured before) counts as outside the kernel."""
     from bandsweep import run
     from bandsweep.kernels import step
     from bandsweep.state import initial_state
     from bandsweep.stepper import advance
+    from bandsweep.workspace import Workspace
 
     params = Params(**TAX_RUN) if params is None else params
     spent: dict[str, float] = {}
@@ -248,6 +267,14 @@ def run_tax(
 
         return call
 
+    def bare() -> float:
+        state = initial_state(params)
+        workspace = Workspace.for_state(state, params)
+        t0 = clock()
+        advance(state, params, params.max_steps if params.extends else params.steps,
+                workspace=workspace)  # fmt: skip
+        return clock() - t0
+
     step.DRIVERS.update({k: timed("kernel", d) for k, d in originals[0].items()})
     run.fire, run.build_result = timed("observers", run.fire), timed("result", run.build_result)
     try:
@@ -258,6 +285,7 @@ def run_tax(
             advance(state, params, 0)
         empty_call = spent["kernel"] / spent["kernel calls"]
         best: RunTax | None = None
+        least_bare = math.inf
         for _ in range(rounds):
             spent.clear()
             t0 = clock()
@@ -265,13 +293,14 @@ def run_tax(
             total = clock() - t0
             calls = int(spent["kernel calls"])
             found = RunTax(total, spent["kernel"] - calls * empty_call, calls, calls * empty_call,
-                           spent["observers"], spent["result"])  # fmt: skip
+                           spent.get("observers", 0.0), spent["result"])  # fmt: skip
             best = found if best is None or found.total < best.total else best
+            least_bare = min(least_bare, bare())
     finally:
         step.DRIVERS.update(originals[0])
         run.fire, run.build_result = originals[1], originals[2]
     assert best is not None
-    return best
+    return replace(best, bare=least_bare)
 
 
 #: Elements of the FMA peak's array: independent chains (1 KiB, in the L1 cache), and the rounds
