@@ -402,6 +402,21 @@ def test_the_stacked_suffix_taus_are_the_calls_one_by_one_bit_for_bit():
         assert stationary_start(x) == stationary_start_one_by_one(x)
 
 
+def test_the_t_tail_is_scipys_bit_for_bit():
+    from scipy.stats import t as student_t
+
+    rng = np.random.default_rng(2)
+    ts = np.exp(rng.uniform(-12, 4, 3000))
+    dofs = np.maximum(np.exp(rng.uniform(-1, 7, 3000)) - 2, 1)
+    ts = np.concatenate([ts, [0.0, 1e-300, 40.0, np.inf, np.nan, 2.0]])
+    dofs = np.concatenate([dofs, [1, 1, 500, 3, 3, np.nan]])
+    for t, dof in zip(ts, dofs, strict=True):
+        expected = float(student_t.logsf(t, dof))
+        assert np.float64(blocks._t_logsf(float(t), float(dof))).tobytes() == (
+            np.float64(expected).tobytes()
+        )  # fmt: skip
+
+
 def test_too_few_blocks_is_not_judged():
     result = convergence({"x": np.arange(5.0)})
     assert result["stationary"] is False

@@ -33,8 +33,7 @@ import math
 
 import numpy as np
 from emcee.autocorr import auto_window, function_1d
-from scipy.special import ndtri_exp
-from scipy.stats import t as student_t
+from scipy.special import ndtri_exp, stdtr, stdtrit
 
 from bandsweep.bands import (
     _erf_jacobian,
@@ -458,7 +457,21 @@ def _z(estimate: float, variance: float, dof: float) -> float:
         return math.inf
     t = abs(estimate) / math.sqrt(variance)
     # log-tail keeps large t finite instead of rounding the tail probability to 0
-    return float(-ndtri_exp(student_t.logsf(t, dof)))
+    return float(-ndtri_exp(_t_logsf(t, dof)))
+
+
+def _t_logsf(t: float, dof: float) -> float:
+    """``scipy.stats.t.logsf(t, dof)``, bit for bit (tests/test_metrics.py), by its own formula:
+    the log of the upper tail ``stdtr(dof, -t)`` above the median, else ``log1p`` of the lower
+    one. The distribution's argument checks and broadcasting cost half a millisecond a call,
+    ten calls a run."""
+    if math.isnan(t) or math.isnan(dof):
+        return math.nan  # the distribution's "bad value"
+    x = np.array([t])  # an array of one, as the distribution evaluates it
+    with np.errstate(divide="ignore"):
+        if t > stdtrit(dof, 0.5):
+            return float(np.log(stdtr(dof, -x))[0])
+        return float(np.log1p(-stdtr(dof, x))[0])
 
 
 # -- a run's window, measured ------------------------------------------------------------------
