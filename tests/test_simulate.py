@@ -114,3 +114,34 @@ def test_importing_bandsweep_leaves_the_numba_cache_of_the_user_alone():
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "unset"
+
+
+def block_series_one_by_one(series, start, sizes):
+    """The block means of (mean speed, psi spread) as first written: one slice per block."""
+    window = series[:, start:]
+    out = np.full((len(sizes), 2), np.nan)
+    start = 0
+    for b, n in enumerate(sizes):
+        part = window[:, start : start + n]
+        if part.shape[1] == n:
+            out[b] = part[0].mean(), part[1].mean()
+        start += n
+    return out
+
+
+def test_block_means_of_the_series_are_the_slices_one_by_one_bit_for_bit():
+    from bandsweep.result import _block_series
+
+    rng = np.random.default_rng(1)
+    for trial in range(300):
+        n_blocks = int(rng.integers(1, 250))
+        if trial % 3 == 0:  # any sizes (an extended window, coarsened), else one or two
+            sizes = [int(n) for n in rng.integers(1, 60, n_blocks)]
+        else:
+            base = int(rng.integers(1, 80))
+            sizes = [base + 1] * int(rng.integers(0, 5)) * (trial % 3 == 1) + [base] * n_blocks
+        start = int(rng.integers(0, 100))
+        cut = int(rng.integers(0, sum(sizes) + 1)) if trial % 4 == 0 else 0  # a diverged run
+        series = 10 * rng.standard_normal((3, start + sum(sizes) - cut))
+        expected = block_series_one_by_one(series, start, sizes)
+        assert _block_series(series, start, sizes).tobytes() == expected.tobytes()

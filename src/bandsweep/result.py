@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 import time
 from dataclasses import dataclass, field
@@ -184,13 +185,19 @@ def _fields(state: State) -> dict[str, np.ndarray]:
 
 def _block_series(series: np.ndarray, start: int, sizes: list[int]) -> np.ndarray:
     """Means of (mean speed, psi spread) over each time block of the averaging window, which
-    starts after step ``start``."""
+    starts after step ``start``; NaN for a block the run did not finish.
+
+    Consecutive blocks of one size are averaged as the rows of one reshaped stretch: NumPy's
+    mean along a contiguous row is that of the row alone, bit for bit, and 200 means of
+    slices one by one were some milliseconds of a run."""
     window = series[:, start:]
     out = np.full((len(sizes), 2), np.nan)
-    start = 0
-    for b, n in enumerate(sizes):
-        part = window[:, start : start + n]
-        if part.shape[1] == n:
-            out[b] = part[arch.SERIES_SPEED].mean(), part[arch.SERIES_PSI_SPREAD].mean()
-        start += n
+    b = first = 0
+    for n, same in itertools.groupby(sizes):
+        k = len(list(same))
+        done = max(0, min(k, (window.shape[1] - first) // n)) if n else 0
+        stretch = window[:, first : first + done * n]
+        for column, row in enumerate((arch.SERIES_SPEED, arch.SERIES_PSI_SPREAD)):
+            out[b : b + done, column] = stretch[row].reshape(done, n).mean(axis=1)
+        b, first = b + k, first + k * n
     return out
