@@ -5,7 +5,10 @@ import itertools
 import numpy as np
 import pytest
 
+from bandsweep.agglomeration import EpisodeCounter
 from bandsweep.kernels import arch
+from bandsweep.kernels.step import Sample
+from bandsweep.observers import Periodic
 from bandsweep.params import MODELS, PENALTIES, TRANSPORTS, Params
 from bandsweep.state import initial_state
 from bandsweep.stepper import advance
@@ -68,6 +71,36 @@ def test_chunked_advance_equals_one_call():
     assert parts.step == whole.step == steps(90)
     np.testing.assert_array_equal(parts.force, whole.force)
     np.testing.assert_array_equal(parts.psi, whole.psi)
+
+
+@pytest.mark.parametrize("threads", [1, 2])
+def test_the_kernel_samples_agglomerations_as_a_loop_stopped_at_each_sample_would(threads):
+    # a level of 0.5 (the initial psi) puts about half the cells above it: many episodes
+    params = small_params("complete", "gradient", "log1p", "both", warmup=7)
+    every, level, n = 3, 0.5, steps(100)
+    cells = (params.ny - 2) * params.nx
+    in_kernel, stopped = EpisodeCounter(cells, every), EpisodeCounter(cells, every)
+    state = initial_state(params)
+    trigger = Periodic(every, phase=params.warmup)
+    for chunk in (n // 3, n - n // 3):  # two calls, the histograms grown between them
+        room = in_kernel.kernel_state(trigger.count(state.step, state.step + chunk))
+        sample = Sample(every, params.warmup, level, *room)
+        advance(state, params, chunk, sample=sample, threads=threads, force_parallel=True)
+    reference = initial_state(params)
+    while reference.step < n:
+        advance(reference, params, min(n, trigger.next_after(reference.step)) - reference.step)
+        if trigger(reference.step):
+            stopped.add(reference.psi[1:-1] > level)
+    np.testing.assert_array_equal(state.psi, reference.psi)
+    assert stopped.samples == in_kernel.samples == (n - params.warmup) // every
+    assert stopped.above_total == in_kernel.above_total > 0
+    np.testing.assert_array_equal(in_kernel.run, stopped.run)
+    np.testing.assert_array_equal(in_kernel.from_start, stopped.from_start)
+    for name in ("complete", "censored"):
+        mine, theirs = getattr(in_kernel, name), getattr(stopped, name)
+        assert np.trim_zeros(mine, "b").tolist() == np.trim_zeros(theirs, "b").tolist()
+    assert stopped.metrics() == in_kernel.metrics()
+    assert in_kernel.metrics()["agglomeration_episodes"] > cells
 
 
 @pytest.mark.parametrize("model", MODELS)

@@ -9,6 +9,7 @@ import pytest
 
 import bandsweep
 from bandsweep.agglomeration import EpisodeCounter
+from bandsweep.observers import Periodic
 from bandsweep.params import Params
 from bandsweep.run import simulate
 from bandsweep.sweep import spec
@@ -73,6 +74,15 @@ def test_an_episode_spanning_the_whole_window_is_censored_not_a_lifetime():
     assert m["agglomeration_censored_fraction"] == 1.0
     assert math.isnan(m["agglomeration_lifetime_mean"])
     assert m["agglomeration_longest_censored"] == 30.0
+
+
+@pytest.mark.parametrize(("period", "phase"), [(10, 0), (10, 100), (3, 7), (1, 5)])
+def test_a_periodic_trigger_counts_the_steps_it_fires_at(period, phase):
+    trigger = Periodic(period, phase)
+    for after in range(0, 130, 7):
+        for upto in range(after, 140, 11):
+            fires = sum(trigger(t) for t in range(after + 1, upto + 1))
+            assert trigger.count(after, upto) == fires
 
 
 # -- simulate ---------------------------------------------------------------------------------

@@ -18,7 +18,7 @@ import math
 
 import numpy as np
 
-from bandsweep.kernels.episodes import ABOVE, SAMPLES, take_sample
+from bandsweep.kernels.episodes import ABOVE, SAMPLES, sample_rows
 from bandsweep.metric_specs import names
 
 #: A cell is agglomerated while psi exceeds this (the paper: "above 60 percent of its capacity").
@@ -37,8 +37,8 @@ class EpisodeCounter:
 
     The episodes that have ended are kept as histograms of their lengths in samples,
     ``complete[k]`` and ``censored[k]`` (``kernels/episodes.py``): the lifetime statistics
-    depend only on those counts, and a sample costs no allocation, whether :meth:`add` takes
-    it or the step kernel (:meth:`kernel_state`).
+    depend only on those counts, and a sample in the step kernel (:meth:`kernel_state`)
+    allocates nothing. :meth:`add` takes one given sample.
 
     Parameters
     ----------
@@ -79,8 +79,11 @@ class EpisodeCounter:
         above = np.asarray(above, dtype=bool).reshape(-1)
         if above.size != self.run.size:
             raise ValueError(f"a sample has {above.size} cells, not {self.run.size}")
-        # an episode alive since sample 0 stays left-censored (``from_start``)
-        take_sample(above, *self.kernel_state(1))
+        # an episode alive since sample 0 stays left-censored (``from_start``); the sample is
+        # the one interior row of a lattice of three, as the kernel's sampler takes it
+        rows = np.zeros((3, above.size))
+        rows[1] = above
+        sample_rows(rows, 0.5, *self.kernel_state(1))
 
     def metrics(self) -> dict[str, float | int]:
         """Lifetime statistics in steps; NaN where there is nothing to measure.

@@ -88,7 +88,7 @@ class AgglomerationSampler:
     Not an observer of the time loop: the step kernel takes the samples inside its call, at
     the steps of :attr:`trigger` (:meth:`in_kernel`), so that the loop is not stopped every
     ten steps for them (a call and its Python cost more than the sample). :meth:`observe`
-    takes one sample of a state, the same one.
+    takes the sample of a given state, the one the kernel takes at that step.
     """
 
     def __init__(self, params: Params) -> None:
