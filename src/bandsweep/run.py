@@ -98,7 +98,9 @@ def simulate(
     series_chunks: list[np.ndarray] = []
     diverged = False
     sampler, snapshots = AgglomerationSampler(params), Snapshots(snapshot_steps)
-    observers = (snapshots,)  # the sampler's samples are taken inside the kernel calls
+    # the sampler's samples are taken inside the kernel calls; without snapshots nothing
+    # stops a block, which is then one call
+    observers = (snapshots,) if snapshot_steps else ()
     fire(observers, state)
 
     def run(n: int, prof: np.ndarray | None = None, field: np.ndarray | None = None) -> bool:
