@@ -25,7 +25,7 @@ from bandsweep.metric_specs import names
 LEVEL = 0.6
 #: Steps between two samples of psi: the resolution of the lifetimes. Ten steps is a hundredth
 #: of the time a K = 0.1 transport rate needs to move a cell's whole mass, and costs about
-#: 3 percent of a default run.
+#: 0.2 percent of a default run (2 us a sample at 32 x 32, inside the kernel call).
 SAMPLE_EVERY = 10
 
 #: The keys of :meth:`EpisodeCounter.metrics`.
