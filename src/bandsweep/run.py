@@ -11,7 +11,14 @@ from typing import Any
 import numpy as np
 
 from bandsweep import agglomeration, coherence, limits, metrics
-from bandsweep.observers import AgglomerationSampler, FlowSampler, Snapshots, fire, next_stop
+from bandsweep.observers import (
+    AgglomerationSampler,
+    FlowSampler,
+    Observer,
+    Snapshots,
+    fire,
+    next_stop,
+)
 from bandsweep.params import Params
 from bandsweep.result import Result, build_result
 from bandsweep.state import initial_state, n_profiles
@@ -98,17 +105,20 @@ def simulate(
     series_chunks: list[np.ndarray] = []
     diverged = False
     sampler, snapshots = AgglomerationSampler(params), Snapshots(snapshot_steps)
+    # the agglomeration samples are taken inside the kernel calls; the flow's pairs of steps
+    # (20 in a default window) and the snapshots stop a block
     flow = FlowSampler(params)
-    observers = (sampler, flow, snapshots)
+    observers: tuple[Observer, ...] = (flow, snapshots) if snapshot_steps else (flow,)
     fire(observers, state)
 
     def run(n: int, prof: np.ndarray | None = None, field: np.ndarray | None = None) -> bool:
         # stop wherever an observer fires: chunked advance is bit-identical to one call
         end, div = state.step + n, False
         while state.step < end and not div:
-            stop = next_stop(observers, state.step, end)
-            chunk, div = advance(state, params, stop - state.step, prof=prof, field=field,
-                                 threads=threads, workspace=workspace)  # fmt: skip
+            n_steps = next_stop(observers, state.step, end) - state.step
+            chunk, div = advance(state, params, n_steps, prof=prof, field=field, threads=threads,
+                                 workspace=workspace,
+                                 sample=sampler.in_kernel(state.step, n_steps))  # fmt: skip
             series_chunks.append(chunk)
             fire(observers, state)
         if progress is not None:
@@ -323,8 +333,6 @@ def warm_up(*, parallel: bool = False, lattice: str = "square") -> Result:
     if lattice == "cubic":
         shape = {**shape, "lattice": "cubic", "nz": 3}
     result = simulate(Params(**shape, steps=3, warmup=1, seed=0))
-    # the agglomeration sampler's kernel (the tiny run's window is too short to sample)
-    agglomeration.EpisodeCounter(1).add(np.zeros(1, dtype=bool))
     if parallel:
         params = Params(**shape, steps=2, warmup=1)
         advance(initial_state(params), params, 1, threads=2, force_parallel=True)
