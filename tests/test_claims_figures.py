@@ -454,12 +454,6 @@ def test_the_report_reads_the_measures_the_runs_wrote(tables, tiny):
     # load_tables measures the stored profiles again through the run's own functions: the
     # columns of a run of this version come back bit for bit
     for name in (*SHAPE_METRICS, "band_width_cells"):
-        if name == "tanh_rmse":
-            # the unbounded tanh fit's residual came back 2e-16 off in one of 18 runs when the
-            # whole file ran (bit for bit when this test ran alone); the cause is not isolated
-            # yet, so this one is held to rounding
-            np.testing.assert_allclose(fresh[name], ok[name], rtol=1e-12, err_msg=name)
-            continue
         np.testing.assert_array_equal(fresh[name], ok[name], err_msg=name)
     # what the claims once measured from the profiles at report time is the runs' column
     at_rest = 0

@@ -183,6 +183,11 @@ def refresh_band_metrics(runs, profiles):
             profile_band_metrics(y, v, rate, speed, wall_speed, noise[key]),
             profile_shape_metrics(y, v, group["density"].to_numpy(), _force(group)),
         )
+    if "tanh_rmse" in runs:
+        # no table holds an older definition of the tanh fit's residual: a stored value is
+        # the run's own, and an unbounded fit redone at load can land a rounding apart
+        for fresh in values.values():
+            fresh.pop("tanh_rmse", None)
     return _with_fresh_metrics(runs, values)
 
 
