@@ -13,6 +13,7 @@ import pytest
 from PIL import Image
 
 from bandsweep import load
+from bandsweep.bands import has_band
 from bandsweep.cli import main
 from bandsweep.metrics import SHAPE_METRICS, mass_velocity
 from bandsweep.paper import claims, figures, measures, report
@@ -84,7 +85,7 @@ def test_verdicts_come_from_the_tables(tables):
     rows = tables.runs[(tables.runs["model"] == "complete") & (tables.runs["wall_ratio"] == 1)]
     centred = abs(rows["band_center"].mean() - 0.5) <= 0.5 / 9
     assert (results[1].verdict_of("complete") == claims.HOLDS) == bool(
-        centred and measures.has_band(rows).all()
+        centred and has_band(rows).all()
     )
 
 

@@ -11,9 +11,9 @@ import pandas as pd
 import pytest
 
 from bandsweep import Params, simulate
+from bandsweep.bands import BAND_MAX_REVERSAL, BAND_MIN_COHERENCE, has_band
 from bandsweep.coherence import FlowCounter
 from bandsweep.observers import Pairs, Periodic
-from bandsweep.paper.measures import BAND_MAX_REVERSAL, BAND_MIN_COHERENCE, has_band
 
 
 @pytest.mark.parametrize(("period", "phase"), [(2, 0), (5, 3), (500, 10000)])

@@ -11,6 +11,7 @@ import pytest
 from bandsweep import _display
 from bandsweep._cli_commands import _describe_result
 from bandsweep.sweep import summarize
+from bandsweep.sweep.definition import swept_parameters
 
 
 def runs(centers, widths, walls=None, status=None, **columns) -> pd.DataFrame:
@@ -34,7 +35,7 @@ def runs(centers, widths, walls=None, status=None, **columns) -> pd.DataFrame:
 
 
 def table_text(frame) -> str:
-    by = summarize.swept_parameters(frame)
+    by = swept_parameters(frame)
     return summarize.format_table(summarize.summary_table(frame, by), by)
 
 

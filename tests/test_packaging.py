@@ -47,7 +47,7 @@ def test_the_version_comes_from_one_place():
     assert "version" in PYPROJECT["project"]["dynamic"]
     assert "version" not in PYPROJECT["project"]
     assert PYPROJECT["tool"]["setuptools"]["dynamic"]["version"] == {
-        "attr": "bandsweep.__version__"
+        "attr": "bandsweep._version.__version__"
     }
     assert importlib.metadata.version("bandsweep") == bandsweep.__version__
     changelog = (ROOT / "CHANGELOG.md").read_text()

@@ -10,6 +10,7 @@ import pytest
 
 from bandsweep.params import Params
 from bandsweep.sweep import summarize
+from bandsweep.sweep.definition import swept_parameters
 
 
 def runs_table(**swept) -> pd.DataFrame:
@@ -47,9 +48,9 @@ def test_failed_and_diverged_runs_are_counted_not_averaged():
 
 def test_swept_parameters_prefer_the_ratio_and_skip_tied_plots():
     runs = runs_table(F2=[0.0, 0.5], F2_over_F1=[0.0, 0.5])
-    assert summarize.swept_parameters(runs) == ["F2_over_F1"]
+    assert swept_parameters(runs) == ["F2_over_F1"]
     tied = runs_table(sigma=[0.01, 0.02], sigma_psi=[0.001, 0.002])
-    by = summarize.swept_parameters(tied)
+    by = swept_parameters(tied)
     assert by == ["sigma", "sigma_psi"]
     assert summarize.independent_parameters(summarize.summary_table(tied), by) == ["sigma"]
 

@@ -7,13 +7,10 @@
 """
 
 from bandsweep import _config  # noqa: F401  (sets Numba's cache directory before numba loads)
+from bandsweep._version import __version__
 from bandsweep.params import Params, ParamsError
 from bandsweep.result import Result
 from bandsweep.run import simulate
-
-#: The version, in this one place: setuptools reads it for the package metadata
-#: (``[tool.setuptools.dynamic]`` in pyproject.toml), so ``importlib.metadata.version`` agrees.
-__version__ = "0.1.0"
 
 __all__ = [
     "Params", "ParamsError", "Result", "__version__", "load", "load_dataset", "load_fields",

@@ -31,6 +31,7 @@ from bandsweep._cli_commands import (
     _sweep,
     _verify,
 )
+from bandsweep._version import __version__
 from bandsweep.params_help import FIELD_HELP
 
 #: Choices of the Params fields that take one of a few strings.
@@ -381,14 +382,10 @@ def _positive_int(text: str) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     """The ``bandsweep`` argument parser with its three commands."""
-    import bandsweep
-
     parser = _Parser(
         prog="bandsweep", description=DESCRIPTION, epilog=EPILOG, formatter_class=_Formatter
     )
-    parser.add_argument(
-        "--version", action="version", version=f"bandsweep {bandsweep.__version__}"
-    )
+    parser.add_argument("--version", action="version", version=f"bandsweep {__version__}")
     subparsers = parser.add_subparsers(title="commands", metavar="COMMAND", required=True)
     _add_simulate(subparsers)
     _add_sweep(subparsers)

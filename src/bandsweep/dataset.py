@@ -24,8 +24,15 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pandas as pd
 
+from bandsweep._version import __version__
 from bandsweep.metric_specs import SPECS
+from bandsweep.params import field_names
+from bandsweep.params_help import FIELD_HELP
+from bandsweep.sweep.definition import RATIO_SEPARATOR, swept_parameters
+from bandsweep.sweep.load import load, load_profiles, load_snapshots
+from bandsweep.sweep.schema import PROFILE_COLUMNS, SNAPSHOT_FIELDS
 
 #: Tables :func:`load_dataset` can return.
 TABLES = ("profiles", "snapshots")
@@ -103,7 +110,7 @@ def load_dataset(path: str | Path, table: str = "profiles"):
     xarray.Dataset
         Dimension ``run`` has one entry per run of :func:`bandsweep.load` (failed runs too,
         with NaN arrays). The swept parameters (as
-        :func:`bandsweep.sweep.summarize.swept_parameters` names them: ``F2_over_F1`` rather
+        :func:`bandsweep.sweep.definition.swept_parameters` names them: ``F2_over_F1`` rather
         than ``F2``), ``replicate`` and ``run_id`` are coordinates of ``run``, each indexed
         (select on one per ``sel`` call: ``ds.sel(F2_over_F1=0.5).sel(c1=0.05)``). The other
         columns of the runs table are variables (metrics, ``status``) or coordinates
@@ -121,17 +128,15 @@ def load_dataset(path: str | Path, table: str = "profiles"):
     ``ds.to_zarr("quickstart.zarr")`` (needs ``zarr``) or ``ds.to_netcdf("quickstart.nc",
     engine="h5netcdf")`` (needs ``h5netcdf``) writes it to a file.
     """
-    import bandsweep
-
     if table not in TABLES:
         raise ValueError(f"table={table!r} must be one of {TABLES}")
     xr = _xarray()
-    runs = bandsweep.load(path, failed=True)
+    runs = load(path, failed=True)
     run_coords, run_vars, scalars, index = _run_variables(runs)
     if table == "profiles":
-        arrays, coords = _profiles(bandsweep.load_profiles(path), runs["run_id"])
+        arrays, coords = _profiles(load_profiles(path), runs["run_id"])
     else:
-        arrays, coords = _snapshots(bandsweep.load_snapshots(path), runs)
+        arrays, coords = _snapshots(load_snapshots(path), runs)
     ds = xr.Dataset({**run_vars, **arrays}, coords={**coords, **run_coords, **scalars})
     # one index per coordinate, not a MultiIndex: selecting on one keeps the dimension run
     # (a MultiIndex renames it after its second-last level, e.g. to replicate)
@@ -142,7 +147,7 @@ def load_dataset(path: str | Path, table: str = "profiles"):
     ds.attrs.update(
         title=f"bandsweep {table} of {Path(path)}",
         source=str(Path(path)),
-        bandsweep_version=bandsweep.__version__,
+        bandsweep_version=__version__,
         swept_parameters=", ".join(index[:-1]),
         conventions="y = 0 at the bottom (F2) wall row, 1 at the top (F1) row; lattice row "
         "i = 0 at the top wall; docs/sweeps.md",
@@ -152,9 +157,6 @@ def load_dataset(path: str | Path, table: str = "profiles"):
 
 def _run_variables(runs) -> tuple[dict, dict, dict, list[str]]:
     """(coordinates of run, variables of run, scalar coordinates, the run index's levels)."""
-    from bandsweep.params import field_names
-    from bandsweep.sweep.spec import RATIO_SEPARATOR
-    from bandsweep.sweep.summarize import swept_parameters
 
     swept = swept_parameters(runs)
     index = [*swept, "replicate"]
@@ -176,7 +178,6 @@ def _run_variables(runs) -> tuple[dict, dict, dict, list[str]]:
 def _numpy(column) -> np.ndarray:
     """A runs-table column as a NumPy array xarray takes: strings as objects, nullable ints
     and bools as float with NaN, timestamps as UTC without a time zone."""
-    import pandas as pd
 
     if (
         isinstance(column.dtype, pd.CategoricalDtype)
@@ -194,14 +195,12 @@ def _numpy(column) -> np.ndarray:
 
 
 def _positions(run_ids, keys) -> np.ndarray:
-    import pandas as pd
 
     return pd.Index(run_ids).get_indexer(keys)
 
 
 def _profiles(frame, run_ids) -> tuple[dict, dict]:
     """Variables (run, y) from the long profiles table."""
-    from bandsweep.sweep.store import PROFILE_COLUMNS
 
     ys = np.unique(frame["y"].to_numpy(float))
     run = _positions(run_ids, frame["run_id"])
@@ -216,7 +215,6 @@ def _profiles(frame, run_ids) -> tuple[dict, dict]:
 
 def _snapshots(frame, runs) -> tuple[dict, dict]:
     """Variables (run, step, i, j) from the long snapshots table, y as a coordinate of i."""
-    from bandsweep.sweep.store import SNAPSHOT_FIELDS
 
     steps = np.unique(frame["step"].to_numpy(np.int64))
     ny = int(frame["i"].max()) + 1 if len(frame) else 0
@@ -246,8 +244,6 @@ def _snapshots(frame, runs) -> tuple[dict, dict]:
 
 
 def _attrs(name: str) -> dict[str, str]:
-    from bandsweep.params_help import FIELD_HELP
-    from bandsweep.sweep.spec import RATIO_SEPARATOR
 
     if name in ATTRS:
         long_name, units, description = ATTRS[name]

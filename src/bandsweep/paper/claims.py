@@ -15,12 +15,12 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from bandsweep.agglomeration import SAMPLE_EVERY
+from bandsweep.bands import has_band
 from bandsweep.paper.measures import (
     at_wall_ratio,
     fit_power_law,
     fmt,
     half_row,
-    has_band,
     mean_sem,
     measure_sem,
     organisation,

@@ -23,6 +23,7 @@ from typing import cast
 import numpy as np
 from matplotlib.ticker import LogLocator, NullFormatter, ScalarFormatter
 
+from bandsweep import bands
 from bandsweep.metrics import mass_velocity
 from bandsweep.paper import canvas, measures
 from bandsweep.paper.snapshots import SNAPSHOT_DEFAULTS, SNAPSHOT_GROUP, snapshot_figure
@@ -176,7 +177,7 @@ def phase_figure(runs, x: str, y: str, path: Path, title: str) -> Path:
             (0, 1),
             "{:.0%}",
             "share of replicates with a band",
-            f"band: erf R² ≥ {measures.BAND_MIN_R2}, 10-90 width ≤ {measures.BAND_MAX_WIDTH} gap",
+            f"band: erf R² ≥ {bands.BAND_MIN_R2}, 10-90 width ≤ {bands.BAND_MAX_WIDTH} gap",
         ),
         (
             "width_rows",

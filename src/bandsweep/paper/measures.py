@@ -1,5 +1,6 @@
-"""Measures of the runs in sweep tables: the band criterion, means with standard errors,
-phase grids, row organisation, power-law width fits and lattice comparison.
+"""Measures of the runs in sweep tables: means with standard errors, phase grids (by the band
+criterion, :func:`bandsweep.bands.has_band`), row organisation, power-law width fits and
+lattice comparison.
 
 Every band measure is a column of the runs table, measured by the run
 (``bandsweep.metrics.run_metrics``) and, for tables of older versions, again from the stored
@@ -15,56 +16,16 @@ from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 
+from bandsweep.bands import BAND_MIN_R2, has_band
 from bandsweep.paper.tables import Tables, at_paper_values, reading_mask
 from bandsweep.params import PRESET_DEFAULTS
 
 if TYPE_CHECKING:
     import pandas as pd
 
-#: A band is a localised transition: an erf fit that converged inside the gap (not on a bound)
-#: and explains at least 90 percent of the profile's variance (``fit_r2``), and a 10-90
-#: transition narrower than a third of the gap, so that at least two thirds of the gap move
-#: with one wall or the other to within 10 percent: most of the material moves as blocks and
-#: the shear is confined to a minority of it. (A linear, Couette-like profile spans 0.8 of the
-#: gap; the default complete model at 32 x 32 spans 0.45.)
-BAND_MAX_WIDTH = 1.0 / 3.0
-BAND_MIN_R2 = 0.9
-#: ... and the cells of a row move together: a time-averaged profile of rows whose cells
-#: chatter (reverse their x rate from step to step, or move against their row) can be fitted
-#: by an erf with R^2 near 1 and is a mixture, not a band (issue 18: epsilon = 1e-3, F2 = 0,
-#: centre 0.86, R^2 0.998 beside 21 percent of cells reversing per step). Measured at 32 x 32
-#: (docs/model.md, "Chatter and row coherence"): 0.2 percent reverse and 99.8 percent move
-#: with their row at the defaults, 19-21 and 68-72 percent at epsilon = 1e-3; the bounds sit
-#: in that gap.
-BAND_MAX_REVERSAL = 0.05
-BAND_MIN_COHERENCE = 0.9
 #: Square against cubic: the band centres agree when they differ by less than this many
 #: combined standard errors (replicate scatter), or by less than half a row.
 SAME_CENTRE_SE = 2.0
-
-
-def has_band(runs):
-    """The band criterion of a run: ok, erf fit converged inside the gap (not on a bound) with
-    R^2 >= BAND_MIN_R2, a transition (``width_10_90``) narrower than BAND_MAX_WIDTH of the
-    gap, and rows whose cells move together: at most BAND_MAX_REVERSAL of the cells reverse
-    per step (``reversal_share``) and at least BAND_MIN_COHERENCE move with their row
-    (``row_coherence``). All on the profile of record, the realised mass flux. Tables written
-    before the two shares were measured (NaN, or no column) are judged without them."""
-    ok = (runs["status"] == "ok").to_numpy()
-    fit = runs["fit_converged"].fillna(False).astype(bool).to_numpy().copy()
-    if "fit_on_bound" in runs:
-        fit &= ~runs["fit_on_bound"].fillna(False).astype(bool).to_numpy()
-    r2 = runs["fit_r2"].to_numpy(dtype=float)
-    width = runs["width_10_90"].to_numpy(dtype=float)
-    band = ok & fit & (r2 >= BAND_MIN_R2) & (width <= BAND_MAX_WIDTH)
-    for name, chatters in (
-        ("reversal_share", lambda x: x > BAND_MAX_REVERSAL),
-        ("row_coherence", lambda x: x < BAND_MIN_COHERENCE),
-    ):
-        if name in runs:
-            share = runs[name].to_numpy(dtype=float)
-            band &= ~(np.isfinite(share) & chatters(share))
-    return band
 
 
 def mean_sem(values, errors=None) -> tuple[float, float, int]:

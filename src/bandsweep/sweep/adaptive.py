@@ -29,18 +29,36 @@ first round whose runs are not all done. A finished sweep rerun runs nothing.
 from __future__ import annotations
 
 import importlib.util
+import itertools
 import math
 import numbers
 import sys
 import time
+import tomllib
 from collections.abc import Callable, Iterable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+import numpy as np
+
 from bandsweep import params as params_module
-from bandsweep.sweep.definition import RATIO_SEPARATOR, Axis, Run, Sweep, SweepError, run_id
+from bandsweep.bands import has_band
+from bandsweep.sweep.definition import (
+    RATIO_SEPARATOR,
+    Axis,
+    Run,
+    Sweep,
+    SweepError,
+    run_id,
+    suggest,
+)
 from bandsweep.sweep.definition import run_seed as derive_seed
+from bandsweep.sweep.grid import points, resolve
+from bandsweep.sweep.load import load
+from bandsweep.sweep.manifest import read_manifest
+from bandsweep.sweep.parts import StoreError
+from bandsweep.sweep.schema import DONE_STATUSES, METRIC_COLUMNS, RUNS, STATUS_FAILED
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -63,11 +81,9 @@ WHERE = "[adaptive]"
 
 # -- indicators -----------------------------------------------------------------------------------
 def _has_band(runs: pd.DataFrame) -> Any:
-    """1 where the run has a band by the claims' criterion (:func:`measures.has_band`: a
-    converged erf fit inside the gap, R^2 >= 0.9, 10-90 width <= a third of the gap), else 0
-    (a diverged run too)."""
-    from bandsweep.paper.measures import has_band
-
+    """1 where the run has a band by the claims' criterion (:func:`bandsweep.bands.has_band`: a
+    converged erf fit inside the gap, R^2 >= 0.9, 10-90 width <= a third of the gap, rows whose
+    cells move together), else 0 (a diverged run too)."""
     return has_band(runs).astype(float)
 
 
@@ -160,8 +176,6 @@ def _read_log(error, log: Any, keys: list[str]) -> set[str]:
 
 
 def _read_dimension(error, key: str, bounds: Any, log: bool, taken: dict) -> Dimension:
-    from bandsweep.sweep.parse import _suggest
-
     names = params_module.field_names()
     floats = [name for name in names if params_module.FIELD_KINDS[name] == "float"]
     set_by = {k.partition(RATIO_SEPARATOR)[0]: k for k in taken if RATIO_SEPARATOR in k}
@@ -173,12 +187,12 @@ def _read_dimension(error, key: str, bounds: Any, log: bool, taken: dict) -> Dim
     if RATIO_SEPARATOR in key:
         for name in (target, reference):
             if name not in floats:
-                raise error(f"{key}: {name!r} is not a float parameter{_suggest(name, floats)}")
+                raise error(f"{key}: {name!r} is not a float parameter{suggest(name, floats)}")
         if RATIO_SEPARATOR in set_by.get(reference, ""):
             raise error(f"{key}: {reference} is itself set by a ratio; chained ratios are not "
                         "supported")  # fmt: skip
     elif key == "seed" or key not in names:
-        raise error(f"unknown parameter {key!r}{_suggest(key, [*OPTION_KEYS, *floats])}")
+        raise error(f"unknown parameter {key!r}{suggest(key, [*OPTION_KEYS, *floats])}")
     elif key not in floats:
         kind = params_module.FIELD_KINDS[key]
         article = "an" if kind == "int" else "a"
@@ -206,21 +220,17 @@ def _is_number(value: Any) -> bool:
 
 def numeric_metrics() -> list[str]:
     """The run metrics a learner can follow: the float, int and bool columns."""
-    from bandsweep.sweep.schema import METRIC_COLUMNS
-
     return [name for name, kind in METRIC_COLUMNS.items() if kind != "str"]
 
 
 def _read_target(error, target: Any) -> str:
-    from bandsweep.sweep.parse import _suggest
-
     if target is None:
         raise error("target is missing: a run metric such as 'band_center', or 'has_band'")
     candidates = [*INDICATORS, *numeric_metrics()]
     if not isinstance(target, str) or target not in candidates:
         raise error(
             f"target = {target!r} is neither a numeric run metric nor an indicator "
-            f"({', '.join(INDICATORS)}){_suggest(str(target), candidates)}"
+            f"({', '.join(INDICATORS)}){suggest(str(target), candidates)}"
         )
     return target
 
@@ -252,8 +262,6 @@ def _read_missing(error, missing: Any) -> float:
 def spec_of_text(text: str, path: str | Path = "<sweep>") -> AdaptiveSpec | None:
     """The ``[adaptive]`` section of a sweep file's text (as a manifest keeps it), or None;
     read without the ``adaptive`` package. None too for a text that is not a sweep file."""
-    import tomllib
-
     try:
         data = tomllib.loads(text)
         if "adaptive" not in data:
@@ -266,9 +274,6 @@ def spec_of_text(text: str, path: str | Path = "<sweep>") -> AdaptiveSpec | None
 def spec_of(directory: str | Path) -> AdaptiveSpec | None:
     """The ``[adaptive]`` section of the sweep that last ran in ``directory`` (from its
     manifest), or None for a grid sweep or a directory without a readable manifest."""
-    from bandsweep.sweep.manifest import read_manifest
-    from bandsweep.sweep.parts import StoreError
-
     try:
         manifest = read_manifest(Path(directory))
     except StoreError:
@@ -327,8 +332,6 @@ class Map:
 
 def maps_of(sweep: Sweep) -> list[Map]:
     """One :class:`Map` per grid point of the sweep, in file order."""
-    from bandsweep.sweep.grid import points
-
     spec = _spec(sweep)
     return [Map(point, make_learner(spec), len(spec.dimensions)) for point in points(sweep)]
 
@@ -341,10 +344,8 @@ def _spec(sweep: Sweep) -> AdaptiveSpec:
 
 def runs_at(sweep: Sweep, grid_point: dict, values: dict[str, float]) -> list[Run]:
     """The runs (one per replicate) of a grid point at the adaptive dimensions' ``values``."""
-    from bandsweep.sweep.grid import _resolve
-
     point = {**grid_point, **{key: (value, WHERE) for key, value in values.items()}}
-    resolved, ratios = _resolve(sweep.path, point)
+    resolved, ratios = resolve(sweep.path, point)
     late = [step for step in sweep.snapshot_steps if step > resolved.steps]
     if late:
         raise SweepError(
@@ -362,10 +363,6 @@ def runs_at(sweep: Sweep, grid_point: dict, values: dict[str, float]) -> list[Ru
 def check_corners(sweep: Sweep) -> None:
     """Every grid point at every corner of the bounds is a valid run (``SweepError`` naming
     the key otherwise), before anything is written."""
-    import itertools
-
-    from bandsweep.sweep.grid import points
-
     spec = _spec(sweep)
     for grid_point in points(sweep):
         for corner in itertools.product(*((d.low, d.high) for d in spec.dimensions)):
@@ -375,10 +372,6 @@ def check_corners(sweep: Sweep) -> None:
 # -- values of the runs ---------------------------------------------------------------------------
 def run_values(spec: AdaptiveSpec, runs: pd.DataFrame) -> dict[str, float]:
     """``{run_id: target}`` of the done runs of a runs table (NaN where undefined)."""
-    import numpy as np
-
-    from bandsweep.sweep.schema import DONE_STATUSES
-
     done = runs[runs["status"].astype(str).isin(DONE_STATUSES)]
     if done.empty:
         return {}
@@ -399,11 +392,9 @@ def point_value(spec: AdaptiveSpec, values: Iterable[float]) -> float:
 
 def _on_disk(spec: AdaptiveSpec, out: Path) -> tuple[dict[str, float], dict[str, int]]:
     """(``{run_id: target}``, ``{run_id: seed}``) of the done runs in ``out``."""
-    from bandsweep.sweep import store
-
-    if not (out / store.RUNS).is_dir():
+    if not (out / RUNS).is_dir():
         return {}, {}
-    runs = store.load(out)
+    runs = load(out)
     values = run_values(spec, runs)
     seeds = {rid: int(seed) for rid, seed in zip(runs["run_id"], runs["seed"], strict=True)}
     return values, {rid: seeds[rid] for rid in values}
@@ -456,12 +447,19 @@ def _tell_round(spec: AdaptiveSpec, round_: _Round, values: dict[str, float]) ->
             m.tell(point, point_value(spec, [values.get(r.run_id, math.nan) for r in runs]))
 
 
-def run_adaptive(sweep: Sweep, out: Path, opts: SweepOptions) -> SweepOutcome:
-    """Run an adaptive sweep into ``out`` round by round (see the module's docstring)."""
-    from dataclasses import replace
+def run_adaptive(
+    sweep: Sweep,
+    out: Path,
+    opts: SweepOptions,
+    outcome: SweepOutcome,
+    run_round: Callable[..., SweepOutcome],
+) -> SweepOutcome:
+    """Run an adaptive sweep into ``out`` round by round (see the module's docstring).
 
-    from bandsweep.sweep import runner, store
-
+    Each round's runs go through ``run_round(sweep, out, **options)``, the grid engine
+    (:func:`bandsweep.sweep.runner.run_sweep`, which hands itself in: this module sits below
+    the engine and does not import it); ``outcome`` (empty) is filled and returned.
+    """
     spec = _spec(sweep)
     t0 = time.perf_counter()
     if opts.force:
@@ -479,7 +477,6 @@ def run_adaptive(sweep: Sweep, out: Path, opts: SweepOptions) -> SweepOutcome:
         )
     stream = sys.stderr if opts.stream is None else opts.stream
     values, seeds = _on_disk(spec, out)
-    outcome = runner.SweepOutcome(out=out, total=0, skipped=0)
     inner = replace(opts, quiet=True, stream=stream)
     n_round = 0
     while True:
@@ -496,10 +493,10 @@ def run_adaptive(sweep: Sweep, out: Path, opts: SweepOptions) -> SweepOutcome:
         outcome.total += len(runs)
         outcome.skipped += len(runs) - len(todo)
         if todo:
-            done = runner.run_sweep(sweep, out, **_as_options(inner, runs))
+            done = run_round(sweep, out, **_as_options(inner, runs))
             outcome.counts.update(done.counts)
             outcome.errors.update(done.errors)
-            if done.counts[store.STATUS_FAILED]:
+            if done.counts[STATUS_FAILED]:
                 print(
                     f"bandsweep: adaptive: round {n_round} has failed runs: the learners "
                     "wait for them; run the same command again to retry",
@@ -516,8 +513,6 @@ def run_adaptive(sweep: Sweep, out: Path, opts: SweepOptions) -> SweepOutcome:
 
 def _pending(runs: list[Run], out: Path, seeds: dict[str, int]) -> list[Run]:
     """The runs not done in ``out``; refuses a directory whose runs have other seeds."""
-    from bandsweep.sweep.store import StoreError
-
     for run in runs:
         if seeds.get(run.run_id, run.seed) != run.seed:
             raise StoreError(
@@ -528,8 +523,6 @@ def _pending(runs: list[Run], out: Path, seeds: dict[str, int]) -> list[Run]:
 
 
 def _as_options(opts: SweepOptions, runs: list[Run]) -> dict[str, Any]:
-    from dataclasses import fields
-
     return {**{f.name: getattr(opts, f.name) for f in fields(opts)}, "runs": tuple(runs)}
 
 

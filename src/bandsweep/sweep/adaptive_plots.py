@@ -12,7 +12,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from bandsweep.sweep.adaptive import INDICATORS, AdaptiveSpec, point_value, run_values
-from bandsweep.sweep.definition import RATIO_SEPARATOR
+from bandsweep.sweep.definition import RATIO_SEPARATOR, swept_parameters
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -38,8 +38,6 @@ def point_table(runs: pd.DataFrame, spec: AdaptiveSpec) -> pd.DataFrame:
 
 def map_keys(runs: pd.DataFrame, spec: AdaptiveSpec) -> list[str]:
     """The swept parameters that tell the maps apart (``[grid]`` and ``[[zip]]``)."""
-    from bandsweep.sweep.summarize import swept_parameters
-
     taken = {*spec.keys, *(k.partition(RATIO_SEPARATOR)[0] for k in spec.keys)}
     return [k for k in swept_parameters(runs) if k not in taken]
 

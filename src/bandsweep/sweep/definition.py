@@ -7,6 +7,7 @@ the order, the worker or on other points of the grid.
 
 from __future__ import annotations
 
+import difflib
 import hashlib
 import json
 from dataclasses import dataclass, field
@@ -15,7 +16,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from bandsweep.params import DEFAULT_ERR_TARGET, Params
+from bandsweep.params import DEFAULT_ERR_TARGET, Params, field_names
 
 if TYPE_CHECKING:
     from bandsweep.sweep.adaptive import AdaptiveSpec
@@ -181,3 +182,27 @@ def run_seed(root_seed: int, run_id: str) -> int:
         2, dtype=np.uint32
     )
     return (int(words[0]) << 32) | int(words[1])
+
+
+def suggest(key: str, candidates) -> str:
+    """`` (did you mean 'x'?)`` for the candidate closest to a mistyped ``key``, or ``""``."""
+    candidates = list(candidates)
+    folded = {c.lower(): c for c in candidates}
+    if key.lower() in folded:
+        return f" (did you mean {folded[key.lower()]!r}?)"
+    close = difflib.get_close_matches(key, candidates, n=1, cutoff=0.6)
+    return f" (did you mean {close[0]!r}?)" if close else ""
+
+
+def swept_parameters(runs) -> list[str]:
+    """The parameters a sweep varies: Params columns with more than one value.
+
+    A parameter set through a ratio key (``F2`` from ``F2_over_F1``) is replaced by the ratio
+    column, the quantity the sweep file was written in.
+    """
+    names = [n for n in field_names() if n != "seed" and n in runs and runs[n].nunique() > 1]
+    for column in runs.columns:
+        target = column.partition(RATIO_SEPARATOR)[0]
+        if RATIO_SEPARATOR in column and target in names and runs[column].nunique() > 1:
+            names[names.index(target)] = column
+    return names

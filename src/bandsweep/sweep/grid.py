@@ -50,7 +50,7 @@ def expand(sweep: Sweep, progress=None) -> list[Run]:
     runs: list[Run] = []
     seen: dict[str, dict] = {}
     for point in points(sweep):
-        resolved, ratios = _resolve(sweep.path, point)
+        resolved, ratios = resolve(sweep.path, point)
         for replicate in range(sweep.replicates):
             rid = run_id(resolved, replicate)
             if rid in seen:
@@ -82,7 +82,7 @@ def run_table(sweep: Sweep):
     return frame.astype({"seed": "uint64"})
 
 
-def _resolve(path: Path, point: dict[str, tuple[Any, str]]) -> tuple[Params, dict[str, float]]:
+def resolve(path: Path, point: dict[str, tuple[Any, str]]) -> tuple[Params, dict[str, float]]:
     values = {key: value for key, (value, _) in point.items() if RATIO_SEPARATOR not in key}
     origin = {key: f"{where} {key} = {value!r}" for key, (value, where) in point.items()}
     ratios: dict[str, float] = {}

@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 import pyarrow as pa
 
+from bandsweep._version import __version__
 from bandsweep.sweep.parts import StoreError, parse_moment, write_json_atomic
 
 MANIFEST = "manifest.json"
@@ -41,10 +42,8 @@ def versions() -> dict[str, str | None]:
     import numba
     import scipy
 
-    import bandsweep
-
     return {
-        "bandsweep": bandsweep.__version__,
+        "bandsweep": __version__,
         "numpy": np.__version__,
         "numba": numba.__version__,
         "scipy": scipy.__version__,  # the fits (the golden digests hash their output)

@@ -24,7 +24,6 @@ any run starts.
 
 from __future__ import annotations
 
-import difflib
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
@@ -37,6 +36,7 @@ from bandsweep.sweep.definition import (
     Axis,
     Sweep,
     SweepError,
+    suggest,
     unsafe_name_reason,
 )
 
@@ -100,7 +100,7 @@ def parse_sweep(text: str, path: str | Path = "<sweep>") -> Sweep:
     where = _Where(path)
     for key in data:
         if key not in TOP_LEVEL_KEYS:
-            raise where.error(f"unknown top-level key {key!r}{_suggest(key, TOP_LEVEL_KEYS)}")
+            raise where.error(f"unknown top-level key {key!r}{suggest(key, TOP_LEVEL_KEYS)}")
     base = _read_base(where, data.get("base", {}))
     axes = _read_grid(where, data.get("grid", {})) + _read_zips(where, data.get("zip", []))
     _check_overlaps(where, base, axes)
@@ -130,15 +130,6 @@ class _Where:
 
     def error(self, message: str) -> SweepError:
         return SweepError(f"{self.path}: {message}")
-
-
-def _suggest(key: str, candidates) -> str:
-    candidates = list(candidates)
-    folded = {c.lower(): c for c in candidates}
-    if key.lower() in folded:
-        return f" (did you mean {folded[key.lower()]!r}?)"
-    close = difflib.get_close_matches(key, candidates, n=1, cutoff=0.6)
-    return f" (did you mean {close[0]!r}?)" if close else ""
 
 
 def _read_string(where: _Where, data: dict, key: str, default: str) -> str:
@@ -209,7 +200,7 @@ def _check_key(where: _Where, table: str, key: str) -> None:
     if RATIO_SEPARATOR in key:
         _check_ratio_key(where, table, key)
     elif key not in names:
-        raise where.error(f"{table} unknown parameter {key!r}{_suggest(key, names)}")
+        raise where.error(f"{table} unknown parameter {key!r}{suggest(key, names)}")
 
 
 def _check_ratio_key(where: _Where, table: str, key: str) -> None:
@@ -218,7 +209,7 @@ def _check_ratio_key(where: _Where, table: str, key: str) -> None:
     for name in (target, reference):
         if name not in floats:
             raise where.error(
-                f"{table} {key}: {name!r} is not a float parameter{_suggest(name, floats)}; "
+                f"{table} {key}: {name!r} is not a float parameter{suggest(name, floats)}; "
                 "a ratio key is written A_over_B (A = value * B)"
             )
     if target == reference:

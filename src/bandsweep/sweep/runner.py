@@ -25,6 +25,7 @@ from typing import Any
 from bandsweep import limits
 from bandsweep._progress import Progress
 from bandsweep.sweep import store
+from bandsweep.sweep.adaptive import run_adaptive
 from bandsweep.sweep.chunks import (
     FLUSH_SECONDS,
     MAX_CHUNK_RUNS,
@@ -273,9 +274,7 @@ def run_sweep(sweep: Sweep, out: str | Path, **options: Any) -> SweepOutcome:
     t0 = time.perf_counter()
     out = Path(out)
     if sweep.adaptive is not None and opts.runs is None:  # rounds of this function's sessions
-        from bandsweep.sweep.adaptive import run_adaptive
-
-        return run_adaptive(sweep, out, opts)
+        return run_adaptive(sweep, out, opts, SweepOutcome(out=out, total=0, skipped=0), run_sweep)
     # every run validated before the directory exists
     runs = _expand_within_limits(sweep, opts) if opts.runs is None else list(opts.runs)
     _check_memory(sweep, runs, opts)

@@ -8,9 +8,8 @@ from pathlib import Path
 from typing import Any
 
 from bandsweep import _display
-from bandsweep.params import field_names
+from bandsweep.sweep.definition import RATIO_SEPARATOR, swept_parameters
 from bandsweep.sweep.parts import replacing
-from bandsweep.sweep.spec import RATIO_SEPARATOR
 from bandsweep.sweep.store import STATUS_DIVERGED, STATUS_FAILED, STATUS_OK, load
 
 #: Metrics shown by ``bandsweep summarize``, in this order, when the runs table has them.
@@ -31,20 +30,6 @@ DISAGREE = 2.0
 PLOT_PANELS = (("band_center", "band centre $y_c$"), ("band_width", "band width $w$"))
 #: Beyond this many lines a plot would be unreadable: the extra groups are left out.
 MAX_LINES = 10
-
-
-def swept_parameters(runs) -> list[str]:
-    """The parameters a sweep varies: Params columns with more than one value.
-
-    A parameter set through a ratio key (``F2`` from ``F2_over_F1``) is replaced by the ratio
-    column, the quantity the sweep file was written in.
-    """
-    names = [n for n in field_names() if n != "seed" and n in runs and runs[n].nunique() > 1]
-    for column in runs.columns:
-        target = column.partition(RATIO_SEPARATOR)[0]
-        if RATIO_SEPARATOR in column and target in names and runs[column].nunique() > 1:
-            names[names.index(target)] = column
-    return names
 
 
 def independent_parameters(table, by: Sequence[str]) -> list[str]:
