@@ -2,7 +2,7 @@
 
 A run's faults: the runner takes its task as an argument (``run_sweep(..., task=...)``), and
 :class:`FaultyTask` is the real task with a fault table as data, a module-level class so that
-loky and Dask can pickle it to their worker processes. A writer's faults: ``store.write_chunk``
+loky and Dask can pickle it to their worker processes. A writer's faults: ``chunks.write_chunk``
 and ``write.checkpoint`` (a no-op reached at each of ``write.CHUNK_POINTS``) are replaced by the
 functions below for the test's process.
 """
@@ -16,7 +16,7 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
-from bandsweep.sweep.task import _describe, failed_record, run_task
+from bandsweep.sweep.task import describe_error, failed_record, run_task
 
 RAISE = "raise"
 EXIT = "exit"
@@ -46,7 +46,7 @@ class FaultyTask:
             try:
                 raise RuntimeError(what)
             except RuntimeError as exc:
-                return failed_record(run_id, _describe(exc), 0.0)
+                return failed_record(run_id, describe_error(exc), 0.0)
         return run_task(run_id, params, snapshot_steps)
 
 

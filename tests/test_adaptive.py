@@ -14,6 +14,7 @@ import pytest
 
 from bandsweep import cli
 from bandsweep.sweep import adaptive, runner, store
+from bandsweep.sweep.schema import TIMING_COLUMNS
 from bandsweep.sweep.spec import SweepError, expand, load_sweep, parse_sweep
 from bandsweep.sweep.summarize import summary_table
 from bandsweep.sweep.task import run_task
@@ -54,7 +55,7 @@ target = "has_band"
 goal = { runs = 12 }
 batch = 4
 """
-TIMING = list(store.TIMING_COLUMNS)
+TIMING = list(TIMING_COLUMNS)
 
 
 def write(tmp_path: Path, text: str, name: str = "a") -> Path:

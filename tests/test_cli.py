@@ -7,6 +7,7 @@ import stat
 import subprocess
 import sys
 
+import pyarrow.parquet as pq
 import pytest
 
 import bandsweep
@@ -276,12 +277,12 @@ def test_a_full_disk_at_the_start_of_a_sweep_leaves_no_directory(capsys, tmp_pat
     # issue 22, item 15: the session failed writing its manifest and left an empty directory
     import errno
 
-    from bandsweep.sweep import store
+    from bandsweep.sweep import runner
 
     def full(*args, **kwargs):
         raise OSError(errno.ENOSPC, "No space left on device")
 
-    monkeypatch.setattr(store, "write_manifest", full)
+    monkeypatch.setattr(runner, "write_manifest", full)
     path, out = write_sweep(tmp_path), tmp_path / "new" / "out"
     code, _, err = run(capsys, "sweep", str(path), "--out", str(out), "--jobs", "1", "--quiet")
     one_line_error(code, err, "No space left on device", "nothing was run")
@@ -403,12 +404,11 @@ def test_jobs_above_the_cores_are_capped_with_a_note(capsys, tmp_path, monkeypat
 def test_simulate_prints_its_result_when_the_disk_is_full(capsys, tmp_path, monkeypatch):
     import errno
 
-    from bandsweep.sweep import store
 
     def full(*args, **kwargs):
         raise OSError(errno.ENOSPC, "No space left on device")
 
-    monkeypatch.setattr(store.pq, "write_table", full)
+    monkeypatch.setattr(pq, "write_table", full)
     argv = ["simulate", *SMALL, "--quiet", "--out", str(tmp_path / "r.parquet")]
     code, stdout, err = run(capsys, *argv)
     one_line_error(code, err, "No space left on device")

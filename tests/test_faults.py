@@ -24,8 +24,13 @@ import pyarrow.parquet as pq
 import pytest
 
 from bandsweep import cli
-from bandsweep.sweep import local, parts, runner, store, write
+from bandsweep.sweep import chunks, local, parts, runner, store, write
+from bandsweep.sweep.manifest import write_manifest
+from bandsweep.sweep.parts import DAMAGE_ERRORS, METADATA_KEY, locked, read_part, write_part
+from bandsweep.sweep.resume import reconcile
+from bandsweep.sweep.schema import TIMING_COLUMNS
 from bandsweep.sweep.spec import expand, load_sweep
+from bandsweep.sweep.write import write_chunk
 
 from faulty import STOP, FaultyTask, NewerTask, chunk_writes, kill_at
 
@@ -78,13 +83,13 @@ def plain(out: Path, table: str) -> pd.DataFrame:
     """A table as pandas reads the directory (the read docs/sweeps.md shows)."""
     frame = pd.read_parquet(out / table)
     keys = ["run_id", "row"] if table == "profiles" else ["run_id"]
-    frame = frame.drop(columns=[c for c in store.TIMING_COLUMNS if c in frame])
+    frame = frame.drop(columns=[c for c in TIMING_COLUMNS if c in frame])
     return frame.sort_values(keys).reset_index(drop=True)
 
 
 def assert_like_reference(out: Path, reference: Path) -> None:
     """The visible tables equal the uninterrupted run's, for load and for pd.read_parquet."""
-    timing = list(store.TIMING_COLUMNS)
+    timing = list(TIMING_COLUMNS)
     pd.testing.assert_frame_equal(
         store.load(out).drop(columns=timing), store.load(reference).drop(columns=timing)
     )
@@ -187,8 +192,8 @@ def test_a_bit_flip_in_a_value_is_caught_by_the_page_checksums(
     data = bytearray(part.read_bytes())
     data[chunk.data_page_offset + chunk.total_compressed_size - 2] ^= 0x10  # inside the values
     part.write_bytes(bytes(data))
-    with pytest.raises(store.DAMAGE_ERRORS):  # never a silently different value
-        store.read_part(part)
+    with pytest.raises(DAMAGE_ERRORS):  # never a silently different value
+        read_part(part)
     stream = _Stream()
     outcome = resume(tiny_file, out, stream=stream)
     assert outcome.counts == {"ok": 1} and any("damaged" in line for line in stream.lines)
@@ -200,7 +205,7 @@ def test_a_full_disk_mid_sweep_is_one_line_the_session_ends_and_resume_completes
 ):
     out = tmp_path / "out"
     # the second chunk write fails
-    monkeypatch.setattr(store, "write_chunk", chunk_writes(store.write_chunk, nospace=2))
+    monkeypatch.setattr(chunks, "write_chunk", chunk_writes(write_chunk, nospace=2))
     code = cli.main(["sweep", str(tiny_file), "--out", str(out), "--jobs", "1", "--quiet"])
     err = capsys.readouterr().err
     assert code == 2 and len(err.strip().splitlines()) == 1 and "Traceback" not in err
@@ -216,7 +221,7 @@ def test_a_full_disk_mid_sweep_is_one_line_the_session_ends_and_resume_completes
 
 
 def test_a_failure_of_the_last_flush_is_reported_too(tiny_file, tmp_path, monkeypatch):
-    monkeypatch.setattr(store, "write_chunk", chunk_writes(store.write_chunk, nospace=1))
+    monkeypatch.setattr(chunks, "write_chunk", chunk_writes(write_chunk, nospace=1))
     with pytest.raises(runner.WriteError, match=f"{N_RUNS} completed runs were not saved"):
         resume(tiny_file, tmp_path / "out", flush_every=100)  # one write: the final flush
     assert store.read_manifest(tmp_path / "out")["sessions"][0]["status"] == "failed"
@@ -337,16 +342,16 @@ def _force_in_the_future_of_a_part(out: Path) -> None:
 
     part = first_part(out)
     table = pq.read_table(part)
-    provenance = json.loads(table.schema.metadata[store.METADATA_KEY])
+    provenance = json.loads(table.schema.metadata[METADATA_KEY])
     provenance["force_since"] = FUTURE
-    metadata = {**table.schema.metadata, store.METADATA_KEY: json.dumps(provenance).encode()}
-    store.write_part(table.replace_schema_metadata(metadata), part)
+    metadata = {**table.schema.metadata, METADATA_KEY: json.dumps(provenance).encode()}
+    write_part(table.replace_schema_metadata(metadata), part)
 
 
 def _force_in_the_future_of_the_manifest(out: Path) -> None:
     manifest = store.read_manifest(out)
     manifest["force_since"] = FUTURE
-    store.write_manifest(out, manifest)
+    write_manifest(out, manifest)
 
 
 @pytest.mark.parametrize(
@@ -394,7 +399,7 @@ def test_a_reader_during_a_force_sees_every_run(
     names = [{p.name for p in _parts(d, "runs")} for d in (out, reference)]
     assert forced and names[0].isdisjoint(names[1])  # every part was rewritten or replaced
     expected = getattr(store, reader)(reference)
-    timing = [c for c in store.TIMING_COLUMNS if c in frame]
+    timing = [c for c in TIMING_COLUMNS if c in frame]
     pd.testing.assert_frame_equal(frame.drop(columns=timing), expected.drop(columns=timing))
 
 
@@ -531,7 +536,7 @@ def test_sigterm_saves_the_completed_runs_and_ends_the_session(tiny_file, refere
         with open(log, "w") as fh:
             os.dup2(fh.fileno(), 2)
             sys.stderr = os.fdopen(2, "w", closefd=False)
-            store.write_chunk = chunk_writes(store.write_chunk, term_after=1)  # this child's
+            chunks.write_chunk = chunk_writes(write_chunk, term_after=1)  # this child's
             code = cli.main(["sweep", str(tiny_file), "--out", str(out), "--jobs", "1", "--quiet"])
             sys.stderr.flush()
         os._exit(code)
@@ -618,11 +623,11 @@ def test_a_bad_run_timeout_is_refused(tiny_file, tmp_path, options, message):
 
 
 def test_a_deleted_lock_file_does_not_let_a_second_sweep_in(tmp_path):
-    with store.locked(tmp_path):
+    with locked(tmp_path):
         (tmp_path / ".lock").unlink(missing_ok=True)  # what the probe did: no file to fake
-        with pytest.raises(store.StoreError, match="in use"), store.locked(tmp_path):
+        with pytest.raises(store.StoreError, match="in use"), locked(tmp_path):
             pass
-    with store.locked(tmp_path):  # released at the end of the session
+    with locked(tmp_path):  # released at the end of the session
         pass
 
 
@@ -752,7 +757,7 @@ LOSSES = {  # what cannot be paired again: the runs are recomputed
 
 
 def assert_like_paired_reference(out: Path, reference: Path) -> None:
-    timing = list(store.TIMING_COLUMNS)
+    timing = list(TIMING_COLUMNS)
     pd.testing.assert_frame_equal(
         store.load(out).drop(columns=timing), store.load(reference).drop(columns=timing)
     )
@@ -932,7 +937,7 @@ def test_claims_read_the_parts_whatever_the_manifest(reference, tmp_path, capsys
 def _provenance(raw: bytes):
     def damage(part: Path) -> None:
         table = pq.read_table(part)
-        table = table.replace_schema_metadata({**table.schema.metadata, store.METADATA_KEY: raw})
+        table = table.replace_schema_metadata({**table.schema.metadata, METADATA_KEY: raw})
         pq.write_table(table, part)
 
     return damage
@@ -998,7 +1003,7 @@ def test_a_part_with_damaged_provenance_or_key_columns_is_set_aside(reference, t
         runs = store.load(out) if table == "runs" else store.load_profiles(out)
     assert held not in set(runs["run_id"])  # skipped and named, no traceback
     stream = _Stream()
-    index = store.reconcile(out, stream)
+    index = reconcile(out, stream)
     (line,) = [line for line in stream.lines if "damaged" in line]
     assert reason in line and "quarantine/" in line and held in line
     assert held not in index.done(None)  # recomputed by the session, kept aside meanwhile
@@ -1023,7 +1028,7 @@ def test_a_changed_statistic_is_found_by_verify_and_recomputed(
     part = first_part(out)
     (seed,) = pq.read_table(part, columns=["seed"])["seed"].to_pylist()
     _seed_statistics_changed(part)
-    store.read_part(part)  # the pages verify ...
+    read_part(part)  # the pages verify ...
     assert _rows_of_seed(out, seed) == 0  # ... and a filtered read drops the row
     assert cli.main(["verify", str(out)]) == 1
     captured = capsys.readouterr()
@@ -1094,11 +1099,11 @@ def test_an_older_parts_sweep_text_still_says_it_recorded_snapshots(paired_refer
     out = copy_of(paired_reference, tmp_path)
     for part in _parts(out, "runs"):
         table = pq.read_table(part)
-        provenance = json.loads(table.schema.metadata[store.METADATA_KEY])
+        provenance = json.loads(table.schema.metadata[METADATA_KEY])
         del provenance["snapshot_steps"]
         provenance["sweep_text"] = PAIRED_SWEEP
-        metadata = {**table.schema.metadata, store.METADATA_KEY: json.dumps(provenance).encode()}
-        store.write_part(table.replace_schema_metadata(metadata), part)
+        metadata = {**table.schema.metadata, METADATA_KEY: json.dumps(provenance).encode()}
+        write_part(table.replace_schema_metadata(metadata), part)
     shutil.rmtree(out / "snapshots")
-    index = store.reconcile(out, _Stream())
+    index = reconcile(out, _Stream())
     assert len(index.incomplete) == N_PAIRED  # no snapshots: every run is recomputed

@@ -13,9 +13,13 @@ import time
 from pathlib import Path
 
 import pandas as pd
+import pyarrow.parquet as pq
 import pytest
 
 from bandsweep.sweep import runner, store
+from bandsweep.sweep.manifest import write_manifest
+from bandsweep.sweep.parts import provenance_of
+from bandsweep.sweep.schema import TIMING_COLUMNS
 from bandsweep.sweep.spec import expand, load_sweep
 
 from faulty import FaultyTask
@@ -38,7 +42,7 @@ N_RUNS = 6
 
 def comparable(frame: pd.DataFrame) -> pd.DataFrame:
     """A runs table without the columns that differ between identical runs (timing)."""
-    return frame.drop(columns=list(store.TIMING_COLUMNS))
+    return frame.drop(columns=list(TIMING_COLUMNS))
 
 
 def assert_same_tables(out: Path, reference: Path) -> None:
@@ -125,7 +129,7 @@ def test_sigkill_then_resume_gives_the_uninterrupted_tables(tiny_file, reference
         proc.wait()
         proc.stderr.close()
     for path in store.part_files(out / "runs"):  # every visible part is a whole file
-        store.pq.read_table(path)
+        pq.read_table(path)
     assert len(store.load(out)) < N_RUNS, "killed too late to test a resume"
     outcome = runner.run_sweep(load_sweep(tiny_file), out, jobs=1, quiet=True)
     assert outcome.skipped >= 1 and outcome.skipped + outcome.counts["ok"] == N_RUNS
@@ -225,7 +229,7 @@ def test_an_interrupted_force_is_carried_on_by_the_next_run(tiny_file, reference
     shutil.copytree(reference, out)
     manifest = store.read_manifest(out)  # as a --force killed before any run completed
     manifest["superseded_parts"] = [p.name for p in store.part_files(out / "runs")]
-    store.write_manifest(out, manifest)
+    write_manifest(out, manifest)
     outcome = runner.run_sweep(load_sweep(tiny_file), out, jobs=1, quiet=True)
     assert outcome.counts == {"ok": N_RUNS}
     assert not set(manifest["superseded_parts"]) & {p.name for p in store.part_files(out / "runs")}
@@ -251,7 +255,7 @@ def test_manifest_and_part_metadata_hold_the_provenance(tiny_file, reference):
     assert set(session["versions"]) >= recorded
     assert session["started_at"] <= session["ended_at"]
     part = store.part_files(reference / "runs")[0]
-    meta = store.provenance_of(part)
+    meta = provenance_of(part)
     assert meta["sweep_sha256"] == session["sweep_sha256"] and "sweep_text" not in meta
     json.dumps(meta)
 

@@ -17,7 +17,10 @@ from bandsweep import _display, agglomeration, dataset, metric_specs, metrics
 from bandsweep.params import FIELD_KINDS, Params
 from bandsweep.run import simulate, warm_up
 from bandsweep.sweep import schema, store
+from bandsweep.sweep.parts import METADATA_KEY, part_name, read_declared
+from bandsweep.sweep.resume import reconcile
 from bandsweep.sweep.spec import Run, run_id
+from bandsweep.sweep.write import write_chunk
 
 
 def kinds(values: dict) -> dict[str, str]:
@@ -84,8 +87,8 @@ def legacy_row(replicate: int, status: str = "ok") -> dict:
 def write_legacy(out, rows: list[dict]) -> None:
     """Parts as the earlier writer made them: types inferred from the values of the chunk, the
     profiles' requested rate under its former name, ``velocity``."""
-    name = store.part_name(row["run_id"] for row in rows)
-    meta = {store.METADATA_KEY: b'{"sweep_name": "legacy"}'}
+    name = part_name(row["run_id"] for row in rows)
+    meta = {METADATA_KEY: b'{"sweep_name": "legacy"}'}
     runs = pa.Table.from_pylist(rows)
     runs = runs.set_column(2, "seed", runs["seed"].cast(pa.uint64()))
     profiles = pa.table(
@@ -131,7 +134,7 @@ def test_profiles_written_with_the_former_velocity_column_load_it_as_rate(legacy
     assert "velocity" in written.column_names and "rate" not in written.column_names
     assert profiles["rate"].notna().all()
     assert set(profiles["rate"]) == set(profiles["y"])  # the legacy parts wrote y's values
-    assert store.read_declared(
+    assert read_declared(
         next((legacy_dir / "profiles").glob("*.parquet")), schema.PROFILES_SCHEMA, ["rate"]
     ).column_names == ["rate"]
 
@@ -141,15 +144,15 @@ def test_a_part_merging_rows_of_both_names_reads_each_under_rate(tmp_path):
     old = pa.table({"run_id": ["a", "a"], "row": [0, 1], "velocity": [1.0, 2.0]})
     new = pa.table({"run_id": ["b", "b"], "row": [0, 1], "rate": [3.0, 4.0]})
     merged = pa.concat_tables([old, new], promote_options="permissive")
-    meta = {store.METADATA_KEY: b'{"sweep_name": "merged"}'}
+    meta = {METADATA_KEY: b'{"sweep_name": "merged"}'}
     pq.write_table(merged.replace_schema_metadata(meta), tmp_path / "part.parquet")
-    table = store.read_declared(tmp_path / "part.parquet", schema.PROFILES_SCHEMA)
+    table = read_declared(tmp_path / "part.parquet", schema.PROFILES_SCHEMA)
     assert table.column_names == ["run_id", "row", *schema.PROFILE_COLUMNS]
     assert table["rate"].to_pylist() == [1.0, 2.0, 3.0, 4.0]
 
 
 def test_a_session_resumes_a_directory_of_an_earlier_version(legacy_dir):
-    assert store.reconcile(legacy_dir).keys() == set(store.load(legacy_dir)["run_id"])
+    assert reconcile(legacy_dir).keys() == set(store.load(legacy_dir)["run_id"])
     params = Params(nx=4, ny=NY, steps=20, warmup=10, seed=9)
     rid = run_id(params, 9)
     new = {
@@ -162,7 +165,7 @@ def test_a_session_resumes_a_directory_of_an_earlier_version(legacy_dir):
         "metrics": {"band_center": 0.5, "vz_mean": 0.0, "zero_crossings": 2},
         "profiles": {c: np.linspace(0, 1, NY) for c in schema.PROFILE_COLUMNS},
     }
-    store.write_chunk(legacy_dir, [new], extra_columns=["F2_over_F1"], provenance={})
+    write_chunk(legacy_dir, [new], extra_columns=["F2_over_F1"], provenance={})
     frame = store.load(legacy_dir).set_index("run_id")
     assert len(frame) == 4 and frame.loc[rid, "vz_mean"] == 0.0
     assert frame.loc[rid, "static_friction"] == "hold" and frame.loc[rid, "zero_crossings"] == 2

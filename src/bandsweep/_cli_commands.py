@@ -15,6 +15,15 @@ from pathlib import Path
 
 from bandsweep import limits
 from bandsweep._progress import Progress
+from bandsweep.sweep.manifest import utc_now, versions
+from bandsweep.sweep.parts import (
+    DAMAGE_ERRORS,
+    check_target,
+    check_writable,
+    is_part,
+    single_profiles_path,
+)
+from bandsweep.sweep.write import write_single_run
 
 EXIT_OK, EXIT_FAILED_RUNS, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
 EXIT_TERMINATED = 128 + signal.SIGTERM
@@ -24,7 +33,7 @@ class UsageError(Exception):
     """A mistake of the user, reported in one line with exit code 2."""
 
 
-def _simulate(args: argparse.Namespace) -> int:
+def simulate_command(args: argparse.Namespace) -> int:
     from bandsweep.params import Params, field_names
     from bandsweep.run import simulate
 
@@ -64,7 +73,7 @@ def _check_simulate_outputs(out: Path | None, plot: Path | None, cubic: bool) ->
             raise UsageError(f"{option} {given} is a directory: give a file name")
     targets = []
     if out is not None:
-        targets += [("--out", out), ("--out", store.single_profiles_path(out))]
+        targets += [("--out", out), ("--out", single_profiles_path(out))]
     if plot is not None:
         targets += [("--plot", plot)] + ([("--plot", slices_path(plot))] if cubic else [])
     _check_distinct(out, plot, cubic)
@@ -74,20 +83,19 @@ def _check_simulate_outputs(out: Path | None, plot: Path | None, cubic: bool) ->
         if path.is_dir():
             raise UsageError(f"{option} {path} is a directory: give a file name")
         try:
-            store.check_target(path)
-            store.check_writable(path.parent, option)
+            check_target(path)
+            check_writable(path.parent, option)
         except store.StoreError as exc:
             raise UsageError(str(exc)) from None
 
 
 def _check_distinct(out: Path | None, plot: Path | None, cubic: bool) -> None:
     """Two outputs of one run must be two files: one would silently overwrite the other."""
-    from bandsweep.sweep import store
 
     outputs = []  # (what writes it, the file)
     if out is not None:
         outputs += [(f"--out {out}", out)]
-        outputs += [(f"--out {out} (its profiles)", store.single_profiles_path(out))]
+        outputs += [(f"--out {out} (its profiles)", single_profiles_path(out))]
     if plot is not None:
         outputs += [(f"--plot {plot}", plot)]
         if cubic:
@@ -104,7 +112,7 @@ def _check_distinct(out: Path | None, plot: Path | None, cubic: bool) -> None:
 
 def _write_simulate_outputs(result, out: Path | None, plot: Path | None) -> None:
     """Plot first (the likeliest to fail), then the tables: no output is left half-made."""
-    from bandsweep.sweep import runner, spec, store
+    from bandsweep.sweep import runner, spec
     from bandsweep.sweep.parts import replacing
 
     if plot is not None:
@@ -121,10 +129,10 @@ def _write_simulate_outputs(result, out: Path | None, plot: Path | None) -> None
         row = {
             **spec.Run(rid, 0, result.params.seed, result.params).record(),
             **runner.outcome_record(rid, result, result.runtime),
-            "completed_at": store.utc_now(),
+            "completed_at": utc_now(),
         }
-        provenance = {"command": sys.argv, "versions": store.versions()}
-        store.write_single_run(out, row, provenance)
+        provenance = {"command": sys.argv, "versions": versions()}
+        write_single_run(out, row, provenance)
 
 
 def slices_path(plot: Path) -> Path:
@@ -194,7 +202,7 @@ def _value(metrics: dict, key: str, err_key: str | None) -> str:
     return _display.value_text(key, metrics[key], err, _display.fit_state(metrics))
 
 
-def _sweep(args: argparse.Namespace) -> int:
+def sweep_command(args: argparse.Namespace) -> int:
     from bandsweep.sweep import runner, spec, store
 
     sweep = _checked(spec.load_sweep, args.file)
@@ -285,7 +293,7 @@ def _checked(function, *args):
         raise UsageError(str(exc)) from None
 
 
-def _summarize(args: argparse.Namespace) -> int:
+def summarize_command(args: argparse.Namespace) -> int:
     from bandsweep.sweep import store
     from bandsweep.sweep.summarize import summary, write_plots
 
@@ -299,7 +307,7 @@ def _summarize(args: argparse.Namespace) -> int:
         )
     plot_dir = args.out if args.out is not None else args.directory / "plots"
     try:
-        store.check_writable(plot_dir, "plot directory")
+        check_writable(plot_dir, "plot directory")
     except store.StoreError as exc:
         raise UsageError(f"{exc} (choose another with --out)") from None
     text, table, by = summary(args.directory)
@@ -326,7 +334,7 @@ def _adaptive_maps(directory: Path, plot_dir: Path) -> list[Path] | None:
     return write_maps(directory, spec, plot_dir)
 
 
-def _verify(args: argparse.Namespace) -> int:
+def verify_command(args: argparse.Namespace) -> int:
     from bandsweep.sweep import ledger, store
     from bandsweep.sweep.verify import verify
 
@@ -363,11 +371,10 @@ def _cannot_write(what: str, where: Path, exc: OSError) -> str:
 
 
 def _is_part(path: Path) -> bool:
-    from bandsweep.sweep import store
 
     try:
-        return store.is_part(path)
-    except store.DAMAGE_ERRORS:
+        return is_part(path)
+    except DAMAGE_ERRORS:
         return True  # ours, damaged: the loader names it and its runs
 
 
@@ -383,7 +390,7 @@ def _load_tables(directories: Sequence[Path]):
     return load_tables(directories)
 
 
-def _figures(args: argparse.Namespace) -> int:
+def figures_command(args: argparse.Namespace) -> int:
     from bandsweep.paper.figures import draw_all
 
     tables = _load_tables(args.directories)
@@ -400,7 +407,7 @@ def _figures(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
-def _claims(args: argparse.Namespace) -> int:
+def claims_command(args: argparse.Namespace) -> int:
     from bandsweep.paper import report
     from bandsweep.sweep.parts import replacing
 
@@ -429,7 +436,7 @@ def _claims(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
-def _bench(args: argparse.Namespace) -> int:
+def bench_command(args: argparse.Namespace) -> int:
     from bandsweep import bench_report
     from bandsweep.sweep import spec
 

@@ -107,7 +107,7 @@ def _crossing(y0: float, y1: float, u0: float, u1: float, level: float) -> float
     return y0 + (level - u0) * (y1 - y0) / (u1 - u0)
 
 
-def _width_10_90(y: np.ndarray, v: np.ndarray) -> float:
+def width_10_90_of(y: np.ndarray, v: np.ndarray) -> float:
     """Distance between the 10% and 90% points of the profile normalised between its extremes.
 
     With the profile oriented to rise (``w = sign(v[-1] - v[0]) v``), ``u = (w - min w) /
@@ -207,7 +207,7 @@ def erf_slope(s):
     return _TWO_OVER_SQRT_PI * np.exp(-s * s)
 
 
-def _erf_jacobian(p: np.ndarray, y: np.ndarray, v: np.ndarray) -> np.ndarray:
+def erf_jacobian(p: np.ndarray, y: np.ndarray, v: np.ndarray) -> np.ndarray:
     _, amplitude, center, width = p
     s = (y - center) / width
     slope = erf_slope(s) * amplitude / width
@@ -268,7 +268,7 @@ def fit_erf(
     """
     y, v = np.asarray(y, dtype=float), np.asarray(v, dtype=float)
     first = None if start is None else np.asarray(start, dtype=float).tobytes()
-    return dict(_fit_erf_of(y.tobytes(), v.tobytes(), first, tol))
+    return dict(fit_erf_of(y.tobytes(), v.tobytes(), first, tol))
 
 
 #: A run fits its mean profile twice, for its band metrics and for the linearisation of its
@@ -278,7 +278,7 @@ FITS_KEPT = 8
 
 
 @functools.lru_cache(maxsize=FITS_KEPT)
-def _fit_erf_of(y_bytes: bytes, v_bytes: bytes, start_bytes: bytes | None, tol: float) -> dict:
+def fit_erf_of(y_bytes: bytes, v_bytes: bytes, start_bytes: bytes | None, tol: float) -> dict:
     """:func:`fit_erf` of the profile, and start, given as their float64 bytes."""
     y, v = np.frombuffer(y_bytes), np.frombuffer(v_bytes)
     start = None if start_bytes is None else np.frombuffer(start_bytes)
@@ -290,7 +290,7 @@ def _fit_erf_of(y_bytes: bytes, v_bytes: bytes, start_bytes: bytes | None, tol: 
         fit = least_squares(
             _erf_residuals,
             p0,
-            jac=_erf_jacobian,
+            jac=erf_jacobian,
             bounds=_fit_bounds(y),
             args=(y, v),
             x_scale="jac",
@@ -533,7 +533,7 @@ def band_metrics(
     inside = bool(np.any((crossings > y[0]) & (crossings < y[-1])))
     fit = measured_only(fit_erf(y, v), y, crosses_inside=inside)
     wall = fit["band_at_wall"]
-    width = _width_10_90(y, v)
+    width = width_10_90_of(y, v)
     row = float(np.mean(np.diff(y)))
     return fit | {
         "width_10_90": width,

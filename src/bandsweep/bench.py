@@ -247,7 +247,7 @@ def run_tax(
     best round (the least total) is kept, and the least bare time. A kernel call's dispatch
     (the time of a call of 0 steps, measured before) counts as outside the kernel."""
     from bandsweep import run
-    from bandsweep.bands import _fit_erf_of
+    from bandsweep.bands import fit_erf_of
     from bandsweep.kernels import step
     from bandsweep.state import initial_state
     from bandsweep.stepper import advance
@@ -289,7 +289,7 @@ def run_tax(
         least_bare = math.inf
         for _ in range(rounds):
             spent.clear()
-            _fit_erf_of.cache_clear()  # the same run again: its fits are kept from the last
+            fit_erf_of.cache_clear()  # the same run again: its fits are kept from the last
             t0 = clock()
             run.simulate(params)
             total = clock() - t0

@@ -36,12 +36,12 @@ from emcee.autocorr import auto_window, function_1d
 from scipy.special import ndtri_exp, stdtr, stdtrit
 
 from bandsweep.bands import (
-    _erf_jacobian,
-    _width_10_90,
     band_position,
     check_y,
+    erf_jacobian,
     fit_erf,
     measured_only,
+    width_10_90_of,
 )
 
 #: Largest acceptable |z| of a drift (half-split or trend) against its correlated error.
@@ -116,7 +116,7 @@ def band_block_series(y, block_v, mean_v=None) -> dict[str, np.ndarray]:
     if raw["fit_converged"] and math.isfinite(fit["band_center"]):
         p = np.array([raw[k] for k in _ERF_PARAMS])
         # the fit's response to a change dv of the profile: dp = pinv(J) dv (Gauss-Newton)
-        response = np.linalg.pinv(_erf_jacobian(p, y, v))
+        response = np.linalg.pinv(erf_jacobian(p, y, v))
         blocks_p = p + deviations @ response.T
         linear = _responds_linearly(y, block_v, deviations, p, blocks_p)
         if 2 in linear:
@@ -124,7 +124,7 @@ def band_block_series(y, block_v, mean_v=None) -> dict[str, np.ndarray]:
         if 3 in linear and fit["band_resolved"]:
             out["band_width"] = blocks_p[:, 3]
     cells = 1.0 / float(np.mean(np.diff(y)))
-    width = _linearised(_width_10_90, y, v, deviations)
+    width = _linearised(width_10_90_of, y, v, deviations)
     out["width_10_90"] = width
     out["width_10_90_cells"] = width * cells
     out["band_position"] = _linearised(band_position, y, v, deviations)

@@ -23,13 +23,13 @@ from bandsweep._cli_commands import (
     EXIT_INTERRUPTED,
     EXIT_USAGE,
     UsageError,
-    _bench,
-    _claims,
-    _figures,
-    _simulate,
-    _summarize,
-    _sweep,
-    _verify,
+    bench_command,
+    claims_command,
+    figures_command,
+    simulate_command,
+    summarize_command,
+    sweep_command,
+    verify_command,
 )
 from bandsweep._version import __version__
 from bandsweep.params_help import FIELD_HELP
@@ -125,9 +125,9 @@ def _max_memory_option(group, what: str) -> None:
 
 
 def _field_option(group, f) -> None:
-    from bandsweep.sweep.spec import _kind
+    from bandsweep.sweep.parse import field_kind
 
-    kind = _kind(f)
+    kind = field_kind(f)
     help_text = FIELD_HELP.get(f.name, "")
     if f.name == "nz":
         help_text += " (default: nx on the cubic lattice, 1 on the square one)"
@@ -194,7 +194,7 @@ def _add_simulate(subparsers) -> None:
     )
     _max_memory_option(output, "refuse a run whose estimated memory is above this")
     parser.add_argument("--quiet", action="store_true", help="no progress bar or progress lines")
-    parser.set_defaults(handler=_simulate)
+    parser.set_defaults(handler=simulate_command)
 
 
 def _add_sweep(subparsers) -> None:
@@ -268,7 +268,7 @@ def _add_sweep(subparsers) -> None:
         help="refuse a sweep file of more runs than this (default: %(default)d)",
     )
     parser.add_argument("--quiet", action="store_true", help="no progress bar or progress lines")
-    parser.set_defaults(handler=_sweep)
+    parser.set_defaults(handler=sweep_command)
 
 
 def _add_summarize(subparsers) -> None:
@@ -287,7 +287,7 @@ def _add_summarize(subparsers) -> None:
     parser.add_argument(
         "--out", type=_path, metavar="PLOTDIR", help="where the PNG plots go (default: DIR/plots)"
     )
-    parser.set_defaults(handler=_summarize)
+    parser.set_defaults(handler=summarize_command)
 
 
 def _add_verify(subparsers) -> None:
@@ -306,7 +306,7 @@ def _add_verify(subparsers) -> None:
         formatter_class=_Formatter,
     )
     parser.add_argument("directory", type=Path, metavar="DIR", help="a sweep's results directory")
-    parser.set_defaults(handler=_verify)
+    parser.set_defaults(handler=verify_command)
 
 
 def _add_figures(subparsers) -> None:
@@ -328,7 +328,7 @@ def _add_figures(subparsers) -> None:
         "--out", type=Path, default=Path("figures"), metavar="PLOTDIR",
         help="where the PNG files go (default: figures/)",
     )  # fmt: skip
-    parser.set_defaults(handler=_figures)
+    parser.set_defaults(handler=figures_command)
 
 
 def _add_claims(subparsers) -> None:
@@ -350,7 +350,7 @@ def _add_claims(subparsers) -> None:
     target.add_argument(
         "--into", type=Path, metavar="DOC.md", help="replace the generated block of DOC.md"
     )
-    parser.set_defaults(handler=_claims)
+    parser.set_defaults(handler=claims_command)
 
 
 def _path(text: str) -> Path:
@@ -439,7 +439,7 @@ def _add_bench(subparsers) -> None:
         help="small lattices, two rounds each, no worker speed-up or AVX2 comparison",
     )  # fmt: skip
     parser.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
-    parser.set_defaults(handler=_bench)
+    parser.set_defaults(handler=bench_command)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -11,6 +11,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from bandsweep.sweep import store
+from bandsweep.sweep.manifest import utc_now
+from bandsweep.sweep.write import Index, SchemaError, write_chunk
 
 #: Flush a chunk after this many completions at most ...
 MAX_CHUNK_RUNS = 64
@@ -32,7 +34,7 @@ class ChunkWriter:
     provenance: dict
     every: int
     seconds: float
-    index: store.Index | None = None
+    index: Index | None = None
     buffer: list[dict] = field(default_factory=list)
     oldest: float = 0.0  # monotonic time of the oldest unwritten record
     parts: list[str] = field(default_factory=list)
@@ -46,7 +48,7 @@ class ChunkWriter:
 
     def add(self, record: dict) -> None:
         """Buffer one completed run (joined with its run-table row); flush when due."""
-        row = {**self.table_rows[record["run_id"]], **record, "completed_at": store.utc_now()}
+        row = {**self.table_rows[record["run_id"]], **record, "completed_at": utc_now()}
         with self._lock:
             if not self.buffer:
                 self.oldest = time.monotonic()
@@ -90,11 +92,11 @@ class ChunkWriter:
     def _write(self) -> None:
         if self.buffer:  # cleared only once written: a failed write can be tried again
             try:
-                name = store.write_chunk(
+                name = write_chunk(
                     self.out, self.buffer, self.extra_columns, self.provenance,
                     index=self.index,
                 )  # fmt: skip
-            except store.SchemaError as exc:
+            except SchemaError as exc:
                 # results whose metrics the tables do not declare (a worker that imported
                 # other code than this process): recorded as failures, so the sweep goes on
                 # and the next session computes them again, instead of stopping here
@@ -105,7 +107,7 @@ class ChunkWriter:
                     for (status, rid), row in zip(arrived, self.buffer, strict=True)
                     if status != "failed"
                 ]
-                name = store.write_chunk(
+                name = write_chunk(
                     self.out, self.buffer, self.extra_columns, self.provenance,
                     index=self.index,
                 )  # fmt: skip

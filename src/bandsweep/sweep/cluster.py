@@ -9,8 +9,8 @@ import time
 from collections.abc import Iterator, Sequence
 from typing import Any
 
-from bandsweep.sweep.local import Task, _death_message
-from bandsweep.sweep.task import TaskFunction, _describe, failed_record
+from bandsweep.sweep.local import Task, death_message
+from bandsweep.sweep.task import TaskFunction, describe_error, failed_record
 
 SCHEDULER_ENV = "DASK_SCHEDULER_ADDRESS"
 #: Seconds to wait for a Dask scheduler to answer and for its first worker.
@@ -135,5 +135,5 @@ def _future_record(future, run_id: str) -> dict:
     except BaseException as exc:  # a cancelled future raises instead of returning
         error = exc
     if type(error).__name__ == "KilledWorker":
-        return failed_record(run_id, _death_message(error))
-    return failed_record(run_id, f"Dask did not run the task: {_describe(error)}")
+        return failed_record(run_id, death_message(error))
+    return failed_record(run_id, f"Dask did not run the task: {describe_error(error)}")

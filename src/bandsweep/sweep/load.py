@@ -9,12 +9,12 @@ import pyarrow as pa
 import pyarrow.compute as pc
 
 from bandsweep.sweep.parts import (
-    _PART,
     DAMAGE_ERRORS,
     METADATA_KEY,
+    PART_COLUMN,
     StoreError,
-    _first_line,
     concat_parts,
+    first_line,
     is_part,
     read_declared,
     read_snapshot,
@@ -57,7 +57,7 @@ def _latest_rows(table: pa.Table, failed: bool = False):
     frame = _to_pandas(table)
     done = frame["status"].isin(DONE_STATUSES).astype(int)
     keys = {"run_id": frame["run_id"], "done": done, "at": frame["completed_at"]}
-    order = pd.DataFrame({**keys, "part": frame[_PART]})
+    order = pd.DataFrame({**keys, "part": frame[PART_COLUMN]})
     order = order.sort_values(["run_id", "done", "at", "part"], kind="stable", na_position="first")
     keep = order.drop_duplicates("run_id", keep="last")
     if not failed:
@@ -94,8 +94,8 @@ def _single_file(source: Path, schema: pa.Schema = RUNS_SCHEMA) -> pa.Table:
             )
         table = read_declared(source, schema)
     except DAMAGE_ERRORS as exc:
-        raise StoreError(f"{source} is damaged or not Parquet ({_first_line(exc)})") from None
-    return table.append_column(_PART, pa.array([source.name] * len(table), pa.string()))
+        raise StoreError(f"{source} is damaged or not Parquet ({first_line(exc)})") from None
+    return table.append_column(PART_COLUMN, pa.array([source.name] * len(table), pa.string()))
 
 
 def _runs_and_failures(path: Path, failures: bool) -> pa.Table | None:
@@ -132,7 +132,7 @@ def load(path: str | Path, *, failed: bool = False):
     table = _runs_and_failures(Path(path), failed)
     if table is None:
         return _to_pandas(RUNS_SCHEMA.empty_table())
-    return _latest_rows(table, failed).drop(columns=_PART)
+    return _latest_rows(table, failed).drop(columns=PART_COLUMN)
 
 
 def load_failures(path: str | Path):
@@ -151,7 +151,7 @@ def load_failures(path: str | Path):
     # one attempt read twice (moved from runs/ to failures/ while it was read) is one
     frame = frame.drop_duplicates(["run_id", "completed_at", "error"], keep="last")
     frame = frame.sort_values(["run_id", "completed_at"], kind="stable")
-    return frame.drop(columns=_PART).reset_index(drop=True)
+    return frame.drop(columns=PART_COLUMN).reset_index(drop=True)
 
 
 def load_profiles(path: str | Path):
@@ -167,7 +167,7 @@ def load_profiles(path: str | Path):
     if single:
         _single_file(source)
         profiles = _single_file(single_profiles_path(source), PROFILES_SCHEMA)
-        frame = profiles.drop_columns(_PART).to_pandas()
+        frame = profiles.drop_columns(PART_COLUMN).to_pandas()
         return frame.sort_values(["run_id", "row"], kind="stable").reset_index(drop=True)
     return _partner_rows(Path(path), PROFILES, ["run_id", "row"])
 
@@ -259,7 +259,7 @@ def _partner_rows(out: Path, table: str, keys: list[str]):
     frames = []
     tables = _by_name(parts[out / table], keys)
     unpaired: set[str] = set()
-    for part, group in chosen.groupby(_PART, sort=True):
+    for part, group in chosen.groupby(PART_COLUMN, sort=True):
         wanted = set(group["run_id"])
         if part in tables:
             frame = tables[part]

@@ -14,7 +14,7 @@ from typing import Any
 
 from bandsweep import limits
 from bandsweep.params import Params
-from bandsweep.sweep.task import Announced, TaskFunction, _start_worker, failed_record
+from bandsweep.sweep.task import Announced, TaskFunction, failed_record, start_worker
 
 #: One run's arguments to the task: ``(run_id, params, snapshot_steps)``.
 Task = tuple[str, dict[str, Any], tuple[int, ...]]
@@ -149,7 +149,7 @@ def on_loky(
     started = _announcements()  # the workers say on it which run starts
     # explicit backend: a caller's parallel_config must not reroute the sweep
     initargs = (os.getpid(), started)
-    with parallel_config(backend="loky", initializer=_start_worker, initargs=initargs):
+    with parallel_config(backend="loky", initializer=start_worker, initargs=initargs):
         parallel = Parallel(
             n_jobs=n_jobs,
             return_as="generator_unordered",
@@ -289,13 +289,13 @@ def surviving_worker_deaths(
         except deaths as exc:
             left = [args for args in batch if args[0] not in finished]
             if len(left) == 1:
-                yield failed_record(left[0][0], _death_message(exc))
+                yield failed_record(left[0][0], death_message(exc))
             elif left:
                 half = len(left) // 2
                 pending += [left[half:], left[:half]]  # pop() takes the first half next
 
 
-def _death_message(exc: BaseException) -> str:
+def death_message(exc: BaseException) -> str:
     """One line for a worker death: the error's first sentence and the exit codes if given."""
     lines = [line.strip() for line in str(exc).splitlines() if line.strip()]
     codes = [line for line in lines[1:] if "exit code" in line.lower()]

@@ -205,7 +205,7 @@ def _check_key(where: _Where, table: str, key: str) -> None:
 
 def _check_ratio_key(where: _Where, table: str, key: str) -> None:
     target, _, reference = key.partition(RATIO_SEPARATOR)
-    floats = [f.name for f in params_module.fields() if _kind(f) == "float"]
+    floats = [f.name for f in params_module.fields() if field_kind(f) == "float"]
     for name in (target, reference):
         if name not in floats:
             raise where.error(
@@ -302,6 +302,6 @@ def _check_ratios(where: _Where, base: dict, axes: list[Axis]) -> None:
                 )
 
 
-def _kind(f) -> str:
+def field_kind(f) -> str:
     """'int', 'float' or 'str' from a Params field's type hints."""
     return params_module.FIELD_KINDS[f.name]

@@ -35,7 +35,7 @@ WRITE_OPTIONS = {"write_page_checksum": True}
 READ_OPTIONS = {"page_checksum_verification": True}
 #: What pyarrow raises for a damaged file (bad magic, truncated, CRC mismatch, bad thrift).
 DAMAGE_ERRORS = (pa.ArrowException, OSError, ValueError, EOFError)
-_PART = "_part"  # transient column naming the part a row was read from
+PART_COLUMN = "_part"  # transient column naming the part a row was read from
 
 
 class StoreError(RuntimeError):
@@ -388,7 +388,7 @@ def is_part(path: Path) -> bool:
     return METADATA_KEY in (pq.read_schema(path).metadata or {})
 
 
-def _checked_tables(
+def checked_tables(
     directory: Path, columns: Sequence[str] | None = None, names: Iterable[str] | None = None
 ) -> Iterator[tuple[Path, pa.Table]]:
     """(path, table) of every readable bandsweep part of ``directory`` (or of those of its
@@ -414,7 +414,7 @@ def _checked_tables(
                 table = read_declared(path, declared, columns)
         except DAMAGE_ERRORS as exc:
             warnings.warn(
-                f"{path} is damaged ({_first_line(exc)}), skipped; it held {held_runs(path)}; "
+                f"{path} is damaged ({first_line(exc)}), skipped; it held {held_runs(path)}; "
                 "run the sweep again to set it aside and recompute them",
                 StoreWarning,
                 stacklevel=3,
@@ -441,7 +441,7 @@ def concat_parts(
     """Parts as one table (their ``columns``), with a ``_part`` column; None when none."""
     tables = [
         (table if columns is None else table.select(list(columns))).append_column(
-            _PART, pa.array([path.name] * len(table), pa.string())
+            PART_COLUMN, pa.array([path.name] * len(table), pa.string())
         )
         for path, table in parts
     ]
@@ -552,7 +552,7 @@ def _checked_bytes(
             raise DamagedPart(HASH_MISMATCH)
     except DAMAGE_ERRORS as exc:
         warnings.warn(
-            f"{path} is damaged ({_first_line(exc)}), skipped; it held {held_runs(path)}; "
+            f"{path} is damaged ({first_line(exc)}), skipped; it held {held_runs(path)}; "
             "run the sweep again to set it aside and recompute them",
             StoreWarning,
             stacklevel=4,
@@ -561,7 +561,7 @@ def _checked_bytes(
     return table
 
 
-def _first_line(exc: BaseException) -> str:
+def first_line(exc: BaseException) -> str:
     text = str(exc).strip().splitlines()
     return f"{type(exc).__name__}: {text[0] if text else ''}".rstrip(": ")
 

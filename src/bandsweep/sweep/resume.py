@@ -16,14 +16,14 @@ import pyarrow.compute as pc
 
 from bandsweep.sweep import ledger
 from bandsweep.sweep.parts import (
-    _PART,
     DAMAGE_ERRORS,
     METADATA_KEY,
+    PART_COLUMN,
     QUARANTINE,
-    _checked_tables,
-    _first_line,
     check_file,
     check_layout,
+    checked_tables,
+    first_line,
     held_runs,
     part_files,
     part_name,
@@ -66,7 +66,7 @@ def reconcile(out: Path, stream=None) -> Index:
     index = Index()
     rows: dict[str, list[tuple]] = {}
     tables: dict[str, pa.Table] = {}
-    for path, table in _checked_tables(out / RUNS):
+    for path, table in checked_tables(out / RUNS):
         tables[path.name] = table
         index.known_parts.add(path.name)
         index.note_force(table)
@@ -119,7 +119,7 @@ def _pair_partners(out: Path, index: Index) -> None:
     """
     for sub in PARTNERS:
         held = {path.name: set(t["run_id"].to_pylist()) for path, t in
-                _checked_tables(out / sub, ["run_id"])}  # fmt: skip
+                checked_tables(out / sub, ["run_id"])}  # fmt: skip
         keep: dict[str, set[str]] = {}
         moves: dict[str, dict[str, str]] = {}  # {target part: {run_id: source part}}
         for name, run_ids in sorted(held.items()):
@@ -194,7 +194,7 @@ def _note_incomplete(out: Path, index: Index, tables: dict[str, pa.Table], strea
 
 
 def _run_ids(directory: Path) -> set[str]:
-    return {rid for _, t in _checked_tables(directory, ["run_id"]) for rid in
+    return {rid for _, t in checked_tables(directory, ["run_id"]) for rid in
             t["run_id"].to_pylist()}  # fmt: skip
 
 
@@ -224,7 +224,7 @@ def _quarantine_damaged(out: Path, stream) -> None:
             try:
                 sha256 = check_file(path, hashes)
             except DAMAGE_ERRORS as exc:
-                damaged[f"{sub}/{path.name}"] = (path, _first_line(exc))
+                damaged[f"{sub}/{path.name}"] = (path, first_line(exc))
                 continue
             if sha256 is not None:
                 present[path] = sha256
@@ -259,7 +259,7 @@ def done_runs(out: Path, exclude_parts: Iterable[str] = ()) -> dict[str, int]:
         return {}
     excluded = set(exclude_parts)
     done = {}
-    columns = (table[c].to_pylist() for c in ("run_id", "seed", "status", _PART))
+    columns = (table[c].to_pylist() for c in ("run_id", "seed", "status", PART_COLUMN))
     for rid, seed, status, part in zip(*columns, strict=True):
         if status in DONE_STATUSES and part not in excluded:
             done[rid] = seed

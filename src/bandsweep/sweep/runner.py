@@ -49,14 +49,19 @@ from bandsweep.sweep.local import (
     serial,
     surviving_worker_deaths,
 )
+from bandsweep.sweep.manifest import MANIFEST_FORMAT, isoformat, utc_now, versions, write_manifest
+from bandsweep.sweep.parts import check_writable, locked
+from bandsweep.sweep.resume import reconcile
+from bandsweep.sweep.schema import PAIRED, STATUS_FAILED, STATUSES
 from bandsweep.sweep.spec import Run, Sweep, SweepError, expand, n_runs
 from bandsweep.sweep.task import (
     TaskFunction,
-    _worker_ready,
     failed_record,
     outcome_record,
     run_task,
+    worker_ready,
 )
+from bandsweep.sweep.write import Index, drop_rows
 
 __all__ = [
     "DEFAULT_JOBS",
@@ -139,12 +144,12 @@ class SweepOutcome:
     @property
     def exit_code(self) -> int:
         """1 when some run of this session failed, else 0."""
-        return 1 if self.counts[store.STATUS_FAILED] else 0
+        return 1 if self.counts[STATUS_FAILED] else 0
 
     def summary(self) -> str:
         """The end-of-sweep line: counts, runs already done, wall time, directory."""
         ran = sum(self.counts.values())
-        parts = [f"{self.counts[s]} {s}" for s in store.STATUSES]
+        parts = [f"{self.counts[s]} {s}" for s in STATUSES]
         return (
             f"bandsweep: {ran} runs ({', '.join(parts)}), {self.skipped} already done, "
             f"wall time {self.wall_time:.1f} s -> {self.out}"
@@ -278,11 +283,11 @@ def run_sweep(sweep: Sweep, out: str | Path, **options: Any) -> SweepOutcome:
     # every run validated before the directory exists
     runs = _expand_within_limits(sweep, opts) if opts.runs is None else list(opts.runs)
     _check_memory(sweep, runs, opts)
-    store.check_writable(out)
+    check_writable(out)
     client = connect(opts.scheduler) if opts.scheduler else None
     made = _missing_directories(out)  # this session makes them: a failure must not leave them
     try:
-        with store.locked(out):
+        with locked(out):
             return _session(sweep, out, runs, opts, client, t0)
     except BaseException:
         _remove_if_empty(out, made)
@@ -307,7 +312,7 @@ def _remove_if_empty(out: Path, made: list[Path]) -> None:
     never removes a file: a session that saved a run keeps its directory)."""
     if not made:
         return
-    for directory in [*(out / sub for sub in (*store.PAIRED, store.FAILURES)), *made]:
+    for directory in [*(out / sub for sub in (*PAIRED, store.FAILURES)), *made]:
         with contextlib.suppress(OSError):
             directory.rmdir()
 
@@ -346,7 +351,7 @@ def _session(sweep: Sweep, out: Path, runs: list[Run], opts: SweepOptions, clien
     manifest = store.read_manifest(out)  # a damaged one stops here, before anything changes
     stream = sys.stderr if opts.stream is None else opts.stream
     try:
-        index = store.reconcile(out, stream)
+        index = reconcile(out, stream)
         (out / store.RUNS).mkdir(exist_ok=True)
         pending, owners = _force_since(manifest, index, opts.force, stream)
         ours = pending is not None and (not owners or sweep.sha256 in owners)
@@ -360,7 +365,7 @@ def _session(sweep: Sweep, out: Path, runs: list[Run], opts: SweepOptions, clien
         manifest["force_since"] = _iso_us(pending)
         manifest["force_sweep"] = sweep.sha256 if ours else min(owners, default=None)
         manifest["superseded_parts"] = []  # an older version's --force, now in force_since
-        store.write_manifest(out, manifest)
+        write_manifest(out, manifest)
     except OSError as exc:  # a full disk or a read-only file system, before any run
         where = f" ({exc.filename})" if exc.filename else ""
         raise WriteError(
@@ -410,7 +415,7 @@ def _session(sweep: Sweep, out: Path, runs: list[Run], opts: SweepOptions, clien
                 writer.error = exc
         for status, rid, error in writer.undeclared:  # counted as they arrived, saved as failed
             outcome.counts[status] -= 1
-            _count(outcome, {"status": store.STATUS_FAILED, "run_id": rid, "error": error})
+            _count(outcome, {"status": STATUS_FAILED, "run_id": rid, "error": error})
         outcome.wall_time = time.perf_counter() - t0
         manifest_error = _end_session(out, manifest, session, outcome, writer, force_since, runs)
     if writer.error is not None:
@@ -425,11 +430,11 @@ def _prepare_parent(todo: Sequence[Run]) -> None:
 
     for lattice in sorted({run.params.lattice for run in todo}):
         warm_up(lattice=lattice)
-        _worker_ready.add(lattice)
+        worker_ready.add(lattice)
 
 
 def _force_since(
-    manifest: dict, index: store.Index, force: bool, stream=None
+    manifest: dict, index: Index, force: bool, stream=None
 ) -> tuple[dt.datetime | None, set[str]]:
     """(the moment before which rows are to be recomputed, the sha256 of the sweep files
     it belongs to) of a --force under way, or (None, empty): an empty set of owners is a
@@ -444,7 +449,7 @@ def _force_since(
     none, a force starts now (recorded in the manifest and the new parts, so an interrupted
     session is carried on from there).
     """
-    now = store.utc_now()
+    now = utc_now()
     if force:
         return now, set()
     found = _force_moments(manifest, index)
@@ -470,7 +475,7 @@ def _force_since(
     return None, set()
 
 
-def _force_moments(manifest: dict, index: store.Index) -> dict[dt.datetime, set[str]]:
+def _force_moments(manifest: dict, index: Index) -> dict[dt.datetime, set[str]]:
     """Where a --force under way may have left its start, with the sweep files it belongs to:
     the parts (the sweep file of each session that wrote one under it), the manifest
     (``force_sweep``, or, from an older version, the file of its last ``--force`` session),
@@ -525,7 +530,7 @@ def _write_error(out: Path, writer: ChunkWriter, manifest_error: OSError | None)
 
 def _count(outcome: SweepOutcome, record: dict) -> None:
     outcome.counts[record["status"]] += 1
-    if record["status"] == store.STATUS_FAILED:
+    if record["status"] == STATUS_FAILED:
         outcome.errors[record["run_id"]] = record["error"]
 
 
@@ -535,7 +540,7 @@ def _warn_if_other_version(manifest: dict, out: Path, stream) -> None:
         return
     keys = ("bandsweep", "git_commit")
     before = {k: manifest["sessions"][-1].get("versions", {}).get(k) for k in keys}
-    now = {k: store.versions()[k] for k in keys}
+    now = {k: versions()[k] for k in keys}
     if before != now:
         print(
             f"bandsweep: warning: {out} was last run with bandsweep {before['bandsweep']} "
@@ -547,7 +552,7 @@ def _warn_if_other_version(manifest: dict, out: Path, stream) -> None:
 
 def _start_session(manifest: dict, sweep: Sweep, opts: SweepOptions, outcome) -> dict:
     session = {
-        "started_at": store.isoformat(store.utc_now()),
+        "started_at": isoformat(utc_now()),
         "ended_at": None,
         "status": "running",
         "command": list(sys.argv if opts.command is None else opts.command),
@@ -562,9 +567,9 @@ def _start_session(manifest: dict, sweep: Sweep, opts: SweepOptions, outcome) ->
         "force": opts.force,
         "runs_total": outcome.total,
         "runs_skipped": outcome.skipped,
-        "versions": store.versions(),
+        "versions": versions(),
     }
-    manifest.setdefault("format", store.MANIFEST_FORMAT)
+    manifest.setdefault("format", MANIFEST_FORMAT)
     texts = manifest.setdefault("sweep_files", {})
     texts[sweep.sha256] = sweep.text
     for earlier in manifest["sessions"]:  # an older version's copy in each session: kept once
@@ -602,26 +607,26 @@ def _end_session(out, manifest, session, outcome, writer, force_since, runs) -> 
                 writer.error = exc
     status = "completed" if finished else "interrupted"
     session.update(
-        ended_at=store.isoformat(store.utc_now()),
+        ended_at=isoformat(utc_now()),
         status="failed" if writer.error is not None else status,
         wall_time=round(outcome.wall_time, 3),
-        counts={s: outcome.counts[s] for s in store.STATUSES},
+        counts={s: outcome.counts[s] for s in STATUSES},
     )
     if writer.error is not None:
         session["error"] = f"{type(writer.error).__name__}: {writer.error}"
     try:
-        store.write_manifest(out, manifest)
+        write_manifest(out, manifest)
     except OSError as exc:
         return exc
     return None
 
 
-def _drop_stale(out: Path, index: store.Index, stale: set[str]) -> None:
+def _drop_stale(out: Path, index: Index, stale: set[str]) -> None:
     """Rows a completed --force did not recompute (runs no longer in the sweep file)."""
     by_part: dict[str, set[str]] = {}
     for rid in stale:
         by_part.setdefault(index[rid].part, set()).add(rid)
     for part, run_ids in sorted(by_part.items()):
-        store.drop_rows(out, part, run_ids)
+        drop_rows(out, part, run_ids)
         for rid in run_ids:
             del index[rid]

@@ -23,7 +23,7 @@ from bandsweep.sweep.definition import (
     run_seed,
 )
 from bandsweep.sweep.grid import expand, n_runs, points, run_table
-from bandsweep.sweep.parse import _kind, load_sweep, parse_sweep
+from bandsweep.sweep.parse import load_sweep, parse_sweep
 
 __all__ = [
     "LATER_FIELDS_OMITTED_AT",
@@ -36,7 +36,6 @@ __all__ = [
     "Run",
     "Sweep",
     "SweepError",
-    "_kind",
     "canonical_json",
     "expand",
     "load_sweep",

@@ -10,7 +10,8 @@ from typing import Any
 from bandsweep import _display
 from bandsweep.sweep.definition import RATIO_SEPARATOR, swept_parameters
 from bandsweep.sweep.parts import replacing
-from bandsweep.sweep.store import STATUS_DIVERGED, STATUS_FAILED, STATUS_OK, load
+from bandsweep.sweep.schema import STATUS_DIVERGED, STATUS_FAILED, STATUS_OK
+from bandsweep.sweep.store import load
 
 #: Metrics shown by ``bandsweep summarize``, in this order, when the runs table has them.
 SUMMARY_METRICS = (

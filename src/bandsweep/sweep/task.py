@@ -23,7 +23,7 @@ PARENT_POLL_SECONDS = 0.5
 #: run on worker processes must be picklable: a module-level function or class).
 TaskFunction = Callable[[str, dict[str, Any], Sequence[int]], dict[str, Any]]
 
-_worker_ready: set[str] = set()  # per process: lattices whose kernels are loaded
+worker_ready: set[str] = set()  # per process: lattices whose kernels are loaded
 
 
 def _prepare_worker(lattice: str = "square") -> None:
@@ -32,11 +32,11 @@ def _prepare_worker(lattice: str = "square") -> None:
     import numba
 
     numba.set_num_threads(1)
-    if lattice not in _worker_ready:
+    if lattice not in worker_ready:
         from bandsweep.run import warm_up
 
         warm_up(lattice=lattice)
-        _worker_ready.add(lattice)
+        worker_ready.add(lattice)
 
 
 def _follow_parent(parent_pid: int) -> None:
@@ -66,7 +66,7 @@ _worker_ready_parent: list[int] = []  # per process: the parent being watched, o
 _started: list[Any] = []  # per worker process: the queue on which it says a run starts
 
 
-def _start_worker(parent_pid: int, started: Any = None) -> None:
+def start_worker(parent_pid: int, started: Any = None) -> None:
     """A local worker's initializer: watch the parent (:func:`_follow_parent`), and keep the
     queue on which :class:`Announced` says which run starts."""
     _follow_parent(parent_pid)
@@ -119,7 +119,7 @@ def run_task(
         # the sweep checked every run's memory against its own --max-memory before it began
         result = simulate(Params(**params), snapshot_steps=snapshot_steps, max_memory=None)
     except Exception as exc:  # one bad run must not stop the sweep: record it
-        return failed_record(run_id, _describe(exc), time.perf_counter() - t0)
+        return failed_record(run_id, describe_error(exc), time.perf_counter() - t0)
     return outcome_record(run_id, result, time.perf_counter() - t0)
 
 
@@ -169,7 +169,7 @@ def failed_record(run_id: str, error: str, runtime: float | None = None) -> dict
     }
 
 
-def _describe(exc: BaseException) -> str:
+def describe_error(exc: BaseException) -> str:
     where = traceback.extract_tb(exc.__traceback__)[-1:] if exc.__traceback__ else []
     at = f" (at {Path(where[0].filename).name}:{where[0].lineno})" if where else ""
     return f"{type(exc).__name__}: {exc}{at}"

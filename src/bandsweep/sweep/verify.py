@@ -12,9 +12,9 @@ from bandsweep.sweep.parts import (
     DAMAGE_ERRORS,
     METADATA_KEY,
     StoreError,
-    _first_line,
     check_file,
     check_layout,
+    first_line,
     part_files,
 )
 from bandsweep.sweep.schema import FAILURES, PAIRED, RUNS
@@ -67,5 +67,5 @@ def _problem(path: Path, hashes: dict[str, set[str]] | None, out: Path) -> str |
         except FileNotFoundError:
             return "gone"
         except DAMAGE_ERRORS as exc:
-            problem = f"damaged ({_first_line(exc)})"
+            problem = f"damaged ({first_line(exc)})"
     return problem
