@@ -404,7 +404,6 @@ def test_jobs_above_the_cores_are_capped_with_a_note(capsys, tmp_path, monkeypat
 def test_simulate_prints_its_result_when_the_disk_is_full(capsys, tmp_path, monkeypatch):
     import errno
 
-
     def full(*args, **kwargs):
         raise OSError(errno.ENOSPC, "No space left on device")
 

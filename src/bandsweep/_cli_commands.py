@@ -13,16 +13,28 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from bandsweep import limits
+from bandsweep import _display, bench_report, limits
 from bandsweep._progress import Progress
+from bandsweep.paper import report
+from bandsweep.paper.tables import load_tables
+from bandsweep.params import Params, field_names
+from bandsweep.run import simulate
+from bandsweep.sweep import ledger, runner, spec, store
+from bandsweep.sweep.adaptive import spec_of
+from bandsweep.sweep.adaptive_plots import write_maps
 from bandsweep.sweep.manifest import utc_now, versions
 from bandsweep.sweep.parts import (
     DAMAGE_ERRORS,
     check_target,
     check_writable,
     is_part,
+    replacing,
     single_profiles_path,
 )
+from bandsweep.sweep.spec import SweepError
+from bandsweep.sweep.store import RUNS, part_files
+from bandsweep.sweep.summarize import summary, write_plots
+from bandsweep.sweep.verify import verify
 from bandsweep.sweep.write import write_single_run
 
 EXIT_OK, EXIT_FAILED_RUNS, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
@@ -34,8 +46,6 @@ class UsageError(Exception):
 
 
 def simulate_command(args: argparse.Namespace) -> int:
-    from bandsweep.params import Params, field_names
-    from bandsweep.run import simulate
 
     values = {name: getattr(args, name) for name in field_names()}
     try:
@@ -66,7 +76,6 @@ def simulate_command(args: argparse.Namespace) -> int:
 
 def _check_simulate_outputs(out: Path | None, plot: Path | None, cubic: bool) -> None:
     """Before the run: every output can be written (a failure after it would lose it)."""
-    from bandsweep.sweep import store
 
     for option, given in (("--out", out), ("--plot", plot)):
         if given is not None and (not given.name or given.is_dir()):  # '.', '/': no file name
@@ -112,11 +121,9 @@ def _check_distinct(out: Path | None, plot: Path | None, cubic: bool) -> None:
 
 def _write_simulate_outputs(result, out: Path | None, plot: Path | None) -> None:
     """Plot first (the likeliest to fail), then the tables: no output is left half-made."""
-    from bandsweep.sweep import runner, spec
-    from bandsweep.sweep.parts import replacing
 
     if plot is not None:
-        from bandsweep.plots import plot_run, plot_slices
+        from bandsweep.plots import plot_run, plot_slices  # deferred: matplotlib
 
         figures = [(plot_run, plot)]
         if result.params.cubic:
@@ -196,14 +203,12 @@ def _lattice_size(p) -> str:
 
 def _value(metrics: dict, key: str, err_key: str | None) -> str:
     """A metric to its fixed decimals with its error, or what it is if not a measurement."""
-    from bandsweep import _display
 
     err = metrics.get(err_key) if err_key else None
     return _display.value_text(key, metrics[key], err, _display.fit_state(metrics))
 
 
 def sweep_command(args: argparse.Namespace) -> int:
-    from bandsweep.sweep import runner, spec, store
 
     sweep = _checked(spec.load_sweep, args.file)
     out = args.out or Path("results") / args.file.stem
@@ -285,7 +290,6 @@ def _check_scheduler_address(address: str) -> None:
 
 
 def _checked(function, *args):
-    from bandsweep.sweep.spec import SweepError
 
     try:
         return function(*args)
@@ -294,8 +298,6 @@ def _checked(function, *args):
 
 
 def summarize_command(args: argparse.Namespace) -> int:
-    from bandsweep.sweep import store
-    from bandsweep.sweep.summarize import summary, write_plots
 
     if not (args.directory / "runs").is_dir():
         raise UsageError(f"{args.directory} is not a sweep directory (no runs/ inside)")
@@ -324,19 +326,15 @@ def summarize_command(args: argparse.Namespace) -> int:
 
 def _adaptive_maps(directory: Path, plot_dir: Path) -> list[Path] | None:
     """The map of an adaptive sweep (in place of the grid's plots), None for a grid sweep."""
-    from bandsweep.sweep.adaptive import spec_of
 
     spec = spec_of(directory)
     if spec is None:
         return None
-    from bandsweep.sweep.adaptive_plots import write_maps
 
     return write_maps(directory, spec, plot_dir)
 
 
 def verify_command(args: argparse.Namespace) -> int:
-    from bandsweep.sweep import ledger, store
-    from bandsweep.sweep.verify import verify
 
     try:
         verdict = verify(args.directory)
@@ -379,8 +377,6 @@ def _is_part(path: Path) -> bool:
 
 
 def _load_tables(directories: Sequence[Path]):
-    from bandsweep.paper.tables import load_tables
-    from bandsweep.sweep.store import RUNS, part_files
 
     for directory in directories:
         if not (directory / RUNS).is_dir():
@@ -391,7 +387,7 @@ def _load_tables(directories: Sequence[Path]):
 
 
 def figures_command(args: argparse.Namespace) -> int:
-    from bandsweep.paper.figures import draw_all
+    from bandsweep.paper.figures import draw_all  # deferred: matplotlib
 
     tables = _load_tables(args.directories)
     if args.out.exists() and not args.out.is_dir():
@@ -408,8 +404,6 @@ def figures_command(args: argparse.Namespace) -> int:
 
 
 def claims_command(args: argparse.Namespace) -> int:
-    from bandsweep.paper import report
-    from bandsweep.sweep.parts import replacing
 
     tables = _load_tables(args.directories)
     document = None
@@ -437,8 +431,6 @@ def claims_command(args: argparse.Namespace) -> int:
 
 
 def bench_command(args: argparse.Namespace) -> int:
-    from bandsweep import bench_report
-    from bandsweep.sweep import spec
 
     if args.sweep is not None:
         _checked(spec.expand, _checked(spec.load_sweep, args.sweep))  # fails before timing

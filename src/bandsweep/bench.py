@@ -30,7 +30,17 @@ from typing import Any
 
 import numpy as np
 
+from bandsweep import run
+from bandsweep.bands import fit_erf_of
+from bandsweep.kernels import rng
+from bandsweep.kernels import step as kernel_step
+from bandsweep.kernels.flops import FMA_DEPTH, flops_per_cell, fma_chains
 from bandsweep.params import Params
+from bandsweep.state import initial_state
+from bandsweep.stepper import advance
+from bandsweep.sweep import expand, run_sweep
+from bandsweep.sweep.spec import parse_sweep
+from bandsweep.workspace import Workspace
 
 # -- shared with benchmarks/ ----------------------------------------------------------------------
 #: Steps per round of the square kernel benchmarks (``benchmarks/test_bench_kernels.py``).
@@ -73,8 +83,6 @@ F2_over_F1 = [0.25, 0.5, 0.75, 1.0]
 
 def developed_state(params: Params, spinup: int = SPINUP):
     """A fresh lattice advanced by ``spinup`` steps: the timed steps see a developed state."""
-    from bandsweep.state import initial_state
-    from bandsweep.stepper import advance
 
     state = initial_state(params)
     advance(state, params, spinup)
@@ -83,8 +91,6 @@ def developed_state(params: Params, spinup: int = SPINUP):
 
 def timed_advance(params: Params, state):
     """``advance`` on a workspace made once, as a run does: the timed steps allocate nothing."""
-    from bandsweep.stepper import advance
-    from bandsweep.workspace import Workspace
 
     workspace = Workspace.for_state(state, params)
     return lambda steps, **kw: advance(state, params, steps, workspace=workspace, **kw)
@@ -101,7 +107,6 @@ def noise_draws(nx: int = 64, ny: int = 64, seed: int = 1) -> tuple[Callable[[in
     """(``draw(steps)``, draws per step): the normals the square kernel draws in ``steps``
     steps of an ny x nx lattice, from its generator (``kernels.rng.fill_step_noise``: per row,
     the vectorised hash and ziggurat of ``fill_row_noise``, then a copy into the output)."""
-    from bandsweep.kernels import rng
 
     key = rng.seed_key(seed)
     out = np.empty((rng.NDRAW, ny, nx))
@@ -176,8 +181,6 @@ def sweep_speedup(text: str = SWEEP_8, jobs: int = 2) -> Speedup:
     A first round with ``jobs`` workers starts them (loky keeps them for the next call); its
     extra time over the timed round is the start-up cost of a sweep's workers.
     """
-    from bandsweep.sweep import expand, run_sweep
-    from bandsweep.sweep.spec import parse_sweep
 
     sweep = parse_sweep(text, "bench.toml")
     with tempfile.TemporaryDirectory(prefix="bandsweep-bench-") as tmp:
@@ -246,16 +249,10 @@ def run_tax(
     kernel: ``stepper.advance`` of the run's steps in one call from the initial state. The
     best round (the least total) is kept, and the least bare time. A kernel call's dispatch
     (the time of a call of 0 steps, measured before) counts as outside the kernel."""
-    from bandsweep import run
-    from bandsweep.bands import fit_erf_of
-    from bandsweep.kernels import step
-    from bandsweep.state import initial_state
-    from bandsweep.stepper import advance
-    from bandsweep.workspace import Workspace
 
     params = Params(**TAX_RUN) if params is None else params
     spent: dict[str, float] = {}
-    originals = dict(step.DRIVERS), run.fire, run.build_result
+    originals = dict(kernel_step.DRIVERS), run.fire, run.build_result
 
     def timed(name: str, function: Callable) -> Callable:
         def call(*args, **kwargs):
@@ -276,7 +273,7 @@ def run_tax(
                 workspace=workspace)  # fmt: skip
         return clock() - t0
 
-    step.DRIVERS.update({k: timed("kernel", d) for k, d in originals[0].items()})
+    kernel_step.DRIVERS.update({k: timed("kernel", d) for k, d in originals[0].items()})
     run.fire, run.build_result = timed("observers", run.fire), timed("result", run.build_result)
     try:
         state = initial_state(params)
@@ -299,7 +296,7 @@ def run_tax(
             best = found if best is None or found.total < best.total else best
             least_bare = min(least_bare, bare())
     finally:
-        step.DRIVERS.update(originals[0])
+        kernel_step.DRIVERS.update(originals[0])
         run.fire, run.build_result = originals[1], originals[2]
     assert best is not None
     return replace(best, bare=least_bare)
@@ -314,7 +311,6 @@ PEAK_ROUNDS = 500_000
 def fma_peak_gflops(rounds: int = 5, n: int = PEAK_ROUNDS) -> float:
     """The FMA peak of one core in GFLOP/s: the best of ``rounds`` timings of
     ``kernels.flops.fma_chains`` (vectorised independent chains of fused multiply-adds)."""
-    from bandsweep.kernels.flops import FMA_DEPTH, fma_chains
 
     x = np.linspace(0.5, 1.5, PEAK_CHAINS)
     fma_chains(1, 0.999999, 1e-6, x)  # compile (or load) outside the timing
@@ -324,7 +320,6 @@ def fma_peak_gflops(rounds: int = 5, n: int = PEAK_ROUNDS) -> float:
 
 def peak_share(rate: Rate, peak_gflops: float, model: str = "complete") -> float:
     """The kernel's share of the compute bound: its flops per second over the FMA peak."""
-    from bandsweep.kernels.flops import flops_per_cell
 
     return rate.per_second * flops_per_cell(rate.lattice, model) / (peak_gflops * 1e9)
 

@@ -34,7 +34,11 @@ from bandsweep.bench import (
     sweep_speedup,
 )
 from bandsweep.kernels.flops import flops_per_cell
+from bandsweep.kernels.rng import NDRAW
 from bandsweep.params import Params
+from bandsweep.run import warm_up
+from bandsweep.sweep import expand, load_sweep
+from bandsweep.sweep.spec import parse_sweep
 
 
 # -- a sweep file's cost --------------------------------------------------------------------------
@@ -82,7 +86,6 @@ def estimate_sweep(
     cores or runs; the wall time is at least the longest run. Diverged runs stop early, so
     the estimate is an upper bound for them.
     """
-    from bandsweep.sweep import expand, load_sweep
 
     runs = [run.params for run in expand(load_sweep(path))]
     costs = [p.cells * p.steps / rate_for(rates, p.lattice, p.cells) + per_run_overhead
@@ -128,7 +131,6 @@ def run_bench(
 ) -> Report:  # fmt: skip
     """Everything ``bandsweep bench`` measures. ``quick``: small lattices, one round each, no
     worker speed-up and no AVX2 comparison (a few seconds, for tests)."""
-    from bandsweep.run import warm_up
 
     t0 = time.perf_counter()
     progress("loading the kernels")
@@ -162,7 +164,6 @@ def run_bench(
 
 def _per_run_overhead(speedup: Speedup, rates: Sequence[Rate]) -> float:
     """Seconds a run of the timed sweep spent outside the kernel (metrics, bootstrap, I/O)."""
-    from bandsweep.sweep.spec import parse_sweep
 
     base = parse_sweep(SWEEP_8).base
     cells = base["nx"] * base["ny"]
@@ -234,7 +235,6 @@ def _roofline_lines(report: Report) -> list[str]:
 
 
 def _noise_lines(report: Report) -> list[str]:
-    from bandsweep.kernels.rng import NDRAW
 
     if report.noise_ns is None:
         return []

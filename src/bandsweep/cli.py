@@ -33,6 +33,9 @@ from bandsweep._cli_commands import (
 )
 from bandsweep._version import __version__
 from bandsweep.params_help import FIELD_HELP
+from bandsweep.sweep.parse import field_kind
+from bandsweep.sweep.runner import DEFAULT_JOBS, SCHEDULER_ENV
+from bandsweep.sweep.store import StoreWarning
 
 #: Choices of the Params fields that take one of a few strings.
 CHOICES = {
@@ -125,7 +128,6 @@ def _max_memory_option(group, what: str) -> None:
 
 
 def _field_option(group, f) -> None:
-    from bandsweep.sweep.parse import field_kind
 
     kind = field_kind(f)
     help_text = FIELD_HELP.get(f.name, "")
@@ -198,7 +200,6 @@ def _add_simulate(subparsers) -> None:
 
 
 def _add_sweep(subparsers) -> None:
-    from bandsweep.sweep.runner import DEFAULT_JOBS, SCHEDULER_ENV
 
     parser = subparsers.add_parser(
         "sweep",
@@ -400,7 +401,6 @@ def build_parser() -> argparse.ArgumentParser:
 # -- commands -------------------------------------------------------------------------------------
 def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:
     """bandsweep's own warnings (a damaged or foreign part) as one line each."""
-    from bandsweep.sweep.store import StoreWarning
 
     if issubclass(category, StoreWarning):
         print(f"bandsweep: warning: {message}", file=sys.stderr, flush=True)
@@ -410,7 +410,6 @@ def _show_warning(message, category, filename, lineno, file=None, line=None) -> 
 
 # -- bench: self-contained (parser and handler) ---------------------------------------------------
 def _add_bench(subparsers) -> None:
-    from bandsweep.sweep.runner import DEFAULT_JOBS
 
     parser = subparsers.add_parser(
         "bench",

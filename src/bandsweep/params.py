@@ -13,6 +13,8 @@ import typing
 from dataclasses import dataclass
 from typing import Any, cast
 
+from bandsweep.params_help import FIELD_HELP
+
 MODELS = ("complete", "complete-literal", "simple")
 PENALTIES = ("gradient", "printed")
 TRANSPORTS = ("log1p", "threshold")
@@ -445,8 +447,6 @@ FIELD_KINDS = _field_kinds()
 def _field_list() -> str:
     """The docstring's list of fields, from ``FIELD_HELP`` (help text in one place)."""
     import textwrap
-
-    from bandsweep.params_help import FIELD_HELP
 
     lines = []
     for name in field_names():

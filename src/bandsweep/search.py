@@ -38,6 +38,8 @@ from typing import Any, cast
 import numpy as np
 
 from bandsweep.paper import claims
+from bandsweep.paper.canvas import figure as _figure
+from bandsweep.paper.canvas import save as _save
 from bandsweep.paper.tables import READINGS, Tables
 from bandsweep.params import Params
 
@@ -294,8 +296,6 @@ def _mark(verdict: str) -> str:
 def map_figure(tables: Tables, path: Path, table=None) -> Path | None:
     """The number of claims holding at each point, one row of panels per reading and one
     panel per pair of axes (epsilon x F0, c1 x c2, k_f x sigma, K x sigma_psi)."""
-    from bandsweep.paper.canvas import figure as _figure
-    from bandsweep.paper.canvas import save as _save
 
     if table is None:
         if not (tables.runs["sweep"] == SWEEP_NAME).any():

@@ -3,15 +3,22 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import cast
+from typing import TYPE_CHECKING, cast
 
-from matplotlib.backends.backend_agg import FigureCanvasAgg
-from matplotlib.figure import Figure
+if TYPE_CHECKING:
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
 
 DPI = 100
 
 
 def figure(width: float, height: float) -> Figure:
+    """An empty figure on an Agg canvas. matplotlib is imported here, when a figure is drawn:
+    the modules that draw are imported by commands that never do (a second or more of start-up
+    on a busy machine)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
     fig = Figure(figsize=(width, height), layout="constrained")
     FigureCanvasAgg(fig)  # no pyplot: no global state, any backend
     return fig
@@ -25,7 +32,7 @@ def save(fig: Figure, path: Path) -> Path:
 
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.set_dpi(DPI)
-    canvas = cast(FigureCanvasAgg, fig.canvas)  # figure() gave it an Agg canvas
+    canvas = cast("FigureCanvasAgg", fig.canvas)  # figure() gave it an Agg canvas
     canvas.draw()
     image = Image.frombuffer("RGBA", canvas.get_width_height(), canvas.buffer_rgba())
     palette = image.convert("RGB").quantize(colors=256, method=Image.Quantize.MEDIANCUT)

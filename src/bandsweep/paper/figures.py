@@ -23,11 +23,13 @@ from typing import cast
 import numpy as np
 from matplotlib.ticker import LogLocator, NullFormatter, ScalarFormatter
 
-from bandsweep import bands
+from bandsweep import bands, search
 from bandsweep.metrics import mass_velocity
 from bandsweep.paper import canvas, measures
 from bandsweep.paper.snapshots import SNAPSHOT_DEFAULTS, SNAPSHOT_GROUP, snapshot_figure
+from bandsweep.paper.split_cell import draw_split
 from bandsweep.paper.tables import WALL_CASES, Tables, at_paper_values, reading_mask, reading_of
+from bandsweep.sweep.adaptive_plots import map_figure
 
 #: Beyond this many configurations a profile figure shows their average (like Figure 7).
 MAX_CONFIGURATIONS = 6
@@ -353,7 +355,6 @@ def draw_all(tables: Tables, out: Path, progress=None) -> list[Path]:
     paths = []
     note = progress or (lambda _path: None)
     runs = tables.runs
-    from bandsweep import search
 
     searched = (search.SWEEP_NAME, search.SIMPLE_SWEEP_NAME)
     for sweep, rows in runs.groupby("sweep", sort=True):
@@ -398,8 +399,6 @@ def draw_all(tables: Tables, out: Path, progress=None) -> list[Path]:
         paths.append(phase_figure(rows, x, y, out / f"{sweep}.png", title))
         note(paths[-1])
     for sweep, spec in sorted(tables.adaptive.items()):
-        from bandsweep.sweep.adaptive_plots import map_figure
-
         rows = runs[runs["sweep"] == sweep]
         if len(rows):
             paths.append(map_figure(rows, spec, out / f"{sweep}-adaptive.png", sweep))
@@ -415,7 +414,6 @@ def draw_all(tables: Tables, out: Path, progress=None) -> list[Path]:
     if mapped is not None:
         paths.append(mapped)
         note(mapped)
-    from bandsweep.paper.split_cell import draw_split
 
     paths += draw_split(tables, out, note)
     return paths

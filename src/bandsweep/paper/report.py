@@ -6,6 +6,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from bandsweep import search
 from bandsweep.paper.claims import Claim, all_claims
 from bandsweep.paper.measures import (
     erf_shape,
@@ -15,6 +16,7 @@ from bandsweep.paper.measures import (
     width_in_cells,
     width_laws,
 )
+from bandsweep.paper.split_cell import split_markdown
 from bandsweep.paper.tables import READINGS, Tables, at_paper_values, reading_mask
 
 
@@ -147,12 +149,10 @@ def report_markdown(tables: Tables) -> str:
             *lattice_markdown(lattices),
             "",
         ]
-    from bandsweep import search
 
     found = search.search_markdown(tables)
     if found:
         parts += ["### Do all the claims hold anywhere? (the claims search)", "", *found, ""]
-    from bandsweep.paper.split_cell import split_markdown
 
     split = split_markdown(tables)
     if split:

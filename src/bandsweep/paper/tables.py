@@ -17,8 +17,11 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from bandsweep.metrics import mass_velocity
+from bandsweep.metrics import mass_velocity, merged, profile_band_metrics, profile_shape_metrics
 from bandsweep.params import PRESET_DEFAULTS, Params
+from bandsweep.split_bottom import SplitField, split_metrics
+from bandsweep.sweep import store
+from bandsweep.sweep.adaptive import spec_of
 from bandsweep.sweep.definition import LATER_FIELDS_OMITTED_AT, safe_name
 from bandsweep.sweep.manifest import read_manifest
 from bandsweep.sweep.parts import StoreError, StoreWarning
@@ -99,9 +102,6 @@ def load_tables(directories: Iterable[str | Path], reference: Params | None = No
     """Load and concatenate the tables of sweep directories (see :class:`Tables`)."""
     import pandas as pd
 
-    from bandsweep.sweep import store
-    from bandsweep.sweep.adaptive import spec_of
-
     runs, profiles, snapshots, fields, zones = [], [], [], [], []
     adaptive = {}
     for directory in directories:
@@ -160,7 +160,6 @@ def refresh_band_metrics(runs, profiles):
     twins on the requested rate, and the profile's shape (``metrics.SHAPE_METRICS``), as
     ``metrics.run_metrics`` does during a run. The bootstrap errors and the other metrics are
     the run's."""
-    from bandsweep.metrics import merged, profile_band_metrics, profile_shape_metrics
 
     noise = dict(
         zip(
@@ -204,7 +203,6 @@ def refresh_split_metrics(runs, fields, zones):
     written before ``above_merge`` judged by today's rule), so the surface zone of a run is its
     zones table's row at h = H. For a run written by this version the values are its own, bit
     for bit. Runs without a stored field or zone fits keep theirs."""
-    from bandsweep.split_bottom import SplitField, split_metrics
 
     if not len(runs) or not len(zones):
         return runs

@@ -11,6 +11,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from bandsweep.paper import canvas
+from bandsweep.sweep import store
 from bandsweep.sweep.adaptive import INDICATORS, AdaptiveSpec, point_value, run_values
 from bandsweep.sweep.definition import RATIO_SEPARATOR, swept_parameters
 
@@ -44,7 +46,6 @@ def map_keys(runs: pd.DataFrame, spec: AdaptiveSpec) -> list[str]:
 
 def map_figure(runs: pd.DataFrame, spec: AdaptiveSpec, path: Path, title: str) -> Path:
     """The target over the adaptive dimensions, one panel per map (see the module)."""
-    from bandsweep.paper import canvas
 
     table = point_table(runs, spec)
     keys = map_keys(runs, spec)
@@ -118,7 +119,6 @@ def _draw_1d(fig, ax, rows: pd.DataFrame, spec: AdaptiveSpec) -> None:
 def write_maps(directory: str | Path, spec: AdaptiveSpec, out: Path) -> list[Path]:
     """``adaptive_<target>.png`` of a sweep directory in ``out`` (made if needed); none
     without runs. What ``bandsweep summarize`` draws for an adaptive sweep."""
-    from bandsweep.sweep import store
 
     runs = store.load(directory)
     if not len(runs):

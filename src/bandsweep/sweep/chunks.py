@@ -12,6 +12,7 @@ from pathlib import Path
 
 from bandsweep.sweep import store
 from bandsweep.sweep.manifest import utc_now
+from bandsweep.sweep.task import failed_record
 from bandsweep.sweep.write import Index, SchemaError, write_chunk
 
 #: Flush a chunk after this many completions at most ...
@@ -118,7 +119,6 @@ class ChunkWriter:
 
 def _undeclared(row: dict, exc: Exception) -> dict:
     """A failed record in place of a result the tables cannot hold (its run's identity kept)."""
-    from bandsweep.sweep.task import failed_record
 
     if row.get("status") == "failed":
         return row

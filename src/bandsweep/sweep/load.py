@@ -8,6 +8,7 @@ from pathlib import Path
 import pyarrow as pa
 import pyarrow.compute as pc
 
+from bandsweep.split_bottom import SplitField, judge_stored_zones
 from bandsweep.sweep.parts import (
     DAMAGE_ERRORS,
     METADATA_KEY,
@@ -223,8 +224,6 @@ def _judged_legacy_zones(out: Path, zones, legacy):
     """``zones`` with the runs that have rows without ``above_merge`` (written before it)
     judged by :func:`bandsweep.split_bottom.judge_stored_zones` on their stored fields."""
     import pandas as pd
-
-    from bandsweep.split_bottom import SplitField, judge_stored_zones
 
     old = set(zones.loc[legacy, "run_id"])
     runs = load(out)

@@ -30,6 +30,7 @@ from pathlib import Path
 from typing import Any
 
 from bandsweep import params as params_module
+from bandsweep.sweep.adaptive import read_adaptive
 from bandsweep.sweep.definition import (
     RATIO_SEPARATOR,
     TOP_LEVEL_KEYS,
@@ -107,8 +108,6 @@ def parse_sweep(text: str, path: str | Path = "<sweep>") -> Sweep:
     _check_ratios(where, base, axes)
     adaptive = None
     if "adaptive" in data:
-        from bandsweep.sweep.adaptive import read_adaptive
-
         adaptive = read_adaptive(path, data["adaptive"], base, axes)
     return Sweep(
         path=path,

@@ -24,6 +24,7 @@ from typing import Any
 
 from bandsweep import limits
 from bandsweep._progress import Progress
+from bandsweep.run import warm_up
 from bandsweep.sweep import store
 from bandsweep.sweep.adaptive import run_adaptive
 from bandsweep.sweep.chunks import (
@@ -426,7 +427,6 @@ def _session(sweep: Sweep, out: Path, runs: list[Run], opts: SweepOptions, clien
 def _prepare_parent(todo: Sequence[Run]) -> None:
     """Compile or load the kernels of the sweep's lattices here, before workers race to load
     the cache (this process is then ready too: serial, in-process Dask)."""
-    from bandsweep.run import warm_up
 
     for lattice in sorted({run.params.lattice for run in todo}):
         warm_up(lattice=lattice)

@@ -8,6 +8,8 @@ from pathlib import Path
 from typing import Any
 
 from bandsweep import _display
+from bandsweep.sweep.adaptive import spec_of
+from bandsweep.sweep.adaptive_plots import write_maps
 from bandsweep.sweep.definition import RATIO_SEPARATOR, swept_parameters
 from bandsweep.sweep.parts import replacing
 from bandsweep.sweep.schema import STATUS_DIVERGED, STATUS_FAILED, STATUS_OK
@@ -305,14 +307,11 @@ def summarize(path: str | Path, out: str | Path | None = None):
         a set of parameters that vary in lock-step); for an adaptive sweep its map,
         ``adaptive_<target>.png`` (:mod:`bandsweep.sweep.adaptive_plots`).
     """
-    from bandsweep.sweep.adaptive import spec_of
 
     text, table, by = summary(path)
     out = Path(path) / "plots" if out is None else Path(out)
     spec = spec_of(path)
     if spec is not None:  # an adaptive sweep: its map, not one plot per sampled value
-        from bandsweep.sweep.adaptive_plots import write_maps
-
         return text, table, write_maps(path, spec, out)
     return text, table, write_plots(table, by, out)
 
