@@ -1,4 +1,5 @@
-"""Pack a run's Params into what the kernels read: coefficient and switch vectors, boundaries."""
+"""Pack a run's Params into what the kernels read: coefficient and switch vectors (the
+boundaries are :mod:`bandsweep.boundaries`)."""
 
 from __future__ import annotations
 
@@ -54,43 +55,6 @@ def kernel_inputs(params: Params) -> tuple[np.ndarray, np.ndarray]:
     flags[arch.FACE_PLANE] = params.face_average == "plane"
     flags[arch.FACE_ISOTROPIC] = params.face_average == "isotropic"
     return coef, flags
-
-
-def boundary(params: Params) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Boundaries as data (``kernels.step.Boundary``): ``resting`` ((2, ny, cells of a row)),
-    ``closed`` and ``free`` ((2, ny)), uint8, rows as in ``arch``. Rows 0 and ny - 1 are glued.
-
-    couette: static friction acts on every cell of the row next to a wall with zero force
-    (F1 = 0: row 1, from above; F2 = 0: row ny - 2, from below), and no mass crosses into a
-    glued wall row (the walls are impermeable).
-
-    split-bottom: row 0 is the empty space above a free surface (closed, and free: no force
-    from it), so nothing holds row 1 from above; static friction acts from below on the cells
-    of row ny - 2 above a part of the bottom at rest (zero force: outside the strip when F2 = 0,
-    the experiment, or the strip itself when F1 = 0).
-    """
-    ny = params.ny
-    resting = np.zeros((2, ny, params.row_cells), dtype=np.uint8)
-    closed = np.zeros((2, ny), dtype=np.uint8)
-    free = np.zeros((2, ny), dtype=np.uint8)
-    closed[arch.CLOSED_ABOVE, 1] = 1
-    closed[arch.CLOSED_BELOW, ny - 2] = 1
-    if params.split_bottom:
-        free[arch.FREE_ABOVE, 1] = 1
-        resting[arch.RESTING_BELOW, ny - 2] = bottom_force(params).ravel() == 0
-    else:
-        resting[arch.RESTING_ABOVE, 1] = params.F1 == 0
-        resting[arch.RESTING_BELOW, ny - 2] = params.F2 == 0
-    return resting, closed, free
-
-
-def bottom_force(params: Params) -> np.ndarray:
-    """The x force of each cell of the bottom row, (nz, nx) (square lattice: (1, nx)): -F2,
-    and +F1 on the strip of the split-bottom cell."""
-    force = np.full((params.row_cells // params.nx, params.nx), -cast(float, params.F2))
-    if params.split_bottom:
-        force[params.strip.start : params.strip.stop] = params.F1
-    return force
 
 
 def wall_velocity(params: Params, wall_force: float) -> float:

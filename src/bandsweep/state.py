@@ -12,7 +12,8 @@ from typing import cast
 import numpy as np
 
 from bandsweep._layout import staggered
-from bandsweep.coefficients import bottom_force, wall_velocity
+from bandsweep.boundaries import boundary_data
+from bandsweep.coefficients import wall_velocity
 from bandsweep.kernels import arch, arch3d
 from bandsweep.params import Params
 
@@ -40,34 +41,38 @@ def lattice_shape(params: Params) -> tuple[int, ...]:
 def initial_state(params: Params) -> State:
     """Uniform half-full lattice, zero interior forces, walls glued (sections 4a and 5).
 
-    The glued rows carry the wall force on their two x faces (top and bottom), zero on every
-    other component, on either lattice; the bottom row's force is per cell
-    (``coefficients.bottom_force``). In the split-bottom cell row 0 is the empty space above
-    the free surface: no mass, no force.
+    The glued rows carry their wall forces on their two x faces, zero on every other component,
+    on either lattice; each cell's force is its geometry's (``boundaries.boundary_data``).
+    Where row 0 is the empty space above a free surface (the split-bottom cell), it has no
+    mass and no force.
     """
-    ny = params.ny
     cells = lattice_shape(params)
     components = arch3d.N_COMPONENTS if params.cubic else 4
     directions = 3 if params.cubic else 2
     force = staggered((components, *cells), 0)
     rate = staggered((directions, *cells), 3)
     psi = staggered(cells, 2, fill=0.5)
-    bottom = bottom_force(params).reshape(cells[1:])
-    force[arch.XP : arch.XM + 1, ny - 1] = bottom
-    # each distinct wall force once: the rate of a glued cell depends only on its force
-    for f in np.unique(bottom):
-        rate[0, ny - 1][bottom == f] = wall_velocity(params, float(f))
-    if params.split_bottom:
+    walls = boundary_data(params)
+    _glue(params, force, rate, params.ny - 1, walls.bottom.reshape(cells[1:]))
+    if walls.top is None:
         psi[0] = 0.0
     else:
-        force[arch.XP : arch.XM + 1, 0] = params.F1
-        rate[0, 0] = wall_velocity(params, params.F1)
+        _glue(params, force, rate, 0, walls.top.reshape(cells[1:]))
     return State(
         force=force,
         psi=psi,
         rate=rate,
         engaged=staggered((arch.N_ENGAGED, *cells[1:]), 13, np.uint8, 1),
     )
+
+
+def _glue(params: Params, force: np.ndarray, rate: np.ndarray, row: int, wall: np.ndarray) -> None:
+    """Glue lattice row ``row`` to a wall: the x force ``wall`` of each of its cells on both
+    x faces, and the transport rate of that force."""
+    force[arch.XP : arch.XM + 1, row] = wall
+    # each distinct wall force once: the rate of a glued cell depends only on its force
+    for f in np.unique(wall):
+        rate[0, row][wall == f] = wall_velocity(params, float(f))
 
 
 def n_profiles(params: Params) -> int:

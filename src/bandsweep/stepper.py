@@ -6,7 +6,8 @@ import contextlib
 
 import numpy as np
 
-from bandsweep.coefficients import boundary, force_limit, kernel_inputs
+from bandsweep.boundaries import boundary_data
+from bandsweep.coefficients import force_limit, kernel_inputs
 from bandsweep.kernels import arch, step
 from bandsweep.kernels.rng import seed_key
 from bandsweep.params import Params
@@ -87,7 +88,7 @@ def _kernel_args(workspace: Workspace, params: Params) -> tuple:
         planar = (not params.cubic) or params.components == "planar"
         model = step.Model(coef, flags, seed_key(params.seed), force_limit(params), params.nx,
                            planar)  # fmt: skip
-        bounds = step.Boundary(*boundary(params))
+        bounds = step.Boundary(*boundary_data(params).rows)
         workspace.packed = (key, (workspace.scratch(params.cubic), bounds, model))
     return workspace.packed[1]
 
