@@ -7,7 +7,7 @@ import math
 import time
 import warnings
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -16,6 +16,9 @@ from bandsweep.kernels import arch, arch3d
 from bandsweep.metrics import mass_velocity, run_metrics
 from bandsweep.params import Params
 from bandsweep.state import State, row_positions
+
+if TYPE_CHECKING:
+    from bandsweep.geometry import Geometry
 
 STATUS_OK = "ok"
 STATUS_DIVERGED = "diverged"
@@ -50,18 +53,40 @@ class Result:
     extra: dict[str, Any] = field(default_factory=dict)
     #: cubic lattice: the mean z velocity of each row (ascending y), None on the square one
     vz_profile: np.ndarray | None = None
-    #: split-bottom cell: the mass and realised x flux of each line along x, averaged over the
-    #: averaging window, (ny, nz) with rows by ascending height (row 0 the bottom row), and
-    #: the same per time block (blocks, ny, nz); None in the Couette geometry
-    density_field: np.ndarray | None = None
-    flux_field: np.ndarray | None = None
-    block_density_field: np.ndarray | None = None
-    block_flux_field: np.ndarray | None = None
+    #: the line fields the run's geometry declared (``Geometry.fields``: "flux", "density"),
+    #: the realised x flux and the mass of each line along x averaged over the averaging
+    #: window, (ny, nz) with rows by ascending height (row 0 the bottom row); empty without
+    window_fields: dict[str, np.ndarray] = field(default_factory=dict)
+    #: the same per time block, (blocks, ny, nz)
+    block_window_fields: dict[str, np.ndarray] = field(default_factory=dict)
+    #: the geometry unit the run had (:mod:`bandsweep.geometry`)
+    geometry: Geometry | None = None
+
+    @property
+    def density_field(self) -> np.ndarray | None:
+        """The mass of each line along x, (ny, nz) by ascending height; None without line
+        fields."""
+        return self.window_fields.get("density")
+
+    @property
+    def flux_field(self) -> np.ndarray | None:
+        """The realised x flux of each line along x, (ny, nz); None without line fields."""
+        return self.window_fields.get("flux")
+
+    @property
+    def block_density_field(self) -> np.ndarray | None:
+        """:attr:`density_field` per time block, (blocks, ny, nz); None without line fields."""
+        return self.block_window_fields.get("density")
+
+    @property
+    def block_flux_field(self) -> np.ndarray | None:
+        """:attr:`flux_field` per time block, (blocks, ny, nz); None without line fields."""
+        return self.block_window_fields.get("flux")
 
     @property
     def velocity_field(self) -> np.ndarray | None:
-        """The split-bottom cell's velocity field vx(y, z) = <flux> / <psi> of each line along
-        x (ascending height; None in the Couette geometry), as the profile of record."""
+        """The velocity field vx(y, z) = <flux> / <psi> of each line along x (ascending
+        height; None without line fields), as the profile of record."""
         if self.flux_field is None or self.density_field is None:
             return None
         return mass_velocity(self.flux_field, self.density_field)
@@ -115,8 +140,8 @@ class Result:
 
 def build_result(params, state, window, series_chunks, diverged, t0) -> Result:
     """The Result of a run from the time blocks of its averaging ``window``
-    (:class:`bandsweep.run.Window`: profile sums, lattice row order, and the split-bottom
-    cell's field sums, flux and mass), its per-step series in chunks and its ``state``."""
+    (:class:`bandsweep.run.Window`: profile sums, lattice row order, and the sums of its
+    geometry's line fields), its per-step series in chunks and its ``state``."""
     ny = params.ny
     block_prof, block_field = window.block_means()
     sizes = window.sizes
@@ -132,6 +157,7 @@ def build_result(params, state, window, series_chunks, diverged, t0) -> Result:
     mean = window_mean(blocks)
     field_blocks = None if block_field is None else block_field[:, :, ::-1]
     field_mean = None if field_blocks is None else window_mean(field_blocks)
+    names = window.geometry.fields
     series = np.concatenate(series_chunks, axis=1) if series_chunks else np.zeros((3, 0))
     wall_speed = max(abs(wall_velocity(params, params.F1)), abs(wall_velocity(params, params.F2)))
     y = row_positions(ny)
@@ -185,11 +211,17 @@ def build_result(params, state, window, series_chunks, diverged, t0) -> Result:
         wall_speed=wall_speed,
         runtime=time.perf_counter() - t0,
         vz_profile=mean[arch3d.PROF_VZ].copy() if params.cubic else None,
-        density_field=None if field_mean is None else field_mean[1],
-        flux_field=None if field_mean is None else field_mean[0],
-        block_density_field=None if field_blocks is None else field_blocks[:, 1],
-        block_flux_field=None if field_blocks is None else field_blocks[:, 0],
+        window_fields=_named(names, field_mean),
+        block_window_fields=_named(
+            names, None if field_blocks is None else field_blocks.swapaxes(0, 1)
+        ),
+        geometry=window.geometry,
     )
+
+
+def _named(names: tuple[str, ...], slots: np.ndarray | None) -> dict[str, np.ndarray]:
+    """The slots of a field array (fields first) by their names; none without the array."""
+    return {} if slots is None else dict(zip(names, slots, strict=True))
 
 
 def _renamed(old: str, new: str) -> None:

@@ -11,6 +11,7 @@ from typing import Any
 import numpy as np
 
 from bandsweep import agglomeration, coherence, limits, metrics
+from bandsweep.geometry import Geometry, geometry_of
 from bandsweep.observers import (
     AgglomerationSampler,
     FlowSampler,
@@ -45,6 +46,7 @@ def simulate(
     threads: int = 1,
     snapshot_steps: Iterable[int] = (),
     max_memory: float | None = limits.DEFAULT_MAX_MEMORY,
+    geometry: Geometry | None = None,
     **overrides: Any,
 ) -> Result:
     """Run the arch model with ``params`` and measure its shear band.
@@ -68,12 +70,17 @@ def simulate(
         Refuse the run, before anything is allocated, if its estimated memory
         (:func:`bandsweep.limits.run_memory`, with its snapshots) is above this many bytes
         (default 4 GB); ``None``: no limit.
+    geometry
+        The run's geometry unit (:mod:`bandsweep.geometry`: its line fields, its measures at
+        the end, its sweep record); ``None`` means that of ``params.geometry``. It must run on
+        the boundaries of ``params.geometry``, which the engine builds.
 
     Returns
     -------
     Result
         Profiles averaged along the walls and over the steps after ``warmup``, in
-        ``MAX_BLOCKS`` time blocks; final fields; per-step series; metrics; ``status`` is
+        ``MAX_BLOCKS`` time blocks; the geometry's line fields, averaged the same way; final
+        fields; per-step series; metrics (the geometry's among them); ``status`` is
         ``"ok"`` or ``"diverged"`` (forces blew up; profiles and metrics are then NaN).
 
     Raises
@@ -82,7 +89,8 @@ def simulate(
         ``params`` is not a Params (a dict: pass ``Params(**d)`` or ``simulate(**d)``).
     ValueError
         A bad field value (:class:`~bandsweep.params.ParamsError`), threads or snapshot
-        steps; a run above ``max_memory`` (:class:`~bandsweep.limits.LimitError`).
+        steps; a run above ``max_memory`` (:class:`~bandsweep.limits.LimitError`); a
+        ``geometry`` on other boundaries than ``params.geometry``.
     """
     params = Params() if params is None else params
     if not isinstance(params, Params):  # a dict or a string failed later, an AttributeError
@@ -94,6 +102,8 @@ def simulate(
         )
     if overrides:
         params = params.replace(**overrides)
+    geometry = geometry_of(params) if geometry is None else geometry
+    geometry.check(params)
     limits.check_threads(threads)
     snapshot_steps = checked_snapshot_steps(snapshot_steps, params.steps)
     if max_memory is not None:
@@ -128,13 +138,12 @@ def simulate(
     for n in _block_sizes(params.warmup, max(1, -(-params.warmup // WARMUP_CHUNK))):
         if n and not diverged:
             diverged = run(n)
-    window = Window(params)
+    window = Window(params, geometry)
     for n in _block_sizes(params.averaging_steps, min(MAX_BLOCKS, params.averaging_steps)):
         if diverged:
             window.add(n, None, None)  # blocks never run stay NaN
             continue
-        prof = np.zeros((n_profiles(params), params.ny))
-        field = np.zeros((2, params.ny, window.nz)) if params.split_bottom else None
+        prof, field = window.new_sums()
         diverged = run(n, prof, field)
         window.add(n, prof, field)
 
@@ -156,8 +165,7 @@ def simulate(
         # as much as the run so far
         more = min(window.steps, params.max_steps - state.step)
         for n in _block_sizes(more, max(1, round(more / window.block_steps))):
-            prof = np.zeros((n_profiles(params), params.ny))
-            field = np.zeros((2, params.ny, window.nz)) if params.split_bottom else None
+            prof, field = window.new_sums()
             diverged = run(n, prof, field)
             window.add(n, prof, field)
             if diverged:
@@ -170,12 +178,9 @@ def simulate(
     else:
         lifetimes = sampler.episodes.metrics()
         chatter = flow.flow.metrics()
-    from bandsweep import split_bottom  # pandas: only when a run ends, not at import
-
-    split, zones = split_bottom.run_split_metrics(result)
-    result.metrics = metrics.merged(result.metrics, lifetimes, chatter, split)
-    if zones is not None:
-        result.extra["zones"] = zones
+    measured_metrics, extra = geometry.run_measures(result)
+    result.metrics = metrics.merged(result.metrics, lifetimes, chatter, measured_metrics)
+    result.extra.update(extra)
     if snapshot_steps:
         result.extra["snapshots"] = snapshots.snapshots
     return result
@@ -223,27 +228,35 @@ def converged(checks: list[dict], params: Params) -> bool:
 
 
 class Window:
-    """The averaging window of a run: its time blocks' profile sums (and the split-bottom
-    cell's field sums), their lengths in steps, and the step the window starts at.
+    """The averaging window of a run: its time blocks' profile sums (and the sums of the line
+    fields its ``geometry`` declares), their lengths in steps, and the step the window starts
+    at.
 
     A block's mean is its sum over ``steps x cells``; merging two neighbouring blocks adds
     their sums, so coarsening changes no block mean but the merged ones, and the window's
     mean not at all beyond rounding.
     """
 
-    def __init__(self, params: Params) -> None:
+    def __init__(self, params: Params, geometry: Geometry) -> None:
         self.params = params
+        self.geometry = geometry
         self.start = params.warmup
-        self.nz = params.row_cells // params.nx
+        self.field_shape = geometry.field_shape(params)
         self.sizes: list[int] = []
         self._prof: list[np.ndarray] = []
         self._field: list[np.ndarray | None] = []
 
+    def new_sums(self) -> tuple[np.ndarray, np.ndarray | None]:
+        """Zeroed profile and field sums of one block, for the kernels to accumulate into."""
+        field = None if self.field_shape is None else np.zeros(self.field_shape)
+        return np.zeros((n_profiles(self.params), self.params.ny)), field
+
     def add(self, n: int, prof: np.ndarray | None, field: np.ndarray | None) -> None:
-        p = self.params
+        """Append a block of ``n`` steps with its sums; ``prof`` None: a block never run
+        (its means are NaN)."""
         if prof is None:
-            prof = np.full((n_profiles(p), p.ny), np.nan)
-            field = np.full((2, p.ny, self.nz), np.nan) if p.split_bottom else None
+            prof = np.full((n_profiles(self.params), self.params.ny), np.nan)
+            field = None if self.field_shape is None else np.full(self.field_shape, np.nan)
         self.sizes.append(n)
         self._prof.append(prof)
         self._field.append(field)
@@ -280,16 +293,17 @@ class Window:
             )
 
     def block_means(self) -> tuple[np.ndarray, np.ndarray | None]:
-        """The blocks' mean profiles (blocks, profiles, ny) and, in the split-bottom cell,
-        mean fields (blocks, 2, ny, nz), lattice row order."""
+        """The blocks' mean profiles (blocks, profiles, ny) and, with the geometry's line
+        fields, their mean fields (blocks, fields, ny, nz), lattice row order."""
         p = self.params
         prof = np.stack(
             [s / (n * p.row_cells) for s, n in zip(self._prof, self.sizes, strict=True)]
         )
-        if not p.split_bottom:
+        if self.field_shape is None:
             return prof, None
+        mean = self.geometry.field_mean
         field = np.stack(
-            [s / (n * p.nx) for s, n in zip(self._field, self.sizes, strict=True) if s is not None]
+            [mean(s, n, p) for s, n in zip(self._field, self.sizes, strict=True) if s is not None]
         )
         return prof, field
 

@@ -574,11 +574,16 @@ def run_split_metrics(result) -> tuple[dict, dict | None]:
     and ``reaches_surface`` False outside it, as a diverged run's flags are NaN: every run has
     the same metric columns) and its zone fits as a dict of aligned arrays (None outside the
     split-bottom cell)."""
-    undefined = dict.fromkeys(SPLIT_METRICS, math.nan)
     if getattr(result, "flux_field", None) is None:
-        return undefined | {"reaches_surface": False}, None
+        return outside_metrics(), None
     if not result.ok:
-        return undefined, None
+        return dict.fromkeys(SPLIT_METRICS, math.nan), None
     fits = zone_fits(result, seed=result.params.seed % 2**32)
     zones = {name: fits[name].to_numpy() for name in COLUMNS}
     return split_metrics(result, fits), zones
+
+
+def outside_metrics() -> dict:
+    """The split metrics of a run outside the split-bottom cell: NaN, and ``reaches_surface``
+    False (there is no moving region above a strip to reach it)."""
+    return dict.fromkeys(SPLIT_METRICS, math.nan) | {"reaches_surface": False}

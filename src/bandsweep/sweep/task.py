@@ -12,6 +12,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from bandsweep.geometry import RECORD_PARTS
 from bandsweep.params import Params
 from bandsweep.sweep.schema import PROFILE_COLUMNS, STATUS_FAILED
 
@@ -124,7 +125,8 @@ def run_task(
 
 
 def outcome_record(run_id: str, result, runtime: float) -> dict[str, Any]:
-    """The record of a run that completed (ok or diverged), from its ``Result``."""
+    """The record of a run that completed (ok or diverged), from its ``Result``: with the
+    parts its geometry fills (``Geometry.record_parts``: the fields and zones tables' rows)."""
     profiles = {"y": result.y}
     for name in PROFILE_COLUMNS[1:]:
         profiles[name] = getattr(result, f"{name}_profile")
@@ -137,19 +139,7 @@ def outcome_record(run_id: str, result, runtime: float) -> dict[str, Any]:
         "metrics": dict(result.metrics),
         "profiles": profiles,
         "snapshots": result.extra.get("snapshots"),
-        "fields": _split_fields(result),
-        "zones": result.extra.get("zones"),
-    }
-
-
-def _split_fields(result) -> dict[str, Any] | None:
-    """The split-bottom cell's velocity, density and flux fields (ny, nz), None otherwise."""
-    if result.flux_field is None:
-        return None
-    return {
-        "velocity": result.velocity_field,
-        "density": result.density_field,
-        "flux": result.flux_field,
+        **result.geometry.record_parts(result),
     }
 
 
@@ -164,8 +154,7 @@ def failed_record(run_id: str, error: str, runtime: float | None = None) -> dict
         "metrics": {},
         "profiles": None,
         "snapshots": None,
-        "fields": None,
-        "zones": None,
+        **dict.fromkeys(RECORD_PARTS),
     }
 
 
