@@ -131,14 +131,14 @@ def line_field_record(result: Result) -> dict[str, np.ndarray | None] | None:
 
 def _split_measure(result: Result) -> tuple[dict, dict]:
     """The split metrics and, for a run that went well, its zone fits (``extra["zones"]``)."""
-    from bandsweep import split_bottom  # pandas and scipy: only when a run ends
+    from bandsweep import split_bottom  # deferred: pandas, for import bandsweep
 
     metrics, zones = split_bottom.run_split_metrics(result)
     return metrics, ({} if zones is None else {"zones": zones})
 
 
 def _split_absent() -> dict:
-    from bandsweep import split_bottom
+    from bandsweep import split_bottom  # deferred: pandas, for import bandsweep
 
     return split_bottom.outside_metrics()
 
