@@ -14,6 +14,6 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
 @pytest.fixture(scope="session", autouse=True)
 def compiled_kernels():
-    from bandsweep.run import warm_up
+    from bandsweep.simulation.run import warm_up
 
     warm_up(parallel=True)

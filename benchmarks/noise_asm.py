@@ -20,7 +20,7 @@ import numpy as np
 from numba import njit
 
 from bandsweep._config import JIT_OPTIONS
-from bandsweep.bench import numba_target
+from bandsweep.cli.bench import numba_target
 from bandsweep.kernels import rng
 
 BRANCH = re.compile(r"\tj(ne|b|a|l|g)\t(\.LBB\S+)")

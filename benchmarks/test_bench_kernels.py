@@ -11,13 +11,13 @@ import numpy as np
 import pytest
 from numba import njit
 
-from bandsweep import stepper as sim
 from bandsweep._config import JIT_OPTIONS
-from bandsweep.bench import compare_targets, noise_draws, numba_target
+from bandsweep.cli.bench import compare_targets, noise_draws, numba_target
+from bandsweep.engine import stepper as sim
+from bandsweep.engine.params import Params
+from bandsweep.engine.state import initial_state
+from bandsweep.engine.workspace import Workspace
 from bandsweep.kernels import rng
-from bandsweep.params import Params
-from bandsweep.state import initial_state
-from bandsweep.workspace import Workspace
 
 import naive
 
@@ -199,7 +199,7 @@ def test_noise_rows(benchmark):
 @pytest.mark.skipif(platform.machine() not in ("x86_64", "AMD64"), reason="x86 targets only")
 def test_noise_generator_targets(benchmark):
     """``test_noise_generator``'s figure in fresh processes compiled for the host's target and
-    for haswell (AVX2, AVX-512 off), alternating twice (``bandsweep.bench.compare_targets``;
+    for haswell (AVX2, AVX-512 off), alternating twice (``bandsweep.cli.bench.compare_targets``;
     the first run compiles the haswell build into its own cache, about 15 s)."""
     benchmark.group = "noise-targets"
     found = benchmark.pedantic(

@@ -14,7 +14,7 @@ import pytest
 COMPILE = """
 import json, time
 t0 = time.perf_counter()
-from bandsweep.run import warm_up
+from bandsweep.simulation.run import warm_up
 t1 = time.perf_counter()
 warm_up(parallel=True)
 print(json.dumps({"import_s": t1 - t0, "compile_s": time.perf_counter() - t1}))
@@ -23,7 +23,7 @@ print(json.dumps({"import_s": t1 - t0, "compile_s": time.perf_counter() - t1}))
 MEMORY = """
 import json, tracemalloc
 from bandsweep import Params, simulate
-from bandsweep.run import warm_up
+from bandsweep.simulation.run import warm_up
 
 def status(key):  # kB figures of /proc/self/status, in bytes
     for line in open("/proc/self/status"):
@@ -89,8 +89,8 @@ def test_memory_512(benchmark):
 
 def test_avx512_against_avx2(benchmark):
     """The noise generator and the 64 x 64 kernel in fresh processes, compiled for the host
-    and for haswell (AVX2), as ``bandsweep bench`` reports them (bandsweep/bench.py)."""
-    from bandsweep import bench
+    and for haswell (AVX2), as ``bandsweep bench`` reports them (bandsweep/cli/bench.py)."""
+    from bandsweep.cli import bench
 
     benchmark.group = "cpu-target"
     if "avx512f" not in bench.numba_target()["vector_features"]:

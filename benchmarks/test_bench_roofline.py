@@ -8,7 +8,7 @@
 
 import pytest
 
-from bandsweep.bench import (
+from bandsweep.cli.bench import (
     PEAK_CHAINS,
     PEAK_ROUNDS,
     Rate,

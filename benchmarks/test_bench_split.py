@@ -9,7 +9,7 @@ before it, in the same session), and the split-bottom cell runs as fast as the p
 
 import pytest
 
-from bandsweep.params import Params
+from bandsweep.engine.params import Params
 from test_bench_kernels import developed_state, record, timed_advance
 
 STEPS = 200
@@ -33,7 +33,7 @@ def test_kernel_split_field(benchmark):
     """The split-bottom cell with its velocity field accumulated (the averaging window)."""
     import numpy as np
 
-    from bandsweep.state import n_profiles
+    from bandsweep.engine.state import n_profiles
 
     benchmark.group = "kernel-cubic-geometry"
     params = _params("split-bottom")

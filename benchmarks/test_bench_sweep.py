@@ -10,11 +10,11 @@ from pathlib import Path
 
 import pytest
 
-from bandsweep.bench import SWEEP_16
+from bandsweep.cli.bench import SWEEP_16
 from bandsweep.sweep.runner import run_sweep
 from bandsweep.sweep.spec import parse_sweep
 
-SWEEP = SWEEP_16  # shared with bandsweep bench (bandsweep/bench.py)
+SWEEP = SWEEP_16  # shared with bandsweep bench (bandsweep/cli/bench.py)
 
 
 @pytest.mark.parametrize("jobs", [1, 2])

@@ -13,7 +13,7 @@ performance.md has the figures.
 import time
 from dataclasses import replace
 
-from bandsweep.bench import run_tax
+from bandsweep.cli.bench import run_tax
 
 
 def test_run_tax(benchmark):

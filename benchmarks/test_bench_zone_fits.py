@@ -1,9 +1,10 @@
 """The split-bottom zone fits' two optimisers on the same inputs (issue 20, item 6).
 
-``bandsweep.split_bottom`` fits the two-zone erf model with two implementations of one least
+``bandsweep.measures.split_bottom`` fits the two-zone erf model with two implementations of one
+least
 squares problem: scipy's bounded ``least_squares`` (trust-region reflective, three starts) for
 the fit of each height, and a hand-written Levenberg-Marquardt, batched over the bootstrap's
-resamples (:func:`~bandsweep.split_bottom.refit_batch`), for the refits behind the errors.
+resamples (:func:`~bandsweep.measures.split_bottom.refit_batch`), for the refits behind the errors.
 Each benchmark here times one of them on a job the other one does now, on the same
 synthetic field, and records in ``extra_info`` how far its answer is from the one the code
 gives (``max_dev_over_err``: the largest difference of c or W over the height's bootstrap
@@ -45,7 +46,7 @@ import numpy as np
 import pytest
 from scipy.optimize import least_squares
 
-from bandsweep import split_bottom as sb
+from bandsweep.measures import split_bottom as sb
 
 NZ = 64
 STRIP = range(16, 48)  # splits at z = 15.5 and 47.5, 32 lines at rest

@@ -152,8 +152,8 @@ def _wrap(rows, name):
 
 
 def _run(params, steps: int) -> tuple[Counter, Counter]:
-    from bandsweep.state import initial_state
-    from bandsweep.stepper import advance
+    from bandsweep.engine.state import initial_state
+    from bandsweep.engine.stepper import advance
 
     state = initial_state(params)
     advance(state, params, 2)  # past the all-zero forces of the initial state
@@ -176,9 +176,9 @@ def count(model: str = "complete", lattice: str = "square", **options) -> dict[s
         for name in PASSES:
             _wrap(rows, name)
         _instrument(MODULES[3])
-        importlib.reload(importlib.import_module("bandsweep.stepper"))
+        importlib.reload(importlib.import_module("bandsweep.engine.stepper"))
         count.done = True
-    from bandsweep.params import Params
+    from bandsweep.engine.params import Params
 
     def params(nx):
         shape = {"nx": nx, "ny": 8}

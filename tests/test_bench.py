@@ -5,7 +5,8 @@ import platform
 
 import pytest
 
-from bandsweep import bench, bench_report, cli
+from bandsweep import cli
+from bandsweep.cli import bench, bench_report
 
 TINY = """
 seed = 2

@@ -13,9 +13,10 @@ import pytest
 from PIL import Image
 
 from bandsweep import load
-from bandsweep.bands import has_band
 from bandsweep.cli import main
-from bandsweep.metrics import SHAPE_METRICS, mass_velocity
+from bandsweep.engine.params import Params
+from bandsweep.measures.bands import has_band
+from bandsweep.measures.metrics import SHAPE_METRICS, mass_velocity
 from bandsweep.paper import claims, figures, measures, report
 from bandsweep.paper.tables import (
     READINGS,
@@ -25,7 +26,6 @@ from bandsweep.paper.tables import (
     reading_of,
     refresh_band_metrics,
 )
-from bandsweep.params import Params
 from bandsweep.sweep import spec
 from bandsweep.sweep.runner import run_sweep
 

@@ -12,7 +12,7 @@ import pytest
 
 import bandsweep
 from bandsweep import cli
-from bandsweep.params import field_names
+from bandsweep.engine.params import field_names
 
 SMALL = ["--nx", "8", "--ny", "8", "--steps", "60", "--warmup", "30"]
 
@@ -361,7 +361,7 @@ def test_summarize_refuses_foreign_parquet_and_unwritable_plots(capsys, tmp_path
 
 
 def test_sweep_size_limits_and_expansion_progress(capsys, tmp_path, monkeypatch):
-    from bandsweep import limits
+    from bandsweep.engine import limits
 
     monkeypatch.setattr(limits, "cores", lambda: 2)  # --jobs 2 is never capped here
 
@@ -385,7 +385,7 @@ def test_sweep_size_limits_and_expansion_progress(capsys, tmp_path, monkeypatch)
 
 
 def test_jobs_above_the_cores_are_capped_with_a_note(capsys, tmp_path, monkeypatch):
-    from bandsweep import limits
+    from bandsweep.engine import limits
     from bandsweep.sweep import runner
 
     seen = {}

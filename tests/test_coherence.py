@@ -1,4 +1,5 @@
-"""The chatter and row coherence of a run (bandsweep.coherence) and the band criterion that
+"""The chatter and row coherence of a run (bandsweep.measures.coherence) and the band criterion
+that
 uses them: the sampling steps, the two shares on hand-made rates, and real runs either side
 of the chatter (issue 18: epsilon = 1e-3 against the defaults)."""
 
@@ -11,9 +12,9 @@ import pandas as pd
 import pytest
 
 from bandsweep import Params, simulate
-from bandsweep.bands import BAND_MAX_REVERSAL, BAND_MIN_COHERENCE, has_band
-from bandsweep.coherence import FlowCounter
-from bandsweep.observers import Pairs, Periodic
+from bandsweep.measures.bands import BAND_MAX_REVERSAL, BAND_MIN_COHERENCE, has_band
+from bandsweep.measures.coherence import FlowCounter
+from bandsweep.simulation.observers import Pairs, Periodic
 
 
 @pytest.mark.parametrize(("period", "phase"), [(2, 0), (5, 3), (500, 10000)])

@@ -10,12 +10,12 @@ import numpy as np
 import pytest
 
 from bandsweep import Params, simulate
+from bandsweep.engine.params import MODELS, PENALTIES, TRANSPORTS
+from bandsweep.engine.state import initial_state, n_profiles
+from bandsweep.engine.stepper import advance
+from bandsweep.engine.workspace import Workspace
 from bandsweep.kernels import arch
 from bandsweep.kernels.arch3d import N_COMPONENTS, PROF_VZ
-from bandsweep.params import MODELS, PENALTIES, TRANSPORTS
-from bandsweep.state import initial_state, n_profiles
-from bandsweep.stepper import advance
-from bandsweep.workspace import Workspace
 from test_kernels import CASES, WALLS, small_params
 
 import naive

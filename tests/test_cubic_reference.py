@@ -11,6 +11,7 @@ import itertools
 import numpy as np
 import pytest
 
+from bandsweep.engine.params import MODELS, PENALTIES, TRANSPORTS, Params
 from bandsweep.kernels.rng import (
     NDRAW_CUBIC,
     TERM_PSI_X,
@@ -29,7 +30,6 @@ from bandsweep.kernels.rng import (
     TERM_ZR,
     TERM_ZU,
 )
-from bandsweep.params import MODELS, PENALTIES, TRANSPORTS, Params
 
 import naive
 from naive import XB, XF, XM, XP, YB, YF, YM, YP, ZD, ZL, ZR, ZU

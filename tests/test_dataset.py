@@ -7,8 +7,8 @@ import pandas as pd
 import pytest
 
 import bandsweep
-from bandsweep.dataset import _profiles, _snapshots, as_grid, to_frame
 from bandsweep.sweep import expand, load_sweep, runner
+from bandsweep.sweep.dataset import _profiles, _snapshots, as_grid, to_frame
 
 from faulty import FaultyTask
 

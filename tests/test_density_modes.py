@@ -14,9 +14,9 @@ import numpy as np
 import pytest
 
 from bandsweep import Params
+from bandsweep.engine.state import initial_state
+from bandsweep.engine.stepper import advance
 from bandsweep.kernels.arch import YM, YP
-from bandsweep.state import initial_state
-from bandsweep.stepper import advance
 
 NY = 24
 ROWS = np.arange(NY)

@@ -8,8 +8,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from bandsweep import _display
-from bandsweep._cli_commands import _describe_result
+from bandsweep.cli.commands import _describe_result
+from bandsweep.measures import display as _display
 from bandsweep.sweep import summarize
 from bandsweep.sweep.definition import swept_parameters
 
@@ -205,7 +205,7 @@ def test_simulate_prints_the_same_way():
 
 
 def test_a_band_near_a_wall_is_named_not_called_no_band():
-    from bandsweep import _display
+    from bandsweep.measures import display as _display
 
     metrics = {
         "band_center": float("nan"), "band_width": float("nan"), "fit_on_bound": True,

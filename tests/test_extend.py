@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from bandsweep import Params, simulate
-from bandsweep.run import MAX_BLOCKS
+from bandsweep.simulation.run import MAX_BLOCKS
 
 #: A small lattice whose 500-step window has not converged at 1000 steps (measured: stationary
 #: False, drift_z 3.5), so that an extended run must go on.

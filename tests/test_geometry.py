@@ -1,4 +1,5 @@
-"""Geometries as units (bandsweep.geometry, bandsweep.boundaries): the driver, the Result and the
+"""Geometries as units (bandsweep.simulation.geometry, bandsweep.engine.boundaries): the driver,
+the Result and the
 sweep's task read a unit, never a geometry's name, so that a third geometry needs none of them
 edited. A toy geometry defined here runs end to end; the two real ones give the boundaries of
 the rules they replaced."""
@@ -10,12 +11,14 @@ import numpy as np
 import pytest
 
 import bandsweep
-from bandsweep import Params, boundaries, geometry, simulate
-from bandsweep import params as params_module
-from bandsweep.geometry import COUETTE, SPLIT_BOTTOM, UNITS, Geometry, geometry_of
+from bandsweep import Params, simulate
+from bandsweep.engine import boundaries
+from bandsweep.engine import params as params_module
+from bandsweep.engine.state import initial_state
 from bandsweep.kernels import arch
-from bandsweep.split_bottom import SPLIT_METRICS
-from bandsweep.state import initial_state
+from bandsweep.measures.split_bottom import SPLIT_METRICS
+from bandsweep.simulation import geometry
+from bandsweep.simulation.geometry import COUETTE, SPLIT_BOTTOM, UNITS, Geometry, geometry_of
 from bandsweep.sweep.task import failed_record, outcome_record
 from bandsweep.sweep.write import fields_table, zones_table
 
@@ -109,7 +112,7 @@ def test_every_geometry_has_one_unit_and_one_boundary_builder():
 
 
 def test_the_driver_result_and_task_name_no_geometry():
-    for path in ("run.py", "result.py", "sweep/task.py"):
+    for path in ("simulation/run.py", "simulation/result.py", "sweep/task.py"):
         text = (SRC / path).read_text().lower()
         for word in ("split", "strip", "couette"):
             assert word not in text, f"{path} names {word!r}"

@@ -26,7 +26,8 @@ import hashlib
 import numpy as np
 import pytest
 
-from bandsweep import Params, metric_specs, simulate
+from bandsweep import Params, simulate
+from bandsweep.measures import metric_specs
 
 RUNS = {
     "square-complete": dict(nx=12, ny=10, steps=300, warmup=100, seed=11),

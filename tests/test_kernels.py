@@ -5,13 +5,13 @@ import itertools
 import numpy as np
 import pytest
 
-from bandsweep.agglomeration import EpisodeCounter
+from bandsweep.engine.params import MODELS, PENALTIES, TRANSPORTS, Params
+from bandsweep.engine.state import initial_state
+from bandsweep.engine.stepper import advance
 from bandsweep.kernels import arch
 from bandsweep.kernels.step import Sample
-from bandsweep.observers import Periodic
-from bandsweep.params import MODELS, PENALTIES, TRANSPORTS, Params
-from bandsweep.state import initial_state
-from bandsweep.stepper import advance
+from bandsweep.measures.agglomeration import EpisodeCounter
+from bandsweep.simulation.observers import Periodic
 
 import naive
 from conftest import KERNEL_ATOL, KERNEL_RTOL, NO_JIT, reference_only, steps

@@ -1,11 +1,11 @@
-"""Lattice arrays at staggered page offsets (bandsweep._layout): where they lie, not what."""
+"""Lattice arrays at staggered page offsets (bandsweep.engine.layout): where they lie, not what."""
 
 import numpy as np
 
-from bandsweep import _layout
-from bandsweep.params import Params
-from bandsweep.state import initial_state
-from bandsweep.workspace import Workspace
+from bandsweep.engine import layout as _layout
+from bandsweep.engine.params import Params
+from bandsweep.engine.state import initial_state
+from bandsweep.engine.workspace import Workspace
 
 
 def test_each_slot_starts_at_its_own_offset_within_a_page():

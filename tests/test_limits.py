@@ -13,9 +13,9 @@ from pathlib import Path
 
 import pytest
 
-from bandsweep import limits
-from bandsweep.params import Params
-from bandsweep.run import simulate
+from bandsweep.engine import limits
+from bandsweep.engine.params import Params
+from bandsweep.simulation.run import simulate
 
 #: Shapes measured in one process that loads the kernels once and forks a child per shape:
 #: a child's peak RSS starts from the parent's current RSS, so the child's peak is that of the
@@ -36,8 +36,8 @@ MEASURE = textwrap.dedent(
     """
     import json, os, resource, sys
     import pyarrow.parquet as pq
-    from bandsweep.params import Params
-    from bandsweep.run import warm_up
+    from bandsweep.engine.params import Params
+    from bandsweep.simulation.run import warm_up
     from bandsweep.sweep import write
     from bandsweep.sweep.task import run_task
 

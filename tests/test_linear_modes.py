@@ -8,7 +8,7 @@ glued wall rows held at zero). Its matrix is built column by column from the ref
 import numpy as np
 import pytest
 
-from bandsweep.params import Params
+from bandsweep.engine.params import Params
 
 import naive
 

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 from scipy.special import erf, erfinv
 
-from bandsweep import blocks
-from bandsweep.blocks import (
+from bandsweep.measures import blocks
+from bandsweep.measures.blocks import (
     ERROR_MEASURES,
     autocorrelation_time,
     band_block_series,
@@ -18,7 +18,7 @@ from bandsweep.blocks import (
     stationary_start,
     window_metrics,
 )
-from bandsweep.metrics import ERF_10_90, band_metrics, band_position, density_metrics
+from bandsweep.measures.metrics import ERF_10_90, band_metrics, band_position, density_metrics
 
 # Noise-free fits: the optimiser stops at a relative step of 1e-10, far below this.
 EXACT_TOL = 1e-6
@@ -524,7 +524,7 @@ def test_rows_lagging_their_plateau_next_to_a_wall_do_not_count_as_the_transitio
 
 
 def test_profile_shape_metrics_of_a_profile_resting_at_the_bottom_wall():
-    from bandsweep.metrics import SHAPE_METRICS, profile_shape_metrics
+    from bandsweep.measures.metrics import SHAPE_METRICS, profile_shape_metrics
 
     y = np.linspace(0.0, 1.0, 6)
     v = np.array([0.0, 0.5, 0.6, 0.7, 0.9, 1.0])  # bottom wall at rest, top wall at 1
@@ -545,7 +545,7 @@ def test_profile_shape_metrics_of_a_profile_resting_at_the_bottom_wall():
 
 
 def test_force_line_residual_is_zero_on_a_line_and_grows_with_an_s_shape():
-    from bandsweep.metrics import force_line_residual
+    from bandsweep.measures.metrics import force_line_residual
 
     y = np.linspace(0.0, 1.0, 34)
     line = 4.0 * y - 2.0  # walls at -2 and +2, the rows between on the line
@@ -565,7 +565,7 @@ def test_force_line_residual_is_zero_on_a_line_and_grows_with_an_s_shape():
 
 
 def test_tanh_rmse_is_the_residual_of_a_tanh_fit():
-    from bandsweep.bands import fit_erf, tanh_rmse
+    from bandsweep.measures.bands import fit_erf, tanh_rmse
 
     y = np.linspace(0.0, 1.0, 31)
     assert tanh_rmse(y, 0.2 + 0.7 * np.tanh((y - 0.4) / 0.1)) < 1e-8  # a tanh: no residual
@@ -578,7 +578,7 @@ def test_tanh_rmse_is_the_residual_of_a_tanh_fit():
 
 
 def test_band_position_is_the_sign_change_nearest_mid_gap():
-    from bandsweep.bands import band_position
+    from bandsweep.measures.bands import band_position
 
     y = np.linspace(0.0, 1.0, 5)
     assert band_position(y, np.array([-1.0, -0.5, 0.5, 1.0, 1.0])) == pytest.approx(0.375)
@@ -588,7 +588,7 @@ def test_band_position_is_the_sign_change_nearest_mid_gap():
 
 def test_a_run_reports_its_shape_metrics():
     from bandsweep import Params, simulate
-    from bandsweep.metrics import SHAPE_METRICS
+    from bandsweep.measures.metrics import SHAPE_METRICS
 
     result = simulate(Params(nx=8, ny=8, steps=60, warmup=20, seed=3))
     assert all(math.isfinite(result.metrics[k]) for k in SHAPE_METRICS)

@@ -4,7 +4,7 @@ import dataclasses
 
 import pytest
 
-from bandsweep.params import Params, ParamsError, field_names
+from bandsweep.engine.params import Params, ParamsError, field_names
 
 
 def test_defaults_are_the_papers_complete_model():
@@ -202,7 +202,7 @@ def test_physically_meaningless_values_are_refused(field, value, message):
 def test_every_bound_has_its_reason_in_the_model_docs():
     from pathlib import Path
 
-    from bandsweep.params import RANGES
+    from bandsweep.engine.params import RANGES
 
     table = (Path(__file__).parents[1] / "docs" / "model.md").read_text()
     for name, (low, high, _) in RANGES.items():
@@ -223,7 +223,7 @@ def test_each_error_is_a_params_error_that_carries_its_field(field, value, messa
 
 
 def test_field_kinds_come_from_the_type_hints():
-    from bandsweep.params import FIELD_KINDS
+    from bandsweep.engine.params import FIELD_KINDS
 
     assert FIELD_KINDS["nz"] == "int" and FIELD_KINDS["F0"] == "float"  # int | None, float | None
     assert FIELD_KINDS["model"] == "str"

@@ -1,4 +1,4 @@
-"""Each Params field's help is written once (bandsweep.params_help): the CLI shows it, and
+"""Each Params field's help is written once (bandsweep.engine.params_help): the CLI shows it, and
 docs/model.md's parameter table says the same, so the two cannot drift apart."""
 
 from pathlib import Path
@@ -6,8 +6,8 @@ from pathlib import Path
 import pytest
 
 from bandsweep.cli import build_parser
-from bandsweep.params import field_names
-from bandsweep.params_help import FIELD_HELP
+from bandsweep.engine.params import field_names
+from bandsweep.engine.params_help import FIELD_HELP
 
 MODEL_MD = Path(__file__).resolve().parents[1] / "docs" / "model.md"
 

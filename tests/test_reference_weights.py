@@ -22,9 +22,9 @@ import itertools
 import numpy as np
 import pytest
 
-from bandsweep.params import MODELS, Params
-from bandsweep.state import initial_state
-from bandsweep.stepper import advance
+from bandsweep.engine.params import MODELS, Params
+from bandsweep.engine.state import initial_state
+from bandsweep.engine.stepper import advance
 
 import naive
 from naive import XB, XF, XM, XP, YB, YF, YM, YP, ZD, ZL, ZR, ZU

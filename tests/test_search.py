@@ -1,4 +1,4 @@
-"""The claims search's design and its sweep files (bandsweep.search)."""
+"""The claims search's design and its sweep files (bandsweep.paper.search)."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from bandsweep import search
+from bandsweep.paper import search
 from bandsweep.sweep.parse import load_sweep
 
 SWEEPS = Path(__file__).parents[1] / "sweeps"

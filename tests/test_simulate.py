@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 
 from bandsweep import Params, simulate
-from bandsweep.params import MODELS, PENALTIES, TRANSPORTS
-from bandsweep.result import STATUS_DIVERGED, STATUS_OK
-from bandsweep.run import MAX_BLOCKS
+from bandsweep.engine.params import MODELS, PENALTIES, TRANSPORTS
+from bandsweep.simulation.result import STATUS_DIVERGED, STATUS_OK
+from bandsweep.simulation.run import MAX_BLOCKS
 
 SMALL = dict(nx=12, ny=10, steps=400, warmup=200)
 
@@ -138,7 +138,7 @@ def block_series_one_by_one(series, start, sizes):
 
 
 def test_block_means_of_the_series_are_the_slices_one_by_one_bit_for_bit():
-    from bandsweep.result import _block_series
+    from bandsweep.simulation.result import _block_series
 
     rng = np.random.default_rng(1)
     for trial in range(300):

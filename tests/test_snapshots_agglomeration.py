@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 
 import bandsweep
-from bandsweep.agglomeration import EpisodeCounter
-from bandsweep.observers import Periodic
-from bandsweep.params import Params
-from bandsweep.run import simulate
+from bandsweep.engine.params import Params
+from bandsweep.measures.agglomeration import EpisodeCounter
+from bandsweep.simulation.observers import Periodic
+from bandsweep.simulation.run import simulate
 from bandsweep.sweep import spec
 from bandsweep.sweep.runner import run_sweep
 

@@ -11,10 +11,10 @@ import numpy as np
 import pytest
 
 from bandsweep import Params, simulate
+from bandsweep.engine.state import initial_state, n_profiles
+from bandsweep.engine.stepper import advance
 from bandsweep.kernels import arch
 from bandsweep.kernels.arch3d import XB, XF, ZD, ZL, ZR, ZU
-from bandsweep.state import initial_state, n_profiles
-from bandsweep.stepper import advance
 
 XP, XM = arch.XP, arch.XM
 

@@ -1,4 +1,5 @@
-"""The split-bottom cell's measures (bandsweep.split_bottom) on synthetic fields of known zones,
+"""The split-bottom cell's measures (bandsweep.measures.split_bottom) on synthetic fields of known
+zones,
 and once on a tiny simulated cell."""
 
 import math
@@ -9,7 +10,7 @@ import pytest
 from scipy.special import erf
 
 from bandsweep import Params, simulate
-from bandsweep.split_bottom import (
+from bandsweep.measures.split_bottom import (
     COLUMNS,
     SPLIT_METRICS,
     ZONE_VALUES,
@@ -230,7 +231,7 @@ def test_merge_height_is_where_the_part_at_rest_moves_at_half_the_strip_speed():
     # the part at rest lifted uniformly by 0.1 h strip speeds under a plug of 0.9: it passes
     # half the speed over the strip centre (0.45) first at h = 5; the fits of such rows, a
     # bump on an offset, must not pass for zones (no amplitude above 1.5 strip speeds)
-    from bandsweep.split_bottom import merge_height
+    from bandsweep.measures.split_bottom import merge_height
 
     heights = np.arange(12)
     field, _ = synthetic(0.9, 0.0, 1.0, noise=0.0)
@@ -253,7 +254,7 @@ def test_merge_height_is_where_the_part_at_rest_moves_at_half_the_strip_speed():
 
 
 def test_zone_fits_stored_before_above_merge_are_judged_as_zone_fits_judges():
-    from bandsweep.split_bottom import judge_stored_zones
+    from bandsweep.measures.split_bottom import judge_stored_zones
 
     heights = np.arange(12)
     field, _ = synthetic(0.9, 0.0, np.linspace(1.0, 3.0, 12), noise=0.0)

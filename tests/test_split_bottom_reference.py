@@ -21,9 +21,9 @@ import numpy as np
 import pytest
 
 from bandsweep import Params
+from bandsweep.engine.state import initial_state, n_profiles
+from bandsweep.engine.stepper import advance
 from bandsweep.kernels import arch
-from bandsweep.state import initial_state, n_profiles
-from bandsweep.stepper import advance
 
 import naive
 from conftest import KERNEL_ATOL, KERNEL_RTOL, NO_JIT, reference_only, steps

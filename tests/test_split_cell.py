@@ -8,12 +8,13 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 
-from bandsweep import load, load_fields, load_zones, simulate, split_bottom
+from bandsweep import load, load_fields, load_zones, simulate
 from bandsweep.cli import main
+from bandsweep.engine.params import Params
+from bandsweep.measures import split_bottom
 from bandsweep.paper import report, split_cell
 from bandsweep.paper.measures import mean_sem
 from bandsweep.paper.tables import load_tables
-from bandsweep.params import Params
 from bandsweep.sweep import ledger, spec
 from bandsweep.sweep.runner import run_sweep
 

@@ -21,8 +21,8 @@ import itertools
 import numpy as np
 import pytest
 
+from bandsweep.engine.params import MODELS
 from bandsweep.kernels import arch
-from bandsweep.params import MODELS
 from test_cubic import cubic, run_with_profile
 from test_kernels import small_params
 

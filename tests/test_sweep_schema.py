@@ -13,10 +13,11 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 
-from bandsweep import _display, agglomeration, dataset, metric_specs, metrics
-from bandsweep.params import FIELD_KINDS, Params
-from bandsweep.run import simulate, warm_up
-from bandsweep.sweep import schema, store
+from bandsweep.engine.params import FIELD_KINDS, Params
+from bandsweep.measures import agglomeration, metric_specs, metrics
+from bandsweep.measures import display as _display
+from bandsweep.simulation.run import simulate, warm_up
+from bandsweep.sweep import dataset, schema, store
 from bandsweep.sweep.parts import METADATA_KEY, part_name, read_declared
 from bandsweep.sweep.resume import reconcile
 from bandsweep.sweep.spec import Run, run_id
@@ -176,7 +177,7 @@ def test_a_session_resumes_a_directory_of_an_earlier_version(legacy_dir):
 
 # -- the metrics' one declaration -----------------------------------------------------------------
 DOCS = Path(__file__).resolve().parents[1] / "docs" / "sweeps.md"
-TABLE_BEGIN = "<!-- metric table: generated from bandsweep.metric_specs -->\n"
+TABLE_BEGIN = "<!-- metric table: generated from bandsweep.measures.metric_specs -->\n"
 TABLE_END = "\n<!-- metric table: end -->"
 
 
@@ -184,8 +185,8 @@ def test_the_docs_metric_table_is_the_declaration():
     text = DOCS.read_text(encoding="utf-8")
     documented = text[text.index(TABLE_BEGIN) + len(TABLE_BEGIN) : text.index(TABLE_END)]
     assert documented == metric_specs.docs_table(), (
-        "docs/sweeps.md's metric table differs from bandsweep.metric_specs.METRICS: paste the "
-        "output of `python -m bandsweep.metric_specs` between its markers"
+        "docs/sweeps.md's metric table differs from bandsweep.measures.metric_specs.METRICS: "
+        "paste the output of `python -m bandsweep.measures.metric_specs` between its markers"
     )
 
 

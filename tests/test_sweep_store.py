@@ -11,7 +11,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 
-from bandsweep.params import Params, field_names
+from bandsweep.engine.params import Params, field_names
 from bandsweep.sweep import store
 from bandsweep.sweep.manifest import write_manifest
 from bandsweep.sweep.parts import (

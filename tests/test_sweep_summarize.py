@@ -8,7 +8,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from bandsweep.params import Params
+from bandsweep.engine.params import Params
 from bandsweep.sweep import summarize
 from bandsweep.sweep.definition import swept_parameters
 

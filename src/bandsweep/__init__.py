@@ -8,9 +8,9 @@
 
 from bandsweep import _config  # noqa: F401  (sets Numba's cache directory before numba loads)
 from bandsweep._version import __version__
-from bandsweep.params import Params, ParamsError
-from bandsweep.result import Result
-from bandsweep.run import simulate
+from bandsweep.engine.params import Params, ParamsError
+from bandsweep.simulation.result import Result
+from bandsweep.simulation.run import simulate
 
 __all__ = [
     "Params", "ParamsError", "Result", "__version__", "load", "load_dataset", "load_fields",
@@ -61,8 +61,8 @@ def load_zones(path):
 def load_dataset(path, table="profiles"):
     """Profiles (or ``table="snapshots"``) of a sweep directory as an ``xarray.Dataset``:
     dimensions ``run`` and ``y`` (``step``, ``i``, ``j``), the swept parameters indexed
-    coordinates of ``run`` (see :func:`bandsweep.dataset.load_dataset`; needs the ``xarray``
+    coordinates of ``run`` (see :func:`bandsweep.sweep.dataset.load_dataset`; needs the ``xarray``
     extra)."""
-    from bandsweep.dataset import load_dataset as _load_dataset  # deferred: pandas, pyarrow
+    from bandsweep.sweep.dataset import load_dataset as _load_dataset  # deferred: pandas, pyarrow
 
     return _load_dataset(path, table)

@@ -11,7 +11,7 @@ O of the same cell, the touching face T of the neighbouring cell and itself S:
     S' = a_line (L1 + L2) + a_opp O + a_touch T + a_self S
          + c1 [theta(T - S) - 1/2] + c2 P(psi) + sigma eta
 
-The presets choose the weights (``bandsweep.coefficients.force_weights``). Cell indices are
+The presets choose the weights (``bandsweep.engine.coefficients.force_weights``). Cell indices are
 unsigned (``rows.py`` says why); a row of the cubic lattice is one flat line of nz nx cells.
 """
 

@@ -14,8 +14,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from bandsweep.agglomeration import SAMPLE_EVERY
-from bandsweep.bands import has_band
+from bandsweep.measures.agglomeration import SAMPLE_EVERY
+from bandsweep.measures.bands import has_band
 from bandsweep.paper.measures import (
     at_wall_ratio,
     fit_power_law,

@@ -23,12 +23,13 @@ from typing import cast
 import numpy as np
 from matplotlib.ticker import LogLocator, NullFormatter, ScalarFormatter
 
-from bandsweep import bands, search
-from bandsweep.metrics import mass_velocity
-from bandsweep.paper import canvas, measures
+from bandsweep.measures import bands
+from bandsweep.measures.metrics import mass_velocity
+from bandsweep.paper import measures, search
 from bandsweep.paper.snapshots import SNAPSHOT_DEFAULTS, SNAPSHOT_GROUP, snapshot_figure
 from bandsweep.paper.split_cell import draw_split
 from bandsweep.paper.tables import WALL_CASES, Tables, at_paper_values, reading_mask, reading_of
+from bandsweep.plots import canvas
 from bandsweep.sweep.adaptive_plots import map_figure
 
 #: Beyond this many configurations a profile figure shows their average (like Figure 7).

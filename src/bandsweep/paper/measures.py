@@ -1,9 +1,10 @@
 """Measures of the runs in sweep tables: means with standard errors, phase grids (by the band
-criterion, :func:`bandsweep.bands.has_band`), row organisation, power-law width fits and
+criterion, :func:`bandsweep.measures.bands.has_band`), row organisation, power-law width fits and
 lattice comparison.
 
 Every band measure is a column of the runs table, measured by the run
-(``bandsweep.metrics.run_metrics``) and, for tables of older versions, again from the stored
+(``bandsweep.measures.metrics.run_metrics``) and, for tables of older versions, again from the
+stored
 profiles through the same functions (``tables.refresh_band_metrics``): nothing here measures a
 profile again.
 """
@@ -16,9 +17,9 @@ from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 
-from bandsweep.bands import BAND_MIN_R2, has_band
+from bandsweep.engine.params import PRESET_DEFAULTS
+from bandsweep.measures.bands import BAND_MIN_R2, has_band
 from bandsweep.paper.tables import Tables, at_paper_values, reading_mask
-from bandsweep.params import PRESET_DEFAULTS
 
 if TYPE_CHECKING:
     import pandas as pd

@@ -6,7 +6,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from bandsweep import search
+from bandsweep.paper import search
 from bandsweep.paper.claims import Claim, all_claims
 from bandsweep.paper.measures import (
     erf_shape,

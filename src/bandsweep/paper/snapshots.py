@@ -7,8 +7,9 @@ from pathlib import Path
 
 import numpy as np
 
-from bandsweep.paper import canvas, claims, measures
+from bandsweep.paper import claims, measures
 from bandsweep.paper.tables import Tables, reading_of
+from bandsweep.plots import canvas
 
 ZOOM_ROWS = 4  # rows each side of the band centre in the zoom panel
 

@@ -1,7 +1,7 @@
 """The split-bottom cell against its experiments: summary, W(H) law, collapse, dome, figures.
 
 Reads the split-bottom runs of sweep directories (``Tables.split``: their runs, fields and
-zone fits, ``bandsweep.split_bottom``) and writes what docs/results.md's "The split-bottom
+zone fits, ``bandsweep.measures.split_bottom``) and writes what docs/results.md's "The split-bottom
 cell" says: per reading and filling H, the surface zone's width W (erf width, cells) and
 centre, the plug's speed, whether the moving region reaches the surface or closes into a dome;
 the exponent of W(H) against Fenistein and van Hecke's H^(2/3); the collapse of the surface
@@ -15,11 +15,11 @@ from pathlib import Path
 
 import numpy as np
 
-from bandsweep import split_bottom
-from bandsweep.paper.canvas import figure, save
+from bandsweep.engine.params import strip_lines
+from bandsweep.measures import split_bottom
 from bandsweep.paper.measures import PowerLaw, fit_power_law, fmt, mean_sem
 from bandsweep.paper.tables import Tables, reading_of
-from bandsweep.params import strip_lines
+from bandsweep.plots.canvas import figure, save
 
 #: The readings the section reports, in this order (others are listed after them): the
 #: planar readings' names, with "faces=line" where the face averages are not the split-bottom

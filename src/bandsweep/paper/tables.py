@@ -17,9 +17,14 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from bandsweep.metrics import mass_velocity, merged, profile_band_metrics, profile_shape_metrics
-from bandsweep.params import PRESET_DEFAULTS, Params
-from bandsweep.split_bottom import SplitField, split_metrics
+from bandsweep.engine.params import PRESET_DEFAULTS, Params
+from bandsweep.measures.metrics import (
+    mass_velocity,
+    merged,
+    profile_band_metrics,
+    profile_shape_metrics,
+)
+from bandsweep.measures.split_bottom import SplitField, split_metrics
 from bandsweep.sweep import store
 from bandsweep.sweep.adaptive import spec_of
 from bandsweep.sweep.definition import LATER_FIELDS_OMITTED_AT, safe_name
@@ -155,7 +160,8 @@ def load_tables(directories: Iterable[str | Path], reference: Params | None = No
 
 def refresh_band_metrics(runs, profiles):
     """The runs table with its band metrics measured again from the stored profiles, with
-    today's ``bandsweep.metrics`` (the verdicts then follow the current definitions, whatever
+    today's ``bandsweep.measures.metrics`` (the verdicts then follow the current definitions,
+    whatever
     version wrote the tables): on the interior rows' mass-flux velocity, and the ``_rate``
     twins on the requested rate, and the profile's shape (``metrics.SHAPE_METRICS``), as
     ``metrics.run_metrics`` does during a run. The bootstrap errors and the other metrics are
@@ -198,7 +204,8 @@ def _force(group):
 def refresh_split_metrics(runs, fields, zones):
     """The split-bottom runs table with its split metrics (``split_bottom.SPLIT_METRICS``)
     measured again from the stored velocity fields and zone fits, with today's
-    :func:`bandsweep.split_bottom.split_metrics`, as ``split_bottom.run_split_metrics`` does
+    :func:`bandsweep.measures.split_bottom.split_metrics`, as ``split_bottom.run_split_metrics``
+    does
     during a run: ``zones`` are the zone fits as ``bandsweep.load_zones`` returns them (a part
     written before ``above_merge`` judged by today's rule), so the surface zone of a run is its
     zones table's row at h = H. For a run written by this version the values are its own, bit

@@ -42,8 +42,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from bandsweep import params as params_module
-from bandsweep.bands import has_band
+from bandsweep.engine import params as params_module
+from bandsweep.measures.bands import has_band
 from bandsweep.sweep.definition import (
     RATIO_SEPARATOR,
     Axis,
@@ -81,7 +81,8 @@ WHERE = "[adaptive]"
 
 # -- indicators -----------------------------------------------------------------------------------
 def _has_band(runs: pd.DataFrame) -> Any:
-    """1 where the run has a band by the claims' criterion (:func:`bandsweep.bands.has_band`: a
+    """1 where the run has a band by the claims' criterion
+    (:func:`bandsweep.measures.bands.has_band`: a
     converged erf fit inside the gap, R^2 >= 0.9, 10-90 width <= a third of the gap, rows whose
     cells move together), else 0 (a diverged run too)."""
     return has_band(runs).astype(float)

@@ -11,7 +11,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from bandsweep.paper import canvas
+from bandsweep.plots import canvas
 from bandsweep.sweep import store
 from bandsweep.sweep.adaptive import INDICATORS, AdaptiveSpec, point_value, run_values
 from bandsweep.sweep.definition import RATIO_SEPARATOR, swept_parameters

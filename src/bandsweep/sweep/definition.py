@@ -16,7 +16,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from bandsweep.params import DEFAULT_ERR_TARGET, Params, field_names
+from bandsweep.engine.params import DEFAULT_ERR_TARGET, Params, field_names
 
 if TYPE_CHECKING:
     from bandsweep.sweep.adaptive import AdaptiveSpec
@@ -27,7 +27,7 @@ TOP_LEVEL_KEYS = (
 #: ``A_over_B = r`` sets field A to ``r * B``.
 RATIO_SEPARATOR = "_over_"
 #: Bumped when the canonical form hashed by :func:`run_id` changes (it changes every run_id).
-RUN_ID_SCHEME = "bandsweep.run/1"
+RUN_ID_SCHEME = "bandsweep.simulation.run/1"
 RUN_ID_HEX_CHARS = 16
 #: Fields left out of a square-lattice run's canonical form (their values are fixed there).
 SQUARE_ONLY_DEFAULTS = ("lattice", "nz", "components")

@@ -9,8 +9,8 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-from bandsweep import params as params_module
-from bandsweep.params import Params
+from bandsweep.engine import params as params_module
+from bandsweep.engine.params import Params
 from bandsweep.sweep.definition import RATIO_SEPARATOR, Run, Sweep, SweepError, run_id, run_seed
 
 
@@ -39,7 +39,8 @@ def expand(sweep: Sweep, progress=None) -> list[Run]:
     Raises
     ------
     SweepError
-        The first run that :class:`~bandsweep.params.Params` rejects, naming the key and value
+        The first run that :class:`~bandsweep.engine.params.Params` rejects, naming the key and
+        value
         that caused it; or two runs that are the same run (a repeated value).
     """
     if sweep.adaptive is not None:

@@ -8,7 +8,7 @@ from pathlib import Path
 import pyarrow as pa
 import pyarrow.compute as pc
 
-from bandsweep.split_bottom import SplitField, judge_stored_zones
+from bandsweep.measures.split_bottom import SplitField, judge_stored_zones
 from bandsweep.sweep.parts import (
     DAMAGE_ERRORS,
     METADATA_KEY,
@@ -202,11 +202,13 @@ def load_fields(path: str | Path):
 
 def load_zones(path: str | Path):
     """The split-bottom cell's shear-zone fits of a sweep directory, one row per run and
-    height (``bandsweep.split_bottom.zone_fits``), sorted by run_id and height.
+    height (``bandsweep.measures.split_bottom.zone_fits``), sorted by run_id and height.
 
     These are the zones the report reads (``bandsweep claims``). A part written before the
-    ``above_merge`` column is judged as :func:`~bandsweep.split_bottom.zone_fits` judges today
-    (:func:`~bandsweep.split_bottom.judge_stored_zones`, on the run's stored velocity field):
+    ``above_merge`` column is judged as :func:`~bandsweep.measures.split_bottom.zone_fits` judges
+    today
+    (:func:`~bandsweep.measures.split_bottom.judge_stored_zones`, on the run's stored velocity
+    field):
     no zone at or above the run's merge height, nor on today's fit bounds.
     """
     _, single = _runs_path(Path(path))
@@ -222,7 +224,7 @@ def load_zones(path: str | Path):
 
 def _judged_legacy_zones(out: Path, zones, legacy):
     """``zones`` with the runs that have rows without ``above_merge`` (written before it)
-    judged by :func:`bandsweep.split_bottom.judge_stored_zones` on their stored fields."""
+    judged by :func:`bandsweep.measures.split_bottom.judge_stored_zones` on their stored fields."""
     import pandas as pd
 
     old = set(zones.loc[legacy, "run_id"])

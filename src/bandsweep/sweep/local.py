@@ -12,8 +12,8 @@ from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from bandsweep import limits
-from bandsweep.params import Params
+from bandsweep.engine import limits
+from bandsweep.engine.params import Params
 from bandsweep.sweep.task import Announced, TaskFunction, failed_record, start_worker
 
 #: One run's arguments to the task: ``(run_id, params, snapshot_steps)``.
@@ -42,7 +42,7 @@ def serial(tasks: Sequence[Task], task: TaskFunction) -> Iterator[dict]:
 @dataclass(frozen=True)
 class RunTimeout:
     """The time limit of a run on a local worker: ``factor`` times its expected time
-    (:func:`bandsweep.limits.run_seconds`, from its cells and steps), at least ``floor``
+    (:func:`bandsweep.engine.limits.run_seconds`, from its cells and steps), at least ``floor``
     seconds, counted from when a worker starts the run (after its start-up)."""
 
     factor: float = limits.DEFAULT_RUN_TIMEOUT_FACTOR

@@ -29,7 +29,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from bandsweep import params as params_module
+from bandsweep.engine import params as params_module
 from bandsweep.sweep.adaptive import read_adaptive
 from bandsweep.sweep.definition import (
     RATIO_SEPARATOR,

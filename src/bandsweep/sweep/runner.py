@@ -22,9 +22,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from bandsweep import limits
-from bandsweep._progress import Progress
-from bandsweep.run import warm_up
+from bandsweep.engine import limits
+from bandsweep.simulation.run import warm_up
 from bandsweep.sweep import store
 from bandsweep.sweep.adaptive import run_adaptive
 from bandsweep.sweep.chunks import (
@@ -52,6 +51,7 @@ from bandsweep.sweep.local import (
 )
 from bandsweep.sweep.manifest import MANIFEST_FORMAT, isoformat, utc_now, versions, write_manifest
 from bandsweep.sweep.parts import check_writable, locked
+from bandsweep.sweep.progress import Progress
 from bandsweep.sweep.resume import reconcile
 from bandsweep.sweep.schema import PAIRED, STATUS_FAILED, STATUSES
 from bandsweep.sweep.spec import Run, Sweep, SweepError, expand, n_runs

@@ -4,8 +4,10 @@ Every part is written with these schemas and read back through them
 (``pyarrow.dataset.dataset(path, schema=...)``), so a table's columns and their types never
 depend on what a session happened to compute: a column that a part lacks (a part written by an
 older version, before the column existed) reads as null. The Params columns come from
-:data:`bandsweep.params.FIELD_KINDS`; the metric columns from :data:`METRIC_COLUMNS`, read off
-the metrics' one declaration (:mod:`bandsweep.metric_specs`), which a test holds equal to what
+:data:`bandsweep.engine.params.FIELD_KINDS`; the metric columns from :data:`METRIC_COLUMNS`, read
+off
+the metrics' one declaration (:mod:`bandsweep.measures.metric_specs`), which a test holds equal to
+what
 ``bandsweep.simulate`` returns.
 """
 
@@ -15,8 +17,8 @@ from collections.abc import Sequence
 
 import pyarrow as pa
 
-from bandsweep import params as params_module
-from bandsweep.metric_specs import METRICS
+from bandsweep.engine import params as params_module
+from bandsweep.measures.metric_specs import METRICS
 from bandsweep.sweep.definition import RATIO_SEPARATOR
 
 #: The tables of a sweep directory, each a subdirectory of parts.
@@ -49,7 +51,8 @@ CATEGORIES = {
 }
 
 #: The metric columns of the runs table, in order, with their kind: the keys of a run's
-#: ``Result.metrics``, as :data:`bandsweep.metric_specs.METRICS` declares them (tables written
+#: ``Result.metrics``, as :data:`bandsweep.measures.metric_specs.METRICS` declares them (tables
+#: written
 #: before the window's errors have ``n_boot_converged``, a bootstrap's count, which reads no
 #: more). Every metric column is nullable: a failed run has none, and a diverged run has no
 #: integer or boolean metric (its NaN is stored as null).
@@ -65,7 +68,7 @@ SNAPSHOT_FIELDS = ("vx", "vy", "psi")
 FIELD_COLUMNS = ("velocity", "density", "flux")
 #: Columns of the split-bottom cell's zones table after ``run_id`` and ``height`` (floats),
 #: then the flags ``ok`` and ``above_merge`` (:data:`ZONE_FLAGS`): the shear zone's fit across
-#: the splits at each height (``bandsweep.split_bottom.zone_fits``).
+#: the splits at each height (``bandsweep.measures.split_bottom.zone_fits``).
 ZONE_COLUMNS = ("centre", "centre_err", "width", "width_err", "amplitude", "r2")
 #: The zones table's flags: ``ok`` (a zone was measured at that height) and ``above_merge``
 #: (the height is at or above the run's ``merge_height``: no zone; null in parts written

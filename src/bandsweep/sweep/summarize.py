@@ -7,7 +7,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from bandsweep import _display
+from bandsweep.measures import display as _display
 from bandsweep.sweep.adaptive import spec_of
 from bandsweep.sweep.adaptive_plots import write_maps
 from bandsweep.sweep.definition import RATIO_SEPARATOR, swept_parameters
@@ -130,7 +130,8 @@ def summary_table(runs, by: Sequence[str] | None = None):
 def format_table(table, by: Sequence[str]) -> str:
     """The summary as text, one line per grid point: the swept parameters, each to one number
     of decimals per column, and ``mean ± sem`` per metric to the metric's fixed decimals
-    (:data:`bandsweep._display.DECIMALS`). A metric no ok run measured shows what its values
+    (:data:`bandsweep.measures.display.DECIMALS`). A metric no ok run measured shows what its
+    values
     are (``at bottom wall``, ``no band``, ``no fit``, ``—``); ``[k/n]`` marks a mean over k of
     the n ok runs, explained under the table."""
     import pandas as pd

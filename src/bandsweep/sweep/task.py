@@ -12,8 +12,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from bandsweep.geometry import RECORD_PARTS
-from bandsweep.params import Params
+from bandsweep.engine.params import Params
+from bandsweep.simulation.geometry import RECORD_PARTS
+from bandsweep.simulation.run import simulate, warm_up
 from bandsweep.sweep.schema import PROFILE_COLUMNS, STATUS_FAILED
 
 #: A local worker process checks this often (seconds) that the sweep's process still lives.
@@ -34,8 +35,6 @@ def _prepare_worker(lattice: str = "square") -> None:
 
     numba.set_num_threads(1)
     if lattice not in worker_ready:
-        from bandsweep.run import warm_up
-
         warm_up(lattice=lattice)
         worker_ready.add(lattice)
 
@@ -112,7 +111,6 @@ def run_task(
         ``steps_done``, ``metrics`` (dict), ``profiles`` (dict of arrays, None if failed) and
         ``snapshots`` (``{step: {"vx", "vy", "psi"}}``, None without snapshot steps).
     """
-    from bandsweep.run import simulate
 
     _prepare_worker(params.get("lattice", "square"))
     t0 = time.perf_counter()

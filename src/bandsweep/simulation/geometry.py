@@ -1,7 +1,7 @@
 """The geometries a run can have, each one unit the driver is handed (:func:`bandsweep.simulate`).
 
 A :class:`Geometry` says what a run in it needs beyond the planar profiles every run has: its
-boundaries (a builder of :mod:`bandsweep.boundaries`, which the engine selects by
+boundaries (a builder of :mod:`bandsweep.engine.boundaries`, which the engine selects by
 ``Params.geometry``), the line fields the kernels accumulate for it, the measures taken when
 the run ends, and the parts of a sweep's record they fill. The time loop, the :class:`Result`
 and the sweep's task read only these, never the geometry's name: a new geometry is a builder
@@ -20,12 +20,12 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from bandsweep import boundaries
-from bandsweep.metrics import merged
-from bandsweep.params import Params
+from bandsweep.engine import boundaries
+from bandsweep.engine.params import Params
+from bandsweep.measures.metrics import merged
 
 if TYPE_CHECKING:
-    from bandsweep.result import Result
+    from bandsweep.simulation.result import Result
 
 #: The line fields the kernels can accumulate, in the order of their slots
 #: (``kernels/step.py``, ``field_row``): the realised x flux and the mass of each line along x,
@@ -53,7 +53,8 @@ class Geometry:
     name
         Its name in messages (a registered unit's is its ``Params.geometry``).
     boundary
-        Its boundary builder (:data:`bandsweep.boundaries.BUILDERS`); a run with it must have
+        Its boundary builder (:data:`bandsweep.engine.boundaries.BUILDERS`); a run with it must
+        have
         the ``Params.geometry`` of that builder, which the engine selects.
     fields
         The line fields the kernels accumulate for it over the averaging window: ``()`` (none)
@@ -131,14 +132,14 @@ def line_field_record(result: Result) -> dict[str, np.ndarray | None] | None:
 
 def _split_measure(result: Result) -> tuple[dict, dict]:
     """The split metrics and, for a run that went well, its zone fits (``extra["zones"]``)."""
-    from bandsweep import split_bottom  # deferred: pandas, for import bandsweep
+    from bandsweep.measures import split_bottom  # deferred: pandas, for import bandsweep
 
     metrics, zones = split_bottom.run_split_metrics(result)
     return metrics, ({} if zones is None else {"zones": zones})
 
 
 def _split_absent() -> dict:
-    from bandsweep import split_bottom  # deferred: pandas, for import bandsweep
+    from bandsweep.measures import split_bottom  # deferred: pandas, for import bandsweep
 
     return split_bottom.outside_metrics()
 

@@ -13,12 +13,13 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from bandsweep import _display, bench_report, limits
-from bandsweep._progress import Progress
+from bandsweep.cli import bench_report
+from bandsweep.engine import limits
+from bandsweep.engine.params import Params, field_names
+from bandsweep.measures import display as _display
 from bandsweep.paper import report
 from bandsweep.paper.tables import load_tables
-from bandsweep.params import Params, field_names
-from bandsweep.run import simulate
+from bandsweep.simulation.run import simulate
 from bandsweep.sweep import ledger, runner, spec, store
 from bandsweep.sweep.adaptive import spec_of
 from bandsweep.sweep.adaptive_plots import write_maps
@@ -31,6 +32,7 @@ from bandsweep.sweep.parts import (
     replacing,
     single_profiles_path,
 )
+from bandsweep.sweep.progress import Progress
 from bandsweep.sweep.spec import SweepError
 from bandsweep.sweep.store import RUNS, part_files
 from bandsweep.sweep.summarize import summary, write_plots

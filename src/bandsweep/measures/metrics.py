@@ -1,8 +1,8 @@
 """Assemble a run's metrics: band, block, density and window measures, in one namespace.
 
 The measures themselves are pure functions of NumPy arrays: those of one velocity profile in
-:mod:`bandsweep.bands`, those over the time blocks of the averaging window in
-:mod:`bandsweep.blocks`; both are re-exported here.
+:mod:`bandsweep.measures.bands`, those over the time blocks of the averaging window in
+:mod:`bandsweep.measures.blocks`; both are re-exported here.
 """
 
 from __future__ import annotations
@@ -11,8 +11,8 @@ import math
 
 import numpy as np
 
-from bandsweep import agglomeration
-from bandsweep.bands import (  # noqa: F401  (re-exported)
+from bandsweep.measures import agglomeration
+from bandsweep.measures.bands import (  # noqa: F401  (re-exported)
     ERF_10_90,
     MIN_ROWS,
     STAGNANT_LEVEL,
@@ -21,8 +21,8 @@ from bandsweep.bands import (  # noqa: F401  (re-exported)
     erf_profile,
     tanh_rmse,
 )
-from bandsweep.blocks import window_metrics
-from bandsweep.metric_specs import METRICS, RATE_METRICS, names
+from bandsweep.measures.blocks import window_metrics
+from bandsweep.measures.metric_specs import METRICS, RATE_METRICS, names
 
 
 def undefined_band_metrics() -> dict[str, float | bool | str]:
@@ -128,11 +128,12 @@ def profile_shape_metrics(
         glued wall row and the interior row next to it, as a share of the velocity change
         between the two wall rows (``v[-1] - v[0]``: with one wall at rest, a fraction of the
         moving wall's velocity); NaN when the walls move alike. ``density_range``: max - min
-        of the interior rows' density. ``band_position``: :func:`bandsweep.bands.band_position`
+        of the interior rows' density. ``band_position``:
+        :func:`bandsweep.measures.bands.band_position`
         of the whole profile. ``steepest_at_bottom_wall``: the largest |step| between
         neighbouring rows of the whole profile is the one between the bottom wall row and the
         first interior row (claims 3 and 4: a band at the resting wall). ``tanh_rmse``:
-        :func:`bandsweep.bands.tanh_rmse` of the interior rows, the rows of the erf fit.
+        :func:`bandsweep.measures.bands.tanh_rmse` of the interior rows, the rows of the erf fit.
         ``force_line_residual``: :func:`force_line_residual` of ``force_profile`` (NaN
         without one).
     """
@@ -161,7 +162,7 @@ def run_metrics(
     The band metrics are measured on the profile of record, the realised mass-flux velocity
     (<flux> / <psi> per row: what the grains did, after the limiters), with errors from its
     time blocks (``block_steps`` steps each, from step ``window_start``) that count their
-    correlation in time, and the window's convergence check (:func:`bandsweep.blocks.
+    correlation in time, and the window's convergence check (:func:`bandsweep.measures.blocks.
     window_metrics`, on the band measures and on ``block_series``, the mean speed and density
     spread of each block); the main ones are measured on the requested transport rate
     ``rate_profile`` too (``RATE_METRICS``, suffix ``_rate``). Both judge "at rest" on the mean

@@ -1,5 +1,5 @@
 """Pack a run's Params into what the kernels read: coefficient and switch vectors (the
-boundaries are :mod:`bandsweep.boundaries`)."""
+boundaries are :mod:`bandsweep.engine.boundaries`)."""
 
 from __future__ import annotations
 
@@ -7,9 +7,9 @@ from typing import cast
 
 import numpy as np
 
+from bandsweep.engine.params import Params
 from bandsweep.kernels import arch
 from bandsweep.kernels.cell import signed_rate
-from bandsweep.params import Params
 
 #: A run is declared diverged when any edge force exceeds this multiple of the largest of the
 #: wall forces and the force scale 1/k_f. Stable presets stay within a few wall forces.

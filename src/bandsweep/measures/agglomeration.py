@@ -19,7 +19,7 @@ import math
 import numpy as np
 
 from bandsweep.kernels.episodes import ABOVE, SAMPLES, sample_rows
-from bandsweep.metric_specs import names
+from bandsweep.measures.metric_specs import names
 
 #: A cell is agglomerated while psi exceeds this (the paper: "above 60 percent of its capacity").
 LEVEL = 0.6

@@ -1,4 +1,4 @@
-"""``bandsweep bench``: run the measurements of :mod:`bandsweep.bench`, estimate a sweep
+"""``bandsweep bench``: run the measurements of :mod:`bandsweep.cli.bench`, estimate a sweep
 file's cost from them, and format the report.
 """
 
@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from bandsweep.bench import (
+from bandsweep.cli.bench import (
     AVX2_CPU,
     CLEAR_DIFFERENCE,
     KEY_FEATURES,
@@ -33,10 +33,10 @@ from bandsweep.bench import (
     peak_share,
     sweep_speedup,
 )
+from bandsweep.engine.params import Params
 from bandsweep.kernels.flops import flops_per_cell
 from bandsweep.kernels.rng import NDRAW
-from bandsweep.params import Params
-from bandsweep.run import warm_up
+from bandsweep.simulation.run import warm_up
 from bandsweep.sweep import expand, load_sweep
 from bandsweep.sweep.spec import parse_sweep
 
@@ -275,7 +275,7 @@ def _comparison_lines(report: Report) -> list[str]:
         if c.kernel_ratio > 1.0 + CLEAR_DIFFERENCE:
             lines.append(
                 f"  faster here: NUMBA_CPU_NAME={AVX2_CPU} with NUMBA_CPU_FEATURES as "
-                "bandsweep.bench.avx2_environment() sets them"
+                "bandsweep.cli.bench.avx2_environment() sets them"
             )
     return lines
 

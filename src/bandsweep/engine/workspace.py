@@ -6,12 +6,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from bandsweep._layout import staggered
+from bandsweep.engine.layout import staggered
+from bandsweep.engine.params import Params
+from bandsweep.engine.state import State, lattice_shape
 from bandsweep.kernels import arch, arch3d
 from bandsweep.kernels.rng import NDRAW, NDRAW_CUBIC
 from bandsweep.kernels.step import Scratch
-from bandsweep.params import Params
-from bandsweep.state import State, lattice_shape
 
 
 @dataclass

@@ -14,7 +14,7 @@ periodic images::
 ``c`` is the zone centre's offset from its split, the same on both sides by the cell's mirror
 symmetry about the strip centre: ``c > 0`` moved outward (away from the strip, over the part at
 rest), ``c < 0`` inward (over the strip). Everything here is a pure function of NumPy arrays
-(or of a :class:`~bandsweep.result.Result` of the split-bottom cell, read once into a
+(or of a :class:`~bandsweep.simulation.result.Result` of the split-bottom cell, read once into a
 :class:`SplitField`); a fit that fails or stops on a bound gives NaN, never an exception.
 """
 
@@ -28,13 +28,13 @@ import pandas as pd
 from scipy.optimize import least_squares
 from scipy.special import erf
 
-from bandsweep.bands import ON_BOUND_TOL, erf_slope
-from bandsweep.metric_specs import METRICS
-from bandsweep.metrics import mass_velocity
-from bandsweep.params import strip_lines
+from bandsweep.engine.params import strip_lines
+from bandsweep.measures.bands import ON_BOUND_TOL, erf_slope
+from bandsweep.measures.metric_specs import METRICS
+from bandsweep.measures.metrics import mass_velocity
 
 #: Bootstrap resamples of the time blocks behind the zone fits' errors (the planar cell's errors
-#: need none: :mod:`bandsweep.blocks` linearises its measures).
+#: need none: :mod:`bandsweep.measures.blocks` linearises its measures).
 BOOTSTRAP_SAMPLES = 200
 #: A zone narrower than this (cells) is a step between two lines: its width is not measured.
 RESOLVED_WIDTH = 0.5
@@ -342,7 +342,7 @@ def zone_fits(source, n_boot: int = BOOTSTRAP_SAMPLES, seed: int = 0) -> pd.Data
 #: Blocks the zone fits' bootstrap resamples: the run's fine time blocks (``run.MAX_BLOCKS``)
 #: merged into this many, each longer than the flow's correlation time, as the bootstrap
 #: takes them to be independent (the Couette measures count the correlation instead:
-#: ``bandsweep.blocks``).
+#: ``bandsweep.measures.blocks``).
 ZONE_BLOCKS = 20
 
 

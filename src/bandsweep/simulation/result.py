@@ -11,14 +11,14 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from bandsweep.coefficients import force_limit, wall_velocity
+from bandsweep.engine.coefficients import force_limit, wall_velocity
+from bandsweep.engine.params import Params
+from bandsweep.engine.state import State, row_positions
 from bandsweep.kernels import arch, arch3d
-from bandsweep.metrics import mass_velocity, run_metrics
-from bandsweep.params import Params
-from bandsweep.state import State, row_positions
+from bandsweep.measures.metrics import mass_velocity, run_metrics
 
 if TYPE_CHECKING:
-    from bandsweep.geometry import Geometry
+    from bandsweep.simulation.geometry import Geometry
 
 STATUS_OK = "ok"
 STATUS_DIVERGED = "diverged"
@@ -59,7 +59,7 @@ class Result:
     window_fields: dict[str, np.ndarray] = field(default_factory=dict)
     #: the same per time block, (blocks, ny, nz)
     block_window_fields: dict[str, np.ndarray] = field(default_factory=dict)
-    #: the geometry unit the run had (:mod:`bandsweep.geometry`)
+    #: the geometry unit the run had (:mod:`bandsweep.simulation.geometry`)
     geometry: Geometry | None = None
 
     @property
@@ -140,7 +140,7 @@ class Result:
 
 def build_result(params, state, window, series_chunks, diverged, t0) -> Result:
     """The Result of a run from the time blocks of its averaging ``window``
-    (:class:`bandsweep.run.Window`: profile sums, lattice row order, and the sums of its
+    (:class:`bandsweep.simulation.run.Window`: profile sums, lattice row order, and the sums of its
     geometry's line fields), its per-step series in chunks and its ``state``."""
     ny = params.ny
     block_prof, block_field = window.block_means()

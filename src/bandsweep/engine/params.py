@@ -13,7 +13,7 @@ import typing
 from dataclasses import dataclass
 from typing import Any, cast
 
-from bandsweep.params_help import FIELD_HELP
+from bandsweep.engine.params_help import FIELD_HELP
 
 MODELS = ("complete", "complete-literal", "simple")
 PENALTIES = ("gradient", "printed")
@@ -83,7 +83,7 @@ def _field_kinds() -> dict[str, str]:
 class Params:
     """Parameters of one run of the arch model.
 
-    Every field's one line of help is in :data:`bandsweep.params_help.FIELD_HELP` (the one
+    Every field's one line of help is in :data:`bandsweep.engine.params_help.FIELD_HELP` (the one
     text the CLI, docs/model.md's parameter table and the list below show), its unit, range
     and the reason for the range in docs/model.md's "Parameters". Forces (F1, F2, F0, sigma,
     c1, c2) are in the unit the walls are driven in.

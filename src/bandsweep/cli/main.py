@@ -1,5 +1,5 @@
 """The ``bandsweep`` command's parser and entry point (the commands themselves are in
-:mod:`bandsweep._cli_commands`): ``simulate`` one run, run a ``sweep`` file, ``summarize`` a
+:mod:`bandsweep.cli.commands`): ``simulate`` one run, run a ``sweep`` file, ``summarize`` a
 sweep, ``verify`` its parts, draw the paper's ``figures`` and give verdicts on its ``claims``
 from sweep results, and ``bench`` this machine.
 
@@ -17,9 +17,8 @@ import warnings
 from collections.abc import Sequence
 from pathlib import Path
 
-from bandsweep import limits
-from bandsweep import params as params_module
-from bandsweep._cli_commands import (
+from bandsweep._version import __version__
+from bandsweep.cli.commands import (
     EXIT_INTERRUPTED,
     EXIT_USAGE,
     UsageError,
@@ -31,8 +30,9 @@ from bandsweep._cli_commands import (
     sweep_command,
     verify_command,
 )
-from bandsweep._version import __version__
-from bandsweep.params_help import FIELD_HELP
+from bandsweep.engine import limits
+from bandsweep.engine import params as params_module
+from bandsweep.engine.params_help import FIELD_HELP
 from bandsweep.sweep.parse import field_kind
 from bandsweep.sweep.runner import DEFAULT_JOBS, SCHEDULER_ENV
 from bandsweep.sweep.store import StoreWarning

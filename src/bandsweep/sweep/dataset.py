@@ -27,9 +27,9 @@ import numpy as np
 import pandas as pd
 
 from bandsweep._version import __version__
-from bandsweep.metric_specs import SPECS
-from bandsweep.params import field_names
-from bandsweep.params_help import FIELD_HELP
+from bandsweep.engine.params import field_names
+from bandsweep.engine.params_help import FIELD_HELP
+from bandsweep.measures.metric_specs import SPECS
 from bandsweep.sweep.definition import RATIO_SEPARATOR, swept_parameters
 from bandsweep.sweep.load import load, load_profiles, load_snapshots
 from bandsweep.sweep.schema import PROFILE_COLUMNS, SNAPSHOT_FIELDS
@@ -43,7 +43,7 @@ _Y = (
     "fraction of the gap: 0 at the bottom (F2, -x) wall row, 1 at the top (F1, +x) wall row",
 )
 #: (long_name, units, description) of the variables and coordinates the Dataset may have,
-#: the metrics apart (:data:`bandsweep.metric_specs.METRICS` declares theirs). Units as in
+#: the metrics apart (:data:`bandsweep.measures.metric_specs.METRICS` declares theirs). Units as in
 #: docs/model.md: forces in the unit of F1, mass in cell capacities, time in steps.
 ATTRS: dict[str, tuple[str, str, str]] = {
     "y": _Y,

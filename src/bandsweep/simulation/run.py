@@ -10,9 +10,14 @@ from typing import Any
 
 import numpy as np
 
-from bandsweep import agglomeration, coherence, limits, metrics
-from bandsweep.geometry import Geometry, geometry_of
-from bandsweep.observers import (
+from bandsweep.engine import limits
+from bandsweep.engine.params import Params
+from bandsweep.engine.state import initial_state, n_profiles
+from bandsweep.engine.stepper import advance
+from bandsweep.engine.workspace import Workspace
+from bandsweep.measures import agglomeration, coherence, metrics
+from bandsweep.simulation.geometry import Geometry, geometry_of
+from bandsweep.simulation.observers import (
     AgglomerationSampler,
     FlowSampler,
     Observer,
@@ -20,11 +25,7 @@ from bandsweep.observers import (
     fire,
     next_stop,
 )
-from bandsweep.params import Params
-from bandsweep.result import Result, build_result
-from bandsweep.state import initial_state, n_profiles
-from bandsweep.stepper import advance
-from bandsweep.workspace import Workspace
+from bandsweep.simulation.result import Result, build_result
 
 #: Time blocks of the averaging window (errors, convergence check): short enough that the
 #: autocorrelation of the band measures is resolved (50 steps at the default 10000-step window,
@@ -68,10 +69,11 @@ def simulate(
         k = nz // 2). Recording changes no other result.
     max_memory
         Refuse the run, before anything is allocated, if its estimated memory
-        (:func:`bandsweep.limits.run_memory`, with its snapshots) is above this many bytes
+        (:func:`bandsweep.engine.limits.run_memory`, with its snapshots) is above this many bytes
         (default 4 GB); ``None``: no limit.
     geometry
-        The run's geometry unit (:mod:`bandsweep.geometry`: its line fields, its measures at
+        The run's geometry unit (:mod:`bandsweep.simulation.geometry`: its line fields, its
+        measures at
         the end, its sweep record); ``None`` means that of ``params.geometry``. It must run on
         the boundaries of ``params.geometry``, which the engine builds.
 
@@ -88,8 +90,8 @@ def simulate(
     TypeError
         ``params`` is not a Params (a dict: pass ``Params(**d)`` or ``simulate(**d)``).
     ValueError
-        A bad field value (:class:`~bandsweep.params.ParamsError`), threads or snapshot
-        steps; a run above ``max_memory`` (:class:`~bandsweep.limits.LimitError`); a
+        A bad field value (:class:`~bandsweep.engine.params.ParamsError`), threads or snapshot
+        steps; a run above ``max_memory`` (:class:`~bandsweep.engine.limits.LimitError`); a
         ``geometry`` on other boundaries than ``params.geometry``.
     """
     params = Params() if params is None else params

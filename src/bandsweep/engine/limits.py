@@ -12,7 +12,7 @@ import math
 import numbers
 import os
 
-from bandsweep.params import Params
+from bandsweep.engine.params import Params
 
 #: Default limit of one run's estimated memory (bytes); ``--max-memory GB`` raises it.
 DEFAULT_MAX_MEMORY = 4 * 10**9

@@ -4,9 +4,11 @@ One builder per geometry (:data:`BUILDERS`, keyed by ``Params.geometry``) makes 
 :class:`BoundaryData`: the x force on each cell of the two glued rows (row 0 at the top, row
 ny - 1 at the bottom; docs/model.md, sections 4a and 5, and "The split-bottom cell") and the
 ``resting``, ``closed`` and ``free`` rows of ``kernels.step.Boundary`` that follow from them.
-The engine (:mod:`bandsweep.state`, :mod:`bandsweep.stepper`) selects the builder by the run's
+The engine (:mod:`bandsweep.engine.state`, :mod:`bandsweep.engine.stepper`) selects the builder by
+the run's
 parameters alone, so that ``initial_state(params)`` and ``advance(state, params, n)`` stay
-what a run is; the geometry units of :mod:`bandsweep.geometry` name the builder they run on.
+what a run is; the geometry units of :mod:`bandsweep.simulation.geometry` name the builder they
+run on.
 """
 
 from __future__ import annotations
@@ -17,8 +19,8 @@ from typing import cast
 
 import numpy as np
 
+from bandsweep.engine.params import Params
 from bandsweep.kernels import arch
-from bandsweep.params import Params
 
 
 @dataclass(frozen=True)

@@ -1,7 +1,7 @@
 """The state of one run (forces, mass, rates, engaged static friction, step) and its start.
 
 The scratch buffers of the kernels that advance it are not state: they live in
-:class:`bandsweep.workspace.Workspace`.
+:class:`bandsweep.engine.workspace.Workspace`.
 """
 
 from __future__ import annotations
@@ -11,11 +11,11 @@ from typing import cast
 
 import numpy as np
 
-from bandsweep._layout import staggered
-from bandsweep.boundaries import boundary_data
-from bandsweep.coefficients import wall_velocity
+from bandsweep.engine.boundaries import boundary_data
+from bandsweep.engine.coefficients import wall_velocity
+from bandsweep.engine.layout import staggered
+from bandsweep.engine.params import Params
 from bandsweep.kernels import arch, arch3d
-from bandsweep.params import Params
 
 
 @dataclass

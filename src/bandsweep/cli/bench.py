@@ -1,6 +1,6 @@
 """How fast bandsweep runs on this machine: the measurements behind ``bandsweep bench``.
 
-They serve :mod:`bandsweep.bench_report` (a sweep file's cost, the report) and the
+They serve :mod:`bandsweep.cli.bench_report` (a sweep file's cost, the report) and the
 pytest-benchmark suite (``benchmarks/``, which imports the helpers below): the kernel's
 cell-update rate on both lattices and its share of the core's FMA peak (the roofline), a
 sweep's 1 -> 2 worker speed-up, the time a run spends outside the kernel, the noise
@@ -30,17 +30,17 @@ from typing import Any
 
 import numpy as np
 
-from bandsweep import run
-from bandsweep.bands import fit_erf_of
+from bandsweep.engine.params import Params
+from bandsweep.engine.state import initial_state
+from bandsweep.engine.stepper import advance
+from bandsweep.engine.workspace import Workspace
 from bandsweep.kernels import rng
 from bandsweep.kernels import step as kernel_step
 from bandsweep.kernels.flops import FMA_DEPTH, flops_per_cell, fma_chains
-from bandsweep.params import Params
-from bandsweep.state import initial_state
-from bandsweep.stepper import advance
+from bandsweep.measures.bands import fit_erf_of
+from bandsweep.simulation import run
 from bandsweep.sweep import expand, run_sweep
 from bandsweep.sweep.spec import parse_sweep
-from bandsweep.workspace import Workspace
 
 # -- shared with benchmarks/ ----------------------------------------------------------------------
 #: Steps per round of the square kernel benchmarks (``benchmarks/test_bench_kernels.py``).
@@ -442,7 +442,7 @@ def avx2_cache_dir() -> Path:
 
 _CHILD = """
 import json, sys
-from bandsweep import bench
+from bandsweep.cli import bench
 print(json.dumps(bench.child_measurements(int(sys.argv[1]), int(sys.argv[2]))))
 """
 

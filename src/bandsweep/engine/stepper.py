@@ -6,13 +6,13 @@ import contextlib
 
 import numpy as np
 
-from bandsweep.boundaries import boundary_data
-from bandsweep.coefficients import force_limit, kernel_inputs
+from bandsweep.engine.boundaries import boundary_data
+from bandsweep.engine.coefficients import force_limit, kernel_inputs
+from bandsweep.engine.params import Params
+from bandsweep.engine.state import State, n_profiles
+from bandsweep.engine.workspace import Workspace, flat_rows
 from bandsweep.kernels import arch, step
 from bandsweep.kernels.rng import seed_key
-from bandsweep.params import Params
-from bandsweep.state import State, n_profiles
-from bandsweep.workspace import Workspace, flat_rows
 
 #: Lattices with at least this many cells (square or cubic) run the row-parallel kernel when
 #: threads > 1.

@@ -31,7 +31,7 @@ import math
 
 import numpy as np
 
-from bandsweep.metric_specs import names
+from bandsweep.measures.metric_specs import names
 
 #: Steps between two samples of the flow (each a pair of consecutive steps). 20 samples of a
 #: 32 x 32 window of 10000 steps give each share to about 0.003 (the cells of one sample are

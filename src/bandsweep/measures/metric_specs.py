@@ -8,13 +8,16 @@ Its order is the order of the runs table's metric columns and of ``Result.metric
 test holds equal to what ``bandsweep.simulate`` returns: a new metric is a row here, at the
 place its family computes it, and its code.
 
-The families name what computes them: ``band`` (:func:`bandsweep.bands.band_metrics`, on the
+The families name what computes them: ``band`` (:func:`bandsweep.measures.bands.band_metrics`, on
+the
 interior rows' mass-flux velocity, the profile of record), ``rate`` (the same on the requested
-transport rate, :data:`RATE_METRICS`), ``window`` (:func:`bandsweep.blocks.window_metrics`:
+transport rate, :data:`RATE_METRICS`), ``window``
+(:func:`bandsweep.measures.blocks.window_metrics`:
 errors and the convergence check), ``run`` and ``density`` and ``shape``
-(:mod:`bandsweep.metrics`), ``agglomeration`` (:mod:`bandsweep.agglomeration`), ``coherence``
-(:mod:`bandsweep.coherence`) and ``split``
-(:mod:`bandsweep.split_bottom`, NaN in the Couette cell).
+(:mod:`bandsweep.measures.metrics`), ``agglomeration`` (:mod:`bandsweep.measures.agglomeration`),
+``coherence``
+(:mod:`bandsweep.measures.coherence`) and ``split``
+(:mod:`bandsweep.measures.split_bottom`, NaN in the Couette cell).
 """
 
 from __future__ import annotations

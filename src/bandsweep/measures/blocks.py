@@ -35,7 +35,7 @@ import numpy as np
 from emcee.autocorr import auto_window, function_1d
 from scipy.special import ndtri_exp, stdtr, stdtrit
 
-from bandsweep.bands import (
+from bandsweep.measures.bands import (
     band_position,
     check_y,
     erf_jacobian,

@@ -16,10 +16,10 @@ from typing import Protocol
 
 import numpy as np
 
-from bandsweep import agglomeration, coherence
+from bandsweep.engine.params import Params
+from bandsweep.engine.state import State
 from bandsweep.kernels.step import Sample
-from bandsweep.params import Params
-from bandsweep.state import State
+from bandsweep.measures import agglomeration, coherence
 
 
 class Trigger(Protocol):

@@ -1,0 +1,2 @@
+"""The model's engine: its parameters, coefficients, boundaries, state and the time stepper around
+the kernels."""
