@@ -33,7 +33,7 @@ GOLDEN_JSON = (
     '{"params":{"F0":0.1,"F1":1.0,"F2":1.0,"K":0.1,"alpha":1.0,"beta":1.0,"c1":0.03,'
     '"c2":0.1,"epsilon":1.0,"k_f":20.0,"model":"complete","nx":32,"ny":32,'
     '"penalty":"gradient","sigma":0.01,"sigma_psi":0.01,"steps":6000,"transport":"log1p",'
-    '"warmup":3000},"replicate":0,"scheme":"bandsweep.simulation.run/1"}'
+    '"warmup":3000},"replicate":0,"scheme":"bandsweep.run/1"}'
 )
 GOLDEN_RUN_ID = "668107f80752fd83"
 GOLDEN_SEED = 10882630676437117555  # root seed 20240501

@@ -27,7 +27,8 @@ TOP_LEVEL_KEYS = (
 #: ``A_over_B = r`` sets field A to ``r * B``.
 RATIO_SEPARATOR = "_over_"
 #: Bumped when the canonical form hashed by :func:`run_id` changes (it changes every run_id).
-RUN_ID_SCHEME = "bandsweep.simulation.run/1"
+#: A name, not a module path: it stays "bandsweep.run/1" wherever the code lives.
+RUN_ID_SCHEME = "bandsweep.run/1"
 RUN_ID_HEX_CHARS = 16
 #: Fields left out of a square-lattice run's canonical form (their values are fixed there).
 SQUARE_ONLY_DEFAULTS = ("lattice", "nz", "components")
