@@ -21,41 +21,39 @@ __all__ = [
 def load(path, *, failed=False):
     """Metrics table of a sweep directory as a DataFrame (one row per run; with ``failed``,
     also the latest failed attempt of each run without a result)."""
-    from bandsweep.sweep.store import load as _load  # deferred: pandas, pyarrow
+    from bandsweep.sweep import store  # deferred: pandas, pyarrow
 
-    return _load(path, failed=failed)
+    return store.load(path, failed=failed)
 
 
 def load_profiles(path):
     """Profiles table of a sweep directory, long format, keyed by ``run_id``."""
-    from bandsweep.sweep.store import load_profiles as _load_profiles  # deferred: pandas, pyarrow
+    from bandsweep.sweep import store  # deferred: pandas, pyarrow
 
-    return _load_profiles(path)
+    return store.load_profiles(path)
 
 
 def load_snapshots(path):
     """Snapshots table of a sweep directory (vx, vy, psi per cell and step), long format."""
-    from bandsweep.sweep.store import (
-        load_snapshots as _load_snapshots,  # deferred: pandas, pyarrow
-    )
+    from bandsweep.sweep import store  # deferred: pandas, pyarrow
 
-    return _load_snapshots(path)
+    return store.load_snapshots(path)
 
 
 def load_fields(path):
     """Split-bottom velocity fields of a sweep directory (vx, density, flux per height and
     line z, averaged along x and over time), long format, keyed by ``run_id``."""
-    from bandsweep.sweep.store import load_fields as _load_fields  # deferred: pandas, pyarrow
+    from bandsweep.sweep import store  # deferred: pandas, pyarrow
 
-    return _load_fields(path)
+    return store.load_fields(path)
 
 
 def load_zones(path):
     """Split-bottom shear-zone fits of a sweep directory (centre and width across the splits
     at each height, with bootstrap errors), keyed by ``run_id`` and ``height``."""
-    from bandsweep.sweep.store import load_zones as _load_zones  # deferred: pandas, pyarrow
+    from bandsweep.sweep import store  # deferred: pandas, pyarrow
 
-    return _load_zones(path)
+    return store.load_zones(path)
 
 
 def load_dataset(path, table="profiles"):
