@@ -1,14 +1,13 @@
 """The split-bottom zone fits' two optimisers on the same inputs (issue 20, item 6).
 
 ``bandsweep.measures.split_bottom`` fits the two-zone erf model with two implementations of one
-least
-squares problem: scipy's bounded ``least_squares`` (trust-region reflective, three starts) for
-the fit of each height, and a hand-written Levenberg-Marquardt, batched over the bootstrap's
+least squares problem: scipy's bounded ``least_squares`` (trust-region reflective, three starts)
+for the fit of each height, and a hand-written Levenberg-Marquardt, batched over the bootstrap's
 resamples (:func:`~bandsweep.measures.split_bottom.refit_batch`), for the refits behind the errors.
-Each benchmark here times one of them on a job the other one does now, on the same
-synthetic field, and records in ``extra_info`` how far its answer is from the one the code
-gives (``max_dev_over_err``: the largest difference of c or W over the height's bootstrap
-error), so that the figures say what replacing one by the other would cost and change:
+Each benchmark here times one of them on a job the other one does now, on the same synthetic field,
+and records in ``extra_info`` how far its answer is from the one the code gives
+(``max_dev_over_err``: the largest difference of c or W over the height's bootstrap error), so that
+the figures say what replacing one by the other would cost and change:
 
 * ``zone-fit-full``: the fit of every height, ``least_squares`` from the three starts (the
   code) against the batched LM from the same starts, the best cost kept;

@@ -4,9 +4,8 @@ The layers, bottom up (docs/architecture.md): the package's own settings; the ke
 apart from them the plots; the engine (parameters, boundaries, state, stepper); the measures
 of a run; one run (its driver, geometry, observers and Result); sweeps; the paper's claims and
 figures; the command line and the package root. A module imports from its own layer or from below,
-never
-from above. The graph is read from the source (every import, function-local ones included), so
-an import hidden in a function body cannot close a loop unseen.
+never from above. The graph is read from the source (every import, function-local ones included),
+so an import hidden in a function body cannot close a loop unseen.
 """
 
 from __future__ import annotations
@@ -64,21 +63,42 @@ def _imports(path: Path):
     typing_only: set[int] = set()
     local: set[int] = set()
     for node in ast.walk(tree):
-        if isinstance(node, ast.If) and "TYPE_CHECKING" in ast.unparse(node.test):
+        if isinstance(node, ast.If) and _is_type_checking(node.test):
             typing_only |= {id(n) for b in node.body for n in ast.walk(b)}
         if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef):
             local |= {id(n) for b in node.body for n in ast.walk(b)}
     for node in ast.walk(tree):
         if isinstance(node, ast.Import):
             targets = [a.name for a in node.names]
-        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+        elif isinstance(node, ast.ImportFrom):
+            assert node.level == 0, f"{path}:{node.lineno}: a relative import (write it absolute)"
             targets = [f"{node.module}.{a.name}" for a in node.names]
+        elif _is_dynamic_import(node):
+            targets = [node.args[0].value]  # importlib.import_module("bandsweep....")
         else:
             continue
         text = "\n".join(lines[node.lineno - 1 : node.end_lineno])
         for target in targets:
             if target.split(".")[0] == "bandsweep" and (module := _resolve(target)):
                 yield module, node.lineno, id(node) in local, id(node) in typing_only, text
+
+
+def _is_type_checking(test: ast.expr) -> bool:
+    """``if TYPE_CHECKING:`` or ``if typing.TYPE_CHECKING:``, exactly (not ``if not ...``)."""
+    if isinstance(test, ast.Name):
+        return test.id == "TYPE_CHECKING"
+    return isinstance(test, ast.Attribute) and test.attr == "TYPE_CHECKING"
+
+
+def _is_dynamic_import(node: ast.AST) -> bool:
+    """``importlib.import_module("bandsweep...")`` or ``__import__("bandsweep...")`` with a
+    literal name: an import the statement forms do not show."""
+    if not (isinstance(node, ast.Call) and node.args and isinstance(node.args[0], ast.Constant)):
+        return False
+    name = ast.unparse(node.func)
+    return name in ("importlib.import_module", "import_module", "__import__") and isinstance(
+        node.args[0].value, str
+    )
 
 
 def _layer(module: str) -> int:
@@ -186,15 +206,36 @@ def test_function_local_imports_say_what_they_defer():
     )
 
 
-@pytest.mark.parametrize("library", ["matplotlib", "pandas", "pyarrow"])
-def test_import_bandsweep_leaves_the_deferred_libraries_unloaded(library):
+@pytest.mark.parametrize(
+    ("module", "library"),
+    [
+        ("bandsweep", "matplotlib"),
+        ("bandsweep", "pandas"),
+        ("bandsweep", "pyarrow"),
+        ("bandsweep.cli.main", "matplotlib"),  # every command that draws nothing
+    ],
+)
+def test_the_deferred_libraries_stay_unloaded(module, library):
     # what the deferrals buy, checked in a fresh interpreter
     import subprocess
     import sys
 
-    code = f"import sys, bandsweep; print({library!r} in sys.modules)"
+    code = f"import sys, {module}; print({library!r} in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    assert out.stdout.strip() == "False"
+    assert out.stdout.strip() == "False", f"import {module} loads {library}"
+
+
+def test_the_store_is_the_readers_namespace():
+    # writing, resuming and checksums are imported from their own modules
+    from bandsweep.sweep import store
+
+    assert sorted(store.__all__) == sorted([
+        "FAILURES", "FIELDS", "PROFILES", "RUNS", "SNAPSHOTS", "ZONES", "StoreError",
+        "StoreWarning", "load", "load_failures", "load_fields", "load_profiles",
+        "load_snapshots", "load_zones", "part_files", "read_manifest",
+    ])  # fmt: skip
+    public = {n for n in vars(store) if not n.startswith("_")} - {"annotations"}
+    assert public == set(store.__all__)
 
 
 def test_no_module_imports_another_modules_private_names():

@@ -1,7 +1,6 @@
 """The chatter and row coherence of a run (bandsweep.measures.coherence) and the band criterion
-that
-uses them: the sampling steps, the two shares on hand-made rates, and real runs either side
-of the chatter (issue 18: epsilon = 1e-3 against the defaults)."""
+that uses them: the sampling steps, the two shares on hand-made rates, and real runs either side of
+the chatter (issue 18: epsilon = 1e-3 against the defaults)."""
 
 from __future__ import annotations
 

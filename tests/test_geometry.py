@@ -1,8 +1,7 @@
 """Geometries as units (bandsweep.simulation.geometry, bandsweep.engine.boundaries): the driver,
-the Result and the
-sweep's task read a unit, never a geometry's name, so that a third geometry needs none of them
-edited. A toy geometry defined here runs end to end; the two real ones give the boundaries of
-the rules they replaced."""
+the Result and the sweep's task read a unit, never a geometry's name, so that a third geometry
+needs none of them edited. A toy geometry defined here runs end to end; the two real ones give the
+boundaries of the rules they replaced."""
 
 import math
 from pathlib import Path

@@ -100,7 +100,7 @@ class RecordingFigure(Figure):
 @pytest.fixture
 def recorded(monkeypatch):
     RecordingFigure.saved = []
-    monkeypatch.setattr(plots, "Figure", RecordingFigure)
+    monkeypatch.setattr(plots, "_figure", lambda **options: RecordingFigure(**options))
     return RecordingFigure.saved
 
 

@@ -1,6 +1,5 @@
 """The split-bottom cell's measures (bandsweep.measures.split_bottom) on synthetic fields of known
-zones,
-and once on a tiny simulated cell."""
+zones, and once on a tiny simulated cell."""
 
 import math
 

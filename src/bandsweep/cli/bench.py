@@ -83,7 +83,6 @@ F2_over_F1 = [0.25, 0.5, 0.75, 1.0]
 
 def developed_state(params: Params, spinup: int = SPINUP):
     """A fresh lattice advanced by ``spinup`` steps: the timed steps see a developed state."""
-
     state = initial_state(params)
     advance(state, params, spinup)
     return state
@@ -91,7 +90,6 @@ def developed_state(params: Params, spinup: int = SPINUP):
 
 def timed_advance(params: Params, state):
     """``advance`` on a workspace made once, as a run does: the timed steps allocate nothing."""
-
     workspace = Workspace.for_state(state, params)
     return lambda steps, **kw: advance(state, params, steps, workspace=workspace, **kw)
 
@@ -107,7 +105,6 @@ def noise_draws(nx: int = 64, ny: int = 64, seed: int = 1) -> tuple[Callable[[in
     """(``draw(steps)``, draws per step): the normals the square kernel draws in ``steps``
     steps of an ny x nx lattice, from its generator (``kernels.rng.fill_step_noise``: per row,
     the vectorised hash and ziggurat of ``fill_row_noise``, then a copy into the output)."""
-
     key = rng.seed_key(seed)
     out = np.empty((rng.NDRAW, ny, nx))
 
@@ -181,7 +178,6 @@ def sweep_speedup(text: str = SWEEP_8, jobs: int = 2) -> Speedup:
     A first round with ``jobs`` workers starts them (loky keeps them for the next call); its
     extra time over the timed round is the start-up cost of a sweep's workers.
     """
-
     sweep = parse_sweep(text, "bench.toml")
     with tempfile.TemporaryDirectory(prefix="bandsweep-bench-") as tmp:
 
@@ -249,7 +245,6 @@ def run_tax(
     kernel: ``stepper.advance`` of the run's steps in one call from the initial state. The
     best round (the least total) is kept, and the least bare time. A kernel call's dispatch
     (the time of a call of 0 steps, measured before) counts as outside the kernel."""
-
     params = Params(**TAX_RUN) if params is None else params
     spent: dict[str, float] = {}
     originals = dict(kernel_step.DRIVERS), run.fire, run.build_result
@@ -311,7 +306,6 @@ PEAK_ROUNDS = 500_000
 def fma_peak_gflops(rounds: int = 5, n: int = PEAK_ROUNDS) -> float:
     """The FMA peak of one core in GFLOP/s: the best of ``rounds`` timings of
     ``kernels.flops.fma_chains`` (vectorised independent chains of fused multiply-adds)."""
-
     x = np.linspace(0.5, 1.5, PEAK_CHAINS)
     fma_chains(1, 0.999999, 1e-6, x)  # compile (or load) outside the timing
     seconds = best_time(lambda: fma_chains(n, 0.999999, 1e-6, x), rounds)
@@ -320,7 +314,6 @@ def fma_peak_gflops(rounds: int = 5, n: int = PEAK_ROUNDS) -> float:
 
 def peak_share(rate: Rate, peak_gflops: float, model: str = "complete") -> float:
     """The kernel's share of the compute bound: its flops per second over the FMA peak."""
-
     return rate.per_second * flops_per_cell(rate.lattice, model) / (peak_gflops * 1e9)
 
 

@@ -86,7 +86,6 @@ def estimate_sweep(
     cores or runs; the wall time is at least the longest run. Diverged runs stop early, so
     the estimate is an upper bound for them.
     """
-
     runs = [run.params for run in expand(load_sweep(path))]
     costs = [p.cells * p.steps / rate_for(rates, p.lattice, p.cells) + per_run_overhead
              for p in runs]  # fmt: skip
@@ -131,7 +130,6 @@ def run_bench(
 ) -> Report:  # fmt: skip
     """Everything ``bandsweep bench`` measures. ``quick``: small lattices, one round each, no
     worker speed-up and no AVX2 comparison (a few seconds, for tests)."""
-
     t0 = time.perf_counter()
     progress("loading the kernels")
     warm_up()
@@ -164,7 +162,6 @@ def run_bench(
 
 def _per_run_overhead(speedup: Speedup, rates: Sequence[Rate]) -> float:
     """Seconds a run of the timed sweep spent outside the kernel (metrics, bootstrap, I/O)."""
-
     base = parse_sweep(SWEEP_8).base
     cells = base["nx"] * base["ny"]
     kernel = cells * base["steps"] / rate_for(rates, "square", cells)
@@ -235,7 +232,6 @@ def _roofline_lines(report: Report) -> list[str]:
 
 
 def _noise_lines(report: Report) -> list[str]:
-
     if report.noise_ns is None:
         return []
     line = f"noise generator (64 x 64) {report.noise_ns:.2f} ns per draw"

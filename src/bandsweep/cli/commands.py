@@ -16,9 +16,10 @@ from pathlib import Path
 from bandsweep.cli import bench_report
 from bandsweep.engine import limits
 from bandsweep.engine.params import Params, field_names
-from bandsweep.measures import display as _display
+from bandsweep.measures import display
 from bandsweep.paper import report
 from bandsweep.paper.tables import load_tables
+from bandsweep.plots import plot_run, plot_slices
 from bandsweep.simulation.run import simulate
 from bandsweep.sweep import ledger, runner, spec, store
 from bandsweep.sweep.adaptive import spec_of
@@ -78,7 +79,6 @@ def simulate_command(args: argparse.Namespace) -> int:
 
 def _check_simulate_outputs(out: Path | None, plot: Path | None, cubic: bool) -> None:
     """Before the run: every output can be written (a failure after it would lose it)."""
-
     for option, given in (("--out", out), ("--plot", plot)):
         if given is not None and (not given.name or given.is_dir()):  # '.', '/': no file name
             raise UsageError(f"{option} {given} is a directory: give a file name")
@@ -102,7 +102,6 @@ def _check_simulate_outputs(out: Path | None, plot: Path | None, cubic: bool) ->
 
 def _check_distinct(out: Path | None, plot: Path | None, cubic: bool) -> None:
     """Two outputs of one run must be two files: one would silently overwrite the other."""
-
     outputs = []  # (what writes it, the file)
     if out is not None:
         outputs += [(f"--out {out}", out)]
@@ -123,10 +122,7 @@ def _check_distinct(out: Path | None, plot: Path | None, cubic: bool) -> None:
 
 def _write_simulate_outputs(result, out: Path | None, plot: Path | None) -> None:
     """Plot first (the likeliest to fail), then the tables: no output is left half-made."""
-
     if plot is not None:
-        from bandsweep.plots import plot_run, plot_slices  # deferred: matplotlib
-
         figures = [(plot_run, plot)]
         if result.params.cubic:
             figures.append((plot_slices, slices_path(plot)))
@@ -205,9 +201,8 @@ def _lattice_size(p) -> str:
 
 def _value(metrics: dict, key: str, err_key: str | None) -> str:
     """A metric to its fixed decimals with its error, or what it is if not a measurement."""
-
     err = metrics.get(err_key) if err_key else None
-    return _display.value_text(key, metrics[key], err, _display.fit_state(metrics))
+    return display.value_text(key, metrics[key], err, display.fit_state(metrics))
 
 
 def sweep_command(args: argparse.Namespace) -> int:
@@ -292,7 +287,6 @@ def _check_scheduler_address(address: str) -> None:
 
 
 def _checked(function, *args):
-
     try:
         return function(*args)
     except SweepError as exc:
@@ -328,7 +322,6 @@ def summarize_command(args: argparse.Namespace) -> int:
 
 def _adaptive_maps(directory: Path, plot_dir: Path) -> list[Path] | None:
     """The map of an adaptive sweep (in place of the grid's plots), None for a grid sweep."""
-
     spec = spec_of(directory)
     if spec is None:
         return None
@@ -371,7 +364,6 @@ def _cannot_write(what: str, where: Path, exc: OSError) -> str:
 
 
 def _is_part(path: Path) -> bool:
-
     try:
         return is_part(path)
     except DAMAGE_ERRORS:
@@ -379,7 +371,6 @@ def _is_part(path: Path) -> bool:
 
 
 def _load_tables(directories: Sequence[Path]):
-
     for directory in directories:
         if not (directory / RUNS).is_dir():
             raise UsageError(f"{directory} is not a sweep directory (no runs/ inside)")

@@ -128,7 +128,6 @@ def _max_memory_option(group, what: str) -> None:
 
 
 def _field_option(group, f) -> None:
-
     kind = field_kind(f)
     help_text = FIELD_HELP.get(f.name, "")
     if f.name == "nz":
@@ -200,7 +199,6 @@ def _add_simulate(subparsers) -> None:
 
 
 def _add_sweep(subparsers) -> None:
-
     parser = subparsers.add_parser(
         "sweep",
         help="run a sweep file (resumable)",
@@ -401,7 +399,6 @@ def build_parser() -> argparse.ArgumentParser:
 # -- commands -------------------------------------------------------------------------------------
 def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:
     """bandsweep's own warnings (a damaged or foreign part) as one line each."""
-
     if issubclass(category, StoreWarning):
         print(f"bandsweep: warning: {message}", file=sys.stderr, flush=True)
     else:
@@ -410,7 +407,6 @@ def _show_warning(message, category, filename, lineno, file=None, line=None) -> 
 
 # -- bench: self-contained (parser and handler) ---------------------------------------------------
 def _add_bench(subparsers) -> None:
-
     parser = subparsers.add_parser(
         "bench",
         help="how fast bandsweep runs here, and what a sweep file will cost",

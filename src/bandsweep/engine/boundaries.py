@@ -5,10 +5,9 @@ One builder per geometry (:data:`BUILDERS`, keyed by ``Params.geometry``) makes 
 ny - 1 at the bottom; docs/model.md, sections 4a and 5, and "The split-bottom cell") and the
 ``resting``, ``closed`` and ``free`` rows of ``kernels.step.Boundary`` that follow from them.
 The engine (:mod:`bandsweep.engine.state`, :mod:`bandsweep.engine.stepper`) selects the builder by
-the run's
-parameters alone, so that ``initial_state(params)`` and ``advance(state, params, n)`` stay
-what a run is; the geometry units of :mod:`bandsweep.simulation.geometry` name the builder they
-run on.
+the run's parameters alone, so that ``initial_state(params)`` and ``advance(state, params, n)``
+stay what a run is; the geometry units of :mod:`bandsweep.simulation.geometry` name the builder
+they run on.
 """
 
 from __future__ import annotations

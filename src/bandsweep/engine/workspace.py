@@ -75,7 +75,7 @@ class Workspace:
 
 
 def _copy(a: np.ndarray, slot: int) -> np.ndarray:
-    """A copy of ``a`` in its own slot (``_layout``)."""
+    """A copy of ``a`` in its own slot (:mod:`bandsweep.engine.layout`)."""
     b = staggered(a.shape, slot, a.dtype)
     b[...] = a
     return b

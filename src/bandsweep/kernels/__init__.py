@@ -1,10 +1,9 @@
 """Numba kernels of the arch model: small functions over arrays that validate nothing.
 
 The public wrappers (:mod:`bandsweep.engine.stepper`, :mod:`bandsweep.simulation.run`) validate
-parameters,
-allocate the state and call these. Importing this package sets up Numba's cache directory
-first (:mod:`bandsweep._config`), and drops the kernels' cached machine code when any kernel
-source changed (:func:`drop_stale_cache`).
+parameters, allocate the state and call these. Importing this package sets up Numba's cache
+directory first (:mod:`bandsweep._config`), and drops the kernels' cached machine code when any
+kernel source changed (:func:`drop_stale_cache`).
 """
 
 from __future__ import annotations

@@ -22,9 +22,8 @@ import pandas as pd
 from bandsweep.measures.bands import WIDTH_BOUNDS
 from bandsweep.measures.metric_specs import DEFAULT_DECIMALS, METRICS
 
-#: Decimals of each metric column, as :data:`bandsweep.measures.metric_specs.METRICS` declares
-#: them (its
-#: standard error is shown to the same decimals); any other column is shown to
+#: Decimals of each metric column, as :data:`bandsweep.measures.metric_specs.METRICS` declares them
+#: (its standard error is shown to the same decimals); any other column is shown to
 #: :data:`DEFAULT_DECIMALS`.
 DECIMALS = {spec.name: spec.decimals for spec in METRICS}
 WALL_FLAG = "band_at_wall"

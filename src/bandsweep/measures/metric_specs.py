@@ -9,15 +9,12 @@ test holds equal to what ``bandsweep.simulate`` returns: a new metric is a row h
 place its family computes it, and its code.
 
 The families name what computes them: ``band`` (:func:`bandsweep.measures.bands.band_metrics`, on
-the
-interior rows' mass-flux velocity, the profile of record), ``rate`` (the same on the requested
+the interior rows' mass-flux velocity, the profile of record), ``rate`` (the same on the requested
 transport rate, :data:`RATE_METRICS`), ``window``
-(:func:`bandsweep.measures.blocks.window_metrics`:
-errors and the convergence check), ``run`` and ``density`` and ``shape``
-(:mod:`bandsweep.measures.metrics`), ``agglomeration`` (:mod:`bandsweep.measures.agglomeration`),
-``coherence``
-(:mod:`bandsweep.measures.coherence`) and ``split``
-(:mod:`bandsweep.measures.split_bottom`, NaN in the Couette cell).
+(:func:`bandsweep.measures.blocks.window_metrics`: errors and the convergence check), ``run`` and
+``density`` and ``shape`` (:mod:`bandsweep.measures.metrics`), ``agglomeration``
+(:mod:`bandsweep.measures.agglomeration`), ``coherence`` (:mod:`bandsweep.measures.coherence`) and
+``split`` (:mod:`bandsweep.measures.split_bottom`, NaN in the Couette cell).
 """
 
 from __future__ import annotations

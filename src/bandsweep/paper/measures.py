@@ -4,9 +4,8 @@ lattice comparison.
 
 Every band measure is a column of the runs table, measured by the run
 (``bandsweep.measures.metrics.run_metrics``) and, for tables of older versions, again from the
-stored
-profiles through the same functions (``tables.refresh_band_metrics``): nothing here measures a
-profile again.
+stored profiles through the same functions (``tables.refresh_band_metrics``): nothing here measures
+a profile again.
 """
 
 from __future__ import annotations

@@ -296,7 +296,6 @@ def _mark(verdict: str) -> str:
 def map_figure(tables: Tables, path: Path, table=None) -> Path | None:
     """The number of claims holding at each point, one row of panels per reading and one
     panel per pair of axes (epsilon x F0, c1 x c2, k_f x sigma, K x sigma_psi)."""
-
     if table is None:
         if not (tables.runs["sweep"] == SWEEP_NAME).any():
             return None

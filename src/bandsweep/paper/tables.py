@@ -161,12 +161,10 @@ def load_tables(directories: Iterable[str | Path], reference: Params | None = No
 def refresh_band_metrics(runs, profiles):
     """The runs table with its band metrics measured again from the stored profiles, with
     today's ``bandsweep.measures.metrics`` (the verdicts then follow the current definitions,
-    whatever
-    version wrote the tables): on the interior rows' mass-flux velocity, and the ``_rate``
+    whatever version wrote the tables): on the interior rows' mass-flux velocity, and the ``_rate``
     twins on the requested rate, and the profile's shape (``metrics.SHAPE_METRICS``), as
-    ``metrics.run_metrics`` does during a run. The bootstrap errors and the other metrics are
-    the run's."""
-
+    ``metrics.run_metrics`` does during a run. The bootstrap errors and the other metrics are the
+    run's."""
     noise = dict(
         zip(
             zip(runs["sweep"], runs["run_id"], strict=True),
@@ -205,12 +203,10 @@ def refresh_split_metrics(runs, fields, zones):
     """The split-bottom runs table with its split metrics (``split_bottom.SPLIT_METRICS``)
     measured again from the stored velocity fields and zone fits, with today's
     :func:`bandsweep.measures.split_bottom.split_metrics`, as ``split_bottom.run_split_metrics``
-    does
-    during a run: ``zones`` are the zone fits as ``bandsweep.load_zones`` returns them (a part
+    does during a run: ``zones`` are the zone fits as ``bandsweep.load_zones`` returns them (a part
     written before ``above_merge`` judged by today's rule), so the surface zone of a run is its
-    zones table's row at h = H. For a run written by this version the values are its own, bit
-    for bit. Runs without a stored field or zone fits keep theirs."""
-
+    zones table's row at h = H. For a run written by this version the values are its own, bit for
+    bit. Runs without a stored field or zone fits keep theirs."""
     if not len(runs) or not len(zones):
         return runs
     at = {key: i for i, key in enumerate(zip(runs["sweep"], runs["run_id"], strict=True))}

@@ -20,11 +20,13 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from matplotlib.axes import Axes
-from matplotlib.figure import Figure
+
+if TYPE_CHECKING:
+    from matplotlib.axes import Axes
+    from matplotlib.figure import Figure
 
 MAX_ARROWS = 48  # arrows per axis in a snapshot; more would merge into a solid texture
 WALL_COLOR = "red"  # the glued wall rows, as in the paper's Figure 1
@@ -34,8 +36,16 @@ VELOCITY_CHOICES = ("both", "signed", "speed")
 
 
 # -- shared helpers ---------------------------------------------------------------------------
+def _figure(**options: Any) -> Figure:
+    """A matplotlib Figure, matplotlib imported here: importing this package (the CLI does)
+    must not cost matplotlib's second of start-up to commands that draw nothing."""
+    from matplotlib.figure import Figure
+
+    return Figure(**options)
+
+
 def _new_axes(ncols: int = 1, figsize: tuple[float, float] = (8.0, 5.0)) -> np.ndarray:
-    fig = Figure(figsize=figsize, layout="constrained")
+    fig = _figure(figsize=figsize, layout="constrained")
     return np.atleast_1d(fig.subplots(1, ncols, sharey=True))
 
 
@@ -203,7 +213,7 @@ def plot_slices(result, path=None, *, column: int | None = None, plane: int | No
     j = nx // 2 if column is None else column
     if not 0 <= j < nx:
         raise ValueError(f"column={column} is outside the lattice's 0 .. {nx - 1}")
-    fig = Figure(figsize=(15.0, 5.0), layout="constrained")
+    fig = _figure(figsize=(15.0, 5.0), layout="constrained")
     ax_s, ax_v, ax_p = fig.subplots(1, 3, width_ratios=[2.0, 1.0, 1.0])
     plot_snapshot(result, ax=ax_s, plane=plane)
     y_rows = _row_positions(result, ny)
@@ -371,7 +381,7 @@ def plot_run(result, path) -> Path:
         ``path``. The figure is released once written.
     """
     path = Path(path)
-    fig = Figure(figsize=(15.0, 5.5), layout="constrained")
+    fig = _figure(figsize=(15.0, 5.5), layout="constrained")
     ax_s, ax_v, ax_d = fig.subplots(1, 3, sharey=True, width_ratios=[2.0, 1.0, 1.0])
     plot_profiles(result, axes=(ax_v, ax_d))
     plot_snapshot(result, ax=ax_s)  # last, so its limits (with room for the walls) apply to all

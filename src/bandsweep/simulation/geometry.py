@@ -6,10 +6,7 @@ boundaries (a builder of :mod:`bandsweep.engine.boundaries`, which the engine se
 the run ends, and the parts of a sweep's record they fill. The time loop, the :class:`Result`
 and the sweep's task read only these, never the geometry's name: a new geometry is a builder
 in ``boundaries.py``, a unit here (in :data:`UNITS`) and its name in ``params.GEOMETRIES``
-(docs/model.md, "Adding a geometry").
-
-Layering: kernels, then the engine (state, stepper, boundaries), then the measures
-(metrics, split_bottom), then this module, then the run driver, the sweeps and the paper.
+(docs/architecture.md, "Geometries"; the layer this module sits in is described there too).
 """
 
 from __future__ import annotations
@@ -53,9 +50,10 @@ class Geometry:
     name
         Its name in messages (a registered unit's is its ``Params.geometry``).
     boundary
-        Its boundary builder (:data:`bandsweep.engine.boundaries.BUILDERS`); a run with it must
-        have
-        the ``Params.geometry`` of that builder, which the engine selects.
+        The boundary builder it runs on (:data:`bandsweep.engine.boundaries.BUILDERS`). The
+        engine builds a run's boundaries from ``Params.geometry`` (``initial_state`` and
+        ``advance`` take the parameters alone); naming the builder here lets ``simulate``
+        refuse a unit handed with the parameters of another geometry (:meth:`check`).
     fields
         The line fields the kernels accumulate for it over the averaging window: ``()`` (none)
         or :data:`LINE_FIELDS` (the kernels accumulate both or neither).
@@ -108,8 +106,8 @@ class Geometry:
         """Its :attr:`measure` of ``result``, with the :attr:`absent` metrics of every other
         registered unit, in the order of :data:`UNITS` (that of ``metric_specs.METRICS``)."""
         metrics, extra = self.measure(result)
-        parts = [metrics if unit == self else unit.absent() for unit in UNITS.values()]
-        if self not in UNITS.values():
+        parts = [metrics if unit is self else unit.absent() for unit in UNITS.values()]
+        if not any(unit is self for unit in UNITS.values()):
             parts.append(metrics)
         return merged(*parts), extra
 

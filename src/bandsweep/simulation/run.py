@@ -73,9 +73,8 @@ def simulate(
         (default 4 GB); ``None``: no limit.
     geometry
         The run's geometry unit (:mod:`bandsweep.simulation.geometry`: its line fields, its
-        measures at
-        the end, its sweep record); ``None`` means that of ``params.geometry``. It must run on
-        the boundaries of ``params.geometry``, which the engine builds.
+        measures at the end, its sweep record); ``None`` means that of ``params.geometry``. It must
+        run on the boundaries of ``params.geometry``, which the engine builds.
 
     Returns
     -------
@@ -304,9 +303,7 @@ class Window:
         if self.field_shape is None:
             return prof, None
         mean = self.geometry.field_mean
-        field = np.stack(
-            [mean(s, n, p) for s, n in zip(self._field, self.sizes, strict=True) if s is not None]
-        )
+        field = np.stack([mean(s, n, p) for s, n in zip(self._field, self.sizes, strict=True)])
         return prof, field
 
 

@@ -23,5 +23,4 @@ __all__ = [
 
 def run_sweep(sweep, out, **options):
     """Run a sweep into a directory (see :func:`bandsweep.sweep.runner.run_sweep`)."""
-
     return _run_sweep(sweep, out, **options)

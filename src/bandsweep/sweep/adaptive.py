@@ -82,9 +82,9 @@ WHERE = "[adaptive]"
 # -- indicators -----------------------------------------------------------------------------------
 def _has_band(runs: pd.DataFrame) -> Any:
     """1 where the run has a band by the claims' criterion
-    (:func:`bandsweep.measures.bands.has_band`: a
-    converged erf fit inside the gap, R^2 >= 0.9, 10-90 width <= a third of the gap, rows whose
-    cells move together), else 0 (a diverged run too)."""
+    (:func:`bandsweep.measures.bands.has_band`: a converged erf fit inside the gap, R^2 >= 0.9,
+    10-90 width <= a third of the gap, rows whose cells move together), else 0 (a diverged run
+    too)."""
     return has_band(runs).astype(float)
 
 

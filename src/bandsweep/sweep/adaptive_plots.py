@@ -46,7 +46,6 @@ def map_keys(runs: pd.DataFrame, spec: AdaptiveSpec) -> list[str]:
 
 def map_figure(runs: pd.DataFrame, spec: AdaptiveSpec, path: Path, title: str) -> Path:
     """The target over the adaptive dimensions, one panel per map (see the module)."""
-
     table = point_table(runs, spec)
     keys = map_keys(runs, spec)
     maps = list(table.groupby(keys, sort=True)) if keys else [((), table)]
@@ -119,7 +118,6 @@ def _draw_1d(fig, ax, rows: pd.DataFrame, spec: AdaptiveSpec) -> None:
 def write_maps(directory: str | Path, spec: AdaptiveSpec, out: Path) -> list[Path]:
     """``adaptive_<target>.png`` of a sweep directory in ``out`` (made if needed); none
     without runs. What ``bandsweep summarize`` draws for an adaptive sweep."""
-
     runs = store.load(directory)
     if not len(runs):
         return []

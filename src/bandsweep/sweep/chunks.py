@@ -119,7 +119,6 @@ class ChunkWriter:
 
 def _undeclared(row: dict, exc: Exception) -> dict:
     """A failed record in place of a result the tables cannot hold (its run's identity kept)."""
-
     if row.get("status") == "failed":
         return row
     failed = failed_record(row["run_id"], f"{exc} (was bandsweep changed during the sweep?)",

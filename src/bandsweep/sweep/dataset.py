@@ -157,7 +157,6 @@ def load_dataset(path: str | Path, table: str = "profiles"):
 
 def _run_variables(runs) -> tuple[dict, dict, dict, list[str]]:
     """(coordinates of run, variables of run, scalar coordinates, the run index's levels)."""
-
     swept = swept_parameters(runs)
     index = [*swept, "replicate"]
     params = set(field_names()) | {c for c in runs.columns if RATIO_SEPARATOR in c}
@@ -201,7 +200,6 @@ def _positions(run_ids, keys) -> np.ndarray:
 
 def _profiles(frame, run_ids) -> tuple[dict, dict]:
     """Variables (run, y) from the long profiles table."""
-
     ys = np.unique(frame["y"].to_numpy(float))
     run = _positions(run_ids, frame["run_id"])
     at = np.searchsorted(ys, frame["y"].to_numpy(float))
@@ -215,7 +213,6 @@ def _profiles(frame, run_ids) -> tuple[dict, dict]:
 
 def _snapshots(frame, runs) -> tuple[dict, dict]:
     """Variables (run, step, i, j) from the long snapshots table, y as a coordinate of i."""
-
     steps = np.unique(frame["step"].to_numpy(np.int64))
     ny = int(frame["i"].max()) + 1 if len(frame) else 0
     nx = int(frame["j"].max()) + 1 if len(frame) else 0
@@ -244,7 +241,6 @@ def _snapshots(frame, runs) -> tuple[dict, dict]:
 
 
 def _attrs(name: str) -> dict[str, str]:
-
     if name in ATTRS:
         long_name, units, description = ATTRS[name]
     elif name in SPECS:

@@ -40,8 +40,7 @@ def expand(sweep: Sweep, progress=None) -> list[Run]:
     ------
     SweepError
         The first run that :class:`~bandsweep.engine.params.Params` rejects, naming the key and
-        value
-        that caused it; or two runs that are the same run (a repeated value).
+        value that caused it; or two runs that are the same run (a repeated value).
     """
     if sweep.adaptive is not None:
         raise SweepError(

@@ -206,10 +206,8 @@ def load_zones(path: str | Path):
 
     These are the zones the report reads (``bandsweep claims``). A part written before the
     ``above_merge`` column is judged as :func:`~bandsweep.measures.split_bottom.zone_fits` judges
-    today
-    (:func:`~bandsweep.measures.split_bottom.judge_stored_zones`, on the run's stored velocity
-    field):
-    no zone at or above the run's merge height, nor on today's fit bounds.
+    today (:func:`~bandsweep.measures.split_bottom.judge_stored_zones`, on the run's stored
+    velocity field): no zone at or above the run's merge height, nor on today's fit bounds.
     """
     _, single = _runs_path(Path(path))
     if single:

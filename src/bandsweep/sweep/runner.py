@@ -427,7 +427,6 @@ def _session(sweep: Sweep, out: Path, runs: list[Run], opts: SweepOptions, clien
 def _prepare_parent(todo: Sequence[Run]) -> None:
     """Compile or load the kernels of the sweep's lattices here, before workers race to load
     the cache (this process is then ready too: serial, in-process Dask)."""
-
     for lattice in sorted({run.params.lattice for run in todo}):
         warm_up(lattice=lattice)
         worker_ready.add(lattice)

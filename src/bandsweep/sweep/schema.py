@@ -5,10 +5,8 @@ Every part is written with these schemas and read back through them
 depend on what a session happened to compute: a column that a part lacks (a part written by an
 older version, before the column existed) reads as null. The Params columns come from
 :data:`bandsweep.engine.params.FIELD_KINDS`; the metric columns from :data:`METRIC_COLUMNS`, read
-off
-the metrics' one declaration (:mod:`bandsweep.measures.metric_specs`), which a test holds equal to
-what
-``bandsweep.simulate`` returns.
+off the metrics' one declaration (:mod:`bandsweep.measures.metric_specs`), which a test holds equal
+to what ``bandsweep.simulate`` returns.
 """
 
 from __future__ import annotations
@@ -52,9 +50,8 @@ CATEGORIES = {
 
 #: The metric columns of the runs table, in order, with their kind: the keys of a run's
 #: ``Result.metrics``, as :data:`bandsweep.measures.metric_specs.METRICS` declares them (tables
-#: written
-#: before the window's errors have ``n_boot_converged``, a bootstrap's count, which reads no
-#: more). Every metric column is nullable: a failed run has none, and a diverged run has no
+#: written before the window's errors have ``n_boot_converged``, a bootstrap's count, which reads
+#: no more). Every metric column is nullable: a failed run has none, and a diverged run has no
 #: integer or boolean metric (its NaN is stored as null).
 METRIC_COLUMNS: dict[str, str] = {spec.name: spec.kind for spec in METRICS}
 

@@ -1,7 +1,8 @@
 """The on-disk results of a sweep, for the people who read them: the loaders (:mod:`.load`),
-the manifest (:mod:`.manifest`), the tables' names (:mod:`.schema`) and the store's errors
-(:mod:`.parts`). Writing (:mod:`.write`), resuming (:mod:`.resume`), checksums (:mod:`.ledger`)
-and the part files (:mod:`.parts`) are imported from their own modules.
+the manifest (:func:`read_manifest`), the tables' names (:mod:`.schema`), the part files of a
+table (:func:`part_files`) and the store's errors. Nothing else is re-exported: writing
+(:mod:`.write`), resuming (:mod:`.resume`), checksums (:mod:`.ledger`) and the parts'
+reading and writing (:mod:`.parts`) are imported from their own modules.
 
 Layout of a sweep directory ``DIR``::
 
@@ -18,7 +19,8 @@ A chunk of completed runs is written as parts of the same name in ``runs/``, ``p
 (and ``snapshots/``), each to a hidden ``.tmp-*`` name first, then renamed into place, profiles
 first: a run counts as done once its runs row exists. A run is in exactly one runs part: when a
 run is recorded again (``--force``, or a second writer), the older part's rewrite without it is
-staged with the new part and renamed right after it, and a session starts by :func:`reconcile`,
+staged with the new part and renamed right after it, and a session starts by
+:func:`~bandsweep.sweep.resume.reconcile`,
 which finishes whatever a crash left half-done (a duplicate row, profiles without their runs
 part) and sets damaged parts aside. Parquet pages carry CRC checksums, verified on every read.
 """

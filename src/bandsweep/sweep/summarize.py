@@ -7,7 +7,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from bandsweep.measures import display as _display
+from bandsweep.measures import display
 from bandsweep.sweep.adaptive import spec_of
 from bandsweep.sweep.adaptive_plots import write_maps
 from bandsweep.sweep.definition import RATIO_SEPARATOR, swept_parameters
@@ -96,10 +96,10 @@ def summary_table(runs, by: Sequence[str] | None = None):
     for column in ("n_ok", "n_diverged", "n_failed"):
         table[column] = counts[column].sum().astype(int)
     ok_runs = runs[status == STATUS_OK]
-    states = _display.run_states(ok_runs)
+    states = display.run_states(ok_runs)
     for metric in (m for m in SUMMARY_METRICS if m in runs):
         labels = [
-            _display.reading(metric, value, state)
+            display.reading(metric, value, state)
             for value, state in zip(ok_runs[metric], states, strict=True)
         ]
         measured = ok_runs.assign(
@@ -111,7 +111,7 @@ def summary_table(runs, by: Sequence[str] | None = None):
         table[f"{metric}_mean"] = measured["_value"].mean()
         table[f"{metric}_sem"] = measured["_value"].agg(_sem)
         table[f"{metric}_n"] = measured["_value"].count()
-        table[f"{metric}_note"] = measured["_label"].agg(_display.note)
+        table[f"{metric}_note"] = measured["_label"].agg(display.note)
         if metric in SCATTER_METRICS and f"{metric}_err" in ok_runs:
             table[f"{metric}_scatter"] = measured["_value"].std(ddof=1)
             err = pd.to_numeric(ok_runs[f"{metric}_err"], errors="coerce")
@@ -131,12 +131,11 @@ def format_table(table, by: Sequence[str]) -> str:
     """The summary as text, one line per grid point: the swept parameters, each to one number
     of decimals per column, and ``mean ± sem`` per metric to the metric's fixed decimals
     (:data:`bandsweep.measures.display.DECIMALS`). A metric no ok run measured shows what its
-    values
-    are (``at bottom wall``, ``no band``, ``no fit``, ``—``); ``[k/n]`` marks a mean over k of
-    the n ok runs, explained under the table."""
+    values are (``at bottom wall``, ``no band``, ``no fit``, ``—``); ``[k/n]`` marks a mean over k
+    of the n ok runs, explained under the table."""
     import pandas as pd
 
-    shown = pd.DataFrame({name: _display.parameter_texts(list(table[name])) for name in by})
+    shown = pd.DataFrame({name: display.parameter_texts(list(table[name])) for name in by})
     shown["runs (ok/all)"] = [f"{ok}/{n}" for ok, n in zip(table.n_ok, table.n_runs, strict=True)]
     partial = False
     for metric in (m for m in SUMMARY_METRICS if f"{m}_mean" in table):
@@ -177,16 +176,16 @@ def _scatter_section(table, by: Sequence[str]) -> str:
     metrics = [m for m in SCATTER_METRICS if f"{m}_scatter" in table]
     if not metrics or not table[[f"{m}_scatter" for m in metrics]].notna().any(axis=None):
         return ""
-    shown = pd.DataFrame({name: _display.parameter_texts(list(table[name])) for name in by})
+    shown = pd.DataFrame({name: display.parameter_texts(list(table[name])) for name in by})
     flagged = []
     for metric in metrics:
-        places = _display.decimals(metric) + 1
+        places = display.decimals(metric) + 1
         cells = []
         for k, (sd, err) in enumerate(
             zip(table[f"{metric}_scatter"], table[f"{metric}_stated"], strict=True)
         ):
             if not (math.isfinite(sd) and math.isfinite(err)):
-                cells.append(_display.MISSING)
+                cells.append(display.MISSING)
                 continue
             ratio = sd / err if err > 0 else math.inf
             low, high = _chance_range(int(table[f"{metric}_n"].iloc[k]))
@@ -212,11 +211,11 @@ def _cell(row: dict, metric: str) -> tuple[str, bool]:
     """(the text of one metric of one grid point, whether it is a mean over some runs only)."""
     n, n_ok = row[f"{metric}_n"], row["n_ok"]
     if n_ok == 0:
-        return _display.MISSING, False
+        return display.MISSING, False
     if n == 0:
-        return row[f"{metric}_note"] or _display.MISSING, False
-    text = _display.plus_minus(
-        row[f"{metric}_mean"], row[f"{metric}_sem"], _display.decimals(metric)
+        return row[f"{metric}_note"] or display.MISSING, False
+    text = display.plus_minus(
+        row[f"{metric}_mean"], row[f"{metric}_sem"], display.decimals(metric)
     )
     return (f"{text} [{n}/{n_ok}]", True) if n < n_ok else (text, False)
 
@@ -308,7 +307,6 @@ def summarize(path: str | Path, out: str | Path | None = None):
         a set of parameters that vary in lock-step); for an adaptive sweep its map,
         ``adaptive_<target>.png`` (:mod:`bandsweep.sweep.adaptive_plots`).
     """
-
     text, table, by = summary(path)
     out = Path(path) / "plots" if out is None else Path(out)
     spec = spec_of(path)

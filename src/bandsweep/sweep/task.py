@@ -111,7 +111,6 @@ def run_task(
         ``steps_done``, ``metrics`` (dict), ``profiles`` (dict of arrays, None if failed) and
         ``snapshots`` (``{step: {"vx", "vy", "psi"}}``, None without snapshot steps).
     """
-
     _prepare_worker(params.get("lattice", "square"))
     t0 = time.perf_counter()
     try:
