@@ -6,7 +6,7 @@ import math
 import numbers
 import time
 from collections.abc import Callable, Iterable
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
@@ -302,8 +302,10 @@ class Window:
         )
         if self.field_shape is None:
             return prof, None
+        # with line fields every block holds its sums (add() gives a block never run NaN ones)
+        sums = cast(list[np.ndarray], self._field)
         mean = self.geometry.field_mean
-        field = np.stack([mean(s, n, p) for s, n in zip(self._field, self.sizes, strict=True)])
+        field = np.stack([mean(s, n, p) for s, n in zip(sums, self.sizes, strict=True)])
         return prof, field
 
 
