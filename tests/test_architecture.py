@@ -101,9 +101,13 @@ def _is_dynamic_import(node: ast.AST) -> bool:
     )
 
 
+def _package(module: str) -> str:
+    """The entry of :data:`LAYERS` a module belongs to: the longest prefix that matches."""
+    return max((p for p in LAYERS if module == p or module.startswith(p + ".")), key=len)
+
+
 def _layer(module: str) -> int:
-    prefix = max((p for p in LAYERS if module == p or module.startswith(p + ".")), key=len)
-    return LAYERS[prefix]
+    return LAYERS[_package(module)]
 
 
 GRAPH = {
@@ -130,15 +134,12 @@ def test_no_import_runs_up_the_layers():
 
 
 def test_no_two_packages_of_a_layer_import_each_other():
-    def package(module: str) -> str:
-        return max((p for p in LAYERS if module == p or module.startswith(p + ".")), key=len)
-
     across = [
         f"{name}:{line} imports {target}"
         for name, edges in GRAPH.items()
         for target, line, _, _, _ in edges
-        if _layer(target) == _layer(name) and package(target) != package(name)
-        and package(name) != "bandsweep"  # the root uses the CLI's layer-mates freely
+        if _layer(target) == _layer(name) and _package(target) != _package(name)
+        and _package(name) != "bandsweep"  # the root uses the CLI's layer-mates freely
     ]  # fmt: skip
     assert not across, "\n".join(across)
 

@@ -34,8 +34,6 @@ from bandsweep.sweep.parts import (
     single_profiles_path,
 )
 from bandsweep.sweep.progress import Progress
-from bandsweep.sweep.spec import SweepError
-from bandsweep.sweep.store import RUNS, part_files
 from bandsweep.sweep.summarize import summary, write_plots
 from bandsweep.sweep.verify import verify
 from bandsweep.sweep.write import write_single_run
@@ -289,7 +287,7 @@ def _check_scheduler_address(address: str) -> None:
 def _checked(function, *args):
     try:
         return function(*args)
-    except SweepError as exc:
+    except spec.SweepError as exc:
         raise UsageError(str(exc)) from None
 
 
@@ -372,9 +370,9 @@ def _is_part(path: Path) -> bool:
 
 def _load_tables(directories: Sequence[Path]):
     for directory in directories:
-        if not (directory / RUNS).is_dir():
+        if not (directory / store.RUNS).is_dir():
             raise UsageError(f"{directory} is not a sweep directory (no runs/ inside)")
-        if not part_files(directory / RUNS):  # every part holds at least one run
+        if not store.part_files(directory / store.RUNS):  # every part holds at least one run
             raise UsageError(f"{directory} has no completed runs yet (run the sweep first)")
     return load_tables(directories)
 
