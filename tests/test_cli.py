@@ -101,7 +101,8 @@ def test_simulate_prints_a_summary_and_writes_a_sweep_shaped_row(capsys, tmp_pat
     assert {"run_id", "replicate", "seed", "band_center", "completed_at"} <= set(runs.columns)
     profiles = bandsweep.load_profiles(out)
     assert len(profiles) == 8 and list(profiles.columns) == [
-        "run_id", "row", "y", "rate", "speed", "density", "flux", "force"
+        "run_id", "row", "y", "rate", "speed", "density", "flux", "force", "out_limited",
+        "in_limited",
     ]  # fmt: skip
     assert sorted(p.name for p in tmp_path.iterdir()) == ["run.parquet", "run.profiles.parquet"]
 

@@ -9,6 +9,7 @@ import pytest
 import bandsweep
 from bandsweep.sweep import expand, load_sweep, runner
 from bandsweep.sweep.dataset import _profiles, _snapshots, as_grid, to_frame
+from bandsweep.sweep.schema import PROFILE_COLUMNS
 
 from faulty import FaultyTask
 
@@ -164,7 +165,7 @@ def test_lattices_of_different_sizes_are_joined_on_y():
             "y": [0.0, 0.5, 1.0, 0.0, 0.25, 0.5, 0.75, 1.0],
         }
     )
-    for name in ("rate", "speed", "density", "flux", "force"):
+    for name in PROFILE_COLUMNS[1:]:
         frame[name] = np.arange(8.0)
     arrays, coords = _profiles(frame, pd.Series(["a", "b"]))
     np.testing.assert_array_equal(coords["y"], [0.0, 0.25, 0.5, 0.75, 1.0])

@@ -41,7 +41,8 @@ def test_fields_series_blocks(result):
     assert result.runtime > 0
     frame = result.profiles_frame()
     assert list(frame.columns) == [
-        "y", "rate", "speed", "density", "flux", "force", "mass_velocity",
+        "y", "rate", "speed", "density", "flux", "force", "out_limited", "in_limited",
+        "mass_velocity",
     ]  # fmt: skip
 
 

@@ -232,6 +232,17 @@ _COHERENCE = _family(
      "share of interior cells moving with their row (the sign of vx that of the row's mean "
      "vx), mean over the window's samples"),
 )  # fmt: skip
+_LIMITERS = _family(
+    "limiters",
+    ("out_limited_share", "float", UNITLESS, "out-limited share",
+     "share of interior cells whose out-limiter bound (asked to give more mass than they "
+     "hold: their fluxes scaled by psi / out), mean over the window's sampled steps; per row "
+     "in the profiles' out_limited column"),
+    ("in_limited_share", "float", UNITLESS, "in-limited share",
+     "share of interior cells whose in-limiter bound (offered more mass than their room 1 - "
+     "psi: their inflow scaled), mean over the window's sampled steps; per row in the "
+     "profiles' in_limited column"),
+)  # fmt: skip
 _SPLIT = _family(
     "split",
     ("surface_width", "float", "cells", "surface zone width W",
@@ -277,6 +288,7 @@ METRICS: tuple[MetricSpec, ...] = (
     *_SHAPE,
     *_AGGLOMERATION,
     *_COHERENCE,
+    *_LIMITERS,
     *_SPLIT,
 )
 #: :data:`METRICS` by name.

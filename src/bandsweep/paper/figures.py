@@ -26,6 +26,7 @@ from matplotlib.ticker import LogLocator, NullFormatter, ScalarFormatter
 from bandsweep.measures import bands
 from bandsweep.measures.metrics import mass_velocity
 from bandsweep.paper import measures, search
+from bandsweep.paper.crossover import limiter_figure
 from bandsweep.paper.snapshots import SNAPSHOT_DEFAULTS, SNAPSHOT_GROUP, snapshot_figure
 from bandsweep.paper.split_cell import draw_split
 from bandsweep.paper.tables import WALL_CASES, Tables, at_paper_values, reading_mask, reading_of
@@ -411,6 +412,10 @@ def draw_all(tables: Tables, out: Path, progress=None) -> list[Path]:
     if (at_paper_values(runs, tables.reference) & reading_mask(runs, "complete")).any():
         paths.append(erf_figure(tables, out / "erf-shape.png"))
         note(paths[-1])
+    limited = limiter_figure(tables, out / "width-limiters.png")
+    if limited is not None:
+        paths.append(limited)
+        note(limited)
     mapped = search.map_figure(tables, out / "claims-map.png")
     if mapped is not None:
         paths.append(mapped)

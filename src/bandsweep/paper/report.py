@@ -8,6 +8,7 @@ import numpy as np
 
 from bandsweep.paper import search
 from bandsweep.paper.claims import Claim, all_claims
+from bandsweep.paper.crossover import crossover_markdown
 from bandsweep.paper.measures import (
     erf_shape,
     fmt,
@@ -166,6 +167,10 @@ def report_markdown(tables: Tables) -> str:
             parts.append(f"- {law.parameter} (`{law.sweep}`): {law.describe()}; points {points}")
         parts += [f"- {line}" for line in failed]
         parts.append("")
+    crossover = crossover_markdown(tables)
+    if crossover:
+        parts += ["### The width crossover (complete model: gaps at fixed c1, and at fixed "
+                  "ny c1 / F1)", "", *crossover]  # fmt: skip
     return "\n".join(parts)
 
 

@@ -18,8 +18,9 @@ import numpy as np
 
 from bandsweep.engine.params import Params
 from bandsweep.engine.state import State
+from bandsweep.engine.workspace import Workspace
 from bandsweep.kernels.step import Sample
-from bandsweep.measures import agglomeration, coherence
+from bandsweep.measures import agglomeration, coherence, limiters
 
 
 class Trigger(Protocol):
@@ -133,12 +134,16 @@ class AgglomerationSampler:
 class FlowSampler:
     """Samples the interior cells' x rates every ``coherence.SAMPLE_EVERY`` steps of the
     averaging window, each time at the step before too, for the chatter and the row coherence
-    of the flow (``coherence.FlowCounter``)."""
+    of the flow (``coherence.FlowCounter``); at the second step of each pair, where the mass
+    limits bound (``limiters.LimiterCounter``), from the kernels' ``workspace``, which holds
+    that step's out-limited fluxes and in-limiter factors."""
 
-    def __init__(self, params: Params) -> None:
+    def __init__(self, params: Params, workspace: Workspace) -> None:
         self.pairs = Pairs(coherence.SAMPLE_EVERY, phase=params.warmup)
         self.trigger: Trigger = self.pairs
         self.flow = coherence.FlowCounter(coherence.NOISE_SIGMAS * params.sigma_psi)
+        self.limits = limiters.LimiterCounter(params.ny)
+        self.workspace = workspace
 
     def observe(self, state: State) -> None:
         vx = state.rate[0]
@@ -146,6 +151,7 @@ class FlowSampler:
             self.flow.look_before(vx)
         else:
             self.flow.add(vx)
+            self.limits.add(vx, self.workspace.flux[0], self.workspace.limiter)
 
 
 class Snapshots:

@@ -61,6 +61,11 @@ class Result:
     block_window_fields: dict[str, np.ndarray] = field(default_factory=dict)
     #: the geometry unit the run had (:mod:`bandsweep.simulation.geometry`)
     geometry: Geometry | None = None
+    #: the share of each row's cells whose out-limiter / in-limiter bound, mean over the
+    #: flow samples of the window (ascending y; NaN at the glued rows, and in every row
+    #: without samples: ``bandsweep.measures.limiters``)
+    out_limited_profile: np.ndarray | None = None
+    in_limited_profile: np.ndarray | None = None
 
     @property
     def density_field(self) -> np.ndarray | None:
@@ -128,9 +133,17 @@ class Result:
                 "density": self.density_profile,
                 "flux": self.flux_profile,
                 "force": self.force_profile,
+                "out_limited": self._limited("out"),
+                "in_limited": self._limited("in"),
                 "mass_velocity": self.mass_velocity_profile,
             }
         )
+
+    def _limited(self, which: str) -> np.ndarray:
+        """The out- or in-limited share profile, NaN in every row when the run has none (a
+        Result built without the time loop's flow sampler)."""
+        shares = getattr(self, f"{which}_limited_profile")
+        return np.full(self.y.shape, np.nan) if shares is None else shares
 
     def series_frame(self):
         import pandas as pd

@@ -15,7 +15,7 @@ from bandsweep.engine.params import Params
 from bandsweep.engine.state import initial_state, n_profiles
 from bandsweep.engine.stepper import advance
 from bandsweep.engine.workspace import Workspace
-from bandsweep.measures import agglomeration, coherence, metrics
+from bandsweep.measures import agglomeration, coherence, limiters, metrics
 from bandsweep.simulation.geometry import Geometry, geometry_of
 from bandsweep.simulation.observers import (
     AgglomerationSampler,
@@ -118,7 +118,7 @@ def simulate(
     sampler, snapshots = AgglomerationSampler(params), Snapshots(snapshot_steps)
     # the agglomeration samples are taken inside the kernel calls; the flow's pairs of steps
     # (20 in a default window) and the snapshots stop a block
-    flow = FlowSampler(params)
+    flow = FlowSampler(params, workspace)
     observers: tuple[Observer, ...] = (flow, snapshots) if snapshot_steps else (flow,)
     fire(observers, state)
 
@@ -176,11 +176,16 @@ def simulate(
     if diverged:
         lifetimes = agglomeration.undefined_episode_metrics()
         chatter = coherence.undefined_metrics()
+        bound, bound_rows = limiters.undefined_metrics(), limiters.undefined_profiles(params.ny)
     else:
         lifetimes = sampler.episodes.metrics()
         chatter = flow.flow.metrics()
+        bound, bound_rows = flow.limits.metrics(), flow.limits.profiles()
+    # lattice order -> ascending y, as every profile
+    result.out_limited_profile = bound_rows["out_limited"][::-1].copy()
+    result.in_limited_profile = bound_rows["in_limited"][::-1].copy()
     measured_metrics, extra = geometry.run_measures(result)
-    result.metrics = metrics.merged(result.metrics, lifetimes, chatter, measured_metrics)
+    result.metrics = metrics.merged(result.metrics, lifetimes, chatter, bound, measured_metrics)
     result.extra.update(extra)
     if snapshot_steps:
         result.extra["snapshots"] = snapshots.snapshots

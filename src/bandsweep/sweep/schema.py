@@ -57,8 +57,13 @@ METRIC_COLUMNS: dict[str, str] = {spec.name: spec.kind for spec in METRICS}
 
 #: Columns of the profiles table after ``run_id`` and ``row``, one value per lattice row:
 #: ``rate`` is the requested transport rate (``Result.rate_profile``), not the profile of
-#: record, the mass-flux velocity ``flux / density``.
-PROFILE_COLUMNS = ("y", "rate", "speed", "density", "flux", "force")
+#: record, the mass-flux velocity ``flux / density``. ``out_limited`` and ``in_limited`` are
+#: the shares of the row's cells whose limiters bound (``bandsweep.measures.limiters``; NaN at
+#: the glued rows, and null in parts written before them).
+PROFILE_COLUMNS = ("y", "rate", "speed", "density", "flux", "force", "out_limited", "in_limited")
+#: The profiles a run's record may lack (a record made without the time loop's flow sampler,
+#: or before the shares existed): written as NaN.
+SAMPLED_PROFILE_COLUMNS = ("out_limited", "in_limited")
 #: Fields of the snapshots table, one value per cell and recorded step.
 SNAPSHOT_FIELDS = ("vx", "vy", "psi")
 #: Columns of the split-bottom cell's fields table after ``run_id``, ``height`` and ``z``.

@@ -41,6 +41,7 @@ from bandsweep.sweep.schema import (
     PROFILES,
     PROFILES_SCHEMA,
     RUNS,
+    SAMPLED_PROFILE_COLUMNS,
     SNAPSHOT_FIELDS,
     SNAPSHOTS,
     SNAPSHOTS_SCHEMA,
@@ -112,7 +113,9 @@ def profiles_table(
         columns["run_id"].append(np.full(n, row["run_id"], dtype=object))
         columns["row"].append(np.arange(n, dtype=np.int64))
         for name in PROFILE_COLUMNS:
-            columns[name].append(np.asarray(profile[name], dtype=np.float64))
+            values = profile.get(name) if name in SAMPLED_PROFILE_COLUMNS else profile[name]
+            missing = values is None
+            columns[name].append(np.full(n, np.nan) if missing else np.asarray(values, np.float64))
     arrays = {
         name: pa.array(np.concatenate(chunks) if chunks else [], type=f.type)
         for (name, chunks), f in zip(columns.items(), PROFILES_SCHEMA, strict=True)
