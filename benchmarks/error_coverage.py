@@ -33,8 +33,8 @@ from joblib import Parallel, delayed
 
 MEASURES = ("band_center", "band_width", "width_10_90_cells", "band_position")
 COLUMNS = (
-    *MEASURES, *(f"{m}_err" for m in MEASURES), "stationary", "drift_z", "n_eff",
-    "stationary_from",
+    *MEASURES, *(f"{m}_err" for m in MEASURES), "stationary", "drift_z", "symmetry_z",
+    "n_eff", "stationary_from",
 )  # fmt: skip
 
 
@@ -164,7 +164,7 @@ def main() -> None:
         ]
         rows = runs(points, a.store, a.jobs)
         print(rows[["seed", "band_center", "band_center_err", "stationary", "drift_z",
-                    "n_eff"]].to_string(index=False))  # fmt: skip
+                    "symmetry_z", "n_eff"]].to_string(index=False))  # fmt: skip
 
 
 if __name__ == "__main__":

@@ -70,6 +70,8 @@ ERROR_MEASURES = (
 )  # fmt: skip
 #: The band measures whose drift the convergence check tests.
 DRIFT_MEASURES = ("band_center", "band_position", "width_10_90")
+#: The band measures a symmetric cell's check holds to its centre of symmetry.
+SYMMETRIC_MEASURES = ("band_center", "band_position")
 _ERF_PARAMS = ("erf_offset", "erf_amplitude", "band_center", "band_width")
 
 
@@ -475,8 +477,35 @@ def _t_logsf(t: float, dof: float) -> float:
 
 
 # -- a run's window, measured ------------------------------------------------------------------
+def symmetry_z(series: dict[str, np.ndarray], centre: float, window: int) -> float:
+    """How far the band sits from the centre a symmetric cell puts it at: the largest |z| of
+    the means of the :data:`SYMMETRIC_MEASURES`' per-block series from ``centre``, each against
+    its correlated error over ``window`` lags (:func:`correlated_error`), read as a Student t
+    with ``n / tau - 1`` degrees of freedom and given as a normal deviate. The error is the
+    within-run one even where the window's errors are withheld (``n_eff`` below
+    :data:`MIN_JUDGED_BLOCKS`): there it is too small, which can only make a displaced band
+    look more displaced, and such a window has not converged either way. NaN when no measure
+    has an error (a band at a wall has no centre, a profile that never moved no position).
+    """
+    zs = []
+    for name in SYMMETRIC_MEASURES:
+        x = np.asarray(series[name], dtype=float)
+        err, tau = correlated_error(x, window)
+        if not math.isfinite(err):
+            continue
+        dof = max(x.size / tau - 1.0, 1.0)
+        zs.append(_z(float(x.mean()) - centre, err * err, dof))
+    return max(zs, default=math.nan)
+
+
 def window_metrics(
-    y, block_v, mean_v, block_steps: float, window_start: int, series: dict[str, np.ndarray]
+    y,
+    block_v,
+    mean_v,
+    block_steps: float,
+    window_start: int,
+    series: dict[str, np.ndarray],
+    centre: float | None = None,
 ) -> dict:
     """The errors and the convergence check of a run's averaging window.
 
@@ -491,6 +520,11 @@ def window_metrics(
     series : dict of name -> array, shape (n_blocks,)
         Further per-block quantities whose drift is checked (the mean speed, the density
         spread).
+    centre : float, optional
+        Where the cell's symmetry puts the band (in ``y``), when it has one (the Couette cell
+        with equal wall forces: 0.5): the window is then stationary only if the band sits
+        there within ``DRIFT_Z_MAX`` of its correlated error too (:func:`symmetry_z`; a band
+        held off the centre for longer than the window passes every drift test, docs/model.md).
 
     Returns
     -------
@@ -504,7 +538,8 @@ def window_metrics(
         ``stationary_block`` given as ``stationary_from``, the step from which the window
         looks stationary, and ``window_start``. With fewer than :data:`MIN_JUDGED_BLOCKS`
         independent band positions in the window the errors are NaN: the window is too short
-        for them to be a claim (the drift test still judges it). ``band_width_err`` is always
+        for them to be a claim (the drift test still judges it). ``symmetry_z`` is
+        :func:`symmetry_z` (NaN without a ``centre``). ``band_width_err`` is always
         NaN and the erf width's error is ``band_width_within_err``: no error from one run's
         blocks covers the erf width's seed scatter (docs/model.md).
     """
@@ -531,6 +566,9 @@ def window_metrics(
     out["n_eff"] = len(band["band_position"]) / tau
     check = convergence({**{k: band[k] for k in DRIFT_MEASURES}, **series})
     start = check.pop("stationary_block")
+    check["symmetry_z"] = math.nan if centre is None else symmetry_z(band, centre, window)
+    if check["symmetry_z"] >= DRIFT_Z_MAX:  # NaN: nothing to hold to the centre
+        check["stationary"] = False
     if not out["n_eff"] >= MIN_JUDGED_BLOCKS:  # NaN too: a band position that never moved
         # the band has not wandered through its range often enough: no error is a claim
         for name in (*ERROR_MEASURES, "band_width_within"):

@@ -147,12 +147,17 @@ _WINDOW = _family(
      "the window's effective number of independent band positions (below 4 the errors are "
      "NaN)"),
     ("stationary", "bool", "", "stationary",
-     "no band measure nor the speed drifts within the window"),
+     "no band measure nor the speed drifts within the window, and in a symmetric cell the "
+     "band sits at its centre (symmetry_z)"),
     ("drift_z", "float", UNITLESS, "drift z-score",
      "largest |z| of a judged series' second half against its first"),
     ("half_z", "float", UNITLESS, "half-split z-score", "the same as drift_z"),
     ("trend_z", "float", UNITLESS, "trend z-score",
      "largest |z| of a line's slope through the blocks (not part of the verdict)"),
+    ("symmetry_z", "float", UNITLESS, "symmetry z-score",
+     "largest |z| of the band centre or position from where the cell's symmetry puts the "
+     "band (0.5 in the Couette cell with F2 = F1 and a penalty that turns with it; NaN "
+     "elsewhere): 3 or more is not stationary"),
     ("stationary_from", "float", "steps", "stationary from",
      "step from which the window looks stationary"),
     ("window_start", "int", "steps", "window start",

@@ -155,7 +155,7 @@ def profile_shape_metrics(
 def run_metrics(
     *, y, mass_velocity_profile, block_mass_velocity, rate_profile, speed_profile, psi,
     block_series, wall_speed, valid, block_steps, window_start, noise_speed=0.0,
-    vz_profile=None, density_profile=None, force_profile=None,
+    vz_profile=None, density_profile=None, force_profile=None, symmetric_centre=None,
 ) -> dict:  # fmt: skip
     """Band, density and window metrics of one run (NaN band metrics when not ``valid``).
 
@@ -164,7 +164,9 @@ def run_metrics(
     time blocks (``block_steps`` steps each, from step ``window_start``) that count their
     correlation in time, and the window's convergence check (:func:`bandsweep.measures.blocks.
     window_metrics`, on the band measures and on ``block_series``, the mean speed and density
-    spread of each block); the main ones are measured on the requested transport rate
+    spread of each block, and, where the cell's symmetry puts the band at
+    ``symmetric_centre``, the band's distance from it); the main ones are measured on the
+    requested transport rate
     ``rate_profile`` too (``RATE_METRICS``, suffix ``_rate``). Both judge "at rest" on the mean
     speed, ``|v|`` averaged over time and the row, above the speed the transport noise alone gives
     (``noise_speed``). ``interior_overshoot`` is the largest mean |v| of an interior row over
@@ -189,7 +191,7 @@ def run_metrics(
         parts.append(
             window_metrics(
                 y[INNER], block_mass_velocity[:, INNER], mass_velocity_profile[INNER],
-                block_steps, window_start, window,
+                block_steps, window_start, window, centre=symmetric_centre,
             )
         )  # fmt: skip
         overshoot = float(np.max(np.abs(rate_profile[1:-1])) / wall_speed)

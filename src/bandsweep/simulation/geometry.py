@@ -41,6 +41,27 @@ def _no_records(result: Result) -> dict[str, Any]:
     return {}
 
 
+def _no_symmetry(params: Params) -> float | None:
+    return None
+
+
+def couette_centre(params: Params) -> float | None:
+    """0.5 when the Couette cell is symmetric under a half turn about z (x -> -x, y -> -y),
+    which swaps its walls: equal wall forces ``F2 = F1 > 0``, and a density penalty that turns
+    with the cell. Every term of the model does (the c1 term is odd in the forces, the
+    transport rate depends on |F_R|, the limiters on mass alone, and static friction acts at a
+    resting wall, of which there is none) except the printed penalty ``s(d+) + s(d-)`` (eq
+    7), which keeps its sign when the half turn swaps d+ and d- (docs/model.md, departure 4),
+    so with ``c2 > 0`` that reading is not symmetric. The statistics are symmetric, not each
+    run: the band's mean position over runs is 0.5 (measured: 0.50000 +- 0.00007 over 32
+    seeds at 32 x 32), and a run whose band sits elsewhere for its whole window has not
+    sampled its stationary state."""
+    symmetric_penalty = params.penalty == "gradient" or not params.c2
+    if params.F1 > 0 and params.F2 == params.F1 and symmetric_penalty:
+        return 0.5
+    return None
+
+
 @dataclass(frozen=True)
 class Geometry:
     """One geometry, as the run driver, the Result and the sweep's task read it.
@@ -66,6 +87,10 @@ class Geometry:
     records
         ``records(result) -> {part: rows}``: the parts of :data:`RECORD_PARTS` a sweep stores
         for the run (the others are None).
+    symmetric_centre
+        ``symmetric_centre(params) -> y or None``: where the cell's symmetry puts the band,
+        for these parameters (the convergence check holds the band to it:
+        ``blocks.symmetry_z``); None where it has none.
     """
 
     name: str
@@ -74,6 +99,7 @@ class Geometry:
     measure: Callable[[Result], tuple[dict, dict]] = _nothing_measured
     absent: Callable[[], dict] = dict
     records: Callable[[Result], dict[str, Any]] = _no_records
+    symmetric_centre: Callable[[Params], float | None] = _no_symmetry
 
     def __post_init__(self) -> None:
         if self.fields not in ((), LINE_FIELDS):
@@ -147,7 +173,7 @@ def _split_records(result: Result) -> dict[str, Any]:
 
 
 #: Planar Couette flow between two driven walls: the profiles are all it measures.
-COUETTE = Geometry("couette", boundaries.couette)
+COUETTE = Geometry("couette", boundaries.couette, symmetric_centre=couette_centre)
 #: The linear split-bottom cell (docs/model.md): line fields, zone fits at each height.
 SPLIT_BOTTOM = Geometry(
     "split-bottom",

@@ -198,6 +198,7 @@ def build_result(params, state, window, series_chunks, diverged, t0) -> Result:
         block_steps=window.block_steps,
         window_start=window.start,
         vz_profile=mean[arch3d.PROF_VZ] if params.cubic else None,
+        symmetric_centre=window.geometry.symmetric_centre(params),
     )
     return Result(
         params=params,
