@@ -77,14 +77,23 @@ def test_only_sweeps_that_cross_three_gaps_enter(tables):
 
 def test_the_width_table_holds_the_runs_means(tables):
     rows = crossover.crossover_runs(tables)
-    lines = crossover.width_markdown(rows)
+    lines = crossover.width_markdown(rows, tables)
     assert len(lines) == 2 + 4  # header, rule, one line per gap and c1
     g = rows[(rows["ny"] == 10) & np.isclose(rows["F2"], 1.0)]
     cells = _row(lines, "`crossing`", "10", "0.03")
     assert cells[3] == "0.30" and cells[4] == "2"
     assert cells[6].startswith(f"{g['width_10_90'].mean():.3f}")
     assert cells[7].startswith(f"{g['width_10_90_rate'].mean():.3f}")
-    assert cells[11].startswith(f"{g['force_line_residual'].mean():.3f}")
+    assert cells[12].startswith(f"{g['force_line_residual'].mean():.3f}")
+    # the flux's moment width from the profiles is the runs' own width_moment, and the
+    # rate's is taken the same way from the same table
+    assert cells[10].startswith(f"{g['width_moment'].mean():.3f}")
+    moments = crossover.rate_moment_widths(tables, g)
+    prof = tables.profiles.merge(g[["sweep", "run_id"]], on=["sweep", "run_id"])
+    flux = prof.assign(rate=prof["flux"] / prof["density"])  # the flux's profile of record
+    again = crossover.rate_moment_widths(dataclasses.replace(tables, profiles=flux), g)
+    np.testing.assert_allclose(again.to_numpy(), g["width_moment"].to_numpy(), rtol=1e-12)
+    assert cells[11].startswith(f"{moments.mean():.3f}")
 
 
 def test_the_wall_decay_is_given_in_rows_gaps_and_model_lengths(tables):

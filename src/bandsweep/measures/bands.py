@@ -77,7 +77,7 @@ def _wall_speed(v: np.ndarray, wall_speed) -> float:
 
 
 # -- model-free measures ----------------------------------------------------------------------
-def _shear_rate_moments(y: np.ndarray, v: np.ndarray) -> tuple[float, float]:
+def shear_rate_moments(y: np.ndarray, v: np.ndarray) -> tuple[float, float]:
     """Centre and width of the shear rate ``|dv/dy|``, taken as a distribution over ``y``.
 
     Parameters
@@ -232,7 +232,7 @@ def _erf_start(y: np.ndarray, v: np.ndarray) -> np.ndarray:
     step between two rows still starts with a usable gradient.
     """
     offset, amplitude = 0.5 * (v[-1] + v[0]), 0.5 * (v[-1] - v[0])
-    center_m, width_m = _shear_rate_moments(y, v)
+    center_m, width_m = shear_rate_moments(y, v)
     if not math.isfinite(center_m):
         center_m, width_m = 0.5 * (y[0] + y[-1]), 0.25 * (y[-1] - y[0])
     center = _zero_crossing(y, v - offset, near=center_m)
@@ -519,7 +519,7 @@ def band_metrics(
     y, v = _check_profile(y, v)
     mean_speed = np.abs(v) if speed is None else _as_profile("speed", speed, n=y.size)
     scale = _wall_speed(v, wall_speed)
-    center_m, width_m = _shear_rate_moments(y, v)
+    center_m, width_m = shear_rate_moments(y, v)
     level = at_rest_level(scale, float(noise_speed))
     rows_bottom: float  # rows at rest, or NaN
     rows_top: float

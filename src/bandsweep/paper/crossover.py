@@ -20,6 +20,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from bandsweep.measures.bands import shear_rate_moments
 from bandsweep.paper.measures import fmt, mean_sem
 from bandsweep.paper.tables import Tables, at_paper_values, reading_mask
 from bandsweep.plots.canvas import figure, save
@@ -62,18 +63,38 @@ def _mean(group, column: str, digits: int = 3) -> str:
     return f"{mean:.{digits}f}" + (f" ± {sem:.{digits}f}" if math.isfinite(sem) else "")
 
 
-def width_markdown(rows) -> list[str]:
+def rate_moment_widths(tables: Tables, rows) -> pd.Series:
+    """The shear-rate (moment) width of each run's requested-rate profile, from the stored
+    profiles (interior rows), by (sweep, run_id): the runs table holds it for the mass flux
+    only (``width_moment``)."""
+    import pandas as pd
+
+    prof = tables.profiles.merge(rows[["sweep", "run_id"]], on=["sweep", "run_id"])
+    widths = {}
+    for key, p in prof.groupby(["sweep", "run_id"], sort=False):
+        p = p.sort_values("y")
+        y, rate = p["y"].to_numpy(float)[1:-1], p["rate"].to_numpy(float)[1:-1]
+        widths[key] = shear_rate_moments(y, rate)[1] if y.size > 1 else math.nan
+    return pd.Series(widths, dtype=float)
+
+
+def width_markdown(rows, tables: Tables | None = None) -> list[str]:
     """F1 = F2: per sweep and gap, the 10-90 and erf widths (shares of the gap) on the mass
-    flux and on the requested rate, the shear-rate width, the force-line residual and where the
-    band sits (mean and the replicates' range)."""
-    rows = rows[np.isclose(rows["F2"], rows["F1"])]
+    flux and on the requested rate, the shear-rate widths (on the rate from the stored
+    profiles of ``tables``), the force-line residual and where the band sits (mean and the
+    replicates' range)."""
+    rows = rows[np.isclose(rows["F2"], rows["F1"])].copy()
     if rows.empty:
         return []
+    if tables is not None:
+        moments = rate_moment_widths(tables, rows)
+        keys = list(zip(rows["sweep"], rows["run_id"], strict=True))
+        rows["width_moment_rate"] = [moments.get(k, math.nan) for k in keys]
     lines = [
         "| sweep | ny | c1 | ny c1 / F1 | n | stationary | 10-90 (flux) | 10-90 (rate) | "
-        "erf w (flux) | erf w (rate) | moment width | force-line residual | band centre: "
-        "mean, range |",
-        "| --- |" + " --- |" * 12,
+        "erf w (flux) | erf w (rate) | moment width (flux) | moment width (rate) | "
+        "force-line residual | band centre: mean, range |",
+        "| --- |" + " --- |" * 13,
     ]
     for (sweep, ny, c1), g in _groups(rows):
         centre = g["band_center"].to_numpy(float)
@@ -85,7 +106,8 @@ def width_markdown(rows) -> list[str]:
             f"| `{sweep}` | {ny} | {c1:g} | {g['scale'].iloc[0]:.2f} | {len(g)} | {stationary} "
             f"| {_mean(g, 'width_10_90')} | {_mean(g, 'width_10_90_rate')} "
             f"| {_mean(g, 'band_width')} | {_mean(g, 'band_width_rate')} "
-            f"| {_mean(g, 'width_moment')} | {_mean(g, 'force_line_residual')} | {where} |"
+            f"| {_mean(g, 'width_moment')} | {_mean(g, 'width_moment_rate')} "
+            f"| {_mean(g, 'force_line_residual')} | {where} |"
         )
     return lines
 
@@ -165,12 +187,13 @@ def crossover_markdown(tables: Tables) -> list[str]:
     if rows.empty:
         return []
     parts: list[str] = []
-    widths = width_markdown(rows)
+    widths = width_markdown(rows, tables)
     if widths:
         parts += [
             "Band widths against the gap, F1 = F2 (10-90 and erf widths and the shear-rate "
-            "width as shares of the gap, mean ± the replicates' standard error; the force-line "
-            "residual is 0 for a linear force profile):",
+            "(moment) widths as shares of the gap, on the realised mass flux and on the "
+            "requested rate, mean ± the replicates' standard error; the force-line residual "
+            "is 0 for a linear force profile):",
             "",
             *widths,
             "",
