@@ -94,16 +94,26 @@ def test_the_width_table_holds_the_runs_means(tables):
     again = crossover.rate_moment_widths(dataclasses.replace(tables, profiles=flux), g)
     np.testing.assert_allclose(again.to_numpy(), g["width_moment"].to_numpy(), rtol=1e-12)
     assert cells[11].startswith(f"{moments.mean():.3f}")
+    assert cells[14] == "700"  # every run its fixed length
 
 
 def test_the_wall_decay_is_given_in_rows_gaps_and_model_lengths(tables):
     rows = crossover.crossover_runs(tables)
-    lines = crossover.wall_markdown(rows)
+    lines = crossover.wall_markdown(rows, tables)
     g = rows[(rows["ny"] == 12) & np.isclose(rows["c1"], 0.02) & np.isclose(rows["F2"], 0.0)]
     decay = g["wall_decay_length"].to_numpy(float)
     assert np.isfinite(decay).all()
+    lengths = crossover.rate_decay_lengths(tables, g)
+    assert np.isfinite(lengths).all()
     cells = _row(lines, "`crossing`", "12", "0.02")
     assert cells[5].startswith(f"{decay.mean():.1f}")
+    assert cells[8].startswith(f"{lengths.mean():.1f}")
+    # the flux's, computed the same way from the stored profiles, is the runs' metric
+    prof = tables.profiles.merge(g[["sweep", "run_id"]], on=["sweep", "run_id"])
+    flux = prof.assign(rate=prof["flux"] / prof["density"])
+    walls = g.assign(band_at_wall_rate=g["band_at_wall"])
+    again = crossover.rate_decay_lengths(dataclasses.replace(tables, profiles=flux), walls)
+    np.testing.assert_allclose(again.to_numpy(), decay, rtol=1e-12)
     assert cells[6].startswith(f"{(decay / 11).mean():.3f}")
     assert cells[7].startswith(f"{(decay * 0.02).mean():.3f}")
 

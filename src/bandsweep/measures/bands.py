@@ -397,7 +397,7 @@ def measured_only(fit: dict, y: np.ndarray, crosses_inside: bool = False) -> dic
     return out
 
 
-def _wall_decay_length(v: np.ndarray, wall: str) -> float:
+def wall_decay_length(v: np.ndarray, wall: str) -> float:
     """Distance, in rows, from the wall row where the band sits to where the velocity has
     covered 1 - 1/e of its change across the gap (the e-folding length of the velocity
     deficit next to that wall, measured with the running maximum as the 10-90 width is)."""
@@ -546,7 +546,7 @@ def band_metrics(
         "stagnant_fraction": stagnant,
         "stagnant_rows_bottom": rows_bottom,
         "stagnant_rows_top": rows_top,
-        "wall_decay_length": _wall_decay_length(v, wall) if wall else math.nan,
+        "wall_decay_length": wall_decay_length(v, wall) if wall else math.nan,
     }
 
 

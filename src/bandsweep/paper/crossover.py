@@ -20,7 +20,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from bandsweep.measures.bands import shear_rate_moments
+from bandsweep.measures.bands import shear_rate_moments, wall_decay_length
 from bandsweep.paper.measures import fmt, mean_sem
 from bandsweep.paper.tables import Tables, at_paper_values, reading_mask
 from bandsweep.plots.canvas import figure, save
@@ -93,8 +93,8 @@ def width_markdown(rows, tables: Tables | None = None) -> list[str]:
     lines = [
         "| sweep | ny | c1 | ny c1 / F1 | n | stationary | 10-90 (flux) | 10-90 (rate) | "
         "erf w (flux) | erf w (rate) | moment width (flux) | moment width (rate) | "
-        "force-line residual | band centre: mean, range |",
-        "| --- |" + " --- |" * 13,
+        "force-line residual | band centre: mean, range | steps done (median) |",
+        "| --- |" + " --- |" * 14,
     ]
     for (sweep, ny, c1), g in _groups(rows):
         centre = g["band_center"].to_numpy(float)
@@ -107,26 +107,54 @@ def width_markdown(rows, tables: Tables | None = None) -> list[str]:
             f"| {_mean(g, 'width_10_90')} | {_mean(g, 'width_10_90_rate')} "
             f"| {_mean(g, 'band_width')} | {_mean(g, 'band_width_rate')} "
             f"| {_mean(g, 'width_moment')} | {_mean(g, 'width_moment_rate')} "
-            f"| {_mean(g, 'force_line_residual')} | {where} |"
+            f"| {_mean(g, 'force_line_residual')} | {where} | {int(g['steps_done'].median())} |"
         )
     return lines
 
 
-def wall_markdown(rows) -> list[str]:
+def rate_decay_lengths(tables: Tables, rows) -> pd.Series:
+    """The wall decay length of each run's requested-rate profile (interior rows, from the
+    stored profiles), at the wall its rate's band sits at (``band_at_wall_rate``), by
+    (sweep, run_id): the runs table holds it for the mass flux only, whose rows next to the
+    wall the limiters hold back in wide gaps."""
+    import pandas as pd
+
+    walls: dict = {(r.sweep, r.run_id): r.band_at_wall_rate for r in rows.itertuples()}
+    prof = tables.profiles.merge(rows[["sweep", "run_id"]], on=["sweep", "run_id"])
+    lengths = {}
+    for key, p in prof.groupby(["sweep", "run_id"], sort=False):
+        rate = p.sort_values("y")["rate"].to_numpy(float)[1:-1]
+        wall = walls.get(key) or ""
+        lengths[key] = wall_decay_length(rate, wall) if wall else math.nan
+    return pd.Series(lengths, dtype=float)
+
+
+def wall_markdown(rows, tables: Tables | None = None) -> list[str]:
     """F2 = 0: the wall decay length per sweep and gap, in rows, as a share of the gap (ny -
-    1 rows between the walls) and in units of the model's length F1 / c1."""
-    rows = rows[np.isclose(rows["F2"], 0.0)]
+    1 rows between the walls) and in units of the model's length F1 / c1; on the requested
+    rate too (from the stored profiles of ``tables``)."""
+    rows = rows[np.isclose(rows["F2"], 0.0)].copy()
     if rows.empty:
         return []
+    if tables is not None:
+        lengths = rate_decay_lengths(tables, rows)
+        keys = list(zip(rows["sweep"], rows["run_id"], strict=True))
+        rows["wall_decay_length_rate"] = [lengths.get(k, math.nan) for k in keys]
     lines = [
-        "| sweep | ny | c1 | ny c1 / F1 | n | decay length (rows) | / gap | / (F1 / c1) |",
-        "| --- |" + " --- |" * 7,
+        "| sweep | ny | c1 | ny c1 / F1 | n | decay length (rows) | / gap | / (F1 / c1) | "
+        "on the rate: rows | / gap |",
+        "| --- |" + " --- |" * 9,
     ]
     for (sweep, ny, c1), g in _groups(rows):
         decay = g["wall_decay_length"].to_numpy(float)
         f1 = float(g["F1"].iloc[0])
         cells = [fmt(*mean_sem(decay * k), digits=d) for k, d in
                  ((1.0, 1), (1.0 / (ny - 1), 3), (c1 / f1, 3))]  # fmt: skip
+        if "wall_decay_length_rate" in g:
+            rate = g["wall_decay_length_rate"].to_numpy(float)
+            cells += [fmt(*mean_sem(rate), digits=1), fmt(*mean_sem(rate / (ny - 1)), digits=3)]
+        else:
+            cells += ["—", "—"]
         lines.append(
             f"| `{sweep}` | {ny} | {c1:g} | {g['scale'].iloc[0]:.2f} | {len(g)} | "
             + " | ".join(cells)
@@ -198,9 +226,16 @@ def crossover_markdown(tables: Tables) -> list[str]:
             *widths,
             "",
         ]
-    wall = wall_markdown(rows)
+    wall = wall_markdown(rows, tables)
     if wall:
-        parts += ["The wall decay length at F2 = 0:", "", *wall, ""]
+        parts += [
+            "The wall decay length at F2 = 0 (rows from the resting wall to where the speed has "
+            "covered 1 - 1/e of its change, on the realised mass flux and on the requested "
+            "rate):",
+            "",
+            *wall,
+            "",
+        ]
     limits = limiter_markdown(tables, rows)
     if limits:
         parts += [
