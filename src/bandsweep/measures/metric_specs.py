@@ -78,8 +78,8 @@ _BAND = _family(
      "the erf centre or width stopped on a bound: its parameters are NaN (a band at a wall, "
      "or no localised band)"),
     ("width_10_90", "float", UNITLESS, "10-90 width",
-     "distance between the 10 and 90 percent points of the profile normalised between its "
-     "first and last interior rows"),
+     "distance between the 10 and 90 percent points of the interior profile normalised "
+     "between its extremes (the crossings nearest the transition)"),
     ("width_10_90_cells", "float", "cells", "10-90 width in cells",
      "width_10_90 in rows of the lattice"),
     ("band_width_cells", "float", "cells", "band width w in cells",
