@@ -9,6 +9,7 @@ import numpy as np
 from bandsweep.paper import search
 from bandsweep.paper.claims import Claim, all_claims
 from bandsweep.paper.crossover import crossover_markdown
+from bandsweep.paper.epsilon_family import family_markdown
 from bandsweep.paper.measures import (
     erf_shape,
     fmt,
@@ -167,6 +168,15 @@ def report_markdown(tables: Tables) -> str:
             parts.append(f"- {law.parameter} (`{law.sweep}`): {law.describe()}; points {points}")
         parts += [f"- {line}" for line in failed]
         parts.append("")
+    family = family_markdown(tables)
+    if family:
+        parts += [
+            "### The small-epsilon family (complete model: chatter, coherence, overshoot and "
+            "the band criterion over c2 x K)",
+            "",
+            *family,
+            "",
+        ]
     crossover = crossover_markdown(tables)
     if crossover:
         parts += ["### The width crossover (complete model: gaps at fixed c1, and at fixed "
