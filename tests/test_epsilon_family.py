@@ -43,11 +43,28 @@ c2 = [0.03, 0.1]
 """
 
 
+#: Points scattered over c2 and K (as a search design): not a grid.
+SCATTERED = """
+seed = 23
+[base]
+nx = 6
+ny = 8
+steps = 700
+warmup = 100
+F1 = 1.0
+F2 = 0.0
+epsilon = 0.001
+[[zip]]
+c2 = [0.03, 0.1, 0.05]
+K = [0.03, 0.1, 0.05]
+"""
+
+
 @pytest.fixture(scope="module")
 def tables(tmp_path_factory):
     root = tmp_path_factory.mktemp("family")
     dirs = []
-    for name, text in (("family", FAMILY), ("one-k", ONE_K)):
+    for name, text in (("family", FAMILY), ("one-k", ONE_K), ("scattered", SCATTERED)):
         path = root / f"{name}.toml"
         path.write_text(text)
         run_sweep(spec.load_sweep(path), root / name, jobs=1, quiet=True)

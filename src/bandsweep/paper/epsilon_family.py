@@ -24,12 +24,19 @@ COLUMNS = (
 
 
 def family_runs(tables: Tables):
-    """The runs of the complete model at epsilon < 1 in sweeps that cross c2 and K."""
+    """The runs of the complete model at epsilon < 1 in sweeps whose points cross c2 and K as
+    a grid (every pair of at least two values of each: a design that scatters its points over
+    parameter space, as the claims search does, is not a map of this family)."""
     runs = tables.runs
     small = (runs["model"] == "complete").to_numpy() & (runs["epsilon"].to_numpy(float) < 1.0)
     rows = runs[small]
-    crossing = rows.groupby("sweep")[["c2", "K"]].transform("nunique").min(axis=1) >= 2
-    return rows[crossing.to_numpy()]
+    grids = []
+    for sweep, g in rows.groupby("sweep", sort=True):
+        n_c2, n_k = g["c2"].nunique(), g["K"].nunique()
+        pairs = len(g[["c2", "K"]].drop_duplicates())
+        if n_c2 >= 2 and n_k >= 2 and pairs == n_c2 * n_k:
+            grids.append(sweep)
+    return rows[rows["sweep"].isin(grids)]
 
 
 def _mean(values, digits: int) -> str:
