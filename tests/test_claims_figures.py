@@ -370,6 +370,21 @@ def test_band_metrics_are_measured_again_from_the_stored_profiles(tables):
     assert len(fresh) == len(stale)
 
 
+def test_a_tanh_fit_missing_from_older_parts_is_made_at_load(tables):
+    """Parts written before ``tanh_rmse`` hold null: the load fits it; a stored value stays."""
+    ok = (tables.runs["status"] == "ok").to_numpy()
+    assert np.isfinite(tables.runs.loc[ok, "tanh_rmse"].to_numpy(dtype=float)).any()
+    older = tables.runs.assign(tanh_rmse=np.nan)
+    fitted = refresh_band_metrics(older, tables.profiles)
+    np.testing.assert_allclose(
+        fitted.loc[ok, "tanh_rmse"].to_numpy(dtype=float),
+        tables.runs.loc[ok, "tanh_rmse"].to_numpy(dtype=float),
+        rtol=1e-6,  # an unbounded least-squares fit redone: a rounding apart at most
+    )
+    marked = tables.runs.assign(tanh_rmse=7.0)
+    assert (refresh_band_metrics(marked, tables.profiles)["tanh_rmse"] == 7.0).all()
+
+
 def test_a_failed_fit_is_a_reported_failure_not_an_abort(tables, monkeypatch):
     def singular(*args, **kwargs):
         raise np.linalg.LinAlgError("SVD did not converge")

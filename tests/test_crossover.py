@@ -11,7 +11,7 @@ from PIL import Image
 
 from bandsweep.engine.params import Params
 from bandsweep.paper import crossover, figures, report
-from bandsweep.paper.tables import load_tables
+from bandsweep.paper.tables import load_tables, shown_sweep_file
 from bandsweep.sweep import spec
 from bandsweep.sweep.runner import run_sweep
 
@@ -151,3 +151,12 @@ def test_tables_without_the_shares_have_no_limiter_table(tables, tmp_path):
         assert crossover.limiter_markdown(old, rows) == []
         assert crossover.limiter_figure(old, tmp_path / "none.png") is None
     assert not (tmp_path / "none.png").exists()
+
+
+def test_an_absolute_sweep_file_is_shown_without_the_machines_directories():
+    assert shown_sweep_file("sweeps/width-crossover.toml") == "sweeps/width-crossover.toml"
+    assert shown_sweep_file("/work/main/sweeps/width-crossover.toml") == (
+        "sweeps/width-crossover.toml"
+    )
+    assert shown_sweep_file("/home/me/study/mine.toml") == "mine.toml"
+    assert shown_sweep_file("") == ""

@@ -12,7 +12,7 @@ import math
 import warnings
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
-from pathlib import Path
+from pathlib import Path, PurePosixPath
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -188,9 +188,18 @@ def refresh_band_metrics(runs, profiles):
         )
     if "tanh_rmse" in runs:
         # no table holds an older definition of the tanh fit's residual: a stored value is
-        # the run's own, and an unbounded fit redone at load can land a rounding apart
-        for fresh in values.values():
-            fresh.pop("tanh_rmse", None)
+        # the run's own, and an unbounded fit redone at load can land a rounding apart; a
+        # part written before the metric holds null, and takes the fit made here
+        stored = dict(
+            zip(
+                zip(runs["sweep"], runs["run_id"], strict=True),
+                runs["tanh_rmse"].to_numpy(dtype=float),
+                strict=True,
+            )
+        )
+        for key, fresh in values.items():
+            if not math.isnan(stored.get(key, math.nan)):
+                fresh.pop("tanh_rmse", None)
     return _with_fresh_metrics(runs, values)
 
 
@@ -268,9 +277,19 @@ def _sweep_identity(directory: Path) -> tuple[str, str]:
         name = last.get("sweep_name", fallback)
         file = last.get("sweep_file", "")
         return safe_name(name if isinstance(name, str) else fallback), (
-            file if isinstance(file, str) else ""
+            shown_sweep_file(file) if isinstance(file, str) else ""
         )
     return safe_name(fallback), ""
+
+
+def shown_sweep_file(file: str) -> str:
+    """The sweep file as the tables show it: as given when relative; an absolute path (a sweep
+    run as ``bandsweep sweep /path/to/x.toml``) by its ``sweeps/`` folder and name when it
+    sits in one, else by its name, so that no machine's directories reach a document."""
+    path = PurePosixPath(file)
+    if not path.is_absolute():
+        return file
+    return f"{path.parent.name}/{path.name}" if path.parent.name == "sweeps" else path.name
 
 
 def reading_of(run) -> str:
