@@ -63,19 +63,25 @@ def _mean(group, column: str, digits: int = 3) -> str:
     return f"{mean:.{digits}f}" + (f" ± {sem:.{digits}f}" if math.isfinite(sem) else "")
 
 
+def _on_rate_profiles(tables: Tables, rows, measure) -> pd.Series:
+    """``measure(key, y, rate)`` of each run of ``rows`` on its stored requested-rate
+    profile's interior rows (ascending y), by (sweep, run_id)."""
+    import pandas as pd
+
+    prof = tables.profiles.merge(rows[["sweep", "run_id"]], on=["sweep", "run_id"])
+    values = {}
+    for key, p in prof.groupby(["sweep", "run_id"], sort=False):
+        p = p.sort_values("y")
+        y, rate = p["y"].to_numpy(float)[1:-1], p["rate"].to_numpy(float)[1:-1]
+        values[key] = measure(key, y, rate) if y.size > 1 else math.nan
+    return pd.Series(values, dtype=float)
+
+
 def rate_moment_widths(tables: Tables, rows) -> pd.Series:
     """The shear-rate (moment) width of each run's requested-rate profile, from the stored
     profiles (interior rows), by (sweep, run_id): the runs table holds it for the mass flux
     only (``width_moment``)."""
-    import pandas as pd
-
-    prof = tables.profiles.merge(rows[["sweep", "run_id"]], on=["sweep", "run_id"])
-    widths = {}
-    for key, p in prof.groupby(["sweep", "run_id"], sort=False):
-        p = p.sort_values("y")
-        y, rate = p["y"].to_numpy(float)[1:-1], p["rate"].to_numpy(float)[1:-1]
-        widths[key] = shear_rate_moments(y, rate)[1] if y.size > 1 else math.nan
-    return pd.Series(widths, dtype=float)
+    return _on_rate_profiles(tables, rows, lambda _key, y, rate: shear_rate_moments(y, rate)[1])
 
 
 def width_markdown(rows, tables: Tables | None = None) -> list[str]:
@@ -117,16 +123,13 @@ def rate_decay_lengths(tables: Tables, rows) -> pd.Series:
     stored profiles), at the wall its rate's band sits at (``band_at_wall_rate``), by
     (sweep, run_id): the runs table holds it for the mass flux only, whose rows next to the
     wall the limiters hold back in wide gaps."""
-    import pandas as pd
-
     walls: dict = {(r.sweep, r.run_id): r.band_at_wall_rate for r in rows.itertuples()}
-    prof = tables.profiles.merge(rows[["sweep", "run_id"]], on=["sweep", "run_id"])
-    lengths = {}
-    for key, p in prof.groupby(["sweep", "run_id"], sort=False):
-        rate = p.sort_values("y")["rate"].to_numpy(float)[1:-1]
+
+    def decay(key, _y, rate) -> float:
         wall = walls.get(key) or ""
-        lengths[key] = wall_decay_length(rate, wall) if wall else math.nan
-    return pd.Series(lengths, dtype=float)
+        return wall_decay_length(rate, wall) if wall else math.nan
+
+    return _on_rate_profiles(tables, rows, decay)
 
 
 def wall_markdown(rows, tables: Tables | None = None) -> list[str]:
