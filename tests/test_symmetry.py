@@ -60,6 +60,8 @@ def test_no_error_no_verdict():
         ({"penalty": "printed", "c2": 0.0}, 0.5),  # ... unless there is no penalty at all
         ({"model": "simple"}, 0.5),  # c2 = 0 by the preset
         ({"lattice": "cubic", "nz": 4}, 0.5),
+        ({"F2": 1.0 + 1e-9}, 0.5),  # equal to rounding: the centre moves by as much
+        ({"F2": 1.001}, None),
     ],
 )
 def test_the_couette_cell_is_symmetric_when_its_walls_are(changes, centre):
@@ -98,3 +100,32 @@ def test_a_displaced_band_is_not_stationary():
     assert free["stationary"] and math.isnan(free["symmetry_z"])
     assert held["symmetry_z"] >= blocks.DRIFT_Z_MAX and not held["stationary"]
     assert held["half_z"] == free["half_z"]
+
+
+def test_few_independent_blocks_still_see_a_band_held_off_the_centre():
+    """A slow wander (rho 0.995: n_eff of about 2) held 0.2 of the gap off the centre: with
+    the series' own 1-2 degrees of freedom the t tail never reaches 3 (the second review: bands
+    at 0.70 and 0.39 passed); with the judged window's fewest, 3, it does."""
+    rng = np.random.default_rng(5)
+    flagged = few = 0
+    for _ in range(20):
+        x = _ar1(rng, 200, 0.995, 0.7, sd=0.02)
+        series = {"band_center": x, "band_position": x}
+        window = blocks.common_window(series)
+        few += 200 / blocks.correlated_error(x, window)[1] < blocks.MIN_JUDGED_BLOCKS
+        flagged += blocks.symmetry_z(series, 0.5, window) >= blocks.DRIFT_Z_MAX
+    assert few >= 15  # the regime of the finding: most windows hold fewer than 4
+    assert flagged == 20
+
+
+def test_a_run_without_noise_on_the_centre_is_stationary():
+    """No noise, equal walls: the band sits on the centre to rounding with no scatter at all;
+    that is the symmetric state, not an infinitely significant offset (the second review)."""
+    result = simulate(
+        Params(nx=8, ny=12, steps=3000, warmup=1500, sigma=0.0, sigma_psi=0.0, seed=1)
+    )
+    assert result.metrics["symmetry_z"] == 0.0
+    series = {"band_center": np.full(50, 0.5 + 1e-12), "band_position": np.full(50, 0.5)}
+    assert blocks.symmetry_z(series, 0.5, 10) == 0.0
+    held = {"band_center": np.full(50, 0.6), "band_position": np.full(50, 0.6)}
+    assert blocks.symmetry_z(held, 0.5, 10) == math.inf

@@ -72,6 +72,9 @@ ERROR_MEASURES = (
 DRIFT_MEASURES = ("band_center", "band_position", "width_10_90")
 #: The band measures a symmetric cell's check holds to its centre of symmetry.
 SYMMETRIC_MEASURES = ("band_center", "band_position")
+#: A band this close to the centre (in units of the gap) sits on it: the rounding of a run
+#: without noise, whose series have no scatter at all.
+CENTRE_ROUNDING = 1e-9
 _ERF_PARAMS = ("erf_offset", "erf_amplitude", "band_center", "band_width")
 
 
@@ -481,11 +484,13 @@ def symmetry_z(series: dict[str, np.ndarray], centre: float, window: int) -> flo
     """How far the band sits from the centre a symmetric cell puts it at: the largest |z| of
     the means of the :data:`SYMMETRIC_MEASURES`' per-block series from ``centre``, each against
     its correlated error over ``window`` lags (:func:`correlated_error`), read as a Student t
-    with ``n / tau - 1`` degrees of freedom and given as a normal deviate. The error is the
-    within-run one even where the window's errors are withheld (``n_eff`` below
-    :data:`MIN_JUDGED_BLOCKS`): there it is too small, which can only make a displaced band
-    look more displaced, and such a window has not converged either way. NaN when no measure
-    has an error (a band at a wall has no centre, a profile that never moved no position).
+    with ``n / tau - 1`` degrees of freedom (at least ``MIN_JUDGED_BLOCKS - 1``) and given as
+    a normal deviate. The error is the within-run one even where the window's errors are
+    withheld (``n_eff`` below :data:`MIN_JUDGED_BLOCKS`): there it is too small, which can
+    only make a displaced band look more displaced, and such a window has not converged either
+    way. 0 for a series without scatter on the centre (a run without noise); NaN when no
+    measure has an error (a band at a wall has no centre, a profile that never moved no
+    position).
     """
     zs = []
     for name in SYMMETRIC_MEASURES:
@@ -493,8 +498,15 @@ def symmetry_z(series: dict[str, np.ndarray], centre: float, window: int) -> flo
         err, tau = correlated_error(x, window)
         if not math.isfinite(err):
             continue
-        dof = max(x.size / tau - 1.0, 1.0)
-        zs.append(_z(float(x.mean()) - centre, err * err, dof))
+        offset = float(x.mean()) - centre
+        if err == 0.0 and abs(offset) <= CENTRE_ROUNDING:
+            zs.append(0.0)  # a run without noise, its band on the centre to rounding
+            continue
+        # below MIN_JUDGED_BLOCKS the Student t's own few degrees of freedom would let a band
+        # held 0.2 of the gap off the centre pass (the second review: t tails of 1-2 degrees
+        # of freedom never reach 3); the window then has the fewest a judged one may have
+        dof = max(x.size / tau, MIN_JUDGED_BLOCKS) - 1.0
+        zs.append(_z(offset, err * err, dof))
     return max(zs, default=math.nan)
 
 

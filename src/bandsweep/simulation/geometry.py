@@ -11,6 +11,7 @@ in ``boundaries.py``, a unit here (in :data:`UNITS`) and its name in ``params.GE
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
@@ -57,7 +58,9 @@ def couette_centre(params: Params) -> float | None:
     seeds at 32 x 32), and a run whose band sits elsewhere for its whole window has not
     sampled its stationary state."""
     symmetric_penalty = params.penalty == "gradient" or not params.c2
-    if params.F1 > 0 and params.F2 == params.F1 and symmetric_penalty:
+    # equal to a millionth: the centre then moves by about as much, far below any run's error
+    equal = params.F2 is not None and math.isclose(params.F2, params.F1, rel_tol=1e-6)
+    if params.F1 > 0 and equal and symmetric_penalty:
         return 0.5
     return None
 
