@@ -36,7 +36,7 @@ F2_over_F1 = [0.25, 0.5, 0.75, 1.0]
 #: Loads the kernels in each loky worker before the timed sweeps (their one-off compile or
 #: cache load is the compile benchmark's, not the sweep's).
 WARM_UP = SWEEP_64.replace(f"replicates = {RUNS // 4}", "replicates = 1").replace(
-    f"steps = {TAX_RUN['steps']}", "steps = 200"
+    f"steps = {TAX_RUN['steps']}", "steps = 200\nwarmup = 100"
 )
 
 
