@@ -1,9 +1,10 @@
 """The width crossover (issue 18, item 1): what sets the band's width in wide gaps.
 
 Rows exchange force only through the bounded c1 drag, so the model has a length of its own,
-about F1 / c1 rows (docs/results.md, "Width laws"). Sweeps that cross the gap height ny at a
-fixed c1 and with ``ny c1 / F1`` held fixed (``sweeps/width-crossover*.toml``,
-``sweeps/width-limiters.toml``) show whether that length sets the crossover: this module
+set by c1 (docs/results.md, "Width laws": at F1 = 1 the share of the gap the band takes
+changes near ny c1 of 2; varying F1 instead does not move it as F1 / c1 would). Sweeps that
+cross the gap height ny at a fixed c1 and with ``ny c1 / F1`` held fixed
+(``sweeps/width-crossover*.toml``, ``sweeps/width-limiters.toml``) show it: this module
 tables, per sweep and gap, the band's widths on both profiles, the force profile's departure
 from a line, where the band sits, the wall decay length at F2 = 0, and where the mass limits
 bind (``bandsweep.measures.limiters``), and draws the last row by row.
@@ -40,7 +41,7 @@ CENTRE_SHARE, WALL_SHARE = 0.2, 0.1
 
 def crossover_runs(tables: Tables) -> pd.DataFrame:
     """The ok runs of the complete reading in sweeps that cross at least :data:`MIN_GAPS`
-    gap heights, with ``scale`` = ny c1 / F1 (the gap in units of the model's length)."""
+    gap heights, with ``scale`` = ny c1 / F1 (what the scaled series holds fixed)."""
     runs = tables.runs
     mask = at_paper_values(runs, tables.reference, free=FREE) & reading_mask(runs, "complete")
     rows = runs[mask & (runs["status"] == "ok")].copy()
@@ -134,8 +135,8 @@ def rate_decay_lengths(tables: Tables, rows) -> pd.Series:
 
 def wall_markdown(rows, tables: Tables | None = None) -> list[str]:
     """F2 = 0: the wall decay length per sweep and gap, in rows, as a share of the gap (ny -
-    1 rows between the walls) and in units of the model's length F1 / c1; on the requested
-    rate too (from the stored profiles of ``tables``)."""
+    1 rows between the walls) and in units of F1 / c1 (the scale the scaled series tests); on
+    the requested rate too (from the stored profiles of ``tables``)."""
     rows = rows[np.isclose(rows["F2"], 0.0)].copy()
     if rows.empty:
         return []
