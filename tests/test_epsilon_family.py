@@ -12,9 +12,8 @@ from bandsweep.paper.tables import load_tables
 from bandsweep.sweep import spec
 from bandsweep.sweep.runner import run_sweep
 
-FAMILY = """
-seed = 21
-replicates = 2
+#: The lattice and drive every sweep here shares: a small epsilon, one flow sample (step 600).
+BASE = """
 [base]
 nx = 6
 ny = 8
@@ -23,41 +22,12 @@ warmup = 100
 F1 = 1.0
 F2 = 0.0
 epsilon = 0.001
-[grid]
-c2 = [0.03, 0.1]
-K = [0.03, 0.1]
 """
+FAMILY = "seed = 21\nreplicates = 2\n" + BASE + "[grid]\nc2 = [0.03, 0.1]\nK = [0.03, 0.1]\n"
 #: One K only: not a family over c2 x K.
-ONE_K = """
-seed = 22
-[base]
-nx = 6
-ny = 8
-steps = 700
-warmup = 100
-F1 = 1.0
-F2 = 0.0
-epsilon = 0.001
-[grid]
-c2 = [0.03, 0.1]
-"""
-
-
+ONE_K = "seed = 22\n" + BASE + "[grid]\nc2 = [0.03, 0.1]\n"
 #: Points scattered over c2 and K (as a search design): not a grid.
-SCATTERED = """
-seed = 23
-[base]
-nx = 6
-ny = 8
-steps = 700
-warmup = 100
-F1 = 1.0
-F2 = 0.0
-epsilon = 0.001
-[[zip]]
-c2 = [0.03, 0.1, 0.05]
-K = [0.03, 0.1, 0.05]
-"""
+SCATTERED = "seed = 23\n" + BASE + "[[zip]]\nc2 = [0.03, 0.1, 0.05]\nK = [0.03, 0.1, 0.05]\n"
 
 
 @pytest.fixture(scope="module")

@@ -480,7 +480,12 @@ def _t_logsf(t: float, dof: float) -> float:
 
 
 # -- a run's window, measured ------------------------------------------------------------------
-def symmetry_z(series: dict[str, np.ndarray], centre: float, window: int) -> float:
+def symmetry_z(
+    series: dict[str, np.ndarray],
+    centre: float,
+    window: int,
+    errors: dict[str, tuple[float, float]] | None = None,
+) -> float:
     """How far the band sits from the centre a symmetric cell puts it at: the largest |z| of
     the means of the :data:`SYMMETRIC_MEASURES`' per-block series from ``centre``, each against
     its correlated error over ``window`` lags (:func:`correlated_error`), read as a Student t
@@ -490,12 +495,13 @@ def symmetry_z(series: dict[str, np.ndarray], centre: float, window: int) -> flo
     only make a displaced band look more displaced, and such a window has not converged either
     way. 0 for a series without scatter on the centre (a run without noise); NaN when no
     measure has an error (a band at a wall has no centre, a profile that never moved no
-    position).
+    position). ``errors`` are the series' ``(error, tau)`` over ``window`` where the caller
+    has them already (:func:`window_metrics` does), else they are computed here.
     """
     zs = []
     for name in SYMMETRIC_MEASURES:
         x = np.asarray(series[name], dtype=float)
-        err, tau = correlated_error(x, window)
+        err, tau = correlated_error(x, window) if errors is None else errors[name]
         if not math.isfinite(err):
             continue
         offset = float(x.mean()) - centre
@@ -559,9 +565,10 @@ def window_metrics(
     window = common_window(band)
     out: dict = {}
     gap = float(np.ptp(y))
-    taus = {}
+    found: dict[str, tuple[float, float]] = {}  # (error, tau) of each measure's series
     for name in ERROR_MEASURES:
-        err, taus[name] = correlated_error(band[name], window)
+        found[name] = correlated_error(band[name], window)
+        err = found[name][0]
         # an error beyond the measure's whole range (the gap, or its rows) is no measurement:
         # a linearisation that does not hold (a profile with no shape to speak of)
         span = gap / float(np.mean(np.diff(y))) if name.endswith("_cells") else gap
@@ -573,12 +580,14 @@ def window_metrics(
     out["band_width_within_err"] = out["band_width_err"]
     out["band_width_err"] = math.nan
     # the band position's tau, from its error's own estimate (1 for a band held in place)
-    tau = taus["band_position"]
+    tau = found["band_position"][1]
     out["band_tau"] = tau * block_steps
     out["n_eff"] = len(band["band_position"]) / tau
     check = convergence({**{k: band[k] for k in DRIFT_MEASURES}, **series})
     start = check.pop("stationary_block")
-    check["symmetry_z"] = math.nan if centre is None else symmetry_z(band, centre, window)
+    check["symmetry_z"] = (
+        math.nan if centre is None else symmetry_z(band, centre, window, errors=found)
+    )
     if check["symmetry_z"] >= DRIFT_Z_MAX:  # NaN: nothing to hold to the centre
         check["stationary"] = False
     if not out["n_eff"] >= MIN_JUDGED_BLOCKS:  # NaN too: a band position that never moved

@@ -98,5 +98,5 @@ def undefined_metrics() -> dict[str, float]:
 
 
 def undefined_profiles(ny: int) -> dict[str, np.ndarray]:
-    """The profiles of a run without samples: NaN in every row."""
-    return {"out_limited": np.full(ny, np.nan), "in_limited": np.full(ny, np.nan)}
+    """The profiles of a run without samples (a diverged one): NaN in every row."""
+    return LimiterCounter(ny).profiles()

@@ -64,6 +64,13 @@ def _mean(group, column: str, digits: int = 3) -> str:
     return f"{mean:.{digits}f}" + (f" ± {sem:.{digits}f}" if math.isfinite(sem) else "")
 
 
+def _with_rate_measure(rows, name: str, values: pd.Series):
+    """``rows`` with the per-run ``values`` (by sweep, run_id) as column ``name`` (NaN for a run
+    without a stored profile)."""
+    keys = zip(rows["sweep"], rows["run_id"], strict=True)
+    return rows.assign(**{name: [values.get(k, math.nan) for k in keys]})
+
+
 def _on_rate_profiles(tables: Tables, rows, measure) -> pd.Series:
     """``measure(key, y, rate)`` of each run of ``rows`` on its stored requested-rate
     profile's interior rows (ascending y), by (sweep, run_id)."""
@@ -85,18 +92,15 @@ def rate_moment_widths(tables: Tables, rows) -> pd.Series:
     return _on_rate_profiles(tables, rows, lambda _key, y, rate: shear_rate_moments(y, rate)[1])
 
 
-def width_markdown(rows, tables: Tables | None = None) -> list[str]:
+def width_markdown(rows, tables: Tables) -> list[str]:
     """F1 = F2: per sweep and gap, the 10-90 and erf widths (shares of the gap) on the mass
     flux and on the requested rate, the shear-rate widths (on the rate from the stored
     profiles of ``tables``), the force-line residual and where the band sits (mean and the
     replicates' range)."""
-    rows = rows[np.isclose(rows["F2"], rows["F1"])].copy()
+    rows = rows[np.isclose(rows["F2"], rows["F1"])]
     if rows.empty:
         return []
-    if tables is not None:
-        moments = rate_moment_widths(tables, rows)
-        keys = list(zip(rows["sweep"], rows["run_id"], strict=True))
-        rows["width_moment_rate"] = [moments.get(k, math.nan) for k in keys]
+    rows = _with_rate_measure(rows, "width_moment_rate", rate_moment_widths(tables, rows))
     lines = [
         "| sweep | ny | c1 | ny c1 / F1 | n | stationary | 10-90 (flux) | 10-90 (rate) | "
         "erf w (flux) | erf w (rate) | moment width (flux) | moment width (rate) | "
@@ -133,17 +137,14 @@ def rate_decay_lengths(tables: Tables, rows) -> pd.Series:
     return _on_rate_profiles(tables, rows, decay)
 
 
-def wall_markdown(rows, tables: Tables | None = None) -> list[str]:
+def wall_markdown(rows, tables: Tables) -> list[str]:
     """F2 = 0: the wall decay length per sweep and gap, in rows, as a share of the gap (ny -
     1 rows between the walls) and in units of F1 / c1 (the scale the scaled series tests); on
     the requested rate too (from the stored profiles of ``tables``)."""
-    rows = rows[np.isclose(rows["F2"], 0.0)].copy()
+    rows = rows[np.isclose(rows["F2"], 0.0)]
     if rows.empty:
         return []
-    if tables is not None:
-        lengths = rate_decay_lengths(tables, rows)
-        keys = list(zip(rows["sweep"], rows["run_id"], strict=True))
-        rows["wall_decay_length_rate"] = [lengths.get(k, math.nan) for k in keys]
+    rows = _with_rate_measure(rows, "wall_decay_length_rate", rate_decay_lengths(tables, rows))
     lines = [
         "| sweep | ny | c1 | ny c1 / F1 | n | decay length (rows) | / gap | / (F1 / c1) | "
         "on the rate: rows | / gap |",
@@ -154,11 +155,8 @@ def wall_markdown(rows, tables: Tables | None = None) -> list[str]:
         f1 = float(g["F1"].iloc[0])
         cells = [fmt(*mean_sem(decay * k), digits=d) for k, d in
                  ((1.0, 1), (1.0 / (ny - 1), 3), (c1 / f1, 3))]  # fmt: skip
-        if "wall_decay_length_rate" in g:
-            rate = g["wall_decay_length_rate"].to_numpy(float)
-            cells += [fmt(*mean_sem(rate), digits=1), fmt(*mean_sem(rate / (ny - 1)), digits=3)]
-        else:
-            cells += ["—", "—"]
+        rate = g["wall_decay_length_rate"].to_numpy(float)
+        cells += [fmt(*mean_sem(rate), digits=1), fmt(*mean_sem(rate / (ny - 1)), digits=3)]
         lines.append(
             f"| `{sweep}` | {ny} | {c1:g} | {g['scale'].iloc[0]:.2f} | {len(g)} | "
             + " | ".join(cells)

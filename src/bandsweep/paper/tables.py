@@ -165,13 +165,9 @@ def refresh_band_metrics(runs, profiles):
     twins on the requested rate, and the profile's shape (``metrics.SHAPE_METRICS``), as
     ``metrics.run_metrics`` does during a run. The bootstrap errors and the other metrics are the
     run's."""
-    noise = dict(
-        zip(
-            zip(runs["sweep"], runs["run_id"], strict=True),
-            runs["sigma_psi"].to_numpy(dtype=float) * math.sqrt(2.0 / math.pi),
-            strict=True,
-        )
-    )
+    keys = list(zip(runs["sweep"], runs["run_id"], strict=True))
+    noise_speed = runs["sigma_psi"].to_numpy(dtype=float) * math.sqrt(2.0 / math.pi)
+    noise = dict(zip(keys, noise_speed, strict=True))
     values: dict[tuple[str, str], dict] = {}
     for key, group in profiles.groupby(["sweep", "run_id"], sort=False):
         speed = group["speed"].to_numpy()
@@ -190,13 +186,7 @@ def refresh_band_metrics(runs, profiles):
         # no table holds an older definition of the tanh fit's residual: a stored value is
         # the run's own, and an unbounded fit redone at load can land a rounding apart; a
         # part written before the metric holds null, and takes the fit made here
-        stored = dict(
-            zip(
-                zip(runs["sweep"], runs["run_id"], strict=True),
-                runs["tanh_rmse"].to_numpy(dtype=float),
-                strict=True,
-            )
-        )
+        stored = dict(zip(keys, runs["tanh_rmse"].to_numpy(dtype=float), strict=True))
         for key, fresh in values.items():
             if not math.isnan(stored.get(key, math.nan)):
                 fresh.pop("tanh_rmse", None)
