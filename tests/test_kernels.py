@@ -179,3 +179,45 @@ def test_reference_penalty_factor_is_printed_with_kappa(kappa):
     if kappa == 1.0:
         exact = d / (np.abs(d) + 0.3) * naive.exp_unit_ufunc(np.abs(d))
         np.testing.assert_array_equal(naive.s_exp(d, c), exact)
+
+
+@pytest.mark.parametrize("runs", [2, 3])
+@pytest.mark.parametrize(("model", "penalty"), [("complete", "gradient"), ("simple", "printed")])
+def test_a_batch_advances_each_run_as_it_would_alone(runs, model, penalty):
+    # the runs interleaved: each cell's neighbours its own run's, each run's noise its own
+    # stream, each run's sums its own (bit for bit: every array of each run, every step)
+    from bandsweep.engine.lines import Batch
+
+    params = [small_params(model, penalty, "log1p", "both", seed=s) for s in range(3, 3 + runs)]
+    batch = Batch.of(params)
+    alone = [initial_state(p) for p in params]
+    every, n = 3, steps(100)
+    counters = [EpisodeCounter((p.ny - 2) * p.nx, every) for p in params]
+    rooms = [c.kernel_state(n) for c in counters]
+    stacked = [np.concatenate(parts) for parts in zip(*rooms, strict=True)]
+    prof = np.zeros((runs, arch.N_PROF, params[0].ny))
+    sample = Sample(every, 0, 0.5, *stacked)
+    series, diverged = batch.advance(n, prof=prof, sample=sample)
+    assert not diverged and batch.state.step == n and series.shape == (runs, arch.N_SERIES, n)
+    for b, (p, state, counter) in enumerate(zip(params, alone, counters, strict=True)):
+        one = np.zeros((arch.N_PROF, p.ny))
+        room = counter.kernel_state(n)
+        run_series, _ = advance(state, p, n, prof=one, sample=Sample(every, 0, 0.5, *room))
+        view = batch.run_state(b)
+        for name in ("force", "psi", "rate", "engaged"):
+            np.testing.assert_array_equal(getattr(view, name), getattr(state, name))
+        np.testing.assert_array_equal(prof[b], one)
+        np.testing.assert_array_equal(series[b], run_series)
+        for mine, its in zip(stacked, room, strict=True):
+            np.testing.assert_array_equal(mine[b], its[0])
+
+
+def test_a_batch_stops_where_a_run_blows_up():
+    from bandsweep.engine.lines import Batch
+
+    params = [small_params("complete", "gradient", "log1p", "both", seed=s, sigma=50.0)
+              for s in (1, 2, 3)]  # fmt: skip
+    batch = Batch.of(params)
+    series, diverged = batch.advance(steps(100))
+    first = min(advance(initial_state(p), p, steps(100))[0].shape[1] for p in params)
+    assert diverged and batch.state.step == first == series.shape[2] < steps(100)

@@ -9,12 +9,13 @@
 from bandsweep import _config  # noqa: F401  (sets Numba's cache directory before numba loads)
 from bandsweep._version import __version__
 from bandsweep.engine.params import Params, ParamsError
+from bandsweep.simulation.batch import simulate_batch
 from bandsweep.simulation.result import Result
 from bandsweep.simulation.run import simulate
 
 __all__ = [
     "Params", "ParamsError", "Result", "__version__", "load", "load_dataset", "load_fields",
-    "load_profiles", "load_snapshots", "load_zones", "simulate",
+    "load_profiles", "load_snapshots", "load_zones", "simulate", "simulate_batch",
 ]  # fmt: skip
 
 

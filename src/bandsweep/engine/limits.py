@@ -83,21 +83,30 @@ def run_memory(params: Params, snapshots: int = 0) -> int:
     return _BASELINE + lattice + series + recorded
 
 
+def batch_memory(params: Params, runs: int) -> int:
+    """Estimated peak memory of a batch of ``runs`` runs like ``params`` in one process
+    (``engine.lines``): the process's baseline once, each run's arrays and series."""
+    return _BASELINE + runs * (run_memory(params) - _BASELINE)
+
+
 def check_run_memory(
     params: Params,
     limit: float,
     snapshots: int = 0,
     option: str = "--max-memory",
     unit: str = "in GB",
+    runs: int = 1,
 ) -> int:
-    """Refuse a run whose estimate is above ``limit`` bytes; returns the estimate."""
-    need = run_memory(params, snapshots)
+    """Refuse a run (or a batch of ``runs`` of them) whose estimate is above ``limit`` bytes;
+    returns the estimate."""
+    need = run_memory(params, snapshots) if runs == 1 else batch_memory(params, runs)
     if need > limit:
         what = f"{_size(params)} and {_length(params)}"
         if snapshots:
             what = f"{_size(params)}, {_length(params)} and {snapshots} snapshots"
+        who = "a run" if runs == 1 else f"a batch of {runs} runs"
         raise LimitError(
-            f"a run with {what} needs about "
+            f"{who} with {what} needs about "
             f"{_gb(need)} of memory, above the limit of {_gb(limit)}: make it smaller, or "
             f"raise the limit with {option} ({unit})"
         )

@@ -19,11 +19,20 @@ from bandsweep.kernels.rng import seed_key
 PARALLEL_MIN_CELLS = 256 * 256
 #: The ``field`` of a step that records none.
 NO_FIELD = np.zeros((2, 0, 0))
-#: The agglomeration sample of a call that takes none (``step.Sample``).
-NO_SAMPLE = step.Sample(
-    0, 0, 0.0, np.zeros(0, dtype=np.int64), np.zeros(0, dtype=bool), np.zeros(0, dtype=np.int64),
-    np.zeros(0, dtype=np.int64), np.zeros(2, dtype=np.int64),
-)  # fmt: skip
+
+
+def no_sample(runs: int = 1) -> step.Sample:
+    """The agglomeration sample of a call that takes none (``step.Sample``), for one run or
+    a batch of ``runs``."""
+    return step.Sample(
+        0, 0, 0.0, np.zeros((runs, 0), dtype=np.int64), np.zeros((runs, 0), dtype=bool),
+        np.zeros((runs, 0), dtype=np.int64), np.zeros((runs, 0), dtype=np.int64),
+        np.zeros((runs, 2), dtype=np.int64),
+    )  # fmt: skip
+
+
+#: The agglomeration sample of a call of one run that takes none.
+NO_SAMPLE = no_sample()
 
 
 def advance(
@@ -52,7 +61,7 @@ def advance(
     accumulate = prof is not None
     if prof is None:
         prof = np.zeros((n_profiles(params), params.ny))
-    series = np.empty((arch.N_SERIES, n_steps))  # the kernel writes every step it does
+    series = np.empty((1, arch.N_SERIES, n_steps))  # the kernel writes every step it does
     use_parallel = threads > 1 and (force_parallel or params.cells >= PARALLEL_MIN_CELLS)
     if use_parallel:
         import numba
@@ -66,17 +75,15 @@ def advance(
     )
     scratch, bounds, model = _kernel_args(workspace, params)
     field = NO_FIELD if field is None else field
-    run = (
-        lattice, scratch, bounds, model, step.Record(prof, series, accumulate, field), sample,
-        state.step, n_steps,
-    )  # fmt: skip
+    record = step.Record(prof[None], series, accumulate, field)  # the kernel's: a row per run
+    run = (lattice, scratch, bounds, model, record, sample, state.step, n_steps)
     if use_parallel:
         with _numba_threads(threads):
             done, diverged = step.DRIVERS[cubic, True](*run)
     else:  # no context manager: a run makes a call every ten steps
         done, diverged = step.DRIVERS[cubic, False](*run)
     state.step += done
-    return series[:, :done], diverged
+    return series[0, :, :done], diverged
 
 
 def _kernel_args(workspace: Workspace, params: Params) -> tuple:
@@ -86,8 +93,8 @@ def _kernel_args(workspace: Workspace, params: Params) -> tuple:
     if workspace.packed is None or workspace.packed[0] != key:
         coef, flags = kernel_inputs(params)
         planar = (not params.cubic) or params.components == "planar"
-        model = step.Model(coef, flags, seed_key(params.seed), force_limit(params), params.nx,
-                           planar)  # fmt: skip
+        keys = np.array([seed_key(params.seed)])
+        model = step.Model(coef, flags, keys, force_limit(params), params.nx, planar)
         bounds = step.Boundary(*boundary_data(params).rows)
         workspace.packed = (key, (workspace.scratch(params.cubic), bounds, model))
     return workspace.packed[1]

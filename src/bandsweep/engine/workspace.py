@@ -34,7 +34,7 @@ class Workspace:
     noise: np.ndarray  # (rows, NDRAW * row cells): one scratch row per thread
     bits: np.ndarray  # (rows, NDRAW * row cells) uint64
     work: np.ndarray  # (rows, 2 * directions * row cells)
-    row_stats: np.ndarray  # (ny, N_ROW_STATS)
+    row_stats: np.ndarray  # (groups, ny, N_ROW_STATS): one group per run (1; a batch's runs)
     #: the kernels' arguments packed for one Params (``stepper``), with their key
     packed: tuple | None = field(default=None, repr=False, compare=False)
 
@@ -58,7 +58,7 @@ class Workspace:
             noise=staggered((1, n_draw), 11),
             bits=staggered((1, n_draw), 12, np.uint64),
             work=staggered((1, n_work), 14),
-            row_stats=staggered((params.ny, stats), 15),
+            row_stats=staggered((1, params.ny, stats), 15),
         )
 
     def scratch_rows(self, rows: int) -> None:

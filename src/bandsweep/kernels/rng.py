@@ -214,6 +214,17 @@ def fill_row_noise(rkey, bits, out):
         b = mix64(counter)
         bits[k] = b & _LAYER_SIGN
         mantissa[k] = ((b >> _S9) & _MASK52) | _EXP52
+    slow = _fast_path(bits, out)
+    for p in range(slow):
+        k = bits[p]
+        out[k] = _normal_slow(mix64(np.uint64(rkey) + (k + _ONE) * GOLDEN))
+
+
+@njit(inline="always", **JIT_OPTIONS)
+def _fast_path(bits, out):
+    """The ziggurat's fast path over hashed draws (:func:`fill_row_noise`), in place; returns
+    how many draws need the slow path, their positions in ``bits[:slow]``."""
+    n = out.size
     # unsigned indices: a signed one would make LLVM wrap negative ones and not vectorise
     slow = _ZERO  # bits[:slow] are the slow draws' positions; never past a consumed block
     for block in range((n + _BLOCK - 1) // _BLOCK):
@@ -236,9 +247,37 @@ def fill_row_noise(rkey, bits, out):
             bits[slow] = start + _lowest_bit(outside)
             slow += _ONE
             outside &= outside - _ONE
+    return slow
+
+
+@njit(**JIT_OPTIONS)
+def fill_lines_noise(rkeys, bits, out):
+    """Fill ``out`` with the draws of one row of a batch of runs, interleaved: cell j of run
+    g is ``m = j runs + g`` (``runs = rkeys.size``), and ``out[term n + m]`` (``n`` cells in
+    the row) is the draw ``out[term nx + j]`` that :func:`fill_row_noise` makes for run g
+    alone, keyed by its row key ``rkeys[g]``, bit for bit. Draw k of every run lies at
+    ``k runs + g``: one hashing loop over the runs' counters at each k, then the fast path
+    and the slow draws of :func:`fill_row_noise` over the whole row (each draw is a function
+    of its own bits), so a batch's noise costs what one long row's does. ``bits`` is scratch
+    of the same length."""
+    runs = rkeys.size
+    n = out.size
+    mantissa = out.view(np.uint64)
+    step = _ZERO
+    o = 0
+    for _ in range(n // runs):
+        step += GOLDEN  # (k + 1) * GOLDEN
+        for g in range(runs):
+            b = mix64(rkeys[g] + step)
+            bits[o + g] = b & _LAYER_SIGN
+            mantissa[o + g] = ((b >> _S9) & _MASK52) | _EXP52
+        o += runs
+    slow = _fast_path(bits, out)
+    wide = np.uint64(runs)
     for p in range(slow):
-        k = bits[p]
-        out[k] = _normal_slow(mix64(np.uint64(rkey) + (k + _ONE) * GOLDEN))
+        m = bits[p]
+        k, g = m // wide, m % wide
+        out[m] = _normal_slow(mix64(rkeys[g] + (k + _ONE) * GOLDEN))
 
 
 @njit(**JIT_OPTIONS)

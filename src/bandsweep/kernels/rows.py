@@ -10,6 +10,11 @@ neighbours, and the end cells then overwrite them: every pass writes other array
 reads, so the order does not matter. Long loops matter: with lines of 32 cells the vector
 loops' prologues, remainders and the scalar end cells cost a fifth of the time.
 
+A batch of square runs (``step.advance_batch``) interleaves them: cell j of run b of a row
+is m = j runs + b, so that the vector loops run across the runs, whose rows are short
+(:func:`batch_segments`: the middle columns, then the first and the last column, each a loop
+over runs cells or more). Its sums are per run, over every runs-th cell.
+
 Cell indices are unsigned: Numba wraps negative indices around, and with offsets only known at
 run time LLVM cannot prove m + offset >= 0, keeps that select in every load and does not
 vectorise the loop. (They are never negative.)
@@ -134,6 +139,21 @@ def segments(nz, nx):
     return table
 
 
+@njit(**JIT_OPTIONS)
+def batch_segments(runs, nx):
+    """The segments of a row of a batch of ``runs`` runs, interleaved: cell j of run b is
+    m = j runs + b, its j -+ 1 neighbours ``runs`` cells away, so a segment's loop runs across
+    the runs (module docstring). The middle columns as one segment, the first and the last
+    column (whose neighbours wrap around) as two more; none overlaps another."""
+    n = runs * nx
+    wrap = (nx - 1) * runs
+    table = np.zeros((3, 6), dtype=np.int64)
+    table[0] = (runs, n - runs, -runs, runs, 0, 0)
+    table[1] = (0, runs, wrap, runs, 0, 0)
+    table[2] = (n - runs, n, -runs, -wrap, 0, 0)
+    return table
+
+
 @njit(**INLINE)
 def _cell(m, off):
     """Unsigned indices of cell m and of its j-1, j+1, k-1, k+1 neighbours, at the offsets
@@ -158,15 +178,22 @@ def _unpack(segs, s):
 
 # -- stage 0: penalty bonds -----------------------------------------------------------------------
 @njit(**JIT_OPTIONS)
-def bond_row(i, psi, eps, kappa, bond_x, bond_y, bond_z, with_z, nx, free_above):
+def bond_row(i, psi, eps, kappa, bond_x, bond_y, bond_z, with_z, nx, free_above, runs):
     """Penalty factors (``cell.bond_penalty``) of the bonds of row i: to the right neighbour
     (j+1), to the one above (i-1) and, cubic, to the front one (k+1). There is no bond across
-    a free surface (``free_above``): the empty row above it pushes on nothing."""
+    a free surface (``free_above``): the empty row above it pushes on nothing. ``runs`` > 1:
+    the row of a batch, its runs interleaved (:func:`batch_segments`)."""
     n = psi.shape[1]
-    for m in range(n - 1):
-        bond_x[i, m] = bond_penalty(psi[i, m + 1] - psi[i, m], eps, kappa)
-    for m in range(nx - 1, n, nx):  # the last cell of each line: its right neighbour wraps
-        bond_x[i, m] = bond_penalty(psi[i, m - nx + 1] - psi[i, m], eps, kappa)
+    if runs > 1:  # the right neighbour ``runs`` cells on, the last column's the first's
+        for m in range(n - runs):
+            bond_x[i, m] = bond_penalty(psi[i, m + runs] - psi[i, m], eps, kappa)
+        for m in range(n - runs, n):
+            bond_x[i, m] = bond_penalty(psi[i, m - n + runs] - psi[i, m], eps, kappa)
+    else:
+        for m in range(n - 1):
+            bond_x[i, m] = bond_penalty(psi[i, m + 1] - psi[i, m], eps, kappa)
+        for m in range(nx - 1, n, nx):  # the last cell of each line: its right neighbour wraps
+            bond_x[i, m] = bond_penalty(psi[i, m - nx + 1] - psi[i, m], eps, kappa)
     if free_above:
         for m in range(n):
             bond_y[i, m] = 0.0
@@ -333,10 +360,12 @@ def rate_row(i, nf, psi, rate, flux, noise, work, bits, row_stats, coef, flags, 
             arg[n + m] = transport_argument(fy, k_f, threshold)
             arg[2 * n + m] = transport_argument(fz, k_f, threshold)
     log_ge1(arg, bits[: n_dir * n], log_arg)
-    s_force = 0.0
-    for m in range(n):
-        s_force += rate[0, i, m]
-    row_stats[i, ROW_FORCE] = s_force
+    groups = row_stats.shape[0]
+    for g in range(groups):
+        s_force = 0.0
+        for m in range(g, n, groups):
+            s_force += rate[0, i, m]
+        row_stats[g, i, ROW_FORCE] = s_force
     above, below = closed[CLOSED_ABOVE, i] != 0, closed[CLOSED_BELOW, i] != 0
     if planar:  # no z flux: adding the zero it would be to |vx| + |qy| is exact
         for m in range(n):
@@ -425,31 +454,37 @@ def psi_row(i, segs, psi, rate, flux, limiter, moved, psi_next, row_stats, plana
 
 @njit(**INLINE)
 def _row_sums(i, psi, rate, moved_row, row_stats):
-    """Sums over row i of vx, |vx|, psi, psi^2 and the realised x flux ``moved_row`` (and vz)."""
+    """Sums over row i of vx, |vx|, psi, psi^2 and the realised x flux ``moved_row`` (and vz),
+    per group of cells (``row_stats`` (groups, ny, stats): one group, the whole row, for a
+    single run; each run of a batch, its cells every ``groups``-th). Each sum runs over its
+    cells in order (fastmath is off: no vector reduction reorders it), so a run's sums in a
+    batch are its sums alone, bit for bit."""
     n = psi.shape[1]
-    s_v = 0.0
-    s_speed = 0.0
-    s_psi = 0.0
-    s_psi2 = 0.0
-    s_flux = 0.0
-    for m in range(n):
-        p = psi[i, m]
-        v = rate[0, i, m]
-        s_v += v
-        s_speed += abs(v)
-        s_psi += p
-        s_psi2 += p * p
-        s_flux += moved_row[m]
-    row_stats[i, ROW_V] = s_v
-    row_stats[i, ROW_SPEED] = s_speed
-    row_stats[i, ROW_PSI] = s_psi
-    row_stats[i, ROW_PSI2] = s_psi2
-    row_stats[i, ROW_FLUX] = s_flux
-    if rate.shape[0] > 2:
-        s_vz = 0.0
-        for m in range(n):
-            s_vz += rate[2, i, m]
-        row_stats[i, ROW_VZ] = s_vz
+    groups = row_stats.shape[0]
+    for g in range(groups):
+        s_v = 0.0
+        s_speed = 0.0
+        s_psi = 0.0
+        s_psi2 = 0.0
+        s_flux = 0.0
+        for m in range(g, n, groups):
+            p = psi[i, m]
+            v = rate[0, i, m]
+            s_v += v
+            s_speed += abs(v)
+            s_psi += p
+            s_psi2 += p * p
+            s_flux += moved_row[m]
+        row_stats[g, i, ROW_V] = s_v
+        row_stats[g, i, ROW_SPEED] = s_speed
+        row_stats[g, i, ROW_PSI] = s_psi
+        row_stats[g, i, ROW_PSI2] = s_psi2
+        row_stats[g, i, ROW_FLUX] = s_flux
+        if rate.shape[0] > 2:
+            s_vz = 0.0
+            for m in range(g, n, groups):
+                s_vz += rate[2, i, m]
+            row_stats[g, i, ROW_VZ] = s_vz
 
 
 # -- the glued rows and the reduction -------------------------------------------------------------
@@ -457,17 +492,19 @@ def _row_sums(i, psi, rate, moved_row, row_stats):
 def wall_row_stats(i, force, psi, rate, row_stats):
     """The row sums of glued row i, which moves rigidly with its wall (no z velocity)."""
     n = psi.shape[1]
-    s_force = 0.0
-    for m in range(n):
-        s_force += force[XP, i, m] + force[XM, i, m]
-    row_stats[i, ROW_FORCE] = s_force
+    groups = row_stats.shape[0]
     # a glued row moves rigidly with its wall, at its rate, but like any cell it cannot move
     # more mass in a step than it holds: its realised flux is sign(v) min(|v|, psi)
     _row_sums(i, psi, rate, rate[0, i], row_stats)
-    s_flux = 0.0
-    for m in range(n):
-        s_flux += _realised(rate[0, i, m], psi[i, m])
-    row_stats[i, ROW_FLUX] = s_flux
+    for g in range(groups):
+        s_force = 0.0
+        for m in range(g, n, groups):
+            s_force += force[XP, i, m] + force[XM, i, m]
+        row_stats[g, i, ROW_FORCE] = s_force
+        s_flux = 0.0
+        for m in range(g, n, groups):
+            s_flux += _realised(rate[0, i, m], psi[i, m])
+        row_stats[g, i, ROW_FLUX] = s_flux
 
 
 @njit(**INLINE)
@@ -495,29 +532,33 @@ def field_row(i, psi, rate, moved, glued, field, nx):
 
 @njit(**JIT_OPTIONS)
 def record(s, row_stats, accumulate, prof, series, n):
-    """Reduce the row sums of step ``s`` (serially, in row order) of rows of n cells."""
-    ny = row_stats.shape[0]
-    speed = 0.0
-    mass_interior = 0.0
-    psi2 = 0.0
-    mass = 0.0
-    for i in range(ny):
-        mass += row_stats[i, ROW_PSI]
-        if 0 < i < ny - 1:
-            speed += row_stats[i, ROW_SPEED]
-            mass_interior += row_stats[i, ROW_PSI]
-            psi2 += row_stats[i, ROW_PSI2]
-        if accumulate:
-            prof[PROF_V, i] += row_stats[i, ROW_V]
-            prof[PROF_SPEED, i] += row_stats[i, ROW_SPEED]
-            prof[PROF_PSI, i] += row_stats[i, ROW_PSI]
-            prof[PROF_FLUX, i] += row_stats[i, ROW_FLUX]
-            prof[PROF_FORCE, i] += row_stats[i, ROW_FORCE]
-    if accumulate and prof.shape[0] > N_PROF:
+    """Reduce the row sums of step ``s`` (serially, in row order) of each group of cells
+    (``row_stats`` (groups, ny, stats)) into its profiles ``prof[g]`` and series
+    ``series[g]``; rows of n cells in all."""
+    groups, ny = row_stats.shape[0], row_stats.shape[1]
+    count = (ny - 2) * (n // groups)
+    for g in range(groups):
+        stats = row_stats[g]
+        speed = 0.0
+        mass_interior = 0.0
+        psi2 = 0.0
+        mass = 0.0
         for i in range(ny):
-            prof[PROF_VZ, i] += row_stats[i, ROW_VZ]
-    count = (ny - 2) * n
-    mean = mass_interior / count
-    series[SERIES_SPEED, s] = speed / count
-    series[SERIES_PSI_SPREAD, s] = np.sqrt(max(psi2 / count - mean * mean, 0.0))
-    series[SERIES_MASS, s] = mass
+            mass += stats[i, ROW_PSI]
+            if 0 < i < ny - 1:
+                speed += stats[i, ROW_SPEED]
+                mass_interior += stats[i, ROW_PSI]
+                psi2 += stats[i, ROW_PSI2]
+            if accumulate:
+                prof[g, PROF_V, i] += stats[i, ROW_V]
+                prof[g, PROF_SPEED, i] += stats[i, ROW_SPEED]
+                prof[g, PROF_PSI, i] += stats[i, ROW_PSI]
+                prof[g, PROF_FLUX, i] += stats[i, ROW_FLUX]
+                prof[g, PROF_FORCE, i] += stats[i, ROW_FORCE]
+        if accumulate and prof.shape[1] > N_PROF:
+            for i in range(ny):
+                prof[g, PROF_VZ, i] += stats[i, ROW_VZ]
+        mean = mass_interior / count
+        series[g, SERIES_SPEED, s] = speed / count
+        series[g, SERIES_PSI_SPREAD, s] = np.sqrt(max(psi2 / count - mean * mean, 0.0))
+        series[g, SERIES_MASS, s] = mass

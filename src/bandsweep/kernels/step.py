@@ -34,8 +34,9 @@ from numba import get_thread_id, njit, prange
 from bandsweep._config import JIT_OPTIONS, PARALLEL_JIT_OPTIONS
 from bandsweep.kernels.arch import C2, EPS, FREE_ABOVE, FREE_BELOW, KAPPA
 from bandsweep.kernels.episodes import sample_rows
-from bandsweep.kernels.rng import NDRAW, NDRAW_CUBIC, fill_row_noise, row_key
+from bandsweep.kernels.rng import NDRAW, NDRAW_CUBIC, fill_lines_noise, fill_row_noise, row_key
 from bandsweep.kernels.rows import (
+    batch_segments,
     bond_row,
     field_row,
     force_row,
@@ -63,11 +64,13 @@ Scratch = namedtuple(
 #: free surface. The glued rows' forces
 #: and rates (``Lattice``, per cell) are the rest of the boundary: a geometry is these arrays.
 Boundary = namedtuple("Boundary", "resting closed free")
-#: Coefficients and switches (``arch`` indices), the run's seed key, the divergence threshold,
-#: the length nx of a line and ``planar`` (no extra cubic components: the square lattice).
-Model = namedtuple("Model", "coef flags key force_limit nx planar")
-#: Output: ``prof`` accumulates row sums when ``accumulate``; ``series[:, s]`` gets step means;
-#: ``field`` (2, ny, nz), when it has rows, accumulates the x flux and mass of each line.
+#: Coefficients and switches (``arch`` indices), the noise keys (uint64: one, the run's seed
+#: key; a batch's, one per run), the divergence threshold, the length nx of a line and
+#: ``planar`` (no extra cubic components: the square lattice).
+Model = namedtuple("Model", "coef flags keys force_limit nx planar")
+#: Output, one row per run (one; a batch's runs): ``prof[g]`` accumulates row sums when
+#: ``accumulate``; ``series[g, :, s]`` gets step means; ``field`` (2, ny, nz), when it has
+#: rows, accumulates the x flux and mass of each line.
 Record = namedtuple("Record", "prof series accumulate field")
 #: The agglomeration sample (``episodes.sample_rows``) taken after every step t with
 #: ``t > phase`` and ``(t - phase) % every == 0`` (none when ``every`` is 0): cells above
@@ -88,15 +91,23 @@ def _time_loop(bond_row, force_row, rate_row, limiter_row, psi_row):
 
     @njit(**{**JIT_OPTIONS, "inline": "always"})
     def _row_forces_and_rates(
-        i, step, key, cur, nxt, psi, rate, flux, bond_x, bond_y, bond_z, noise, bits, work,
+        i, step, keys, cur, nxt, psi, rate, flux, bond_x, bond_y, bond_z, noise, bits, work,
         row_stats, coef, flags, limit, planar, engaged, resting, resting_rows, closed, free,
         segs,
     ):  # fmt: skip
         """Steps 1-4a for row i; returns the number of blown-up cells. The row's draws are one
-        counter stream, ``out[term n + m]`` (docs/model.md, "The cubic lattice")."""
+        counter stream, ``out[term n + m]`` (docs/model.md, "The cubic lattice"); in a batch,
+        one per run, interleaved (``rng.fill_lines_noise``; ``work``, free until the rates,
+        holds the runs' row keys)."""
         n = psi.shape[1]
         n_draw = (NDRAW if planar else NDRAW_CUBIC) * n
-        fill_row_noise(row_key(key, step, i), bits[:n_draw], noise[:n_draw])
+        if keys.size == 1:
+            fill_row_noise(row_key(keys[0], step, i), bits[:n_draw], noise[:n_draw])
+        else:
+            rkeys = work.view(np.uint64)[: keys.size]  # free until the rates
+            for g in range(keys.size):
+                rkeys[g] = row_key(keys[g], step, i)
+            fill_lines_noise(rkeys, bits[:n_draw], noise[:n_draw])
         bad = force_row(i, segs, cur, nxt, bond_x, bond_y, bond_z, noise, coef, flags, limit,
                         planar, work, engaged, resting, resting_rows,
                         (free[FREE_ABOVE, i] != 0, free[FREE_BELOW, i] != 0))  # fmt: skip
@@ -105,10 +116,12 @@ def _time_loop(bond_row, force_row, rate_row, limiter_row, psi_row):
         return bad
 
     @njit(**{**JIT_OPTIONS, "inline": "always"})
-    def _steps(lat, scr, bnd, mdl, rec, smp, step0, n_steps, parallel, square):
+    def _steps(lat, scr, bnd, mdl, rec, smp, step0, n_steps, parallel, square, batch):
         """The body of every driver; ``prange`` is ``range`` in the serial ones.
 
-        ``parallel`` and ``square`` are constants of each driver. The serial drivers must not
+        ``parallel``, ``square`` and ``batch`` are constants of each driver. A batch is square
+        runs of one lattice interleaved in each row (cell j of run b at j runs + b,
+        ``rows.batch_segments``), advanced through the same passes. The serial drivers must not
         call ``get_thread_id`` (its symbol exists only once Numba's threading layer is up,
         which a serial kernel loaded from the cache does not start). On the square lattice
         ``planar`` and the in-place psi update are constants too: LLVM then drops the cubic
@@ -124,17 +137,18 @@ def _time_loop(bond_row, force_row, rate_row, limiter_row, psi_row):
             scr
         )
         resting, closed, free = bnd
-        coef, flags, key, limit, nx, planar = mdl
-        planar = True if square else planar
+        coef, flags, keys, limit, nx, planar = mdl
+        planar = True if square or batch else planar
         prof, series, accumulate, field = rec
         with_field = accumulate and field.shape[1] > 0
         every, phase, level, ep_run, from_start, complete, censored, totals = smp
         ny, n = psi.shape
-        segs = segments(n // nx, nx)
+        runs = keys.size if batch else 1  # a constant of the single-run drivers
+        segs = batch_segments(runs, nx) if batch else segments(n // nx, nx)
         eps, kappa = coef[EPS], coef[KAPPA]
         with_penalty = coef[C2] != 0.0
         with_z = not planar
-        in_place = square  # no segment overlaps another (rows.psi_row)
+        in_place = square or batch  # no segment overlaps another (rows.psi_row)
         threads = noise.shape[0]
         row_bad = np.zeros(ny, dtype=np.int64)
         resting_rows = np.zeros((2, ny), dtype=np.uint8)  # rows with a resting cell, once a call
@@ -150,11 +164,11 @@ def _time_loop(bond_row, force_row, rate_row, limiter_row, psi_row):
             if with_penalty:
                 for i in prange(1, ny):
                     bond_row(i, psi, eps, kappa, bond_x, bond_y, bond_z, with_z, nx,
-                             free[FREE_ABOVE, i] != 0)  # fmt: skip
+                             free[FREE_ABOVE, i] != 0, runs)  # fmt: skip
             for i in prange(1, ny - 1):
                 t = get_thread_id() % threads if parallel else 0
                 row_bad[i] = _row_forces_and_rates(
-                    i, step, key, cur, nxt, psi, rate, flux, bond_x, bond_y, bond_z, noise[t],
+                    i, step, keys, cur, nxt, psi, rate, flux, bond_x, bond_y, bond_z, noise[t],
                     bits[t], work[t], stats, coef, flags, limit, planar, engaged, resting,
                     resting_rows, closed, free, segs,
                 )  # fmt: skip
@@ -206,26 +220,43 @@ def advance_square(lat, scr, bnd, mdl, rec, smp, step0, n_steps):
     of steps done and whether the forces blew up (any |F| > ``force_limit`` or not finite),
     which ends the call early. ``smp`` is the agglomeration sample (``Sample``).
     """
-    return _steps_serial(lat, scr, bnd, mdl, rec, smp, step0, n_steps, False, True)
+    return _steps_serial(lat, scr, bnd, mdl, rec, smp, step0, n_steps, False, True, False)
 
 
 @njit(**PARALLEL_JIT_OPTIONS)
 def advance_square_parallel(lat, scr, bnd, mdl, rec, smp, step0, n_steps):
     """:func:`advance_square` with each pass split over rows on Numba's threads (bit-identical
     to it). ``scr.noise``, ``bits`` and ``work`` need one row per Numba thread."""
-    return _steps_parallel(lat, scr, bnd, mdl, rec, smp, step0, n_steps, True, True)
+    return _steps_parallel(lat, scr, bnd, mdl, rec, smp, step0, n_steps, True, True, False)
 
 
 @njit(**JIT_OPTIONS)
 def advance_cubic(lat, scr, bnd, mdl, rec, smp, step0, n_steps):
     """:func:`advance_square` on the cubic lattice (each row flat, module docstring)."""
-    return _steps_serial(lat, scr, bnd, mdl, rec, smp, step0, n_steps, False, False)
+    return _steps_serial(lat, scr, bnd, mdl, rec, smp, step0, n_steps, False, False, False)
 
 
 @njit(**PARALLEL_JIT_OPTIONS)
 def advance_cubic_parallel(lat, scr, bnd, mdl, rec, smp, step0, n_steps):
     """:func:`advance_cubic` split over rows, as :func:`advance_square_parallel`."""
-    return _steps_parallel(lat, scr, bnd, mdl, rec, smp, step0, n_steps, True, False)
+    return _steps_parallel(lat, scr, bnd, mdl, rec, smp, step0, n_steps, True, False, False)
+
+
+@njit(**JIT_OPTIONS)
+def advance_batch(lat, scr, bnd, mdl, rec, smp, step0, n_steps):
+    """Advance a batch of square runs of one lattice and model by ``n_steps``, serially.
+
+    Each row holds the runs' rows interleaved, cell j of run b at ``j runs + b``
+    (``mdl.keys``: one noise key per run), every array (ny, runs nx); ``rec`` and ``smp``
+    have one row per run. Each run's forces, psi, sums and samples are bit for bit those of
+    :func:`advance_square` on it alone: its noise is its own stream
+    (``rng.fill_lines_noise``), a cell's neighbours are its own run's (``runs`` cells away,
+    ``rows.batch_segments``), and its sums run over its own cells in order. The vector loops
+    then run across the runs, over rows ``runs`` times longer, which is what they need on a
+    small lattice, and the wrapped first and last columns are vector loops too. Stops at the
+    first step any run blows up (the caller reruns the batch's runs alone).
+    """
+    return _steps_serial(lat, scr, bnd, mdl, rec, smp, step0, n_steps, False, False, True)
 
 
 #: The driver of each (lattice is cubic, row-parallel).

@@ -66,13 +66,15 @@ class EpisodeCounter:
 
     def kernel_state(self, samples: int) -> tuple[np.ndarray, ...]:
         """The episode state as ``kernels.step.Sample`` takes it (``run``, ``from_start``,
-        ``complete``, ``censored``, ``totals``), with room for ``samples`` more samples."""
+        ``complete``, ``censored``, ``totals``, each a view with one row: the kernel keeps a
+        row per run of a batch), with room for ``samples`` more samples."""
         need = self.samples + samples + 1  # the longest episode then possible, and length 0
         if self.complete.size < need:
             more = max(need, 2 * self.complete.size) - self.complete.size
             self.complete = np.concatenate([self.complete, np.zeros(more, dtype=np.int64)])
             self.censored = np.concatenate([self.censored, np.zeros(more, dtype=np.int64)])
-        return self.run, self.from_start, self.complete, self.censored, self.totals
+        return tuple(a[None] for a in (self.run, self.from_start, self.complete, self.censored,
+                                       self.totals))  # fmt: skip
 
     def add(self, above) -> None:
         """Take one sample: ``above[c]`` is True while cell ``c`` is agglomerated."""

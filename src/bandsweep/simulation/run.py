@@ -11,6 +11,7 @@ from typing import Any, cast
 import numpy as np
 
 from bandsweep.engine import limits
+from bandsweep.engine.lines import Batch
 from bandsweep.engine.params import Params
 from bandsweep.engine.state import initial_state, n_profiles
 from bandsweep.engine.stepper import advance
@@ -35,9 +36,19 @@ MAX_BLOCKS = 200
 WARMUP_CHUNK = 2000
 
 
-def _block_sizes(n: int, n_blocks: int) -> list[int]:
+def block_sizes(n: int, n_blocks: int) -> list[int]:
     base, rest = divmod(n, n_blocks)
     return [base + (1 if b < rest else 0) for b in range(n_blocks)]
+
+
+def warmup_chunks(params: Params) -> list[int]:
+    """The kernel calls of the warm-up, in steps (of at most :data:`WARMUP_CHUNK`)."""
+    return block_sizes(params.warmup, max(1, -(-params.warmup // WARMUP_CHUNK)))
+
+
+def window_blocks(params: Params) -> list[int]:
+    """The time blocks of a run's fixed window, in steps (:data:`MAX_BLOCKS` of them)."""
+    return block_sizes(params.averaging_steps, min(MAX_BLOCKS, params.averaging_steps))
 
 
 def simulate(
@@ -136,11 +147,11 @@ def simulate(
             progress(state.step, max(params.steps, state.step))
         return div
 
-    for n in _block_sizes(params.warmup, max(1, -(-params.warmup // WARMUP_CHUNK))):
+    for n in warmup_chunks(params):
         if n and not diverged:
             diverged = run(n)
     window = Window(params, geometry)
-    for n in _block_sizes(params.averaging_steps, min(MAX_BLOCKS, params.averaging_steps)):
+    for n in window_blocks(params):
         if diverged:
             window.add(n, None, None)  # blocks never run stay NaN
             continue
@@ -165,7 +176,7 @@ def simulate(
         # double the window: the check is made O(log) times, each extension costs at most
         # as much as the run so far
         more = min(window.steps, params.max_steps - state.step)
-        for n in _block_sizes(more, max(1, round(more / window.block_steps))):
+        for n in block_sizes(more, max(1, round(more / window.block_steps))):
             prof, field = window.new_sums()
             diverged = run(n, prof, field)
             window.add(n, prof, field)
@@ -173,10 +184,26 @@ def simulate(
                 break
         window.coarsen(MAX_BLOCKS)
         result = measured()
+    finish(result, geometry, sampler, flow, diverged)
+    if snapshot_steps:
+        result.extra["snapshots"] = snapshots.snapshots
+    return result
+
+
+def finish(
+    result: Result,
+    geometry: Geometry,
+    sampler: AgglomerationSampler,
+    flow: FlowSampler,
+    diverged: bool,
+) -> None:
+    """Complete a run's ``result`` with what its samplers saw (agglomeration lifetimes, the
+    flow's chatter, the limiter shares) and its geometry's measures at the end."""
+    ny = result.params.ny
     if diverged:
         lifetimes = agglomeration.undefined_episode_metrics()
         chatter = coherence.undefined_metrics()
-        bound, bound_rows = limiters.undefined_metrics(), limiters.undefined_profiles(params.ny)
+        bound, bound_rows = limiters.undefined_metrics(), limiters.undefined_profiles(ny)
     else:
         lifetimes = sampler.episodes.metrics()
         chatter = flow.flow.metrics()
@@ -187,9 +214,6 @@ def simulate(
     measured_metrics, extra = geometry.run_measures(result)
     result.metrics = metrics.merged(result.metrics, lifetimes, chatter, bound, measured_metrics)
     result.extra.update(extra)
-    if snapshot_steps:
-        result.extra["snapshots"] = snapshots.snapshots
-    return result
 
 
 #: An extended run's window must be at least this many of the longest band autocorrelation
@@ -353,6 +377,9 @@ def warm_up(*, parallel: bool = False, lattice: str = "square") -> Result:
     if lattice == "cubic":
         shape = {**shape, "lattice": "cubic", "nz": 3}
     result = simulate(Params(**shape, steps=3, warmup=1, seed=0))
+    if lattice == "square":  # the kernel of batches (simulation.batch), a batch of two
+        batch = Batch.of([Params(**shape, steps=2, warmup=1, seed=s) for s in (0, 1)])
+        batch.advance(1)
     if parallel:
         params = Params(**shape, steps=2, warmup=1)
         advance(initial_state(params), params, 1, threads=2, force_parallel=True)
