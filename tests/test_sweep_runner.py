@@ -63,9 +63,10 @@ def tiny_file(tmp_path_factory) -> Path:
 
 @pytest.fixture(scope="module")
 def reference(tiny_file, tmp_path_factory) -> Path:
-    """The tiny sweep run serially, uninterrupted: what every other path must reproduce."""
+    """The tiny sweep run serially, uninterrupted, every run alone (``batch=1``): what every
+    other path, batched by default, must reproduce."""
     out = tmp_path_factory.mktemp("reference") / "out"
-    outcome = runner.run_sweep(load_sweep(tiny_file), out, jobs=1, quiet=True)
+    outcome = runner.run_sweep(load_sweep(tiny_file), out, jobs=1, quiet=True, batch=1)
     assert outcome.counts == {"ok": N_RUNS} and outcome.exit_code == 0
     return out
 
@@ -78,6 +79,13 @@ def test_serial_reference_is_complete(reference):
     assert (runs["band_center"].notna() | explained).all()
     assert runs.loc[runs["F2_over_F1"] > 0, "band_center"].notna().all()
     assert len(store.load_profiles(reference)) == N_RUNS * 8
+
+
+def test_serial_batches_give_the_tables_of_runs_alone(tiny_file, reference, tmp_path):
+    # the replicates of each grid point advance as one batch of two
+    outcome = runner.run_sweep(load_sweep(tiny_file), tmp_path / "out", jobs=1, quiet=True)
+    assert outcome.counts == {"ok": N_RUNS}
+    assert_same_tables(tmp_path / "out", reference)
 
 
 def test_two_workers_give_identical_tables(tiny_file, reference, tmp_path):

@@ -222,7 +222,7 @@ def sweep_command(args: argparse.Namespace) -> int:
         jobs=jobs, scheduler=scheduler, force=args.force, quiet=args.quiet,
         worker_timeout=args.worker_timeout, max_memory=args.max_memory * 1e9,
         max_runs=args.max_runs, run_timeout=args.run_timeout,
-        run_timeout_factor=args.run_timeout_factor,
+        run_timeout_factor=args.run_timeout_factor, batch=args.batch,
     )  # fmt: skip
     previous = signal.signal(signal.SIGTERM, _terminate)  # save the completed runs, as Ctrl-C
     try:

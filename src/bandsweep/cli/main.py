@@ -34,7 +34,7 @@ from bandsweep.engine import limits
 from bandsweep.engine import params as params_module
 from bandsweep.engine.params_help import FIELD_HELP
 from bandsweep.sweep.parse import field_kind
-from bandsweep.sweep.runner import DEFAULT_JOBS, SCHEDULER_ENV
+from bandsweep.sweep.runner import DEFAULT_BATCH, DEFAULT_JOBS, SCHEDULER_ENV
 from bandsweep.sweep.store import StoreWarning
 
 #: Choices of the Params fields that take one of a few strings.
@@ -250,6 +250,15 @@ def _add_sweep(subparsers) -> None:
         metavar="X",
         help="the run timeout as a multiple of a run's expected time, from its cells and "
         "steps (default: %(default)g)",
+    )
+    parser.add_argument(
+        "--batch",
+        type=_positive_int,
+        default=DEFAULT_BATCH,
+        metavar="N",
+        help="runs that differ only in seed, on lattices at most 64 cells wide, advance up "
+        "to N together on a worker, each result bit for bit its own; 1: every run alone "
+        "(default: %(default)s)",
     )
     parser.add_argument(
         "--force",

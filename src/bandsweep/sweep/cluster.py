@@ -1,5 +1,6 @@
-"""The Dask backend: connecting to a scheduler, and the runs as futures, a bounded window of
-them in flight, each run a scheduler gives up on recorded as failed."""
+"""The Dask backend: connecting to a scheduler, and the jobs (one run, or a batch of runs) as
+futures, a bounded window of them in flight, each run of a job a scheduler gives up on
+recorded as failed."""
 
 from __future__ import annotations
 
@@ -9,8 +10,8 @@ import time
 from collections.abc import Iterator, Sequence
 from typing import Any
 
-from bandsweep.sweep.local import Task, death_message
-from bandsweep.sweep.task import TaskFunction, describe_error, failed_record
+from bandsweep.sweep.local import death_message
+from bandsweep.sweep.task import Job, Jobs, TaskFunction, describe_error, failed_record
 
 SCHEDULER_ENV = "DASK_SCHEDULER_ADDRESS"
 #: Seconds to wait for a Dask scheduler to answer and for its first worker.
@@ -54,18 +55,19 @@ def connect(scheduler: str, wait: float = WAIT_FOR_WORKERS):
 
 
 def on_dask(
-    tasks: Sequence[Task],
+    jobs: Sequence[Job],
     client: Any,
     task: TaskFunction,
     *,
     worker_timeout: float | None = None,
     stream: Any = None,
 ) -> Iterator[dict]:
-    """The tasks as Dask futures, a bounded window of them in flight, in completion order.
+    """The jobs as Dask futures, a bounded window of them in flight, their records in
+    completion order.
 
     joblib's Dask backend would run the same tasks, but it never reports a task the scheduler
     gives up on (a ``KilledWorker`` after repeated worker deaths): joblib 1.6 waits for it
-    forever. Futures report it, so that run alone is recorded as failed. When no worker is
+    forever. Futures report it, so that job's runs alone are recorded as failed. When no worker is
     left, a note says so every ``NO_WORKERS_NOTE_SECONDS``, and after ``worker_timeout``
     seconds without workers a :class:`SchedulerError` ends the sweep (completed runs are
     saved by the caller).
@@ -74,19 +76,19 @@ def on_dask(
 
     from distributed import wait
 
-    pending = iter(tasks)
-    in_flight: dict[str, tuple[Any, str]] = {}  # future key -> (future, run_id)
+    pending = iter(jobs)
+    in_flight: dict[str, tuple[Any, Job]] = {}  # future key -> (future, job)
     stream = sys.stderr if stream is None else stream
     alone_since: float | None = None
     last_note = -math.inf
 
     def top_up() -> None:
-        """Keep two runs per worker thread in flight, as workers come and go."""
+        """Keep two jobs per worker thread in flight, as workers come and go."""
         window = 2 * max(1, sum(client.nthreads().values()))
-        while len(in_flight) < window and (args := next(pending, None)) is not None:
-            key = f"bandsweep-{args[0]}-{uuid.uuid4().hex[:8]}"
-            future = client.submit(task, *args, key=key, pure=False)
-            in_flight[future.key] = (future, args[0])
+        while len(in_flight) < window and (job := next(pending, None)) is not None:
+            key = f"bandsweep-{job[0][0]}-{uuid.uuid4().hex[:8]}"
+            future = client.submit(Jobs(task), job, key=key, pure=False)
+            in_flight[future.key] = (future, job)
 
     top_up()
     while in_flight:
@@ -121,13 +123,13 @@ def on_dask(
                 )
             continue
         for future in done:
-            _, run_id = in_flight.pop(future.key)
-            yield _future_record(future, run_id)
+            _, job = in_flight.pop(future.key)
+            yield from _future_records(future, job)
             future.release()
         top_up()
 
 
-def _future_record(future, run_id: str) -> dict:
+def _future_records(future, job: Job) -> list[dict]:
     if future.status == "finished":
         return future.result()
     try:  # the task never raises: an error here is the scheduler giving up on the task
@@ -135,5 +137,7 @@ def _future_record(future, run_id: str) -> dict:
     except BaseException as exc:  # a cancelled future raises instead of returning
         error = exc
     if type(error).__name__ == "KilledWorker":
-        return failed_record(run_id, death_message(error))
-    return failed_record(run_id, f"Dask did not run the task: {describe_error(error)}")
+        message = death_message(error)
+    else:
+        message = f"Dask did not run the task: {describe_error(error)}"
+    return [failed_record(run_id, message) for run_id, _, _ in job]

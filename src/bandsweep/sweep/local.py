@@ -14,10 +14,15 @@ from typing import Any
 
 from bandsweep.engine import limits
 from bandsweep.engine.params import Params
-from bandsweep.sweep.task import Announced, TaskFunction, failed_record, start_worker
+from bandsweep.sweep.task import (
+    Announced,
+    Job,
+    TaskFunction,
+    failed_record,
+    run_job,
+    start_worker,
+)
 
-#: One run's arguments to the task: ``(run_id, params, snapshot_steps)``.
-Task = tuple[str, dict[str, Any], tuple[int, ...]]
 #: While runs are in flight and none completes, a note this often (seconds).
 WAIT_NOTE_SECONDS = 30.0
 #: How often the parent looks at the runs in flight for one over its time limit (seconds).
@@ -27,14 +32,14 @@ TIMEOUT_POLL_SECONDS = 1.0
 WORKER_START_SECONDS = 300.0
 
 
-def serial(tasks: Sequence[Task], task: TaskFunction) -> Iterator[dict]:
-    """The genuine serial path: no joblib, no pickling, tasks run in this process."""
+def serial(jobs: Sequence[Job], task: TaskFunction) -> Iterator[dict]:
+    """The genuine serial path: no joblib, no pickling, jobs run in this process."""
     import numba
 
     threads = numba.get_num_threads()
     try:
-        for args in tasks:
-            yield task(*args)
+        for job in jobs:
+            yield from run_job(job, task)
     finally:
         numba.set_num_threads(threads)  # the caller's Numba threads, as they were
 
@@ -62,7 +67,8 @@ class RunTimeout:
 
 
 class RunTimedOut(Exception):
-    """A run on a local worker went past its time limit; the workers have been stopped."""
+    """A job on a local worker went past its time limit (``run_id``, its first run's); the
+    workers have been stopped."""
 
     def __init__(self, run_id: str, error: str, waited: float) -> None:
         super().__init__(error)
@@ -128,14 +134,15 @@ class InFlight:
 
 
 def on_loky(
-    tasks: Sequence[Task],
+    jobs: Sequence[Job],
     n_jobs: int,
     task: TaskFunction,
     timeout: RunTimeout | None = None,
     on_wait: Callable[[str], None] | None = None,
     params: Mapping[str, Params] | None = None,
 ) -> Iterator[dict]:
-    """Tasks on ``n_jobs`` local worker processes (joblib's loky), in completion order.
+    """Jobs on ``n_jobs`` local worker processes (joblib's loky), their records in completion
+    order. A job is known by its first run (its clock, its time limit: the sum of its runs').
 
     Each worker starts by watching its parent (:func:`_follow_parent`), so that no worker
     outlives a sweep killed with kill -9. joblib's loop runs in a thread of its own, so that
@@ -159,21 +166,22 @@ def on_loky(
     limit: dict[str, float] = {}
     if timeout is not None:
         if params is None:
-            params = {run_id: Params(**fields) for run_id, fields, _ in tasks}
-        limit = {args[0]: timeout.seconds(params[args[0]]) for args in tasks}
+            params = {run_id: Params(**fields) for job in jobs for run_id, fields, _ in job}
+        limit = {job[0][0]: sum(timeout.seconds(params[args[0]]) for args in job) for job in jobs}
     flight = InFlight(n_jobs, limit)
 
-    def dispatched() -> Iterator[Any]:  # joblib takes the runs from here as it queues them
-        for args in tasks:
-            flight.dispatched(args[0])
-            yield delayed(Announced(task))(*args)
+    def dispatched() -> Iterator[Any]:  # joblib takes the jobs from here as it queues them
+        for job in jobs:
+            flight.dispatched(job[0][0])
+            yield delayed(Announced(task))(job)
 
     results: queue.Queue[tuple[dict | None, BaseException | None]] = queue.Queue()
 
     def collect() -> None:
         try:
-            for record in parallel(dispatched()):
-                results.put((record, None))
+            for records in parallel(dispatched()):
+                for record in records:
+                    results.put((record, None))
         except BaseException as exc:  # handed to the sweep's thread, which raises it
             results.put((None, exc))
         else:
@@ -263,17 +271,18 @@ def _worker_death_errors() -> tuple[type[BaseException], ...]:
 
 
 def surviving_worker_deaths(
-    tasks: Sequence[Task], submit: Callable[[Sequence[Task]], Iterator[dict]]
+    jobs: Sequence[Job], submit: Callable[[Sequence[Job]], Iterator[dict]]
 ) -> Iterator[dict]:
-    """Run ``tasks`` through ``submit``; when a worker dies, bisect the unfinished tasks.
+    """Run ``jobs`` through ``submit``; when a worker dies, bisect the unfinished jobs.
 
-    A worker death aborts the whole batch, but every result already streamed back is kept. The
-    unfinished tasks are split in two halves, each run as its own batch, so innocent runs
-    complete and the run that kills its worker is isolated in O(log n) restarts and recorded as
-    failed.
+    A worker death aborts the whole submission, but every result already streamed back is
+    kept. The unfinished jobs are split in two halves, each submitted on its own, so innocent
+    runs complete; a job of several runs left alone is split into its runs, so the run that
+    kills its worker is isolated in O(log n) restarts and recorded as failed. A job past its
+    time limit has each of its runs recorded as failed, and the others go on.
     """
     deaths = _worker_death_errors()
-    pending = [list(tasks)]
+    pending = [list(jobs)]
     while pending:
         batch = pending.pop()
         finished: set[str] = set()
@@ -282,17 +291,27 @@ def surviving_worker_deaths(
                 finished.add(record["run_id"])
                 yield record
         except RunTimedOut as exc:  # recorded as failed, not retried: the rest go on
-            yield failed_record(exc.run_id, exc.error, exc.waited)
-            left = [args for args in batch if args[0] not in finished | {exc.run_id}]
+            left = _unfinished(batch, finished)
+            for args in next((job for job in left if job[0][0] == exc.run_id), ()):
+                yield failed_record(args[0], exc.error, exc.waited)
+            left = [job for job in left if job[0][0] != exc.run_id]
             if left:
                 pending.append(left)
         except deaths as exc:
-            left = [args for args in batch if args[0] not in finished]
-            if len(left) == 1:
-                yield failed_record(left[0][0], death_message(exc))
+            left = _unfinished(batch, finished)
+            if len(left) == 1 and len(left[0]) == 1:
+                yield failed_record(left[0][0][0], death_message(exc))
+            elif len(left) == 1:  # one batch: its runs, each a job of its own
+                pending.append([(args,) for args in left[0]])
             elif left:
                 half = len(left) // 2
                 pending += [left[half:], left[:half]]  # pop() takes the first half next
+
+
+def _unfinished(jobs: Sequence[Job], finished: set[str]) -> list[Job]:
+    """The jobs with runs not yet finished, each with just those runs."""
+    left = [tuple(args for args in job if args[0] not in finished) for job in jobs]
+    return [job for job in left if job]
 
 
 def death_message(exc: BaseException) -> str:

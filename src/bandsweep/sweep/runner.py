@@ -44,7 +44,6 @@ from bandsweep.sweep.cluster import (
 )
 from bandsweep.sweep.local import (
     RunTimeout,
-    Task,
     on_loky,
     serial,
     surviving_worker_deaths,
@@ -56,8 +55,13 @@ from bandsweep.sweep.resume import reconcile
 from bandsweep.sweep.schema import PAIRED, STATUS_FAILED, STATUSES
 from bandsweep.sweep.spec import Run, Sweep, SweepError, expand, n_runs
 from bandsweep.sweep.task import (
+    DEFAULT_BATCH,
+    Job,
+    Task,
     TaskFunction,
+    batchable,
     failed_record,
+    jobs_of,
     outcome_record,
     run_task,
     worker_ready,
@@ -65,6 +69,7 @@ from bandsweep.sweep.task import (
 from bandsweep.sweep.write import Index, drop_rows
 
 __all__ = [
+    "DEFAULT_BATCH",
     "DEFAULT_JOBS",
     "FLUSH_SECONDS",
     "MAX_CHUNK_RUNS",
@@ -103,6 +108,7 @@ def execute(
     task: TaskFunction = run_task,
     run_timeout: RunTimeout | None = None,
     on_wait: Any = None,
+    batch: int = DEFAULT_BATCH,
 ) -> Generator[dict, None, None]:
     """Records of ``runs`` in completion order, on the chosen backend.
 
@@ -112,21 +118,24 @@ def execute(
     run records its fields at ``snapshot_steps``. Each run is ``task(run_id, params,
     snapshot_steps)``, :func:`run_task` unless a test injects another (picklable for workers).
     On loky, a run past its ``run_timeout`` is recorded as failed and the others go on, and
-    ``on_wait(note)`` hears every 30 s that no run completed.
+    ``on_wait(note)`` hears every 30 s that no run completed. Runs that differ only in seed go
+    to a worker together, up to ``batch`` of them, and advance as one batch
+    (:func:`~.task.jobs_of`; each still its own record, bit for bit that of the run alone).
     """
     steps = tuple(snapshot_steps)
     tasks: list[Task] = [(run.run_id, run.params.to_dict(), steps) for run in runs]
     if client is not None:
-        yield from on_dask(tasks, client, task, worker_timeout=worker_timeout, stream=stream)
+        work = jobs_of(tasks, batch, max(1, sum(client.nthreads().values())))
+        yield from on_dask(work, client, task, worker_timeout=worker_timeout, stream=stream)
     elif jobs == 1:
-        yield from serial(tasks, task)
+        yield from serial(jobs_of(tasks, batch), task)
     else:
         params = {run.run_id: run.params for run in runs}
 
-        def submit(batch: Sequence[Task]):
-            return on_loky(batch, jobs, task, run_timeout, on_wait, params)
+        def submit(part: Sequence[Job]):
+            return on_loky(part, jobs, task, run_timeout, on_wait, params)
 
-        yield from surviving_worker_deaths(tasks, submit)
+        yield from surviving_worker_deaths(jobs_of(tasks, batch, jobs), submit)
 
 
 # -- a session ------------------------------------------------------------------------------------
@@ -189,10 +198,13 @@ class SweepOptions:
     task: TaskFunction = run_task
     #: The runs of the session instead of the sweep's expansion (an adaptive round).
     runs: tuple[Run, ...] | None = None
+    batch: int = DEFAULT_BATCH
 
     def __post_init__(self) -> None:
         if isinstance(self.jobs, bool) or not isinstance(self.jobs, int) or self.jobs < 1:
             raise ValueError(f"jobs={self.jobs!r} must be an integer >= 1")
+        if isinstance(self.batch, bool) or not isinstance(self.batch, int) or self.batch < 1:
+            raise ValueError(f"batch={self.batch!r} must be an integer >= 1 (1: every run alone)")
         if self.worker_timeout is not None and not self.worker_timeout > 0:
             raise ValueError(f"worker_timeout={self.worker_timeout!r} must be > 0 seconds")
         if self.run_timeout is not None and not _positive_number(self.run_timeout):
@@ -259,7 +271,13 @@ def run_sweep(sweep: Sweep, out: str | Path, **options: Any) -> SweepOutcome:
     task : callable, optional
         What runs each run, ``task(run_id, params, snapshot_steps) -> record``: the real
         :func:`~.task.run_task` by default; the fault tests pass a wrapper (picklable, for
-        worker processes) that raises or kills its worker for chosen runs.
+        worker processes) that raises or kills its worker for chosen runs (a wrapper runs
+        every run alone).
+    batch : int, default 16
+        Runs that differ only in seed, on lattices at most 64 cells wide, go to a worker up
+        to this many together and advance as one batch (``simulate_batch``: each result bit
+        for bit the run's alone; a batch's time limit is the sum of its runs'); 1: every run
+        alone.
 
     Returns
     -------
@@ -341,10 +359,15 @@ def _check_memory(sweep: Sweep, runs: list[Run], opts: SweepOptions) -> None:
     snapshots = len(sweep.snapshot_steps)
     if runs:
         largest = max(runs, key=lambda run: limits.run_memory(run.params, snapshots))
-        try:  # on a cluster, each worker's memory is its own: one run at a time
-            limits.check_run_memory(largest.params, opts.max_memory / at_once, snapshots)
+        task = (largest.run_id, largest.params.to_dict(), tuple(sweep.snapshot_steps))
+        # a worker holds its batch's runs at once (batchable: no snapshots)
+        batched = min(opts.batch, len(runs)) if opts.batch > 1 and batchable(task) else 1
+        try:  # on a cluster, each worker's memory is its own: one run (or batch) at a time
+            limits.check_run_memory(largest.params, opts.max_memory / at_once, snapshots,
+                                    runs=batched)  # fmt: skip
         except limits.LimitError as exc:
-            per = f" ({at_once} runs at once with --jobs {opts.jobs})" if at_once > 1 else ""
+            what = "batches" if batched > 1 else "runs"
+            per = f" ({at_once} {what} at once with --jobs {opts.jobs})" if at_once > 1 else ""
             raise SweepError(f"{sweep.path}: {exc}{per}") from None
 
 
@@ -391,7 +414,7 @@ def _session(sweep: Sweep, out: Path, runs: list[Run], opts: SweepOptions, clien
     records = execute(
         todo, jobs=opts.jobs, client=client, snapshot_steps=sweep.snapshot_steps,
         worker_timeout=opts.worker_timeout, stream=stream, task=opts.task,
-        run_timeout=opts.timeout, on_wait=progress.waiting,
+        run_timeout=opts.timeout, on_wait=progress.waiting, batch=opts.batch,
     )  # fmt: skip
     try:
         for record in records:

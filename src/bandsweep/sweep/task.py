@@ -1,5 +1,7 @@
 """The task every backend runs: one run simulated in a worker (or in this process), returned
-as a plain record; a bad run is recorded, never raised."""
+as a plain record; a bad run is recorded, never raised. A backend hands a worker a *job*: one
+run, or several the sweep batched (runs that differ only in seed, ``engine.lines``), which
+:func:`run_job` simulates together, each still one record."""
 
 from __future__ import annotations
 
@@ -12,7 +14,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from bandsweep.engine.lines import unbatchable
 from bandsweep.engine.params import Params
+from bandsweep.simulation.batch import simulate_batch
 from bandsweep.simulation.geometry import RECORD_PARTS
 from bandsweep.simulation.run import simulate, warm_up
 from bandsweep.sweep.schema import PROFILE_COLUMNS, STATUS_FAILED
@@ -24,6 +28,10 @@ PARENT_POLL_SECONDS = 0.5
 #: The sweep's is :func:`run_task`; tests pass a wrapper of it that injects faults (a wrapper
 #: run on worker processes must be picklable: a module-level function or class).
 TaskFunction = Callable[[str, dict[str, Any], Sequence[int]], dict[str, Any]]
+#: One run's arguments to the task: ``(run_id, params, snapshot_steps)``.
+Task = tuple[str, dict[str, Any], tuple[int, ...]]
+#: What a backend hands a worker: one task, or several a batch runs together (:func:`run_job`).
+Job = tuple[Task, ...]
 
 worker_ready: set[str] = set()  # per process: lattices whose kernels are loaded
 
@@ -81,13 +89,11 @@ class Announced:
 
     task: TaskFunction
 
-    def __call__(
-        self, run_id: str, params: dict[str, Any], snapshot_steps: Sequence[int] = ()
-    ) -> dict[str, Any]:
-        _prepare_worker(params.get("lattice", "square"))
+    def __call__(self, job: Job) -> list[dict[str, Any]]:
+        _prepare_worker(job[0][1].get("lattice", "square"))
         if _started:
-            _started[0].put(run_id)
-        return self.task(run_id, params, snapshot_steps)
+            _started[0].put(job[0][0])  # a job is known by its first run
+        return run_job(job, self.task)
 
 
 def run_task(
@@ -159,3 +165,73 @@ def describe_error(exc: BaseException) -> str:
     where = traceback.extract_tb(exc.__traceback__)[-1:] if exc.__traceback__ else []
     at = f" (at {Path(where[0].filename).name}:{where[0].lineno})" if where else ""
     return f"{type(exc).__name__}: {exc}{at}"
+
+
+# -- jobs: one run, or a batch ---------------------------------------------------------------
+@dataclass(frozen=True)
+class Jobs:
+    """``task`` as a backend runs it on a job (picklable for the workers): :func:`run_job`."""
+
+    task: TaskFunction
+
+    def __call__(self, job: Job) -> list[dict[str, Any]]:
+        return run_job(job, self.task)
+
+
+def run_job(job: Job, task: TaskFunction = run_task) -> list[dict[str, Any]]:
+    """The records of a job, in its order: each run through ``task``, or, for several runs
+    and the sweep's own task, the runs simulated as one batch (``simulation.batch``: each
+    record that of the run alone, bit for bit, but its ``runtime``, the batch's shared). A
+    batch that raises is run again run by run, so that a bad run is recorded as it would be
+    alone and the others complete."""
+    if len(job) == 1 or task is not run_task:
+        return [task(*args) for args in job]
+    _prepare_worker("square")
+    t0 = time.perf_counter()
+    try:
+        # the sweep checked every run's memory against its own --max-memory before it began
+        results = simulate_batch([Params(**params) for _, params, _ in job], max_memory=None)
+    except Exception:  # one bad run must not take its batch with it: each alone
+        return [task(*args) for args in job]
+    runtime = (time.perf_counter() - t0) / len(job)
+    return [
+        outcome_record(run_id, result, runtime)
+        for (run_id, _, _), result in zip(job, results, strict=True)
+    ]
+
+
+#: Runs per batch at most (``--batch``): 16 runs of 32 x 32 run at 1.1x the per-cell rate
+#: of one 256 x 256 run (docs/performance.md, "Batches").
+DEFAULT_BATCH = 16
+#: Runs on lattices wider than this run alone: batches of 16 gained 1.39x per cell over one
+#: run at nx = 32 and 1.16x at 64 (docs/performance.md, "Batches"), and rows of 256 cells
+#: run at a batch's rate already.
+BATCH_MAX_NX = 64
+
+
+def batchable(task: Task) -> bool:
+    """Whether a task can join a batch: no snapshots, a lattice at most :data:`BATCH_MAX_NX`
+    wide, and a run ``engine.lines`` batches."""
+    _, fields, snapshot_steps = task
+    params = Params(**fields)
+    return not snapshot_steps and params.nx <= BATCH_MAX_NX and unbatchable(params) is None
+
+
+def jobs_of(tasks: Sequence[Task], batch: int = DEFAULT_BATCH, workers: int = 1) -> list[Job]:
+    """The tasks as jobs: runs that can batch (:func:`batchable`) and differ only in seed
+    together, at most ``batch`` a job and in at least ``workers`` jobs where they are that
+    many (so that every worker has a share), the others one a job; in the order of their
+    first tasks. ``batch`` = 1: every run alone."""
+    groups: dict[Any, list[Task]] = {}
+    for args in tasks:
+        fields = args[1]
+        if batch > 1 and batchable(args):
+            key: Any = tuple(sorted((k, repr(v)) for k, v in fields.items() if k != "seed"))
+        else:
+            key = ("alone", args[0])
+        groups.setdefault(key, []).append(args)
+    jobs: list[Job] = []
+    for group in groups.values():
+        size = max(1, min(batch, -(-len(group) // max(1, workers))))
+        jobs += [tuple(group[k : k + size]) for k in range(0, len(group), size)]
+    return jobs
