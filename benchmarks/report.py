@@ -19,6 +19,7 @@ TARGET_NUMPY_RATIO = 5.0
 TARGET_SCALING = 2.0
 TARGET_SWEEP_SPEEDUP = 1.8
 TARGET_CUBIC_NUMPY_RATIO = 5.0  # cubic kernel against the vectorised NumPy cubic implementation
+TARGET_BATCH_RATIO = 1.0  # a batch of 16 runs of 32 x 32 against one 256 x 256, per cell
 
 SQUARE_SIZES = (64, 512)  # test_kernel_same_model / test_numpy_reference
 CUBIC_SIZES = (32, 64)  # test_kernel_cubic / test_numpy_reference_cubic, n x n x n
@@ -82,6 +83,11 @@ def checks(b: dict[str, dict]) -> list[tuple[str, float, float, bool]]:
         spread = max(rates) / min(rates)
         out.append(("best / worst throughput, 32..512", spread, TARGET_SCALING,
                     spread <= TARGET_SCALING))  # fmt: skip
+    batch = b.get("test_batch_against_one_large_run")
+    if batch:
+        ratio = batch["extra_info"]["batch_over_large"]
+        out.append(("batch of 16 x 32x32 / one 256x256, per cell", ratio, TARGET_BATCH_RATIO,
+                    ratio >= TARGET_BATCH_RATIO))  # fmt: skip
     one, two = b.get("test_sweep_wall_time[1]"), b.get("test_sweep_wall_time[2]")
     if one and two:
         speedup = one["stats"]["min"] / two["stats"]["min"]

@@ -43,10 +43,16 @@ def test_bench_quick_with_a_sweep_file(tiny_sweep, capsys, monkeypatch):
     assert code == 0
     (report,) = reports
     # one table row per measured lattice, its rate and its time per cell, as measured
-    assert [(r.lattice, r.n, r.steps) for r in report.rates] == list(bench_report.QUICK_SIZES)
+    # ... and one of a batch of runs, which the estimate does not read
+    alone = [r for r in report.rates if r.runs == 1]
+    assert [(r.lattice, r.n, r.steps) for r in alone] == list(bench_report.QUICK_SIZES)
+    [batch] = [r for r in report.rates if r.runs > 1]
+    assert (batch.runs, batch.n, batch.steps) == bench_report.QUICK_BATCH
+    assert batch.size == f"{batch.runs} x {batch.n}^2" and batch.label == "batch"
     for r in report.rates:
-        assert r.per_second > 0 and r.cells == r.n ** (3 if r.lattice == "cubic" else 2)
-        row = f"{r.lattice:8s}{r.size:>10s}{r.per_second / 1e6:20.1f}{1e9 / r.per_second:14.1f}"
+        cells = r.runs * r.n ** (3 if r.lattice == "cubic" else 2)
+        assert r.per_second > 0 and r.cells == cells
+        row = f"{r.label:8s}{r.size:>10s}{r.per_second / 1e6:20.1f}{1e9 / r.per_second:14.1f}"
         assert row in out
     assert f"noise generator (64 x 64) {report.noise_ns:.2f} ns per draw" in out
     # the sweep's estimate: 4 runs of 8 x 8 x 20 steps at the rate measured for 64 cells

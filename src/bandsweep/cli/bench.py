@@ -30,6 +30,7 @@ from typing import Any
 
 import numpy as np
 
+from bandsweep.engine.lines import Batch
 from bandsweep.engine.params import Params
 from bandsweep.engine.state import initial_state
 from bandsweep.engine.stepper import advance
@@ -136,6 +137,7 @@ class Rate:
     cells: int
     steps: int
     seconds: float  # best round
+    runs: int = 1  # > 1: a batch of that many n x n runs (``engine.lines``)
 
     @property
     def per_second(self) -> float:
@@ -143,13 +145,36 @@ class Rate:
 
     @property
     def size(self) -> str:
+        if self.runs > 1:
+            return f"{self.runs} x {self.n}^2"
         return f"{self.n} x {self.n}" if self.lattice == "square" else f"{self.n}^3"
+
+    @property
+    def label(self) -> str:
+        """The lattice, or ``batch`` for a batch of square runs."""
+        return "batch" if self.runs > 1 else self.lattice
 
 
 def lattice_params(lattice: str, n: int) -> Params:
     if lattice == "cubic":
         return Params(lattice="cubic", nx=n, ny=n, nz=n, steps=10, warmup=1)
     return Params(nx=n, ny=n, steps=10, warmup=1)
+
+
+def developed_batch(runs: int, n: int = 32, spinup: int = SPINUP) -> Callable[[int], Any]:
+    """``advance(steps)`` of a batch of ``runs`` n x n runs (seeds 1 .. runs, complete
+    preset) advanced by ``spinup`` steps: the timed steps see a developed state."""
+    params = lattice_params("square", n)
+    batch = Batch.of([params.replace(seed=s) for s in range(1, runs + 1)])
+    batch.advance(spinup)
+    return lambda steps: batch.advance(steps)
+
+
+def batch_rate(runs: int, n: int, steps: int, rounds: int = 3, spinup: int = SPINUP) -> Rate:
+    """The batch kernel's rate on ``runs`` runs of n x n: the best of ``rounds``."""
+    step = developed_batch(runs, n, spinup)
+    seconds = best_time(lambda: step(steps), rounds)
+    return Rate("square", n, runs * n * n, steps, seconds, runs)
 
 
 def kernel_rate(lattice: str, n: int, steps: int, rounds: int = 3, spinup: int = SPINUP) -> Rate:
@@ -176,14 +201,15 @@ def sweep_speedup(text: str = SWEEP_8, jobs: int = 2) -> Speedup:
     """Wall time of one sweep with 1 and with ``jobs`` workers, into fresh directories.
 
     A first round with ``jobs`` workers starts them (loky keeps them for the next call); its
-    extra time over the timed round is the start-up cost of a sweep's workers.
+    extra time over the timed round is the start-up cost of a sweep's workers. Every run
+    alone (``batch=1``): the figures price runs alone, as the sweep estimate does.
     """
     sweep = parse_sweep(text, "bench.toml")
     with tempfile.TemporaryDirectory(prefix="bandsweep-bench-") as tmp:
 
         def run(name: str, n_jobs: int) -> float:
             t0 = time.perf_counter()
-            outcome = run_sweep(sweep, Path(tmp) / name, jobs=n_jobs, quiet=True)
+            outcome = run_sweep(sweep, Path(tmp) / name, jobs=n_jobs, quiet=True, batch=1)
             if outcome.exit_code != 0:
                 raise RuntimeError(f"the benchmark sweep failed: {outcome.summary()}")
             return time.perf_counter() - t0

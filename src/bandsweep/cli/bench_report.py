@@ -25,6 +25,7 @@ from bandsweep.cli.bench import (
     Rate,
     Speedup,
     TargetComparison,
+    batch_rate,
     compare_targets,
     fma_peak_gflops,
     kernel_rate,
@@ -58,9 +59,10 @@ class SweepEstimate:
 
 def rate_for(rates: Sequence[Rate], lattice: str, cells: int) -> float:
     """The measured rate of ``lattice`` interpolated in log(cells) (flat beyond the ends)."""
-    points = sorted((r.cells, r.per_second) for r in rates if r.lattice == lattice)
+    alone = [r for r in rates if r.runs == 1]
+    points = sorted((r.cells, r.per_second) for r in alone if r.lattice == lattice)
     if not points:
-        points = sorted((r.cells, r.per_second) for r in rates)
+        points = sorted((r.cells, r.per_second) for r in alone)
     xs = np.log([c for c, _ in points])
     return float(np.interp(math.log(cells), xs, [p for _, p in points]))
 
@@ -108,6 +110,9 @@ def estimate_sweep(
 FULL_SIZES = (("square", 32, 2000), ("square", 64, 600), ("square", 256, 40),
               ("cubic", 16, 500), ("cubic", 32, 60))  # fmt: skip
 QUICK_SIZES = (("square", 16, 200), ("square", 32, 100), ("cubic", 8, 100))
+#: The batch timed (runs, n, steps): the sweep's default batch of the paper's lattice.
+FULL_BATCH = (16, 32, 150)
+QUICK_BATCH = (4, 16, 100)
 
 
 @dataclass
@@ -141,6 +146,9 @@ def run_bench(
         progress(f"kernel, {lattice} lattice, n = {n}")
         spinup = 20 if quick else (SPINUP if lattice == "square" else 50)
         report.rates.append(kernel_rate(lattice, n, steps, 2 if quick else 3, spinup))
+    runs, n, steps = QUICK_BATCH if quick else FULL_BATCH
+    progress(f"kernel, a batch of {runs} runs of {n} x {n}")
+    report.rates.append(batch_rate(runs, n, steps, 2 if quick else 3, 20 if quick else SPINUP))
     # measured again after the kernels, best of both: a neighbour's load at one moment
     # would otherwise move every share
     report.peak_gflops = max(peak, fma_peak_gflops(*((2, PEAK_ROUNDS // 10) if quick else ())))
@@ -193,7 +201,7 @@ def format_report(report: Report) -> str:
         + (f"{'GFLOP/s':>10s}{'of peak':>10s}" if report.peak_gflops else ""),
     ]
     for r in report.rates:
-        line = f"  {r.lattice:8s}{r.size:>10s}{r.per_second / 1e6:20.1f}{1e9 / r.per_second:14.1f}"
+        line = f"  {r.label:8s}{r.size:>10s}{r.per_second / 1e6:20.1f}{1e9 / r.per_second:14.1f}"
         if report.peak_gflops:
             gflops = r.per_second * flops_per_cell(r.lattice) / 1e9
             line += f"{gflops:10.1f}{peak_share(r, report.peak_gflops):10.0%}"
