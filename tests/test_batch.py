@@ -108,6 +108,12 @@ def test_what_cannot_batch_is_refused_by_name():
         simulate_batch([base, {"seed": 1}])
     with pytest.raises(ValueError, match="max_memory"):
         simulate_batch([base, base.replace(seed=1)], max_memory=1000)
+    for bad in ("4e9", math.nan, 0, -1, True):  # as simulate refuses them, for one run or two
+        for runs in ([base], [base, base.replace(seed=1)]):
+            with pytest.raises(ValueError, match=r"max_memory=.* must be a number of bytes"):
+                simulate_batch(runs, max_memory=bad)
+    with pytest.raises(ValueError, match="lattice='cubic'"):  # alone too: the same rule
+        simulate_batch([Params(lattice="cubic", nx=4, ny=8, nz=3, steps=20, warmup=10)])
 
 
 def test_batch_key_and_unbatchable():

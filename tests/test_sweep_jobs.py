@@ -84,20 +84,24 @@ def test_a_worker_death_in_a_batch_isolates_the_run_that_caused_it():
     assert submissions[0] == [["a", "b", "c"], ["d"]]  # then halves, then the batch's runs
 
 
-def test_a_batch_past_its_time_limit_fails_its_runs_and_the_others_go_on():
+def test_a_batch_past_its_time_limit_is_run_again_run_by_run():
+    # "a" hangs: its batch times out, then "a" alone; "b", its batch-mate, completes
     jobs = [(("a", {}, ()), ("b", {}, ())), (("c", {}, ()),)]
+    submissions = []
 
     def submit(part):
+        submissions.append([[run_id for run_id, _, _ in job] for job in part])
         for job in part:
             if job[0][0] == "a":
-                raise local.RunTimedOut("a", "timed out: a batch", 12.0)
+                raise local.RunTimedOut("a", f"timed out: {len(job)} runs", 12.0)
             for run_id, _, _ in job:
                 yield {"run_id": run_id, "status": "ok"}
 
     records = list(local.surviving_worker_deaths(jobs, submit))
     by_run = {r["run_id"]: r for r in records}
-    assert by_run["a"]["status"] == by_run["b"]["status"] == "failed"
-    assert by_run["b"]["error"] == "timed out: a batch" and by_run["c"]["status"] == "ok"
+    assert by_run["a"]["status"] == "failed" and by_run["a"]["error"] == "timed out: 1 runs"
+    assert by_run["b"]["status"] == by_run["c"]["status"] == "ok" and len(records) == 3
+    assert submissions == [[["a", "b"], ["c"]], [["c"], ["a"], ["b"]], [["b"]]]
 
 
 def test_the_batch_option_is_checked():
@@ -118,3 +122,72 @@ def test_a_batch_counts_its_runs_memory_once_with_the_process_baseline():
     with pytest.raises(limits.LimitError, match="a batch of 4 runs with"):
         limits.check_run_memory(p, limits.batch_memory(p, 4) - 1, runs=4)
     assert limits.check_run_memory(p, limits.batch_memory(p, 4), runs=4) > one
+
+
+# -- faults in batches, on real workers: only the run at fault fails -------------------------
+BATCHED = """\
+seed = 3
+replicates = 3
+[base]
+nx = 8
+ny = 8
+steps = 200
+warmup = 100
+[grid]
+F2_over_F1 = [0.0, 1.0]
+"""
+
+
+def faulty_sweep(tmp_path, fault: str, **options):
+    from bandsweep.sweep import runner
+    from bandsweep.sweep.spec import expand, load_sweep
+
+    from faulty import FaultyTask
+
+    path = tmp_path / "batched.toml"
+    path.write_text(BATCHED)
+    sweep = load_sweep(path)
+    victim = expand(sweep)[1].run_id  # a replicate of the first grid point: in a batch of 3
+    outcome = runner.run_sweep(
+        sweep, tmp_path / "out", quiet=True, task=FaultyTask({victim: fault}), **options
+    )
+    return outcome, victim
+
+
+@pytest.mark.parametrize("fault", ["exit", "stop"])
+def test_a_run_that_kills_or_hangs_its_loky_worker_in_a_batch_fails_alone(tmp_path, fault):
+    # the batch is run again run by run: its other runs complete, the run at fault is
+    # recorded with a run's own reason and limit
+    outcome, victim = faulty_sweep(
+        tmp_path, fault, jobs=2, run_timeout=3.0, run_timeout_factor=1e-6
+    )
+    assert outcome.counts == {"ok": 5, "failed": 1} and list(outcome.errors) == [victim]
+    expected = "timed out: no result after" if fault == "stop" else "worker process died"
+    assert outcome.errors[victim].startswith(expected)
+    if fault == "stop":
+        assert "above its limit of 3 s" in outcome.errors[victim]
+
+
+@pytest.mark.slow
+def test_a_run_that_kills_its_dask_worker_in_a_batch_fails_alone(tmp_path):
+    distributed = pytest.importorskip("distributed")
+    import dask
+
+    config = dask.config.set({"distributed.scheduler.allowed-failures": 0})
+    cluster = distributed.LocalCluster(
+        n_workers=1, threads_per_worker=1, processes=True, dashboard_address=":0"
+    )
+    with config, cluster:
+        outcome, victim = faulty_sweep(tmp_path, "exit", scheduler=cluster.scheduler_address)
+    assert outcome.counts == {"ok": 5, "failed": 1} and list(outcome.errors) == [victim]
+    assert "KilledWorker" in outcome.errors[victim]
+
+
+def test_a_batch_job_waits_for_its_runs_together_at_least_the_floor():
+    # not a floor per run: 16 small runs wait 600 s, as one does
+    timeout = local.RunTimeout(factor=20.0, floor=600.0)
+    assert timeout.job_seconds([Params(**SMALL)] * 16) == timeout.seconds(Params(**SMALL)) == 600
+    long = local.RunTimeout(factor=1e4, floor=600.0)
+    big = Params(nx=32, ny=32, steps=20000)
+    assert long.seconds(big) > 600
+    assert long.job_seconds([big] * 4) == pytest.approx(4 * long.seconds(big))

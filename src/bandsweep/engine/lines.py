@@ -23,7 +23,7 @@ from bandsweep.engine.coefficients import force_limit, kernel_inputs
 from bandsweep.engine.layout import staggered
 from bandsweep.engine.params import Params
 from bandsweep.engine.state import State, initial_state
-from bandsweep.engine.stepper import no_sample
+from bandsweep.engine.stepper import NO_FIELD, no_sample
 from bandsweep.engine.workspace import Workspace
 from bandsweep.kernels import arch, step
 from bandsweep.kernels.rng import seed_key
@@ -132,7 +132,7 @@ class Batch:
         s = self.state
         lattice = step.Lattice(s.force, s.psi, s.rate, s.engaged)
         scratch = self.workspace.scratch(False)
-        record = step.Record(prof, series, accumulate, NO_FIELD)
+        record = step.Record(prof, series, accumulate, NO_FIELD)  # a batch records no field
         done, diverged = step.advance_batch(
             lattice, scratch, self.bounds, self.model, record, sample, s.step, n_steps
         )
@@ -148,7 +148,3 @@ def _interleaved(arrays: list[np.ndarray], slot: int) -> np.ndarray:
                     joined.dtype)  # fmt: skip
     out[...] = joined.reshape(out.shape)
     return out
-
-
-#: The ``field`` of a batch, which records none (``kernels.step.Record``).
-NO_FIELD = np.zeros((2, 0, 0))

@@ -26,7 +26,8 @@ def sample_rows(psi, level, run, from_start, complete, censored, totals):
     ``psi`` of shape (ny, n): the interior rows of a lattice, each flat on the cubic one.
 
     The state has one row per group of cells, every ``run.shape[0]``-th cell of a row of
-    ``psi`` (one group for a single run, one per run of a batch, interleaved: ``step``):
+    ``psi`` (one group for a single run; one per run of a batch, whose runs are interleaved,
+    ``step.advance_batch``):
     ``run`` (int64) is the number of samples of each cell's live episode, ``from_start``
     (bool) whether it has lasted since the first sample; an episode that ends here counts in
     ``censored`` if it began at the first sample, else in ``complete``. ``totals`` counts the

@@ -14,7 +14,7 @@ from collections.abc import Callable, Sequence
 import numpy as np
 
 from bandsweep.engine import limits
-from bandsweep.engine.lines import Batch
+from bandsweep.engine.lines import Batch, unbatchable
 from bandsweep.engine.params import Params
 from bandsweep.engine.state import n_profiles
 from bandsweep.kernels.step import Sample
@@ -22,7 +22,14 @@ from bandsweep.measures import agglomeration
 from bandsweep.simulation.geometry import geometry_of
 from bandsweep.simulation.observers import AgglomerationSampler, FlowSampler, fire, next_stop
 from bandsweep.simulation.result import Result, build_result
-from bandsweep.simulation.run import Window, finish, simulate, warmup_chunks, window_blocks
+from bandsweep.simulation.run import (
+    Window,
+    checked_limit,
+    finish,
+    simulate,
+    warmup_chunks,
+    window_blocks,
+)
 
 
 def simulate_batch(
@@ -36,16 +43,18 @@ def simulate_batch(
     Each Result is bit for bit that of ``simulate(p)`` (its arrays, metrics and status), its
     ``runtime`` the batch's divided among the runs. A run that blows up stops the batch's
     kernel: every run of the batch is then simulated alone, so a diverged run reports what it
-    would alone and leaves the others' results untouched.
+    would alone and leaves the others' results untouched (near an instability a batch can
+    then cost up to twice its runs alone).
 
     Parameters
     ----------
     params
         The runs (``engine.lines.unbatchable`` says which cannot batch: a lattice other than
-        the square one, a geometry other than the Couette cell, an extended run).
+        the square one, which also rules out the split-bottom cell, or an extended run).
     progress
         Called as ``progress(steps_done, steps_total)`` after each chunk (the steps of every
-        run of the batch).
+        run of the batch); after a run blew up, once per chunk of each run simulated alone,
+        from its start.
     max_memory
         Refuse the batch, before anything is allocated, if its estimated memory
         (``limits.batch_memory``) is above this many bytes; ``None``: no limit.
@@ -64,17 +73,21 @@ def simulate_batch(
     for p in params:
         if not isinstance(p, Params):
             raise TypeError(f"params must be Params, not {type(p).__name__} {p!r:.40}")
+        reason = unbatchable(p)
+        if reason is not None:
+            raise ValueError(f"run seed={p.seed} cannot join a batch: {reason}")
+    limit = None if max_memory is None else checked_limit(max_memory)
     if len(params) == 1:
-        return [simulate(params[0], progress=progress, max_memory=max_memory)]
+        return [simulate(params[0], progress=progress, max_memory=limit)]
     first = params[0]
-    if max_memory is not None:
-        limits.check_run_memory(first, float(max_memory), 0, "max_memory=",
-                                "in bytes, or None for no limit", runs=len(params))  # fmt: skip
+    if limit is not None:
+        limits.check_run_memory(first, limit, 0, "max_memory=", "in bytes, or None for no limit",
+                                runs=len(params))  # fmt: skip
     t0 = time.perf_counter()
     batch = Batch.of(params)
     results = _run(batch, progress)
     if results is None:  # a run blew up: each alone, so that each reports what it would
-        return [simulate(p, progress=progress, max_memory=max_memory) for p in params]
+        return [simulate(p, progress=progress, max_memory=limit) for p in params]
     share = (time.perf_counter() - t0) / len(params)
     for result in results:
         result.runtime = share

@@ -119,7 +119,7 @@ def simulate(
     limits.check_threads(threads)
     snapshot_steps = checked_snapshot_steps(snapshot_steps, params.steps)
     if max_memory is not None:
-        limits.check_run_memory(params, _checked_limit(max_memory), len(snapshot_steps),
+        limits.check_run_memory(params, checked_limit(max_memory), len(snapshot_steps),
                                 "max_memory=", "in bytes, or None for no limit")  # fmt: skip
     t0 = time.perf_counter()
     state = initial_state(params)
@@ -342,7 +342,8 @@ def _add(a: np.ndarray | None, b: np.ndarray | None) -> np.ndarray | None:
     return None if a is None or b is None else a + b
 
 
-def _checked_limit(max_memory: object) -> float:
+def checked_limit(max_memory: object) -> float:
+    """``max_memory`` as a number of bytes; ValueError naming it unless it is a number > 0."""
     number = isinstance(max_memory, numbers.Real) and not isinstance(max_memory, bool)
     if not number or not float(max_memory) > 0:  # type: ignore[arg-type]
         raise ValueError(

@@ -67,7 +67,8 @@ def on_dask(
 
     joblib's Dask backend would run the same tasks, but it never reports a task the scheduler
     gives up on (a ``KilledWorker`` after repeated worker deaths): joblib 1.6 waits for it
-    forever. Futures report it, so that job's runs alone are recorded as failed. When no worker is
+    forever. Futures report it: a batch the scheduler gives up on is submitted again run by
+    run, so that only the run that kills its workers is recorded as failed. When no worker is
     left, a note says so every ``NO_WORKERS_NOTE_SECONDS``, and after ``worker_timeout``
     seconds without workers a :class:`SchedulerError` ends the sweep (completed runs are
     saved by the caller).
@@ -77,6 +78,7 @@ def on_dask(
     from distributed import wait
 
     pending = iter(jobs)
+    retry: list[Job] = []  # the runs of a batch given up on, each a job of its own
     in_flight: dict[str, tuple[Any, Job]] = {}  # future key -> (future, job)
     stream = sys.stderr if stream is None else stream
     alone_since: float | None = None
@@ -85,7 +87,7 @@ def on_dask(
     def top_up() -> None:
         """Keep two jobs per worker thread in flight, as workers come and go."""
         window = 2 * max(1, sum(client.nthreads().values()))
-        while len(in_flight) < window and (job := next(pending, None)) is not None:
+        while len(in_flight) < window and (job := _next_job(retry, pending)) is not None:
             key = f"bandsweep-{job[0][0]}-{uuid.uuid4().hex[:8]}"
             future = client.submit(Jobs(task), job, key=key, pure=False)
             in_flight[future.key] = (future, job)
@@ -124,9 +126,16 @@ def on_dask(
             continue
         for future in done:
             _, job = in_flight.pop(future.key)
-            yield from _future_records(future, job)
+            if future.status != "finished" and len(job) > 1:
+                retry += [(args,) for args in reversed(job)]  # popped from the end: in order
+            else:
+                yield from _future_records(future, job)
             future.release()
         top_up()
+
+
+def _next_job(retry: list[Job], pending: Iterator[Job]) -> Job | None:
+    return retry.pop() if retry else next(pending, None)
 
 
 def _future_records(future, job: Job) -> list[dict]:

@@ -56,6 +56,11 @@ class RunTimeout:
     def seconds(self, params: Params) -> float:
         return max(self.floor, self.factor * limits.run_seconds(params))
 
+    def job_seconds(self, params: Sequence[Params]) -> float:
+        """The limit of a job: ``factor`` times its runs' expected time, at least ``floor``
+        (a batch of 16 runs of a second waits as long as one run would, not 16 floors)."""
+        return max(self.floor, self.factor * sum(limits.run_seconds(p) for p in params))
+
     def reason(self, params: Params, waited: float) -> str:
         """The error recorded for a run that timed out (one line)."""
         return (
@@ -84,8 +89,11 @@ class InFlight:
     the ``n_jobs`` oldest not back.
     """
 
-    def __init__(self, n_jobs: int, limits: Mapping[str, float]) -> None:
+    def __init__(
+        self, n_jobs: int, limits: Mapping[str, float], sizes: Mapping[str, int] | None = None
+    ) -> None:
         self.n_jobs, self.limits = n_jobs, limits
+        self.sizes = {} if sizes is None else sizes  # runs of each job that is a batch
         self.queued: dict[str, float | None] = {}  # run_id -> when among the oldest, or None
         self.started: dict[str, float] = {}  # run_id -> when its worker said it started
         self.lock = threading.Lock()
@@ -142,7 +150,8 @@ def on_loky(
     params: Mapping[str, Params] | None = None,
 ) -> Iterator[dict]:
     """Jobs on ``n_jobs`` local worker processes (joblib's loky), their records in completion
-    order. A job is known by its first run (its clock, its time limit: the sum of its runs').
+    order. A job is known by its first run (its clock; its time limit, its runs' together:
+    :meth:`RunTimeout.job_seconds`).
 
     Each worker starts by watching its parent (:func:`_follow_parent`), so that no worker
     outlives a sweep killed with kill -9. joblib's loop runs in a thread of its own, so that
@@ -167,8 +176,8 @@ def on_loky(
     if timeout is not None:
         if params is None:
             params = {run_id: Params(**fields) for job in jobs for run_id, fields, _ in job}
-        limit = {job[0][0]: sum(timeout.seconds(params[args[0]]) for args in job) for job in jobs}
-    flight = InFlight(n_jobs, limit)
+        limit = {job[0][0]: timeout.job_seconds([params[a[0]] for a in job]) for job in jobs}
+    flight = InFlight(n_jobs, limit, {job[0][0]: len(job) for job in jobs if len(job) > 1})
 
     def dispatched() -> Iterator[Any]:  # joblib takes the jobs from here as it queues them
         for job in jobs:
@@ -250,7 +259,8 @@ def _waiting_note(flight: InFlight, limit: Mapping[str, float]) -> str:
         return "no run has started yet (the workers are starting)"
     run_id, waited = running[0]
     until = f", timed out at {limit[run_id]:.0f} s" if run_id in limit else ""
-    return f"{len(running)} runs running, the oldest ({run_id}) for {waited:.0f} s{until}"
+    runs = sum(flight.sizes.get(job, 1) for job, _ in running)  # a job: a run, or a batch
+    return f"{runs} runs running, the oldest ({run_id}) for {waited:.0f} s{until}"
 
 
 def _stop_workers(parallel: Any, thread: threading.Thread) -> None:
@@ -278,8 +288,9 @@ def surviving_worker_deaths(
     A worker death aborts the whole submission, but every result already streamed back is
     kept. The unfinished jobs are split in two halves, each submitted on its own, so innocent
     runs complete; a job of several runs left alone is split into its runs, so the run that
-    kills its worker is isolated in O(log n) restarts and recorded as failed. A job past its
-    time limit has each of its runs recorded as failed, and the others go on.
+    kills its worker is isolated in O(log n) restarts and recorded as failed. A run past its
+    time limit is recorded as failed and the others go on; a batch past its limit is run
+    again run by run, each with its own limit, so only the run that hangs fails.
     """
     deaths = _worker_death_errors()
     pending = [list(jobs)]
@@ -290,11 +301,14 @@ def surviving_worker_deaths(
             for record in submit(batch):
                 finished.add(record["run_id"])
                 yield record
-        except RunTimedOut as exc:  # recorded as failed, not retried: the rest go on
+        except RunTimedOut as exc:  # a run: recorded as failed, not retried; the rest go on
             left = _unfinished(batch, finished)
-            for args in next((job for job in left if job[0][0] == exc.run_id), ()):
-                yield failed_record(args[0], exc.error, exc.waited)
+            late = next((job for job in left if job[0][0] == exc.run_id), ())
             left = [job for job in left if job[0][0] != exc.run_id]
+            if len(late) > 1:  # a batch: its runs alone, so that only a hung one fails
+                left += [(args,) for args in late]
+            elif late:
+                yield failed_record(late[0][0], exc.error, exc.waited)
             if left:
                 pending.append(left)
         except deaths as exc:

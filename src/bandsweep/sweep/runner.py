@@ -59,7 +59,6 @@ from bandsweep.sweep.task import (
     Job,
     Task,
     TaskFunction,
-    batchable,
     failed_record,
     jobs_of,
     outcome_record,
@@ -124,18 +123,18 @@ def execute(
     """
     steps = tuple(snapshot_steps)
     tasks: list[Task] = [(run.run_id, run.params.to_dict(), steps) for run in runs]
+    params = {run.run_id: run.params for run in runs}
     if client is not None:
-        work = jobs_of(tasks, batch, max(1, sum(client.nthreads().values())))
+        work = jobs_of(tasks, batch, max(1, sum(client.nthreads().values())), params)
         yield from on_dask(work, client, task, worker_timeout=worker_timeout, stream=stream)
     elif jobs == 1:
-        yield from serial(jobs_of(tasks, batch), task)
+        yield from serial(jobs_of(tasks, batch, 1, params), task)
     else:
-        params = {run.run_id: run.params for run in runs}
 
         def submit(part: Sequence[Job]):
             return on_loky(part, jobs, task, run_timeout, on_wait, params)
 
-        yield from surviving_worker_deaths(jobs_of(tasks, batch, jobs), submit)
+        yield from surviving_worker_deaths(jobs_of(tasks, batch, jobs, params), submit)
 
 
 # -- a session ------------------------------------------------------------------------------------
@@ -271,8 +270,9 @@ def run_sweep(sweep: Sweep, out: str | Path, **options: Any) -> SweepOutcome:
     task : callable, optional
         What runs each run, ``task(run_id, params, snapshot_steps) -> record``: the real
         :func:`~.task.run_task` by default; the fault tests pass a wrapper (picklable, for
-        worker processes) that raises or kills its worker for chosen runs (a wrapper runs
-        every run alone).
+        worker processes) that raises or kills its worker for chosen runs (a wrapper is
+        called run by run, in the same jobs as the real task's batches:
+        :func:`~.task.run_job`).
     batch : int, default 16
         Runs that differ only in seed, on lattices at most 64 cells wide, go to a worker up
         to this many together and advance as one batch (``simulate_batch``: each result bit
@@ -357,18 +357,29 @@ def _check_memory(sweep: Sweep, runs: list[Run], opts: SweepOptions) -> None:
     """Refuse (``SweepError``) runs whose memory, times the runs at once, is above the limit."""
     at_once = 1 if opts.scheduler else min(opts.jobs, max(1, len(runs)))
     snapshots = len(sweep.snapshot_steps)
-    if runs:
-        largest = max(runs, key=lambda run: limits.run_memory(run.params, snapshots))
-        task = (largest.run_id, largest.params.to_dict(), tuple(sweep.snapshot_steps))
-        # a worker holds its batch's runs at once (batchable: no snapshots)
-        batched = min(opts.batch, len(runs)) if opts.batch > 1 and batchable(task) else 1
-        try:  # on a cluster, each worker's memory is its own: one run (or batch) at a time
-            limits.check_run_memory(largest.params, opts.max_memory / at_once, snapshots,
-                                    runs=batched)  # fmt: skip
-        except limits.LimitError as exc:
-            what = "batches" if batched > 1 else "runs"
-            per = f" ({at_once} {what} at once with --jobs {opts.jobs})" if at_once > 1 else ""
-            raise SweepError(f"{sweep.path}: {exc}{per}") from None
+    if not runs:
+        return
+    steps = tuple(sweep.snapshot_steps)
+    tasks: list[Task] = [(run.run_id, run.params.to_dict(), steps) for run in runs]
+    by_id = {run.run_id: run.params for run in runs}
+    # the jobs a session makes of them (a worker holds a batch's runs at once); on a cluster
+    # the fewest workers, so the largest batches
+    jobs = jobs_of(tasks, opts.batch, 1 if opts.scheduler else opts.jobs, by_id)
+
+    def need(job: Job) -> int:
+        p = by_id[job[0][0]]
+        if len(job) > 1:  # no snapshots in a batch
+            return limits.batch_memory(p, len(job))
+        return limits.run_memory(p, snapshots)
+
+    largest = max(jobs, key=need)
+    try:  # on a cluster, each worker's memory is its own: one run (or batch) at a time
+        limits.check_run_memory(by_id[largest[0][0]], opts.max_memory / at_once, snapshots,
+                                runs=len(largest))  # fmt: skip
+    except limits.LimitError as exc:
+        what = "batches" if len(largest) > 1 else "runs"
+        per = f" ({at_once} {what} at once with --jobs {opts.jobs})" if at_once > 1 else ""
+        raise SweepError(f"{sweep.path}: {exc}{per}") from None
 
 
 def _session(sweep: Sweep, out: Path, runs: list[Run], opts: SweepOptions, client, t0: float):

@@ -9,7 +9,7 @@ import os
 import threading
 import time
 import traceback
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -209,23 +209,30 @@ DEFAULT_BATCH = 16
 BATCH_MAX_NX = 64
 
 
-def batchable(task: Task) -> bool:
+def batchable(task: Task, params: Params | None = None) -> bool:
     """Whether a task can join a batch: no snapshots, a lattice at most :data:`BATCH_MAX_NX`
-    wide, and a run ``engine.lines`` batches."""
+    wide, and a run ``engine.lines`` batches. ``params``: the task's, when the caller has
+    them already."""
     _, fields, snapshot_steps = task
-    params = Params(**fields)
+    params = Params(**fields) if params is None else params
     return not snapshot_steps and params.nx <= BATCH_MAX_NX and unbatchable(params) is None
 
 
-def jobs_of(tasks: Sequence[Task], batch: int = DEFAULT_BATCH, workers: int = 1) -> list[Job]:
+def jobs_of(
+    tasks: Sequence[Task],
+    batch: int = DEFAULT_BATCH,
+    workers: int = 1,
+    params: Mapping[str, Params] | None = None,
+) -> list[Job]:
     """The tasks as jobs: runs that can batch (:func:`batchable`) and differ only in seed
     together, at most ``batch`` a job and in at least ``workers`` jobs where they are that
     many (so that every worker has a share), the others one a job; in the order of their
-    first tasks. ``batch`` = 1: every run alone."""
+    first tasks. ``batch`` = 1: every run alone. ``params``: each run's Params by run_id,
+    when the caller has them already."""
     groups: dict[Any, list[Task]] = {}
     for args in tasks:
         fields = args[1]
-        if batch > 1 and batchable(args):
+        if batch > 1 and batchable(args, None if params is None else params[args[0]]):
             key: Any = tuple(sorted((k, repr(v)) for k, v in fields.items() if k != "seed"))
         else:
             key = ("alone", args[0])
