@@ -615,3 +615,18 @@ def test_a_fit_that_does_not_respond_linearly_has_no_error():
     band = erf_band(y, 0.45, 0.08) + 0.05 * rng.standard_normal((200, y.size))
     out = window_metrics(y, band, band.mean(axis=0), 1.0, 0, {})
     assert 0 < out["band_center_err"] < 0.01 and 0 < out["band_width_within_err"] < 0.01
+
+
+def test_tanh_rmse_is_a_function_of_its_inputs_alone():
+    # the batch review's degenerate fit (w = 0.011): NumPy's tanh made it differ in its last
+    # digits from one process to the next; libm's is the same wherever the arrays lie
+    from bandsweep.measures.bands import tanh_rmse
+
+    y = np.linspace(0.0, 1.0, 9)[1:-1]
+    v = np.where(y > 0.887, 2.75, 0.0) + 0.01 * np.sin(7.0 * y)
+    first = tanh_rmse(y, v)
+    keep = []
+    for k in range(200):  # move the allocator about, as other work in a process does
+        keep.append(np.empty(k * 3 % 97 + 1))
+        assert tanh_rmse(y.copy(), v.copy()) == first
+    assert first == tanh_rmse(y, v) and math.isfinite(first)

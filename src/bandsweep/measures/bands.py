@@ -323,7 +323,12 @@ def tanh_rmse(y, v) -> float:
         return math.nan
 
     def residuals(p: np.ndarray) -> np.ndarray:
-        return p[0] + p[1] * np.tanh((y - p[2]) / p[3]) - v
+        # libm's tanh, one value at a time: NumPy's vectorised tanh gave values a few ulp
+        # apart for the same input in some processes (its lanes and its scalar path round
+        # differently, and which one a call takes depends on more than the values), which
+        # a degenerate fit's last digits then showed (the batch review: 1-2 of 288 runs)
+        t = (y - p[2]) / p[3]
+        return p[0] + p[1] * np.fromiter(map(math.tanh, t), float, t.size) - v
 
     try:
         with np.errstate(all="ignore"):  # a trial step may take w through 0: its cost is inf
