@@ -102,6 +102,18 @@ def test_the_estimate_is_cells_times_steps_over_the_rate(tiny_sweep):
     assert bench_report.rate_for(rates, "cubic", 64) == pytest.approx(1e6)  # no cubic figure: any
 
 
+def test_the_estimate_prices_batched_runs_at_the_batch_rate(tiny_sweep):
+    # one worker: the two replicates of each grid point are a batch, at 4 M cell updates/s
+    rates = [bench.Rate("square", 8, 64, 1000, 64 * 1000 / 1e6),  # 1 M cell updates/s
+             bench.Rate("square", 8, 4 * 64, 1000, 4 * 64 * 1000 / 4e6, runs=4)]  # fmt: skip
+    batched = bench_report.estimate_sweep(tiny_sweep, rates, jobs=1)
+    assert batched.serial == pytest.approx(4 * 64 * 20 / 4e6)
+    alone = bench_report.estimate_sweep(tiny_sweep, rates, jobs=1, batch=1)
+    assert alone.serial == pytest.approx(4 * 64 * 20 / 1e6)
+    # the single-run rates are what rate_for reads
+    assert bench_report.rate_for(rates, "square", 64) == pytest.approx(1e6)
+
+
 def test_the_avx2_environment_turns_avx512_off():
     env = bench.avx2_environment()
     assert env["NUMBA_CPU_NAME"] == "haswell"

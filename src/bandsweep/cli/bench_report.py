@@ -40,6 +40,7 @@ from bandsweep.kernels.rng import NDRAW
 from bandsweep.simulation.run import warm_up
 from bandsweep.sweep import expand, load_sweep
 from bandsweep.sweep.spec import parse_sweep
+from bandsweep.sweep.task import DEFAULT_BATCH, jobs_of
 
 
 # -- a sweep file's cost --------------------------------------------------------------------------
@@ -79,20 +80,33 @@ def estimate_sweep(
     jobs: int = 2,
     speedup: Speedup | None = None,
     per_run_overhead: float = 0.0,
+    batch: int = DEFAULT_BATCH,
 ) -> SweepEstimate:
     """Wall time of a sweep file's runs from the measured rates.
 
-    Each run costs ``cells x steps / rate`` (the rate of its lattice at its size) plus
+    Each run costs ``cells x steps / rate`` (the rate of its lattice at its size; for a run the
+    sweep batches with others, ``--batch``, at least the measured rate of a batch) plus
     ``per_run_overhead`` (metrics, bootstrap, writing); ``jobs`` workers divide the sum by
     their speed-up: the measured 1 -> 2 one per pair of workers, but never more workers than
     cores or runs; the wall time is at least the longest run. Diverged runs stop early, so
     the estimate is an upper bound for them.
     """
-    runs = [run.params for run in expand(load_sweep(path))]
-    costs = [p.cells * p.steps / rate_for(rates, p.lattice, p.cells) + per_run_overhead
-             for p in runs]  # fmt: skip
-    serial = float(sum(costs))
+    sweep = load_sweep(path)
+    expanded = expand(sweep)
+    runs = [run.params for run in expanded]
     workers = max(1, min(jobs, os.cpu_count() or 1, len(runs)))
+    tasks = [(run.run_id, run.params.to_dict(), tuple(sweep.snapshot_steps)) for run in expanded]
+    by_id = {run.run_id: run.params for run in expanded}
+    batched = {a[0] for job in jobs_of(tasks, batch, workers, by_id) if len(job) > 1 for a in job}
+    batch_rates = [r.per_second for r in rates if r.runs > 1]
+
+    def rate(run_id: str, p: Params) -> float:
+        alone = rate_for(rates, p.lattice, p.cells)
+        return max(alone, *batch_rates) if run_id in batched and batch_rates else alone
+
+    costs = [p.cells * p.steps / rate(run.run_id, p) + per_run_overhead
+             for run, p in zip(expanded, runs, strict=True)]  # fmt: skip
+    serial = float(sum(costs))
     efficiency = min(1.0, speedup.ratio / 2.0) if speedup else 1.0
     parallel_speedup = 1.0 if workers == 1 else workers * efficiency
     wall = max(serial / parallel_speedup, max(costs, default=0.0))
