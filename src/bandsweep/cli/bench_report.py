@@ -40,7 +40,7 @@ from bandsweep.kernels.rng import NDRAW
 from bandsweep.simulation.run import warm_up
 from bandsweep.sweep import expand, load_sweep
 from bandsweep.sweep.spec import parse_sweep
-from bandsweep.sweep.task import DEFAULT_BATCH, jobs_of
+from bandsweep.sweep.task import DEFAULT_BATCH, runs_as_jobs
 
 
 # -- a sweep file's cost --------------------------------------------------------------------------
@@ -95,9 +95,8 @@ def estimate_sweep(
     expanded = expand(sweep)
     runs = [run.params for run in expanded]
     workers = max(1, min(jobs, os.cpu_count() or 1, len(runs)))
-    tasks = [(run.run_id, run.params.to_dict(), tuple(sweep.snapshot_steps)) for run in expanded]
-    by_id = {run.run_id: run.params for run in expanded}
-    batched = {a[0] for job in jobs_of(tasks, batch, workers, by_id) if len(job) > 1 for a in job}
+    jobs_made = runs_as_jobs(expanded, sweep.snapshot_steps, batch, workers)
+    batched = {args[0] for job in jobs_made if len(job) > 1 for args in job}
     batch_rates = [r.per_second for r in rates if r.runs > 1]
 
     def rate(run_id: str, p: Params) -> float:

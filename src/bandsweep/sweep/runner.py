@@ -57,12 +57,11 @@ from bandsweep.sweep.spec import Run, Sweep, SweepError, expand, n_runs
 from bandsweep.sweep.task import (
     DEFAULT_BATCH,
     Job,
-    Task,
     TaskFunction,
     failed_record,
-    jobs_of,
     outcome_record,
     run_task,
+    runs_as_jobs,
     worker_ready,
 )
 from bandsweep.sweep.write import Index, drop_rows
@@ -121,20 +120,20 @@ def execute(
     to a worker together, up to ``batch`` of them, and advance as one batch
     (:func:`~.task.jobs_of`; each still its own record, bit for bit that of the run alone).
     """
-    steps = tuple(snapshot_steps)
-    tasks: list[Task] = [(run.run_id, run.params.to_dict(), steps) for run in runs]
-    params = {run.run_id: run.params for run in runs}
     if client is not None:
-        work = jobs_of(tasks, batch, max(1, sum(client.nthreads().values())), params)
+        workers = max(1, sum(client.nthreads().values()))
+        work = runs_as_jobs(runs, snapshot_steps, batch, workers)
         yield from on_dask(work, client, task, worker_timeout=worker_timeout, stream=stream)
     elif jobs == 1:
-        yield from serial(jobs_of(tasks, batch, 1, params), task)
+        yield from serial(runs_as_jobs(runs, snapshot_steps, batch), task)
     else:
+        params = {run.run_id: run.params for run in runs}
 
         def submit(part: Sequence[Job]):
             return on_loky(part, jobs, task, run_timeout, on_wait, params)
 
-        yield from surviving_worker_deaths(jobs_of(tasks, batch, jobs, params), submit)
+        work = runs_as_jobs(runs, snapshot_steps, batch, jobs)
+        yield from surviving_worker_deaths(work, submit)
 
 
 # -- a session ------------------------------------------------------------------------------------
@@ -359,12 +358,11 @@ def _check_memory(sweep: Sweep, runs: list[Run], opts: SweepOptions) -> None:
     snapshots = len(sweep.snapshot_steps)
     if not runs:
         return
-    steps = tuple(sweep.snapshot_steps)
-    tasks: list[Task] = [(run.run_id, run.params.to_dict(), steps) for run in runs]
     by_id = {run.run_id: run.params for run in runs}
     # the jobs a session makes of them (a worker holds a batch's runs at once); on a cluster
     # the fewest workers, so the largest batches
-    jobs = jobs_of(tasks, opts.batch, 1 if opts.scheduler else opts.jobs, by_id)
+    workers = 1 if opts.scheduler else opts.jobs
+    jobs = runs_as_jobs(runs, sweep.snapshot_steps, opts.batch, workers)
 
     def need(job: Job) -> int:
         p = by_id[job[0][0]]

@@ -12,14 +12,17 @@ import traceback
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from bandsweep.engine.lines import unbatchable
+from bandsweep.engine.lines import batch_key, unbatchable
 from bandsweep.engine.params import Params
 from bandsweep.simulation.batch import simulate_batch
 from bandsweep.simulation.geometry import RECORD_PARTS
 from bandsweep.simulation.run import simulate, warm_up
 from bandsweep.sweep.schema import PROFILE_COLUMNS, STATUS_FAILED
+
+if TYPE_CHECKING:
+    from bandsweep.sweep.spec import Run
 
 #: A local worker process checks this often (seconds) that the sweep's process still lives.
 PARENT_POLL_SECONDS = 0.5
@@ -209,6 +212,21 @@ DEFAULT_BATCH = 16
 BATCH_MAX_NX = 64
 
 
+def tasks_of(runs: Sequence[Run], snapshot_steps: Sequence[int] = ()) -> list[Task]:
+    """The sweep's runs as the backends' tasks, ``(run_id, params, snapshot_steps)``."""
+    steps = tuple(snapshot_steps)
+    return [(run.run_id, run.params.to_dict(), steps) for run in runs]
+
+
+def runs_as_jobs(
+    runs: Sequence[Run], snapshot_steps: Sequence[int] = (), batch: int = DEFAULT_BATCH,
+    workers: int = 1,
+) -> list[Job]:  # fmt: skip
+    """:func:`jobs_of` the sweep's ``runs``: the jobs a session hands its workers."""
+    params = {run.run_id: run.params for run in runs}
+    return jobs_of(tasks_of(runs, snapshot_steps), batch, workers, params)
+
+
 def batchable(task: Task, params: Params | None = None) -> bool:
     """Whether a task can join a batch: no snapshots, a lattice at most :data:`BATCH_MAX_NX`
     wide, and a run ``engine.lines`` batches. ``params``: the task's, when the caller has
@@ -231,11 +249,8 @@ def jobs_of(
     when the caller has them already."""
     groups: dict[Any, list[Task]] = {}
     for args in tasks:
-        fields = args[1]
-        if batch > 1 and batchable(args, None if params is None else params[args[0]]):
-            key: Any = tuple(sorted((k, repr(v)) for k, v in fields.items() if k != "seed"))
-        else:
-            key = ("alone", args[0])
+        p = Params(**args[1]) if params is None else params[args[0]]
+        key: Any = batch_key(p) if batch > 1 and batchable(args, p) else ("alone", args[0])
         groups.setdefault(key, []).append(args)
     jobs: list[Job] = []
     for group in groups.values():
