@@ -38,11 +38,33 @@ COLUMNS = (
 )  # fmt: skip
 
 
-def _run(point: dict) -> dict:
-    from bandsweep import Params, simulate
+#: Seeds of one point that advance together (``bandsweep.simulate_batch``, each result bit for
+#: bit its run alone): one kernel call for several small lattices, and still a few batches per
+#: worker, so that a study stopped half way keeps most of what it computed.
+BATCH = 4
 
-    result = simulate(Params(**point))
-    return point | {k: result.metrics[k] for k in COLUMNS} | {"steps_done": result.steps_done}
+
+def _run(points: list[dict]) -> list[dict]:
+    from bandsweep import Params, simulate, simulate_batch
+    from bandsweep.engine.lines import unbatchable
+
+    params = [Params(**point) for point in points]
+    if len(params) > 1 and unbatchable(params[0]) is None:
+        results = simulate_batch(params)
+    else:
+        results = [simulate(p) for p in params]
+    return [
+        point | {k: result.metrics[k] for k in COLUMNS} | {"steps_done": result.steps_done}
+        for point, result in zip(points, results, strict=True)
+    ]
+
+
+def _batches(points: list[dict]) -> list[list[dict]]:
+    """``points`` in groups of at most :data:`BATCH` that differ only in their seed."""
+    groups: dict[tuple, list[dict]] = {}
+    for point in points:
+        groups.setdefault(tuple((k, v) for k, v in point.items() if k != "seed"), []).append(point)
+    return [g[i : i + BATCH] for g in groups.values() for i in range(0, len(g), BATCH)]
 
 
 def runs(points: list[dict], store: Path, jobs: int) -> pd.DataFrame:
@@ -50,16 +72,18 @@ def runs(points: list[dict], store: Path, jobs: int) -> pd.DataFrame:
     done = pd.read_parquet(store) if store.exists() else pd.DataFrame()
     keys = list(points[0])
     have = set(map(tuple, done[keys].itertuples(index=False))) if len(done) else set()
-    todo = [p for p in points if tuple(p.values()) not in have]
+    todo = _batches([p for p in points if tuple(p.values()) not in have])
     if todo:
-        print(f"{len(todo)} runs to do ({len(points) - len(todo)} stored) ...", flush=True)
-        # stored after every few runs: a study stopped half way keeps what it computed
-        batch = 4 * jobs
-        for start in range(0, len(todo), batch):
-            new = Parallel(n_jobs=jobs)(delayed(_run)(p) for p in todo[start : start + batch])
-            done = pd.concat([done, pd.DataFrame(new)], ignore_index=True)
+        count = sum(map(len, todo))
+        print(f"{count} runs to do ({len(points) - count} stored) ...", flush=True)
+        # stored after every few batches: a study stopped half way keeps what it computed
+        finished = 0
+        for start in range(0, len(todo), jobs):
+            new = Parallel(n_jobs=jobs)(delayed(_run)(b) for b in todo[start : start + jobs])
+            done = pd.concat([done, *map(pd.DataFrame, new)], ignore_index=True)
             done.to_parquet(store)
-            print(f"  {min(start + batch, len(todo))}/{len(todo)} runs done", flush=True)
+            finished += sum(map(len, new))
+            print(f"  {finished}/{count} runs done", flush=True)
     rows = pd.DataFrame(points).merge(done, on=keys, how="left")
     return rows
 
@@ -101,16 +125,26 @@ def converged(run, same: pd.DataFrame, longer: pd.DataFrame, k: float = 3.0) -> 
     return True
 
 
-def confusion_table(rows: pd.DataFrame) -> str:
-    lines = []
-    totals = np.zeros(4, dtype=int)  # converged ok, converged flagged, not ok, not flagged
+def labelled(rows: pd.DataFrame) -> pd.DataFrame:
+    """The runs that have runs four times longer beside them, with ``converged`` set."""
+    out = []
     for (ratio, steps), part in rows.groupby(["F2", "steps"]):
         longer = rows[(rows["F2"] == ratio) & (rows["steps"] == 4 * steps)]
         if longer.empty:
             continue
+        part = part.copy()
+        part["converged"] = [converged(run, part, longer) for _, run in part.iterrows()]
+        out.append(part)
+    return pd.concat(out) if out else rows.iloc[:0].assign(converged=[])
+
+
+def confusion_table(rows: pd.DataFrame) -> str:
+    lines = []
+    totals = np.zeros(4, dtype=int)  # converged ok, converged flagged, not ok, not flagged
+    for (ratio, steps), part in labelled(rows).groupby(["F2", "steps"]):
         counts = np.zeros(4, dtype=int)
         for _, run in part.iterrows():
-            conv = converged(run, part, longer)
+            conv = bool(run["converged"])
             flag = not bool(run["stationary"])
             counts[(0 if conv else 2) + (1 if flag else 0)] += 1
         totals += counts
@@ -123,6 +157,31 @@ def confusion_table(rows: pd.DataFrame) -> str:
         f"all: converged runs flagged {totals[1]}/{conv} ({totals[1] / max(conv, 1):.0%}); "
         f"not-converged runs caught {totals[3]}/{unconv} ({totals[3] / max(unconv, 1):.0%})"
     )
+    return "\n".join(lines)
+
+
+def threshold_table(rows: pd.DataFrame, limits=(2.5, 3.0, 3.5, 3.6, 3.8, 4.0, 5.0)) -> str:
+    """The verdict at other limits than ``DRIFT_Z_MAX``, from each run's stored ``drift_z``
+    and ``symmetry_z``: a run is flagged when either reaches the limit or its window could not
+    be judged (NaN ``drift_z``), as ``stationary`` is. Every row trades false alarms against
+    catches; the issue asks for at most 10 percent of the one and at least 90 of the other."""
+    runs = labelled(rows)
+    conv = runs["converged"].to_numpy(bool)
+    drift = runs["drift_z"].to_numpy(float)
+    sym = runs["symmetry_z"].to_numpy(float)
+    lines = [
+        f"{'limit':>6s} {'tests':18s} {'converged flagged':>20s} {'not converged caught':>22s}"
+    ]
+    for z in limits:
+        for tests, flagged in (
+            ("drift", ~(drift < z)),
+            ("drift and symmetry", ~(drift < z) | (sym >= z)),
+        ):
+            fa, caught = int(np.sum(flagged & conv)), int(np.sum(flagged & ~conv))
+            lines.append(
+                f"{z:6.2f} {tests:18s} {fa:>8d}/{conv.sum():<4d} ({fa / max(conv.sum(), 1):4.0%})"
+                f" {caught:>10d}/{(~conv).sum():<4d} ({caught / max((~conv).sum(), 1):4.0%})"
+            )
     return "\n".join(lines)
 
 
@@ -156,7 +215,9 @@ def main() -> None:
             base | dict(F2=r, steps=n, warmup=n // 2, seed=2000 + s)
             for n in lengths for r in a.ratios for s in range(a.seeds)
         ]  # fmt: skip
-        print(confusion_table(runs(points, a.store, a.jobs)))
+        rows = runs(points, a.store, a.jobs)
+        print(confusion_table(rows))
+        print(threshold_table(rows))
     else:  # the wide gap of issue 18, F1 = F2: the band should sit at 0.5
         points = [
             dict(nx=32, ny=128, F1=1.0, F2=1.0, steps=320000, warmup=160000, seed=4000 + s)
