@@ -89,11 +89,16 @@ def runs(points: list[dict], store: Path, jobs: int) -> pd.DataFrame:
 
 
 def coverage_table(rows: pd.DataFrame, by: list[str]) -> str:
+    """Per point and measure: over all seeds, the sd over the median stated error, the robust
+    ratio and the share within one error of the mean; then the same over the seeds whose run
+    makes a claim (states an error and passes its convergence check, ``stationary``), which
+    is what a reader who trusts only such runs relies on."""
     lines = [f"{'point':30s} {'measure':18s} {'n':>3s} {'mean':>9s} {'sd':>9s} "
              f"{'med err':>9s} {'sd/err':>7s} {'rsd/err':>7s} {'within':>7s} {'no err':>6s} "
-             f"{'steps':>7s}"]  # fmt: skip
+             f"{'claims':>6s} {'sd/err':>7s} {'within':>7s} {'steps':>7s}"]  # fmt: skip
     for key, part in rows.groupby(by):
         label = ", ".join(f"{b}={v:g}" for b, v in zip(by, np.atleast_1d(key), strict=True))
+        stationary = part["stationary"].fillna(False).to_numpy(bool)
         for m in ("band_center", "band_width", "width_10_90_cells", "band_position"):
             values, errors = part[m].to_numpy(float), part[f"{m}_err"].to_numpy(float)
             finite = np.isfinite(values)
@@ -106,11 +111,19 @@ def coverage_table(rows: pd.DataFrame, by: list[str]) -> str:
             # a robust scale beside the standard deviation says how much of a misfit is tails
             robust = 1.4826 * np.median(np.abs(v - np.median(v)))
             within = np.mean(np.abs(values[judged] - v.mean()) <= e)
+            claims = judged & stationary
+            if claims.sum() >= 3:
+                c, ce = values[claims], errors[claims]
+                c_ratio = f"{c.std(ddof=1) / np.median(ce):7.2f}"
+                c_within = f"{np.mean(np.abs(c - c.mean()) <= ce):7.0%}"
+            else:
+                c_ratio = c_within = f"{'-':>7s}"
             steps = float(np.median(part["steps_done"]))
             lines.append(
                 f"{label:30s} {m:18s} {finite.sum():3d} {v.mean():9.4f} {sd:9.5f} "
                 f"{np.median(e):9.5f} {sd / np.median(e):7.2f} {robust / np.median(e):7.2f} "
-                f"{within:7.0%} {finite.sum() - judged.sum():6d} {steps:7.0f}"
+                f"{within:7.0%} {finite.sum() - judged.sum():6d} {claims.sum():6d} {c_ratio} "
+                f"{c_within} {steps:7.0f}"
             )
     return "\n".join(lines)
 
