@@ -17,6 +17,7 @@ Usage (2 worker processes; the results are kept in ``--store`` and reused)::
         --steps 80000
     python benchmarks/error_coverage.py convergence --seeds 8
     python benchmarks/error_coverage.py wide --seeds 4
+    python benchmarks/error_coverage.py long --nx 64 --ny 64 --steps 5120000 --seed-list 1006 1000
 
 The figures of docs/model.md ("Errors and convergence") came from these runs.
 """
@@ -200,7 +201,7 @@ def threshold_table(rows: pd.DataFrame, limits=(2.5, 3.0, 3.5, 3.6, 3.8, 4.0, 5.
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("study", choices=("coverage", "convergence", "wide"))
+    parser.add_argument("study", choices=("coverage", "convergence", "wide", "long"))
     parser.add_argument("--seeds", type=int, default=32)
     parser.add_argument("--nx", type=int, default=32)
     parser.add_argument("--ny", type=int, default=32)
@@ -211,6 +212,10 @@ def main() -> None:
         help="extend each run until it has converged, up to this many steps (0: fixed length)",
     )  # fmt: skip
     parser.add_argument("--jobs", type=int, default=2)
+    parser.add_argument(
+        "--seed-list", type=int, nargs="+", default=[1006, 1000],
+        help="long: the seeds of the long runs (F1 = F2)",
+    )  # fmt: skip
     parser.add_argument("--store", type=Path, default=Path("error-coverage.parquet"))
     a = parser.parse_args()
     base = dict(nx=a.nx, ny=a.ny, F1=1.0)
@@ -231,7 +236,7 @@ def main() -> None:
         rows = runs(points, a.store, a.jobs)
         print(confusion_table(rows))
         print(threshold_table(rows))
-    else:  # the wide gap of issue 18, F1 = F2: the band should sit at 0.5
+    elif a.study == "wide":  # the wide gap of issue 18, F1 = F2: the band should sit at 0.5
         points = [
             dict(nx=32, ny=128, F1=1.0, F2=1.0, steps=320000, warmup=160000, seed=4000 + s)
             for s in range(a.seeds)
@@ -239,6 +244,72 @@ def main() -> None:
         rows = runs(points, a.store, a.jobs)
         print(rows[["seed", "band_center", "band_center_err", "stationary", "drift_z",
                     "symmetry_z", "n_eff"]].to_string(index=False))  # fmt: skip
+    else:  # long runs: how slowly the band moves, and what shorter windows see of it
+        kwargs = dict(nx=a.nx, ny=a.ny, steps=a.steps, warmup=160000)
+        for report in Parallel(n_jobs=min(a.jobs, len(a.seed_list)))(
+            delayed(_long)(kwargs | dict(seed=seed)) for seed in a.seed_list
+        ):
+            print(report)
+
+
+#: The long study's blocks: fine enough to see a state that lives a few 100000 steps.
+LONG_BLOCKS = 1000
+#: The window the long study cuts its series into: that of the 320000-step coverage runs.
+SHORT_WINDOW = 160000
+
+
+def _long(point: dict) -> str:
+    """One long F1 = F2 run: the band centre's autocorrelation over the whole window against
+    what windows of SHORT_WINDOW steps estimate, and those windows' centres (docs/model.md,
+    "What a 64 x 64 band does over 5 million steps"). The block series of the band are read
+    off the run's metrics call (a Result keeps the blocks' rate and density, not their flux)."""
+    from emcee.autocorr import function_1d
+
+    import bandsweep.simulation.result as result_module
+    import bandsweep.simulation.run as run_module
+    from bandsweep import Params, simulate
+    from bandsweep.measures import blocks
+
+    run_module.MAX_BLOCKS = LONG_BLOCKS
+    seen: dict = {}
+    measure = result_module.run_metrics
+
+    def keep(**inputs):
+        seen.update(inputs)
+        return measure(**inputs)
+
+    result_module.run_metrics = keep
+    result = simulate(Params(F1=1.0, F2=1.0, **point))
+    y, block_v = seen["y"][1:-1], seen["block_mass_velocity"][:, 1:-1]
+    band = blocks.band_block_series(y, block_v, block_v.mean(axis=0))
+    steps = seen["block_steps"]
+    window = blocks.common_window(band)
+    short = int(SHORT_WINDOW / steps)
+    lines = [f"seed {point['seed']}: {result.steps_done} steps, {len(block_v)} blocks"]
+    for name in ("band_center", "band_position", "width_10_90"):
+        x = np.asarray(band[name], dtype=float)
+        err, tau = blocks.correlated_error(x, window)  # as window_metrics has it
+        acf = function_1d(x)
+        taus = [
+            blocks.correlated_error(x[s : s + short])[1]
+            for s in range(0, x.size - short + 1, short)
+        ]
+        lags = " ".join(f"{acf[int(lag / steps)]:.2f}" for lag in (2e4, 1e5, 2e5))
+        lines.append(
+            f"  {name:14s} mean {x.mean():.4f} +- {err:.5f}, tau {tau * steps:8.0f} steps "
+            f"(from {SHORT_WINDOW}-step windows: median {np.median(taus) * steps:.0f}); "
+            f"autocorrelation at 20000, 100000, 200000 steps: {lags}"
+        )
+    x = np.asarray(band["band_center"], dtype=float)
+    parts = [x[s : s + short] for s in range(0, x.size - short + 1, short)]
+    means = np.array([part.mean() for part in parts])
+    errors = np.array([blocks.correlated_error(part)[0] for part in parts])
+    lines.append(
+        f"  {len(parts)} windows of {SHORT_WINDOW} steps: their centres scatter "
+        f"{means.std(ddof=1) / np.nanmedian(errors):.2f} x their median stated error; centres "
+        + " ".join(f"{m:.3f}" for m in means)
+    )
+    return "\n".join(lines)
 
 
 if __name__ == "__main__":
