@@ -18,6 +18,7 @@ from bandsweep.engine.params import Params
 from bandsweep.measures.bands import has_band
 from bandsweep.measures.metrics import SHAPE_METRICS, mass_velocity
 from bandsweep.paper import claims, figures, measures, report
+from bandsweep.paper import tables as tables_module
 from bandsweep.paper.tables import (
     READINGS,
     Tables,
@@ -383,6 +384,28 @@ def test_a_tanh_fit_missing_from_older_parts_is_made_at_load(tables):
     )
     marked = tables.runs.assign(tanh_rmse=7.0)
     assert (refresh_band_metrics(marked, tables.profiles)["tanh_rmse"] == 7.0).all()
+
+
+def test_a_stored_metric_stays_when_another_sweeps_run_is_refitted():
+    """Two sweeps hold a run of the same id: one stored its tanh fit, the other's parts predate
+    the metric and take a fit at load. The first keeps its own value (it read NaN once the
+    load mixed such tables: the fresh values' table filled the metric it had left out)."""
+    import pandas as pd
+
+    runs = pd.DataFrame(
+        dict(sweep=["new", "old", "other"], run_id=["x", "x", "y"], tanh_rmse=[0.04, np.nan, 0.2],
+             width=[1.0, 1.0, 3.0], label=["a", "b", "c"])
+    )  # fmt: skip
+    values = {
+        ("new", "x"): {"width": 1.5},  # tanh_rmse left out: the stored one stands
+        ("old", "x"): {"width": np.nan, "tanh_rmse": 0.05, "added": 9.0},  # a NaN replaces
+    }
+    out = tables_module._with_fresh_metrics(runs, values)
+    assert out["tanh_rmse"].tolist() == [0.04, 0.05, 0.2]
+    np.testing.assert_array_equal(out["width"].to_numpy(), [1.5, np.nan, 3.0])
+    np.testing.assert_array_equal(out["added"].to_numpy(), [np.nan, 9.0, np.nan])
+    assert out["added"].dtype == float and out["label"].tolist() == ["a", "b", "c"]
+    assert list(out.columns) == [*runs.columns, "added"]
 
 
 def test_a_failed_fit_is_a_reported_failure_not_an_abort(tables, monkeypatch):

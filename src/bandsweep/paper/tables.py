@@ -222,32 +222,55 @@ def refresh_split_metrics(runs, fields, zones):
     return _with_fresh_metrics(runs, values)
 
 
+#: A metric that one run's fresh values leave out (its stored value stands) while another's
+#: carry it: told apart from a fresh NaN, which replaces the stored value.
+_KEEP_STORED = object()
+
+
 def _with_fresh_metrics(runs, values: dict):
     """``runs`` with the metrics of ``values`` ({(sweep, run_id): {metric: value}}) in place of
-    the stored ones for those runs (a metric the tables did not have yet is added)."""
+    the stored ones for those runs (a metric the tables did not have yet is added). A run whose
+    values leave a metric out keeps its stored one, whatever the other runs' values hold."""
     if not values:
         return runs
     import pandas as pd
 
+    columns = list(dict.fromkeys(name for m in values.values() for name in m))
     fresh = pd.DataFrame(
-        [{"sweep": k[0], "run_id": k[1], "_fresh": True, **m} for k, m in values.items()]
+        [
+            {"sweep": k[0], "run_id": k[1], "_fresh": True}
+            | {name: m.get(name, _KEEP_STORED) for name in columns}
+            for k, m in values.items()
+        ]
     )
     merged = runs.merge(fresh, on=["sweep", "run_id"], how="left", suffixes=("", "__new"))
     renewed = merged["_fresh"].eq(True).to_numpy()
-    for column in fresh.columns.drop(["sweep", "run_id", "_fresh"]):
+    for column in columns:
         new = f"{column}__new"
         if new not in merged:  # a metric the tables did not have yet
+            merged[column] = (
+                merged[column]
+                .map(lambda value: np.nan if value is _KEEP_STORED else value)
+                .infer_objects()
+            )
+            if merged[column].dtype == object and not merged[column].map(_is_word).any():
+                merged[column] = pd.to_numeric(merged[column])
             continue
         old = merged[column].astype(object).to_numpy()
+        given = merged[new].astype(object).to_numpy()
+        kept = np.array([value is _KEEP_STORED for value in given], dtype=bool)
         column_values = pd.Series(
-            np.where(renewed, merged[new].astype(object).to_numpy(), old), index=merged.index
+            np.where(renewed & ~kept, given, old), index=merged.index
         ).infer_objects()
-        words = column_values.map(lambda value: type(value) is str)
-        if column_values.dtype == object and not words.any():
+        if column_values.dtype == object and not column_values.map(_is_word).any():
             column_values = pd.to_numeric(column_values)  # ints with NaN: float
         merged[column] = column_values
         merged = merged.drop(columns=new)
     return merged.drop(columns="_fresh")
+
+
+def _is_word(value) -> bool:
+    return type(value) is str
 
 
 def _sweep_identity(directory: Path) -> tuple[str, str]:
