@@ -33,9 +33,11 @@ import pandas as pd
 from joblib import Parallel, delayed
 
 MEASURES = ("band_center", "band_width", "width_10_90_cells", "band_position")
+#: The measures whose ``*_err`` a run withholds (NaN): their within-run error is studied.
+WITHHELD = ("band_width", "width_10_90_cells")
 COLUMNS = (
-    *MEASURES, *(f"{m}_err" for m in MEASURES), "stationary", "drift_z", "symmetry_z",
-    "n_eff", "stationary_from",
+    *MEASURES, *(f"{m}_err" for m in MEASURES), *(f"{m}_within_err" for m in WITHHELD),
+    "stationary", "drift_z", "symmetry_z", "n_eff", "stationary_from",
 )  # fmt: skip
 
 
@@ -102,6 +104,10 @@ def coverage_table(rows: pd.DataFrame, by: list[str]) -> str:
         stationary = part["stationary"].fillna(False).to_numpy(bool)
         for m in ("band_center", "band_width", "width_10_90_cells", "band_position"):
             values, errors = part[m].to_numpy(float), part[f"{m}_err"].to_numpy(float)
+            name = m
+            if m in WITHHELD and f"{m}_within_err" in part and not np.isfinite(errors).any():
+                # withheld by the run (no claim): how far its within-run error is from one
+                errors, name = part[f"{m}_within_err"].to_numpy(float), f"{m} (within)"
             finite = np.isfinite(values)
             judged = finite & np.isfinite(errors)
             if judged.sum() < 3:
@@ -121,7 +127,7 @@ def coverage_table(rows: pd.DataFrame, by: list[str]) -> str:
                 c_ratio = c_within = f"{'-':>7s}"
             steps = float(np.median(part["steps_done"]))
             lines.append(
-                f"{label:30s} {m:18s} {finite.sum():3d} {v.mean():9.4f} {sd:9.5f} "
+                f"{label:30s} {name:18s} {finite.sum():3d} {v.mean():9.4f} {sd:9.5f} "
                 f"{np.median(e):9.5f} {sd / np.median(e):7.2f} {robust / np.median(e):7.2f} "
                 f"{within:7.0%} {finite.sum() - judged.sum():6d} {claims.sum():6d} {c_ratio} "
                 f"{c_within} {steps:7.0f}"

@@ -276,6 +276,10 @@ def test_errors_of_independent_blocks_match_the_fit_standard_error():
     assert 0.7 < out["band_center_err"] / se[2] < 1.3
     assert 0.7 < out["band_width_within_err"] / se[3] < 1.3
     assert math.isnan(out["band_width_err"])  # withheld: no claim (docs/model.md)
+    # so are the 10-90 width's, their within-run numbers kept
+    assert math.isnan(out["width_10_90_err"]) and math.isnan(out["width_10_90_cells_err"])
+    cells = out["width_10_90_cells_within_err"] / out["width_10_90_within_err"]
+    assert out["width_10_90_within_err"] > 0 and cells == pytest.approx(y.size - 1)
     assert out["n_eff"] == pytest.approx(n_blocks, rel=0.3)
 
 

@@ -68,6 +68,9 @@ EQUILIBRATION_CANDIDATES = 40
 ERROR_MEASURES = (
     "band_center", "band_width", "width_10_90", "width_10_90_cells", "band_position"
 )  # fmt: skip
+#: The band measures whose ``*_err`` is withheld (NaN), their within-run error kept as
+#: ``*_within_err``: it does not cover their seed scatter (docs/model.md).
+WITHHELD_MEASURES = ("band_width", "width_10_90", "width_10_90_cells")
 #: The band measures whose drift the convergence check tests.
 DRIFT_MEASURES = ("band_center", "band_position", "width_10_90")
 #: The band measures a symmetric cell's check holds to its centre of symmetry.
@@ -557,9 +560,10 @@ def window_metrics(
         looks stationary, and ``window_start``. With fewer than :data:`MIN_JUDGED_BLOCKS`
         independent band positions in the window the errors are NaN: the window is too short
         for them to be a claim (the drift test still judges it). ``symmetry_z`` is
-        :func:`symmetry_z` (NaN without a ``centre``). ``band_width_err`` is always
-        NaN and the erf width's error is ``band_width_within_err``: no error from one run's
-        blocks covers the erf width's seed scatter (docs/model.md).
+        :func:`symmetry_z` (NaN without a ``centre``). The ``*_err`` of the
+        :data:`WITHHELD_MEASURES` (the erf and 10-90 widths) are always NaN and their errors
+        are ``*_within_err``: no error from one run's blocks covers the widths' seed scatter
+        (docs/model.md).
     """
     band = band_block_series(y, block_v, mean_v)
     window = common_window(band)
@@ -573,12 +577,14 @@ def window_metrics(
         # a linearisation that does not hold (a profile with no shape to speak of)
         span = gap / float(np.mean(np.diff(y))) if name.endswith("_cells") else gap
         out[f"{name}_err"] = err if err <= span else math.nan
-    # The erf width's within-run error is kept apart and band_width_err withheld: measured
-    # on 32 seeds (docs/model.md, "Errors and convergence") it is 1.4-4x below the seeds'
-    # scatter at 20000 and at 128000 steps alike, from a slow part of the bulk and states of
+    # The widths' within-run errors are kept apart and their *_err withheld: measured on 32
+    # seeds (docs/model.md, "Errors and convergence") the erf width's is 1.4-4x below the
+    # seeds' scatter at 20000 and at 128000 steps alike, the 10-90 width's 1.1-8.8x over the
+    # runs that pass their check (2.0 at 64 x 64), from a slow part of the bulk and states of
     # the band that outlive the window; an error bar that small is a wrong claim.
-    out["band_width_within_err"] = out["band_width_err"]
-    out["band_width_err"] = math.nan
+    for name in WITHHELD_MEASURES:
+        out[f"{name}_within_err"] = out[f"{name}_err"]
+        out[f"{name}_err"] = math.nan
     # the band position's tau, from its error's own estimate (1 for a band held in place)
     tau = found["band_position"][1]
     out["band_tau"] = tau * block_steps
@@ -592,7 +598,7 @@ def window_metrics(
         check["stationary"] = False
     if not out["n_eff"] >= MIN_JUDGED_BLOCKS:  # NaN too: a band position that never moved
         # the band has not wandered through its range often enough: no error is a claim
-        for name in (*ERROR_MEASURES, "band_width_within"):
+        for name in (*ERROR_MEASURES, *(f"{m}_within" for m in WITHHELD_MEASURES)):
             out[f"{name}_err"] = math.nan
     out.update(check)
     out["stationary_from"] = float(window_start + start * block_steps)

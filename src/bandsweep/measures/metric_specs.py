@@ -133,14 +133,21 @@ _WINDOW = _family(
      "docs/model.md); quote the replicates' scatter (older tables hold the within-run error "
      "here)"),
     ("width_10_90_err", "float", UNITLESS, "error of the 10-90 width",
-     "standard error of width_10_90, as band_center_err"),
+     "NaN: no within-run error of the 10-90 width covers its seed scatter (1.1-8.8x below it "
+     "over runs that pass their check, docs/model.md); quote the replicates' scatter (older "
+     "tables hold the within-run error here)"),
     ("width_10_90_cells_err", "float", "cells", "error of the 10-90 width",
-     "standard error of width_10_90_cells, as band_center_err"),
+     "NaN, as width_10_90_err"),
     ("band_position_err", "float", UNITLESS, "error of the band position",
      "standard error of band_position, as band_center_err"),
     ("band_width_within_err", "float", UNITLESS, "within-run error of w",
      "the erf width's error from this run's time blocks alone, as band_center_err: it misses "
      "the slow and long-lived states of the band, so it is no error bar (band_width_err)"),
+    ("width_10_90_within_err", "float", UNITLESS, "within-run error of the 10-90 width",
+     "the 10-90 width's error from this run's time blocks alone, as band_center_err: it misses "
+     "the slow and long-lived states of the band, so it is no error bar (width_10_90_err)"),
+    ("width_10_90_cells_within_err", "float", "cells", "within-run error of the 10-90 width",
+     "width_10_90_within_err in cells"),
     ("band_tau", "float", "steps", "band autocorrelation time",
      "the band position's integrated autocorrelation time"),
     ("n_eff", "float", UNITLESS, "independent blocks",
