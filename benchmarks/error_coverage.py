@@ -96,7 +96,7 @@ def coverage_table(rows: pd.DataFrame, by: list[str]) -> str:
     ratio and the share within one error of the mean; then the same over the seeds whose run
     makes a claim (states an error and passes its convergence check, ``stationary``), which
     is what a reader who trusts only such runs relies on."""
-    lines = [f"{'point':30s} {'measure':18s} {'n':>3s} {'mean':>9s} {'sd':>9s} "
+    lines = [f"{'point':30s} {'measure':26s} {'n':>3s} {'mean':>9s} {'sd':>9s} "
              f"{'med err':>9s} {'sd/err':>7s} {'rsd/err':>7s} {'within':>7s} {'no err':>6s} "
              f"{'claims':>6s} {'sd/err':>7s} {'within':>7s} {'steps':>7s}"]  # fmt: skip
     for key, part in rows.groupby(by):
@@ -105,9 +105,11 @@ def coverage_table(rows: pd.DataFrame, by: list[str]) -> str:
         for m in ("band_center", "band_width", "width_10_90_cells", "band_position"):
             values, errors = part[m].to_numpy(float), part[f"{m}_err"].to_numpy(float)
             name = m
-            if m in WITHHELD and f"{m}_within_err" in part and not np.isfinite(errors).any():
-                # withheld by the run (no claim): how far its within-run error is from one
-                errors, name = part[f"{m}_within_err"].to_numpy(float), f"{m} (within)"
+            if m in WITHHELD and f"{m}_within_err" in part:
+                # withheld by the run (no claim): how far its within-run error is from one;
+                # rows stored before the withholding hold it as their *_err
+                within = part[f"{m}_within_err"].to_numpy(float)
+                errors, name = np.where(np.isfinite(errors), errors, within), f"{m} (within)"
             finite = np.isfinite(values)
             judged = finite & np.isfinite(errors)
             if judged.sum() < 3:
@@ -127,7 +129,7 @@ def coverage_table(rows: pd.DataFrame, by: list[str]) -> str:
                 c_ratio = c_within = f"{'-':>7s}"
             steps = float(np.median(part["steps_done"]))
             lines.append(
-                f"{label:30s} {name:18s} {finite.sum():3d} {v.mean():9.4f} {sd:9.5f} "
+                f"{label:30s} {name:26s} {finite.sum():3d} {v.mean():9.4f} {sd:9.5f} "
                 f"{np.median(e):9.5f} {sd / np.median(e):7.2f} {robust / np.median(e):7.2f} "
                 f"{within:7.0%} {finite.sum() - judged.sum():6d} {claims.sum():6d} {c_ratio} "
                 f"{c_within} {steps:7.0f}"

@@ -93,3 +93,22 @@ def test_coverage_reads_the_runs_that_make_a_claim(ec):
     assert int(fields[-4]) == 36
     assert claim_ratio == pytest.approx(claims.std(ddof=1) / 0.01, abs=0.01)
     assert all_ratio > 1.5 > claim_ratio
+
+
+def test_coverage_reads_the_within_run_error_of_a_withheld_measure(ec):
+    # rows stored before the withholding state the 10-90 width's error; newer ones withhold it
+    # (NaN) and keep the number as *_within_err: every seed counts, with its own number
+    n = 8
+    rows = pd.DataFrame(
+        dict(nx=8, ny=8, F2=1.0, steps=1000, steps_done=1000, stationary=True,
+             band_center=np.nan, band_center_err=np.nan, band_width=np.nan,
+             band_width_err=np.nan, band_position=np.nan, band_position_err=np.nan,
+             width_10_90_cells=10.0 + 0.1 * np.arange(n),
+             width_10_90_cells_err=[0.1] * 3 + [np.nan] * 5,
+             width_10_90_cells_within_err=[np.nan] * 3 + [0.1] * 5)
+    )  # fmt: skip
+    (line,) = ec.coverage_table(rows, ["nx", "ny", "F2", "steps"]).splitlines()[1:]
+    assert "width_10_90_cells (within)" in line
+    fields = line.split()
+    assert int(fields[-5]) == 0 and int(fields[-4]) == n  # no seed without an error; all claim
+    assert float(fields[-8]) == pytest.approx(np.arange(n).std(ddof=1), abs=0.01)

@@ -90,6 +90,22 @@ def test_scatter_is_shown_beside_the_stated_errors_and_disagreements_are_flagged
     assert "at 1 of 2 places" in section  # band_center at two points; band_width has no _err
 
 
+def test_the_scatter_of_a_withheld_error_is_shown_alone():
+    # the runs withhold the widths' errors (NaN): the replicates' scatter is then the only
+    # error bar, shown beside no stated one and never flagged
+    runs = runs_table(sigma=[0.01, 0.02])
+    runs["band_center_err"] = 0.01
+    runs["band_width"] = [0.20, 0.21, 0.22] * 2
+    runs["band_width_err"] = np.nan
+    table = summarize.summary_table(runs)
+    assert table["band_width_scatter"].tolist() == pytest.approx([0.01, 0.01])
+    assert table["band_width_stated"].isna().all()
+    section = summarize.format_table(table, ["sigma"]).split("replicates' scatter")[1]
+    rows = [line for line in section.splitlines() if line.strip().startswith("0.0")]
+    assert len(rows) == 2 and all("0.0100 | —" in row for row in rows)
+    assert "!" not in section
+
+
 def test_no_scatter_section_without_stated_errors():
     runs = runs_table(sigma=[0.01, 0.02])  # a table written before the errors existed
     table = summarize.summary_table(runs)

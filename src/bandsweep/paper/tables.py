@@ -247,14 +247,12 @@ def _with_fresh_metrics(runs, values: dict):
     renewed = merged["_fresh"].eq(True).to_numpy()
     for column in columns:
         new = f"{column}__new"
-        if new not in merged:  # a metric the tables did not have yet
+        if new not in merged:  # a metric the tables did not have yet: NaN where left out
             merged[column] = (
                 merged[column]
                 .map(lambda value: np.nan if value is _KEEP_STORED else value)
                 .infer_objects()
             )
-            if merged[column].dtype == object and not merged[column].map(_is_word).any():
-                merged[column] = pd.to_numeric(merged[column])
             continue
         old = merged[column].astype(object).to_numpy()
         given = merged[new].astype(object).to_numpy()

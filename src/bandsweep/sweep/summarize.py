@@ -184,8 +184,11 @@ def _scatter_section(table, by: Sequence[str]) -> str:
         for k, (sd, err) in enumerate(
             zip(table[f"{metric}_scatter"], table[f"{metric}_stated"], strict=True)
         ):
-            if not (math.isfinite(sd) and math.isfinite(err)):
+            if not math.isfinite(sd):
                 cells.append(display.MISSING)
+                continue
+            if not math.isfinite(err):  # the runs withhold it (the widths): the scatter is all
+                cells.append(f"{sd:.{places}f} | {display.MISSING}")
                 continue
             ratio = sd / err if err > 0 else math.inf
             low, high = _chance_range(int(table[f"{metric}_n"].iloc[k]))
