@@ -49,25 +49,24 @@ BATCH = 4
 
 def _run(points: list[dict]) -> list[dict]:
     from bandsweep import Params, simulate, simulate_batch
-    from bandsweep.engine.lines import unbatchable
 
     params = [Params(**point) for point in points]
-    if len(params) > 1 and unbatchable(params[0]) is None:
-        results = simulate_batch(params)
-    else:
-        results = [simulate(p) for p in params]
+    results = simulate_batch(params) if len(params) > 1 else [simulate(params[0])]
     return [
         point | {k: result.metrics[k] for k in COLUMNS} | {"steps_done": result.steps_done}
         for point, result in zip(points, results, strict=True)
     ]
 
 
-def _batches(points: list[dict]) -> list[list[dict]]:
-    """``points`` in groups of at most :data:`BATCH` that differ only in their seed."""
-    groups: dict[tuple, list[dict]] = {}
-    for point in points:
-        groups.setdefault(tuple((k, v) for k, v in point.items() if k != "seed"), []).append(point)
-    return [g[i : i + BATCH] for g in groups.values() for i in range(0, len(g), BATCH)]
+def _batches(points: list[dict], workers: int = 1) -> list[list[dict]]:
+    """``points`` as a sweep hands them to its workers (``sweep.task.jobs_of``, at most
+    :data:`BATCH` a job): the seeds of a point together where they can batch, else alone."""
+    from bandsweep.sweep.task import jobs_of
+
+    tasks = [(str(k), point, ()) for k, point in enumerate(points)]
+    return [
+        [points[int(run_id)] for run_id, _, _ in job] for job in jobs_of(tasks, BATCH, workers)
+    ]
 
 
 def runs(points: list[dict], store: Path, jobs: int) -> pd.DataFrame:
@@ -75,7 +74,7 @@ def runs(points: list[dict], store: Path, jobs: int) -> pd.DataFrame:
     done = pd.read_parquet(store) if store.exists() else pd.DataFrame()
     keys = list(points[0])
     have = set(map(tuple, done[keys].itertuples(index=False))) if len(done) else set()
-    todo = _batches([p for p in points if tuple(p.values()) not in have])
+    todo = _batches([p for p in points if tuple(p.values()) not in have], jobs)
     if todo:
         count = sum(map(len, todo))
         print(f"{count} runs to do ({len(points) - count} stored) ...", flush=True)

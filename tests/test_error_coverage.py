@@ -68,6 +68,10 @@ def test_batches_group_a_points_seeds(ec):
     assert [len(b) for b in batches] == [4, 2, 4, 2]
     for batch in batches:
         assert len({(p["nx"], p["F2"]) for p in batch}) == 1
+    assert [len(b) for b in ec._batches(points, workers=2)] == [3, 3, 3, 3]  # a share each
+    # the sweep's rule: an extended run decides its own length, so it runs alone
+    extended = [dict(nx=8, steps=400, warmup=200, max_steps=800, seed=s) for s in range(3)]
+    assert [len(b) for b in ec._batches(extended)] == [1, 1, 1]
 
 
 def test_coverage_reads_the_runs_that_make_a_claim(ec):

@@ -260,15 +260,12 @@ def _with_fresh_metrics(runs, values: dict):
         column_values = pd.Series(
             np.where(renewed & ~kept, given, old), index=merged.index
         ).infer_objects()
-        if column_values.dtype == object and not column_values.map(_is_word).any():
+        words = column_values.map(lambda value: type(value) is str)
+        if column_values.dtype == object and not words.any():
             column_values = pd.to_numeric(column_values)  # ints with NaN: float
         merged[column] = column_values
         merged = merged.drop(columns=new)
     return merged.drop(columns="_fresh")
-
-
-def _is_word(value) -> bool:
-    return type(value) is str
 
 
 def _sweep_identity(directory: Path) -> tuple[str, str]:
